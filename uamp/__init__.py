@@ -1,0 +1,26 @@
+"""UAMP: uncertainty-aware motion planning for autonomous vehicles in mixed traffic, on SUMO."""
+
+from __future__ import annotations
+
+from typing import Any
+
+__version__ = "0.1.0"
+
+
+def make_env(scenario: str = "3lane", seed: int | None = None, **overrides: Any):
+    """The PettingZoo ``ParallelEnv`` of a scenario preset (``2lane``, ``3lane``, ``4lane``).
+
+    ``overrides`` are scenario or env config fields (``lanes``, ``length_m``,
+    ``density_vph``, ``num_avs``, ``style_mix``, ``backend``, ...) or
+    ``reward.<term>`` weights; bad values raise :class:`uamp.config.ConfigError`
+    naming the field, before any SUMO is started.
+    """
+    from uamp.config import build_env_config
+    from uamp.env import HighwayEnv
+    from uamp.scenarios import load_preset
+
+    config = build_env_config(None, {**load_preset(scenario), **overrides})
+    return HighwayEnv(config, seed=seed)
+
+
+__all__ = ["__version__", "make_env"]

@@ -1,0 +1,274 @@
+"""Typed, frozen configuration: the single source of truth for every setting.
+
+Each field carries its unit in its name or docstring. Presets (YAML files in
+``uamp/scenarios/presets``) only override fields; derived quantities are
+properties; validation happens in ``__post_init__`` and raises
+:class:`ConfigError` naming the field, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, Mapping
+
+STYLES: tuple[str, ...] = ("aggressive", "normal", "cautious")
+"""HDV driving styles, in the order used by every style mix."""
+
+STYLE_MIXES: dict[str, tuple[float, float, float]] = {
+    # Paper appendix A: shares of (aggressive, normal, cautious) drivers.
+    "balanced": (0.2, 0.6, 0.2),
+    "aggressive": (0.6, 0.3, 0.1),
+    "cautious": (0.1, 0.3, 0.6),
+}
+"""Named HDV style mixes of the paper's appendix."""
+
+DENSITIES_VPH: dict[str, float] = {"low": 800.0, "medium": 1200.0, "high": 1600.0}
+"""Named traffic densities of the paper's appendix [veh/h]."""
+
+ACTIONS: tuple[str, ...] = ("keep", "accelerate", "decelerate", "left", "right")
+"""The five motion primitives, in the paper's order (DESIGN.md section 8)."""
+
+
+class ConfigError(ValueError):
+    """A configuration value is invalid; the message names field, value and what is allowed."""
+
+    def __init__(self, field_name: str, value: Any, allowed: str) -> None:
+        self.field_name = field_name
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"invalid {field_name}={value!r}: {allowed}")
+
+
+def _require(ok: bool, field_name: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(field_name, value, allowed)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def resolve_style_mix(value: Any) -> tuple[float, float, float]:
+    """A style mix from a name (``balanced``, ``aggressive``, ``cautious``) or three shares."""
+    if isinstance(value, str):
+        if value not in STYLE_MIXES:
+            raise ConfigError("style_mix", value, f"one of {sorted(STYLE_MIXES)} or three shares summing to 1")
+        return STYLE_MIXES[value]
+    try:
+        shares = tuple(float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ConfigError("style_mix", value, "a name or three shares (aggressive, normal, cautious)") from None
+    if len(shares) != 3:
+        raise ConfigError("style_mix", value, "three shares (aggressive, normal, cautious)")
+    return shares  # type: ignore[return-value]
+
+
+def resolve_density(value: Any) -> float:
+    """A density in veh/h from a name (``low``, ``medium``, ``high``) or a number."""
+    if isinstance(value, str):
+        if value in DENSITIES_VPH:
+            return DENSITIES_VPH[value]
+        try:
+            return float(value)
+        except ValueError:
+            raise ConfigError("density_vph", value, f"a number of veh/h or one of {sorted(DENSITIES_VPH)}") from None
+    return value
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """A straight mixed-traffic highway (paper appendix A)."""
+
+    lanes: int = 3
+    """number of lanes (1 to 6); SUMO lane 0 is the rightmost"""
+    length_m: float = 1000.0
+    """road length from the entry to the AVs' goal [m]"""
+    speed_limit_mps: float = 20.0
+    """speed limit of every lane [m/s]"""
+    density_vph: float = 1200.0
+    """total vehicle generation rate, AVs included [veh/h] (paper: 800/1200/1600)"""
+    num_avs: int = 10
+    """number of AVs; they replace part of the flow, total demand unchanged (paper: 5/10/20)"""
+    style_mix: tuple[float, float, float] = STYLE_MIXES["balanced"]
+    """shares of aggressive, normal and cautious HDVs; a name of STYLE_MIXES is accepted"""
+    warmup_s: float = 60.0
+    """HDV-only traffic before the first AV may depart, so the road is populated [s]"""
+    av_window_s: float = 60.0
+    """AVs depart evenly among the vehicles entering in this window after warm-up [s]"""
+    max_episode_s: float = 200.0
+    """episode time limit counted from the end of warm-up; AVs still driving then time out [s]"""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "style_mix", resolve_style_mix(self.style_mix))
+        object.__setattr__(self, "density_vph", resolve_density(self.density_vph))
+        _require(isinstance(self.lanes, int) and not isinstance(self.lanes, bool) and 1 <= self.lanes <= 6,
+                 "lanes", self.lanes, "an integer from 1 to 6")
+        _require(_is_number(self.length_m) and 100.0 <= self.length_m <= 20_000.0,
+                 "length_m", self.length_m, "a length from 100 to 20000 m")
+        _require(_is_number(self.speed_limit_mps) and 1.0 <= self.speed_limit_mps <= 70.0,
+                 "speed_limit_mps", self.speed_limit_mps, "a speed from 1 to 70 m/s")
+        _require(_is_number(self.density_vph) and 0.0 < self.density_vph <= 3000.0 * self.lanes,
+                 "density_vph", self.density_vph,
+                 f"a positive rate of at most {3000 * self.lanes} veh/h for {self.lanes} lane(s)")
+        _require(all(_is_number(s) and s >= 0.0 for s in self.style_mix) and abs(sum(self.style_mix) - 1.0) < 1e-6,
+                 "style_mix", self.style_mix, "three non-negative shares (aggressive, normal, cautious) summing to 1")
+        _require(_is_number(self.warmup_s) and self.warmup_s >= 0.0, "warmup_s", self.warmup_s, "a duration >= 0 s")
+        _require(_is_number(self.av_window_s) and self.av_window_s > 0.0,
+                 "av_window_s", self.av_window_s, "a positive duration in s")
+        _require(_is_number(self.max_episode_s) and self.max_episode_s > 0.0,
+                 "max_episode_s", self.max_episode_s, "a positive duration in s")
+        _require(isinstance(self.num_avs, int) and not isinstance(self.num_avs, bool) and self.num_avs >= 1,
+                 "num_avs", self.num_avs, "an integer >= 1")
+        _require(self.num_avs <= self.max_avs, "num_avs", self.num_avs,
+                 f"at most {self.max_avs}: the vehicles that {self.density_vph:g} veh/h brings in "
+                 f"the {self.av_window_s:g} s AV window (raise density_vph or av_window_s)")
+
+    @property
+    def max_avs(self) -> int:
+        """Most AVs the demand allows: the expected number of vehicles entering in the AV window."""
+        return int(self.density_vph * self.av_window_s / 3600.0)
+
+    @property
+    def horizon_s(self) -> float:
+        """Simulated time at which an episode is cut [s]."""
+        return self.warmup_s + self.max_episode_s
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the named reward terms (paper section 2, 'Reward Function')."""
+
+    efficiency: float = 1.0
+    """weight of speed / speed limit, per decision"""
+    collision: float = 20.0
+    """penalty for a collision, paid once (enters with a negative sign)"""
+    arrival: float = 5.0
+    """bonus for reaching the goal without collision, paid once"""
+    accel: float = 0.1
+    """weight of the penalty (a / 3 m/s^2)^2 on longitudinal acceleration"""
+    jerk: float = 0.05
+    """weight of the penalty (j / 3 m/s^3)^2 on longitudinal jerk between decisions"""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            _require(_is_number(value) and value >= 0.0, f"reward.{f.name}", value, "a non-negative number")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The multi-agent environment over SUMO (DESIGN.md section 3)."""
+
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    """the traffic scenario"""
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    """reward term weights"""
+    step_length_s: float = 0.1
+    """SUMO simulation step [s]"""
+    decision_interval_s: float = 1.0
+    """time one motion primitive is applied for [s]"""
+    perception_radius_m: float = 100.0
+    """AVs observe vehicles within this Euclidean distance [m]"""
+    max_neighbors: int = 8
+    """observed neighbours: the nearest K within the perception radius, padded and masked"""
+    accel_mps2: float = 2.0
+    """acceleration of the 'accelerate' primitive [m/s^2]"""
+    decel_mps2: float = 3.0
+    """deceleration of the 'decelerate' primitive [m/s^2]"""
+    intent_threshold_mps2: float = 0.5
+    """mean |acceleration| over an interval above which an HDV's intent is accelerate/decelerate [m/s^2]"""
+    av_control: str = "agent"
+    """'agent': actions drive the AVs, SUMO's safety checks off; 'sumo': SUMO's IDM/LC2013 drives them"""
+    backend: str = "libsumo"
+    """'libsumo' (in-process, fast) or 'traci' (socket; needed for sumo-gui)"""
+    gui: bool = False
+    """open sumo-gui (requires backend 'traci' and a display)"""
+    time_to_teleport_s: float = -1.0
+    """SUMO --time-to-teleport; -1 disables jam teleports [s]"""
+    collision_action: str = "remove"
+    """SUMO --collision.action: 'remove' or 'warn' ('teleport' and 'none' would hide crashes)"""
+
+    def __post_init__(self) -> None:
+        _require(isinstance(self.scenario, ScenarioConfig), "scenario", self.scenario, "a ScenarioConfig")
+        _require(isinstance(self.reward, RewardConfig), "reward", self.reward, "a RewardConfig")
+        _require(_is_number(self.step_length_s) and 0.01 <= self.step_length_s <= 1.0,
+                 "step_length_s", self.step_length_s, "a step from 0.01 to 1 s")
+        _require(_is_number(self.decision_interval_s) and self.decision_interval_s >= self.step_length_s
+                 and abs(self.substeps * self.step_length_s - self.decision_interval_s) < 1e-9,
+                 "decision_interval_s", self.decision_interval_s,
+                 f"a positive multiple of step_length_s={self.step_length_s}")
+        _require(_is_number(self.perception_radius_m) and self.perception_radius_m > 0,
+                 "perception_radius_m", self.perception_radius_m, "a positive distance in m")
+        _require(isinstance(self.max_neighbors, int) and 1 <= self.max_neighbors <= 64,
+                 "max_neighbors", self.max_neighbors, "an integer from 1 to 64")
+        _require(_is_number(self.accel_mps2) and 0 < self.accel_mps2 <= 10,
+                 "accel_mps2", self.accel_mps2, "from 0 (exclusive) to 10 m/s^2")
+        _require(_is_number(self.decel_mps2) and 0 < self.decel_mps2 <= 10,
+                 "decel_mps2", self.decel_mps2, "from 0 (exclusive) to 10 m/s^2")
+        _require(_is_number(self.intent_threshold_mps2) and self.intent_threshold_mps2 > 0,
+                 "intent_threshold_mps2", self.intent_threshold_mps2, "a positive acceleration in m/s^2")
+        _require(self.av_control in ("agent", "sumo"), "av_control", self.av_control, "'agent' or 'sumo'")
+        _require(self.backend in ("libsumo", "traci"), "backend", self.backend, "'libsumo' or 'traci'")
+        _require(not self.gui or self.backend == "traci", "gui", self.gui, "True only with backend='traci'")
+        _require(_is_number(self.time_to_teleport_s) and (self.time_to_teleport_s == -1 or self.time_to_teleport_s > 0),
+                 "time_to_teleport_s", self.time_to_teleport_s, "-1 (off) or a positive duration in s")
+        _require(self.collision_action in ("remove", "warn"), "collision_action", self.collision_action,
+                 "'remove' or 'warn' (SUMO's 'teleport' and 'none' hide crashes)")
+
+    @property
+    def substeps(self) -> int:
+        """SUMO steps per decision."""
+        return max(1, round(self.decision_interval_s / self.step_length_s))
+
+    @property
+    def max_decisions(self) -> int:
+        """Decision steps after warm-up before the episode is cut."""
+        return math.ceil(self.scenario.max_episode_s / self.decision_interval_s)
+
+
+def _field_names(cls: type) -> set[str]:
+    return {f.name for f in fields(cls)}
+
+
+def build_env_config(base: EnvConfig | None = None, overrides: Mapping[str, Any] | None = None) -> EnvConfig:
+    """Apply flat overrides to ``base``: scenario fields, env fields, or ``reward.<term>``.
+
+    Unknown names are refused with the list of allowed ones.
+    """
+    base = base or EnvConfig()
+    scenario_kw: dict[str, Any] = {}
+    reward_kw: dict[str, Any] = {}
+    env_kw: dict[str, Any] = {}
+    scenario_names = _field_names(ScenarioConfig)
+    env_names = _field_names(EnvConfig) - {"scenario", "reward"}
+    reward_names = _field_names(RewardConfig)
+    for name, value in (overrides or {}).items():
+        if name in scenario_names:
+            scenario_kw[name] = value
+        elif name in env_names:
+            env_kw[name] = value
+        elif name.startswith("reward.") and name[len("reward."):] in reward_names:
+            reward_kw[name[len("reward."):]] = value
+        elif name == "reward" and isinstance(value, Mapping):
+            reward_kw.update(value)
+        else:
+            allowed = sorted(scenario_names | env_names | {f"reward.{n}" for n in reward_names})
+            raise ConfigError(name, value, f"not a setting; allowed: {', '.join(allowed)}")
+    scenario = dataclasses.replace(base.scenario, **scenario_kw)
+    reward = dataclasses.replace(base.reward, **reward_kw)
+    return dataclasses.replace(base, scenario=scenario, reward=reward, **env_kw)
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """A JSON-ready dict of a (nested) config dataclass."""
+    return dataclasses.asdict(config)
+
+
+def env_config_from_dict(data: Mapping[str, Any]) -> EnvConfig:
+    """Inverse of :func:`to_dict` for an :class:`EnvConfig`."""
+    data = dict(data)
+    scenario = ScenarioConfig(**data.pop("scenario", {}))
+    reward = RewardConfig(**data.pop("reward", {}))
+    return EnvConfig(scenario=scenario, reward=reward, **data)

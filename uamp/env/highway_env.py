@@ -1,0 +1,317 @@
+"""The multi-agent highway environment: a PettingZoo ``ParallelEnv`` over SUMO.
+
+Contract (DESIGN.md section 3):
+
+* ``possible_agents`` are the AVs ``av_0 .. av_{n-1}``; an AV becomes an agent
+  when it enters the road and leaves on arrival, collision, teleport or time-out,
+  never to return. Between its departure and its first action SUMO drives it.
+* Actions are the five primitives ``0 keep, 1 accelerate, 2 decelerate, 3 left,
+  4 right`` applied for one decision interval. "Left" is SUMO lane index + 1
+  (lane 0 is the rightmost). A lane change with no lane to go to is a no-op
+  (``infos[a]["lane_change"] == "noop"``) and masked in ``infos[a]["action_mask"]``.
+* Every exit is classified exactly once in ``infos[a]["exit"]``: ``collided``
+  beats ``teleported`` beats ``arrived`` (SUMO lists a crashed or teleported
+  vehicle as arrived too), and AVs still driving at the horizon are
+  ``timeout`` (truncated).
+* ``infos[a]["rewards"]`` has the named reward terms; ``infos[a]["intent_labels"]``
+  the manoeuvre each neighbour of the previous step actually performed (HDV
+  ground truth, -1 for padding, AVs and vehicles that left), aligned with the
+  previous step's ``neighbor_ids``.
+
+The env reads SUMO once per decision (one snapshot) and never writes files.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from uamp.config import ACTIONS, EnvConfig
+from uamp.env import features as F
+from uamp.env.rewards import reward_terms
+from uamp.scenarios.build import BuiltScenario, Departure, build_scenario, generate_demand
+from uamp.sim.highway import HighwaySim, Snapshot
+
+EXITS: tuple[str, ...] = ("arrived", "collided", "teleported", "timeout")
+KEEP, ACCELERATE, DECELERATE, LEFT, RIGHT = range(5)
+
+
+class HighwayEnv(ParallelEnv):
+    """Mixed-traffic highway with AV agents; see the module docstring."""
+
+    metadata = {"name": "uamp_highway_v0", "render_modes": [], "is_parallelizable": True}
+
+    def __init__(self, config: EnvConfig | None = None, seed: int | None = None) -> None:
+        self.config = config or EnvConfig()
+        sc = self.config.scenario
+        self.possible_agents: list[str] = [f"av_{k}" for k in range(sc.num_avs)]
+        self.agents: list[str] = []
+        self.render_mode = None
+        self._slot = {a: k for k, a in enumerate(self.possible_agents)}
+        self._obs_space = spaces.Box(-10.0, 10.0, shape=(F.obs_dim(self.config.max_neighbors),), dtype=np.float32)
+        self._action_space = spaces.Discrete(len(ACTIONS))
+        self._state_space = spaces.Box(-10.0, 10.0, shape=(F.state_dim(sc.num_avs, sc.lanes, sc.length_m),),
+                                       dtype=np.float32)
+        # Seeding: a fixed default (never a random seed); reset(seed=s) restarts the
+        # episode sequence at s, reset() moves on to the next episode of the sequence.
+        self._base_seed = 0 if seed is None else int(seed)
+        self._episode = 0
+        self._built: BuiltScenario | None = None
+        self._sim: HighwaySim | None = None
+        self._snap: Snapshot | None = None
+        self.demand: list[Departure] = []
+        self.episode_seed: int | None = None
+
+    # -- spaces ---------------------------------------------------------------
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_space
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self._action_space
+
+    @property
+    def state_space(self) -> spaces.Box:
+        return self._state_space
+
+    # -- episode --------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        if seed is not None:
+            self._base_seed = int(seed)
+            self._episode = 0
+        traffic_seed, sumo_seed = np.random.SeedSequence([self._base_seed, self._episode]).generate_state(2)
+        self.episode_seed = int(traffic_seed)
+        self._episode += 1
+        cfg = self.config
+        if self._built is None:
+            self._built = build_scenario(cfg.scenario)
+        self._close_sim()
+        self.demand = generate_demand(cfg.scenario, int(traffic_seed))
+        self._style = {d.veh_id: d.style for d in self.demand}
+        self._sim = HighwaySim(cfg, self._built, self.demand, int(sumo_seed))
+        self.agents = []
+        self._seen: set[str] = set()
+        self._controlled: set[str] = set()
+        self._prev_accel: dict[str, float] = {}
+        self._decisions: dict[str, int] = {}
+        self._depart_time: dict[str, float] = {}
+        self._label_snap: Snapshot | None = None
+        self._prev_neighbors: dict[str, tuple[str, ...]] = {}
+        self._last_obs: dict[str, np.ndarray] = {}
+        self._horizon_s = cfg.scenario.horizon_s
+        first_av = min(d.depart_s for d in self.demand if d.is_av)
+        # Warm-up in one go, then decision by decision until the first AV is on the road.
+        self._sim.advance(max(0, int(round(first_av / cfg.step_length_s)) - 1))
+        joined: list[str] = []
+        while not joined and self._sim.time_s < self._horizon_s:
+            self._sim.advance(1)
+            joined = self._join_new_agents()
+        self._snap = self._sim.snapshot()
+        obs, infos = self._observe(self.agents, {})
+        return obs, infos
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        if self._sim is None or self._snap is None:
+            raise RuntimeError("call reset() before step()")
+        cfg = self.config
+        snap = self._snap
+        acting = list(self.agents)
+        lanes = cfg.scenario.lanes
+        lane_change: dict[str, str | None] = {}
+        ramps: dict[str, tuple[float, float, float]] = {}
+        for agent in acting:
+            action = actions.get(agent, KEEP)
+            if not (isinstance(action, (int, np.integer)) and 0 <= int(action) < len(ACTIONS)):
+                raise ValueError(f"action for {agent} is {action!r}: an integer 0..{len(ACTIONS) - 1} "
+                                 f"({', '.join(f'{i} {n}' for i, n in enumerate(ACTIONS))})")
+            action = int(action)
+            lane_change[agent] = None
+            if cfg.av_control == "sumo":
+                continue
+            if agent not in self._controlled:
+                self._sim.take_control(agent)
+                self._controlled.add(agent)
+            row = snap.row_of[agent]
+            v0 = float(snap.speed_mps[row])
+            if action in (LEFT, RIGHT):
+                target = int(snap.lane[row]) + (1 if action == LEFT else -1)
+                if 0 <= target < lanes:
+                    self._sim.change_lane(agent, target)
+                    lane_change[agent] = "ok"
+                else:
+                    lane_change[agent] = "noop"
+            if action == ACCELERATE:
+                ramps[agent] = (v0, cfg.accel_mps2, cfg.scenario.speed_limit_mps)
+            elif action == DECELERATE:
+                ramps[agent] = (v0, -cfg.decel_mps2, cfg.scenario.speed_limit_mps)
+            else:
+                self._sim.hold_speed(agent, v0)
+
+        events = self._sim.advance(cfg.substeps, ramps, watch=set(self.possible_agents))
+        joined = self._join_new_agents(events.departed)
+        # Nobody left on the road but AVs still to come: skip ahead to the next one.
+        while (not joined and self._pending_avs() and self._sim.time_s < self._horizon_s
+               and all(self._exit_of(a, events) for a in acting)):
+            joined = self._join_new_agents(self._sim.advance(cfg.substeps).departed)
+        self._snap = snap_now = self._sim.snapshot()
+        timed_out = self._sim.time_s >= self._horizon_s - 1e-9
+
+        rewards: dict[str, float] = {}
+        terminations: dict[str, bool] = {}
+        truncations: dict[str, bool] = {}
+        exits: dict[str, str] = {}
+        terms_of: dict[str, dict[str, float]] = {}
+        for agent in acting:
+            exit_ = self._exit_of(agent, events)
+            if exit_ is None and agent not in snap_now.row_of:
+                exit_ = "teleported"  # removed by SUMO without a collision or arrival record
+            if exit_ is None and timed_out:
+                exit_ = "timeout"
+            row_prev = snap.row_of[agent]
+            v_prev = float(snap.speed_mps[row_prev])
+            if agent in snap_now.row_of and exit_ in (None, "timeout"):
+                v_now = float(snap_now.speed_mps[snap_now.row_of[agent]])
+                accel = (v_now - v_prev) / cfg.decision_interval_s
+            else:  # left the road during the interval: no reading after the exit
+                v_now, accel = v_prev, 0.0
+            jerk = (accel - self._prev_accel.get(agent, 0.0)) / cfg.decision_interval_s
+            self._prev_accel[agent] = accel
+            self._decisions[agent] = self._decisions.get(agent, 0) + 1
+            terms = reward_terms(cfg.reward, speed_mps=v_now, speed_limit_mps=cfg.scenario.speed_limit_mps,
+                                 accel_mps2=accel, jerk_mps3=jerk, collided=exit_ == "collided",
+                                 arrived=exit_ == "arrived")
+            terms_of[agent] = terms
+            rewards[agent] = float(sum(terms.values()))
+            terminations[agent] = exit_ in ("arrived", "collided", "teleported")
+            truncations[agent] = exit_ == "timeout"
+            if exit_ is not None:
+                exits[agent] = exit_
+        for agent in joined:
+            rewards[agent] = 0.0
+            terminations[agent] = False
+            truncations[agent] = False
+
+        self.agents = [a for a in acting if a not in exits] + joined
+        observed = [a for a in acting + joined if a in snap_now.row_of]
+        obs, infos = self._observe(observed, {})
+        for agent in acting:
+            if agent not in obs:  # exited and gone: its last observation
+                obs[agent] = self._last_obs[agent]
+                infos[agent] = {"rewards": terms_of[agent]}
+            info = infos[agent]
+            info["rewards"] = terms_of[agent]
+            info["lane_change"] = lane_change[agent]
+            info["accel_mps2"] = self._prev_accel[agent]
+            if agent in exits:
+                info["exit"] = exits[agent]
+                info["trip"] = {"decisions": self._decisions[agent], "exit": exits[agent],
+                                "depart_time_s": self._depart_time[agent]}
+        if not self.agents:
+            self._close_sim()
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """Global state for centralised critics (see :func:`uamp.env.features.global_state`)."""
+        sc = self.config.scenario
+        if self._snap is None:
+            return np.zeros(self._state_space.shape, dtype=np.float32)
+        snap = self._snap
+        av_slot = np.fromiter((self._slot.get(v, -1) for v in snap.ids), dtype=np.int64, count=len(snap.ids))
+        return F.global_state(snap.x_m, snap.lane, snap.speed_mps, snap.accel_mps2, av_slot,
+                              num_avs=sc.num_avs, lanes=sc.lanes, length_m=sc.length_m,
+                              speed_limit_mps=sc.speed_limit_mps)
+
+    def close(self) -> None:
+        """Stop SUMO; safe to call more than once."""
+        self._close_sim()
+
+    # -- internals ------------------------------------------------------------
+    def _close_sim(self) -> None:
+        if self._sim is not None:
+            self._sim.close()
+            self._sim = None
+
+    def _pending_avs(self) -> bool:
+        return len(self._seen) < len(self.possible_agents)
+
+    def _join_new_agents(self, departed: list[str] | None = None) -> list[str]:
+        if departed is None:
+            departed = list(self._sim.api.simulation.getDepartedIDList()) if self._sim else []
+        joined = [v for v in departed if v in self._slot and v not in self._seen]
+        now = self._sim.time_s if self._sim else 0.0
+        for agent in joined:
+            self._seen.add(agent)
+            self._depart_time[agent] = now
+        if joined and not self.agents:
+            self.agents = list(joined)
+        return joined
+
+    @staticmethod
+    def _exit_of(agent: str, events: Any) -> str | None:
+        if agent in events.collided:
+            return "collided"
+        if agent in events.teleported:
+            return "teleported"
+        if agent in events.arrived:
+            return "arrived"
+        return None
+
+    def _observe(self, agents: list[str], infos: dict) -> tuple[dict, dict]:
+        cfg = self.config
+        sc = cfg.scenario
+        snap = self._snap
+        assert snap is not None
+        if not agents:
+            return {}, {}
+        ego_rows = np.fromiter((snap.row_of[a] for a in agents), dtype=np.int64, count=len(agents))
+        nbr_rows, _ = F.nearest_neighbors(snap.x_m, snap.lane, ego_rows, cfg.perception_radius_m,
+                                          cfg.max_neighbors)
+        obs_arr = F.observations(snap.x_m, snap.lane, snap.speed_mps, snap.accel_mps2, snap.is_av, ego_rows,
+                                 nbr_rows, lanes=sc.lanes, speed_limit_mps=sc.speed_limit_mps,
+                                 radius_m=cfg.perception_radius_m)
+        ttc = F.time_to_collision(snap.x_m, snap.lane, snap.speed_mps, ego_rows)
+        labels_now = self._labels_since_last(snap)
+        obs: dict[str, np.ndarray] = {}
+        out: dict[str, dict] = {}
+        for i, agent in enumerate(agents):
+            row = ego_rows[i]
+            lane = int(snap.lane[row])
+            ids = tuple(snap.ids[r] if r >= 0 else "" for r in nbr_rows[i])
+            prev = self._prev_neighbors.get(agent, ())
+            obs[agent] = obs_arr[i]
+            self._last_obs[agent] = obs_arr[i]
+            mask = np.ones(len(ACTIONS), dtype=np.int8)
+            mask[LEFT] = lane < sc.lanes - 1
+            mask[RIGHT] = lane > 0
+            out[agent] = {
+                "action_mask": mask,
+                "neighbor_ids": ids,
+                "neighbor_styles": tuple(self._style.get(v, "") for v in ids),
+                "intent_labels": tuple(labels_now.get(v, -1) for v in prev),
+                "speed_mps": float(snap.speed_mps[row]),
+                "lane": lane,
+                "x_m": float(snap.x_m[row]),
+                "ttc_s": float(ttc[i]),
+            }
+            self._prev_neighbors[agent] = ids
+        return obs, out
+
+    def _labels_since_last(self, snap: Snapshot) -> dict[str, int]:
+        """Intent labels of the HDVs seen in the previous snapshot that are still on the road."""
+        prev = self._label_snap
+        self._label_snap = snap
+        if prev is None:
+            return {}
+        common = [v for v in prev.ids if v in snap.row_of and not v.startswith("av_")]
+        if not common:
+            return {}
+        pr = np.fromiter((prev.row_of[v] for v in common), dtype=np.int64, count=len(common))
+        nr = np.fromiter((snap.row_of[v] for v in common), dtype=np.int64, count=len(common))
+        labels = F.intent_labels(prev.lane[pr], snap.lane[nr], prev.speed_mps[pr], snap.speed_mps[nr],
+                                 snap.time_s - prev.time_s, self.config.intent_threshold_mps2)
+        return dict(zip(common, labels.tolist()))

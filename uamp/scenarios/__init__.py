@@ -1,0 +1,30 @@
+"""Mixed-traffic highway scenarios: presets, driving styles, network and demand."""
+
+from __future__ import annotations
+
+from importlib import resources
+from typing import Any
+
+import yaml
+
+from uamp.config import ConfigError
+
+PRESETS: tuple[str, ...] = ("2lane", "3lane", "4lane")
+"""Scenario presets of the paper's main table."""
+
+
+def load_preset(name: str) -> dict[str, Any]:
+    """Flat overrides of preset ``name`` (scenario fields, env fields, ``reward.<term>``)."""
+    if name not in PRESETS:
+        raise ConfigError("scenario", name, f"one of {', '.join(PRESETS)}")
+    text = resources.files("uamp.scenarios").joinpath("presets", f"{name}.yaml").read_text()
+    data = yaml.safe_load(text) or {}
+    flat: dict[str, Any] = dict(data.get("scenario", {}))
+    flat.update(data.get("env", {}))
+    flat.update({f"reward.{k}": v for k, v in data.get("reward", {}).items()})
+    return flat
+
+
+def preset_description(name: str) -> str:
+    text = resources.files("uamp.scenarios").joinpath("presets", f"{name}.yaml").read_text()
+    return str((yaml.safe_load(text) or {}).get("description", name))

@@ -1,0 +1,97 @@
+"""HDV driving styles and the AV vehicle type, as SUMO vType attributes.
+
+The paper (appendix A, table 4) gives each style a driver imperfection
+``sigma`` and a ``minGap``. SUMO's ``IDM`` and ``EIDM`` car-following models
+ignore ``sigma`` (measured on SUMO 1.28: identical acceleration spread for
+sigma 0 and 0.8, DESIGN.md section 1), so the styles would not differ. We
+realise the paper's sigma through EIDM's driver-error parameters, which do
+produce spread:
+
+    sigmaerror = sigmagap = sigmaleader = sigma   (paper's sigma, unitless)
+
+i.e. the paper's imperfection scales EIDM's estimation errors of the own
+speed, of the gap and of the leader's speed (Salles et al. 2020, the EIDM
+paper). ``sigma`` itself is still written so that the vType records the
+paper's value. Beyond the paper, lane-change eagerness follows the style
+(``lcSpeedGain``, ``lcAssertive``: aggressive drivers change lanes for speed
+more readily and accept smaller gaps), because a style that only differs in
+longitudinal noise barely changes the manoeuvres an intent predictor sees.
+``tests/scenarios/test_styles.py`` checks that the styles really differ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from uamp.config import STYLES
+
+
+@dataclass(frozen=True)
+class DrivingStyle:
+    """One HDV driving style."""
+
+    name: str
+    sigma: float
+    """paper's driver imperfection, realised through EIDM driver errors (module docstring)"""
+    min_gap_m: float
+    """standstill gap to the leader [m]"""
+    lc_speed_gain: float
+    """SUMO lcSpeedGain: eagerness to change lanes for speed (default 1)"""
+    lc_assertive: float
+    """SUMO lcAssertive: willingness to accept small gaps (default 1)"""
+
+    @property
+    def vtype_id(self) -> str:
+        return f"hdv_{self.name}"
+
+    def vtype_attributes(self) -> dict[str, str]:
+        """SUMO vType attributes for this style."""
+        s = f"{self.sigma:g}"
+        return {
+            "id": self.vtype_id,
+            "vClass": "passenger",
+            "carFollowModel": "EIDM",
+            "sigma": s,
+            "sigmaerror": s,
+            "sigmagap": s,
+            "sigmaleader": s,
+            "minGap": f"{self.min_gap_m:g}",
+            "laneChangeModel": "LC2013",
+            "lcSpeedGain": f"{self.lc_speed_gain:g}",
+            "lcAssertive": f"{self.lc_assertive:g}",
+            "color": _STYLE_COLORS[self.name],
+        }
+
+
+_STYLE_COLORS = {"aggressive": "0.9,0.5,0.1", "normal": "0.6,0.6,0.6", "cautious": "0.2,0.5,0.9"}
+
+DRIVING_STYLES: dict[str, DrivingStyle] = {
+    # sigma and minGap: paper table 4. Lane-change parameters: ours (module docstring).
+    "aggressive": DrivingStyle("aggressive", sigma=0.8, min_gap_m=1.6, lc_speed_gain=2.0, lc_assertive=1.5),
+    "normal": DrivingStyle("normal", sigma=0.5, min_gap_m=2.0, lc_speed_gain=1.0, lc_assertive=1.0),
+    "cautious": DrivingStyle("cautious", sigma=0.25, min_gap_m=2.6, lc_speed_gain=0.5, lc_assertive=0.8),
+}
+assert tuple(DRIVING_STYLES) == STYLES
+
+AV_VTYPE_ID = "av"
+
+
+def av_vtype_attributes(speed_limit_mps: float) -> dict[str, str]:
+    """The AV vType. Under agent control its speed and lane are set by the env with
+    SUMO's checks off; under ``av_control='sumo'`` SUMO's IDM and LC2013 drive it
+    (the "human-like AV" reference)."""
+    return {
+        "id": AV_VTYPE_ID,
+        "vClass": "passenger",
+        "carFollowModel": "IDM",
+        "sigma": "0",
+        "minGap": "2",
+        "accel": "2.6",
+        "decel": "4.5",
+        "emergencyDecel": "9",
+        "speedFactor": "1",
+        "speedDev": "0",
+        "maxSpeed": f"{speed_limit_mps:g}",
+        "laneChangeModel": "LC2013",
+        "color": "0.85,0.1,0.1",
+    }

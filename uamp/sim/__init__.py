@@ -1,0 +1,1 @@
+"""Everything that talks to SUMO: sessions (libsumo/TraCI) and the highway simulation."""

@@ -1,0 +1,176 @@
+"""The SUMO side of the highway: start, insert the demand, advance one decision
+interval while watching every SUMO step for exits, and read one snapshot of
+all vehicles when a decision needs it.
+
+Everything here talks to SUMO; everything the env computes from it works on
+the arrays of :class:`Snapshot`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uamp.config import EnvConfig
+from uamp.scenarios.build import ROUTE_ID, BuiltScenario, Departure
+from uamp.sim.session import SumoSession
+
+SPEED_MODE_ALL_CHECKS_OFF = 32
+"""SUMO speed mode with every safety check off: ``setSpeed`` is applied exactly,
+so an AV that acts unsafely can crash (DESIGN.md section 1)."""
+LANE_CHANGE_MODE_TRACI_ONLY = 0
+"""No autonomous lane changes and TraCI requests executed without regard for
+others, so SUMO's LC2013 can neither override nor undo an agent's choice."""
+
+
+def sumo_args(cfg: EnvConfig, built: BuiltScenario, sumo_seed: int) -> list[str]:
+    """Command-line options; every default that would hide a crash is set explicitly."""
+    return [
+        "--net-file", str(built.net_file),
+        "--additional-files", str(built.vtypes_file),
+        "--step-length", f"{cfg.step_length_s:g}",
+        "--seed", str(int(sumo_seed) % (2**31 - 1)),
+        "--begin", "0",
+        # Crashes: remove both participants (the default 'teleport' hides them),
+        # count only true overlaps (the default mingap factor turns a minGap
+        # breach into a 'collision'), and check junctions too.
+        "--collision.action", cfg.collision_action,
+        "--collision.mingap-factor", "0",
+        "--collision.check-junctions", "true",
+        "--time-to-teleport", f"{cfg.time_to_teleport_s:g}",
+        "--max-depart-delay", "-1",
+        "--no-step-log", "true",
+        "--no-warnings", "true",
+        "--duration-log.disable", "true",
+        "--quit-on-end", "true" if cfg.gui else "false",
+        *(["--start", "true", "--delay", "50"] if cfg.gui else []),
+    ]
+
+
+@dataclass
+class Snapshot:
+    """All vehicles on the road at one decision point; row i is ``ids[i]``."""
+
+    time_s: float
+    ids: list[str]
+    x_m: np.ndarray
+    """longitudinal position from the entry [m]"""
+    lane: np.ndarray
+    """SUMO lane index, 0 = rightmost"""
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray
+    is_av: np.ndarray
+    row_of: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.row_of:
+            self.row_of = {vid: i for i, vid in enumerate(self.ids)}
+
+
+@dataclass
+class IntervalEvents:
+    """What happened to vehicles during one decision interval."""
+
+    collided: set[str] = field(default_factory=set)
+    teleported: set[str] = field(default_factory=set)
+    arrived: set[str] = field(default_factory=set)
+    departed: list[str] = field(default_factory=list)
+
+
+class HighwaySim:
+    """One episode's simulation."""
+
+    def __init__(self, cfg: EnvConfig, built: BuiltScenario, demand: list[Departure], sumo_seed: int) -> None:
+        self.cfg = cfg
+        self.session = SumoSession(cfg.backend, sumo_args(cfg, built, sumo_seed), gui=cfg.gui)
+        self.api = self.session.api
+        try:
+            for d in demand:
+                self.api.vehicle.add(d.veh_id, ROUTE_ID, typeID=d.vtype, depart=f"{d.depart_s:.1f}",
+                                     departLane=str(d.lane), departSpeed="max")
+        except BaseException:
+            self.session.close()
+            raise
+        self.dt_s = cfg.step_length_s
+
+    @property
+    def time_s(self) -> float:
+        return float(self.api.simulation.getTime())
+
+    def take_control(self, veh_id: str) -> None:
+        """Hand an AV to the agent: SUMO's speed and lane-change logic off."""
+        self.api.vehicle.setSpeedMode(veh_id, SPEED_MODE_ALL_CHECKS_OFF)
+        self.api.vehicle.setLaneChangeMode(veh_id, LANE_CHANGE_MODE_TRACI_ONLY)
+
+    def change_lane(self, veh_id: str, lane: int) -> None:
+        self.api.vehicle.changeLane(veh_id, int(lane), self.cfg.decision_interval_s)
+
+    def hold_speed(self, veh_id: str, speed_mps: float) -> None:
+        self.api.vehicle.setSpeed(veh_id, float(speed_mps))
+
+    def advance(self, n_steps: int, ramps: dict[str, tuple[float, float, float]] | None = None,
+                watch: set[str] | None = None) -> IntervalEvents:
+        """Run ``n_steps`` SUMO steps.
+
+        ``ramps`` maps an AV to (start speed, acceleration, speed cap) [m/s, m/s^2,
+        m/s]; its speed is set every step along the ramp. Collisions, teleports
+        and arrivals are read every step, because SUMO reports them for the
+        last step only; a collided or teleported vehicle also shows up as
+        arrived in that step, so callers must classify in that order.
+        ``watch`` (AV ids) limits teleport handling to those vehicles.
+        """
+        events = IntervalEvents()
+        api = self.api
+        sim = api.simulation
+        speeds = {vid: v0 for vid, (v0, _, _) in (ramps or {}).items()}
+        for _ in range(n_steps):
+            for vid, (_, accel, cap) in (ramps or {}).items():
+                if vid in speeds:
+                    v = min(max(speeds[vid] + accel * self.dt_s, 0.0), cap)
+                    speeds[vid] = v
+                    api.vehicle.setSpeed(vid, v)
+            api.simulationStep()
+            if sim.getCollidingVehiclesNumber():
+                hit = sim.getCollidingVehiclesIDList()
+                events.collided.update(hit)
+                for vid in hit:
+                    speeds.pop(vid, None)
+            if sim.getStartingTeleportNumber():
+                for vid in sim.getStartingTeleportIDList():
+                    if watch is None or vid in watch:
+                        events.teleported.add(vid)
+                        speeds.pop(vid, None)
+                        try:  # a teleported AV's trip is over: it must not reappear and 'arrive'
+                            api.vehicle.remove(vid)
+                        except Exception:
+                            pass
+            if sim.getArrivedNumber():
+                arrived = sim.getArrivedIDList()
+                events.arrived.update(arrived)
+                for vid in arrived:
+                    speeds.pop(vid, None)
+            if sim.getDepartedNumber():
+                events.departed.extend(sim.getDepartedIDList())
+        return events
+
+    def snapshot(self) -> Snapshot:
+        """Positions, lanes, speeds and accelerations of every vehicle on the road:
+        four getters per vehicle, queried once per decision only."""
+        v = self.api.vehicle
+        ids = list(v.getIDList())
+        n = len(ids)
+        x = np.empty(n)
+        lane = np.empty(n, dtype=np.int64)
+        speed = np.empty(n)
+        accel = np.empty(n)
+        for i, vid in enumerate(ids):
+            x[i] = v.getLanePosition(vid)
+            lane[i] = v.getLaneIndex(vid)
+            speed[i] = v.getSpeed(vid)
+            accel[i] = v.getAcceleration(vid)
+        is_av = np.fromiter((vid.startswith("av_") for vid in ids), dtype=bool, count=n)
+        return Snapshot(self.time_s, ids, x, lane, speed, accel, is_av)
+
+    def close(self) -> None:
+        self.session.close()

@@ -1,0 +1,90 @@
+"""One running SUMO simulation over libsumo (in-process) or TraCI (socket).
+
+libsumo is one simulation per process: a second ``start`` silently replaces
+the first (DESIGN.md section 1). This module refuses that with a clear error
+instead, so parallel rollouts must use one process per simulation. TraCI runs
+SUMO as a child process; every live TraCI session is closed at interpreter
+exit (``atexit``), after an exception or Ctrl-C included, so no SUMO process
+is left behind.
+"""
+
+from __future__ import annotations
+
+import atexit
+import itertools
+import os
+import weakref
+from typing import Any
+
+from uamp.sumo_install import sumo_binary, sumo_environ
+
+_label_counter = itertools.count()
+_live_sessions: "weakref.WeakSet[SumoSession]" = weakref.WeakSet()
+_libsumo_owner: "weakref.ref[SumoSession] | None" = None
+
+
+class SumoSessionError(RuntimeError):
+    """A simulation could not be started or is used wrongly."""
+
+
+class SumoSession:
+    """A started simulation. ``api`` has the TraCI domains (``vehicle``,
+    ``simulation``, ...) with the same calls for both backends."""
+
+    def __init__(self, backend: str, args: list[str], gui: bool = False) -> None:
+        global _libsumo_owner
+        self.backend = backend
+        self.closed = False
+        binary = sumo_binary("sumo-gui" if gui else "sumo")
+        if backend == "libsumo":
+            owner = _libsumo_owner() if _libsumo_owner is not None else None
+            if owner is not None and not owner.closed:
+                raise SumoSessionError(
+                    "libsumo runs one simulation per process and one is already open; "
+                    "close the other env first, or use backend='traci' (slower), "
+                    "or run each simulation in its own process")
+            os.environ.setdefault("SUMO_HOME", sumo_environ()["SUMO_HOME"])
+            import libsumo
+
+            try:
+                libsumo.start([binary, *args])
+            except Exception as exc:  # libsumo raises its own TraCIException
+                raise SumoSessionError(f"SUMO failed to start: {exc}") from exc
+            self.api: Any = libsumo
+            _libsumo_owner = weakref.ref(self)
+        elif backend == "traci":
+            os.environ.setdefault("SUMO_HOME", sumo_environ()["SUMO_HOME"])
+            import traci
+
+            self._label = f"uamp-{os.getpid()}-{next(_label_counter)}"
+            try:
+                traci.start([binary, *args], label=self._label)
+            except Exception as exc:
+                raise SumoSessionError(f"SUMO failed to start: {exc}") from exc
+            self.api = traci.getConnection(self._label)
+        else:
+            raise SumoSessionError(f"unknown backend {backend!r}: 'libsumo' or 'traci'")
+        _live_sessions.add(self)
+
+    def close(self) -> None:
+        """Stop the simulation; safe to call more than once."""
+        if self.closed:
+            return
+        self.closed = True
+        _live_sessions.discard(self)
+        try:
+            self.api.close()
+        except Exception:  # already gone (SUMO died or was closed by its own end)
+            pass
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+@atexit.register
+def _close_all() -> None:
+    for session in list(_live_sessions):
+        session.close()
