@@ -95,7 +95,7 @@ class ScenarioConfig:
     """shares of aggressive, normal and cautious HDVs; a name of STYLE_MIXES is accepted"""
     warmup_s: float = 60.0
     """HDV-only traffic before the first AV may depart, so the road is populated [s]"""
-    av_window_s: float = 60.0
+    av_window_s: float = 90.0
     """AVs depart evenly among the vehicles entering in this window after warm-up [s]"""
     max_episode_s: float = 200.0
     """episode time limit counted from the end of warm-up; AVs still driving then time out [s]"""

@@ -15,6 +15,8 @@ difference x lane width), sorted by distance, padded with zeros (present = 0).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from uamp.scenarios.build import LANE_WIDTH_M
@@ -35,35 +37,52 @@ def obs_dim(max_neighbors: int) -> int:
     return len(EGO_FEATURES) + max_neighbors * len(NEIGHBOR_FEATURES)
 
 
-def nearest_neighbors(x_m: np.ndarray, lane: np.ndarray, ego_rows: np.ndarray,
-                      radius_m: float, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Rows of the ``k`` nearest vehicles within ``radius_m`` of each ego row.
+@dataclass(frozen=True)
+class Neighborhood:
+    """Who each ego sees: the nearest ``k`` vehicles within the radius, and its leader."""
 
-    Returns (rows [A, k] with -1 padding, distances [A, k] with inf padding).
-    """
+    rows: np.ndarray
+    """[A, k] snapshot rows of the neighbours sorted by distance, -1 = padding"""
+    dist_m: np.ndarray
+    """[A, k] Euclidean distances, inf = padding"""
+    density: np.ndarray
+    """[A] vehicles within +-R along the road (all lanes, ego excluded) as a share of jam density"""
+    ttc_s: np.ndarray
+    """[A] time until the ego reaches its same-lane leader at current speeds, inf if not closing"""
+
+
+def neighborhood(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, ego_rows: np.ndarray, *,
+                 radius_m: float, k: int, lanes: int, vehicle_length_m: float = 5.0) -> Neighborhood:
+    """Neighbours, local density and time to collision of each ego row, from one
+    pairwise distance matrix [A, N]."""
+    a = len(ego_rows)
+    ar = np.arange(a)
     dx = x_m[None, :] - x_m[ego_rows][:, None]
-    dy = (lane[None, :] - lane[ego_rows][:, None]) * LANE_WIDTH_M
-    dist = np.hypot(dx, dy)
-    dist[np.arange(len(ego_rows)), ego_rows] = np.inf
-    dist[dist > radius_m] = np.inf
-    n = dist.shape[1]
-    kk = min(k, n)
-    if kk == 0:
-        return np.full((len(ego_rows), k), -1), np.full((len(ego_rows), k), np.inf)
-    part = np.argpartition(dist, kk - 1, axis=1)[:, :kk] if kk < n else np.tile(np.arange(n), (len(ego_rows), 1))
-    part_d = np.take_along_axis(dist, part, axis=1)
-    order = np.argsort(part_d, axis=1, kind="stable")
-    rows = np.take_along_axis(part, order, axis=1)
-    d = np.take_along_axis(part_d, order, axis=1)
-    rows = np.where(np.isfinite(d), rows, -1)
-    if kk < k:
-        rows = np.pad(rows, ((0, 0), (0, k - kk)), constant_values=-1)
-        d = np.pad(d, ((0, 0), (0, k - kk)), constant_values=np.inf)
-    return rows, d
+    dlane = lane[None, :] - lane[ego_rows][:, None]
+    dist = np.hypot(dx, dlane * LANE_WIDTH_M)
+    dist[ar, ego_rows] = np.inf
+    in_range = dist <= radius_m
+    density = ((np.abs(dx) <= radius_m).sum(axis=1) - 1) / (lanes * 2.0 * radius_m / JAM_SPACING_M)
+    dist = np.where(in_range, dist, np.inf)
+    order = np.argsort(dist, axis=1, kind="stable")[:, :k]
+    d = dist[ar[:, None], order]
+    rows = np.where(np.isfinite(d), order, -1)
+    if rows.shape[1] < k:
+        pad = k - rows.shape[1]
+        rows = np.pad(rows, ((0, 0), (0, pad)), constant_values=-1)
+        d = np.pad(d, ((0, 0), (0, pad)), constant_values=np.inf)
+    # Leader: nearest vehicle ahead in the same lane (any distance).
+    ahead = np.where((dlane == 0) & (dx > 0), dx, np.inf)
+    leader = np.argmin(ahead, axis=1)
+    gap = np.maximum(ahead[ar, leader] - vehicle_length_m, 0.0)
+    closing = speed_mps[ego_rows] - speed_mps[leader]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ttc = np.where(np.isfinite(ahead[ar, leader]) & (closing > 0), gap / closing, np.inf)
+    return Neighborhood(rows, d, np.minimum(density, 1.0), ttc)
 
 
 def observations(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,
-                 is_av: np.ndarray, ego_rows: np.ndarray, neighbor_rows: np.ndarray, *,
+                 is_av: np.ndarray, ego_rows: np.ndarray, neighbor_rows: np.ndarray, density: np.ndarray, *,
                  lanes: int, speed_limit_mps: float, radius_m: float) -> np.ndarray:
     """Observation vectors [A, obs_dim] for the ego rows (module docstring)."""
     a, k = neighbor_rows.shape
@@ -72,7 +91,7 @@ def observations(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, accel
     obs[:, 0] = speed_mps[ego_rows] / speed_limit_mps
     obs[:, 1] = accel_mps2[ego_rows] / ACCEL_SCALE_MPS2
     obs[:, 2] = lane[ego_rows] / lane_scale
-    obs[:, 3] = local_density(x_m, ego_rows, radius_m, lanes)
+    obs[:, 3] = density
     present = neighbor_rows >= 0
     rows = np.where(present, neighbor_rows, 0)
     ego = ego_rows[:, None]
@@ -87,31 +106,6 @@ def observations(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, accel
     ], axis=-1) * present[..., None]
     obs[:, len(EGO_FEATURES):] = block.reshape(a, -1)
     return obs
-
-
-def local_density(x_m: np.ndarray, ego_rows: np.ndarray, radius_m: float, lanes: int) -> np.ndarray:
-    """Vehicles within +-R along the road (all lanes, ego excluded) as a share of jam density."""
-    within = np.abs(x_m[None, :] - x_m[ego_rows][:, None]) <= radius_m
-    count = within.sum(axis=1) - 1
-    capacity = lanes * 2.0 * radius_m / JAM_SPACING_M
-    return np.minimum(count / capacity, 1.0)
-
-
-def time_to_collision(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray,
-                      ego_rows: np.ndarray, vehicle_length_m: float = 5.0) -> np.ndarray:
-    """Time until each ego reaches its leader in the same lane at current speeds [s];
-    inf when it has no leader or is not closing in."""
-    ttc = np.full(len(ego_rows), np.inf)
-    for i, r in enumerate(ego_rows):
-        ahead = np.flatnonzero((lane == lane[r]) & (x_m > x_m[r]))
-        if len(ahead) == 0:
-            continue
-        leader = ahead[np.argmin(x_m[ahead])]
-        closing = speed_mps[r] - speed_mps[leader]
-        if closing > 0:
-            gap = max(x_m[leader] - x_m[r] - vehicle_length_m, 0.0)
-            ttc[i] = gap / closing
-    return ttc
 
 
 def intent_labels(lane_before: np.ndarray, lane_after: np.ndarray, speed_before_mps: np.ndarray,

@@ -79,6 +79,11 @@ class HighwayEnv(ParallelEnv):
     def state_space(self) -> spaces.Box:
         return self._state_space
 
+    @property
+    def sim_time_s(self) -> float:
+        """Simulated time of the latest decision point [s] (kept after the episode ended)."""
+        return self._snap.time_s if self._snap is not None else 0.0
+
     # -- episode --------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         if seed is not None:
@@ -166,6 +171,7 @@ class HighwayEnv(ParallelEnv):
         truncations: dict[str, bool] = {}
         exits: dict[str, str] = {}
         terms_of: dict[str, dict[str, float]] = {}
+        speed_of: dict[str, float] = {}
         for agent in acting:
             exit_ = self._exit_of(agent, events)
             if exit_ is None and agent not in snap_now.row_of:
@@ -186,6 +192,7 @@ class HighwayEnv(ParallelEnv):
                                  accel_mps2=accel, jerk_mps3=jerk, collided=exit_ == "collided",
                                  arrived=exit_ == "arrived")
             terms_of[agent] = terms
+            speed_of[agent] = v_now
             rewards[agent] = float(sum(terms.values()))
             terminations[agent] = exit_ in ("arrived", "collided", "teleported")
             truncations[agent] = exit_ == "timeout"
@@ -206,6 +213,7 @@ class HighwayEnv(ParallelEnv):
             info = infos[agent]
             info["rewards"] = terms_of[agent]
             info["lane_change"] = lane_change[agent]
+            info["speed_mps"] = speed_of[agent]
             info["accel_mps2"] = self._prev_accel[agent]
             if agent in exits:
                 info["exit"] = exits[agent]
@@ -269,12 +277,13 @@ class HighwayEnv(ParallelEnv):
         if not agents:
             return {}, {}
         ego_rows = np.fromiter((snap.row_of[a] for a in agents), dtype=np.int64, count=len(agents))
-        nbr_rows, _ = F.nearest_neighbors(snap.x_m, snap.lane, ego_rows, cfg.perception_radius_m,
-                                          cfg.max_neighbors)
+        hood = F.neighborhood(snap.x_m, snap.lane, snap.speed_mps, ego_rows, radius_m=cfg.perception_radius_m,
+                              k=cfg.max_neighbors, lanes=sc.lanes)
+        nbr_rows = hood.rows
         obs_arr = F.observations(snap.x_m, snap.lane, snap.speed_mps, snap.accel_mps2, snap.is_av, ego_rows,
-                                 nbr_rows, lanes=sc.lanes, speed_limit_mps=sc.speed_limit_mps,
+                                 nbr_rows, hood.density, lanes=sc.lanes, speed_limit_mps=sc.speed_limit_mps,
                                  radius_m=cfg.perception_radius_m)
-        ttc = F.time_to_collision(snap.x_m, snap.lane, snap.speed_mps, ego_rows)
+        ttc = hood.ttc_s
         labels_now = self._labels_since_last(snap)
         obs: dict[str, np.ndarray] = {}
         out: dict[str, dict] = {}

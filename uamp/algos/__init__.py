@@ -1,0 +1,1 @@
+"""Policies: the rule-based baselines and (later) the learners, behind one interface."""

@@ -1,0 +1,49 @@
+"""Method names (DESIGN.md section 8) and how to build each method's policy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from uamp.algos.policy import Policy
+from uamp.config import EnvConfig
+
+METHODS: tuple[str, ...] = ("mvcm", "idm", "ippo", "rmappo", "pdrl", "mappo-pis", "uamp",
+                            "uamp-no-intent", "uamp-no-ucvl")
+"""Every method name the tool knows, rule-based first."""
+RULE_BASED_METHODS: tuple[str, ...] = ("mvcm", "idm")
+LEARNED_METHODS: tuple[str, ...] = tuple(m for m in METHODS if m not in RULE_BASED_METHODS)
+PAPER_NAMES: dict[str, str] = {"mvcm": "MVCM", "idm": "IDM (SUMO)", "ippo": "IPPO", "rmappo": "rMAPPO",
+                               "pdrl": "P-DRL", "mappo-pis": "MAPPO-PIS", "uamp": "UAMP",
+                               "uamp-no-intent": "UAMP w/o intent", "uamp-no-ucvl": "UAMP w/o UCVL"}
+
+
+class MethodError(ValueError):
+    """A method name or checkpoint that cannot be used."""
+
+
+def env_overrides_for(method: str) -> dict:
+    """Env settings a method requires (applied by the evaluation harness)."""
+    from uamp.algos.rule_based import RULE_BASED
+
+    check_method(method)
+    cls = RULE_BASED.get(method)
+    return dict(cls.env_overrides) if cls is not None else {}
+
+
+def check_method(method: str) -> None:
+    if method not in METHODS:
+        raise MethodError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
+
+
+def make_policy(method: str, env_config: EnvConfig, checkpoint: Path | None = None) -> Policy:
+    """The policy of ``method`` for envs built from ``env_config``."""
+    from uamp.algos.rule_based import RULE_BASED
+
+    check_method(method)
+    if method in RULE_BASED:
+        if checkpoint is not None:
+            raise MethodError(f"method {method!r} is rule-based and takes no checkpoint")
+        return RULE_BASED[method](env_config)
+    raise MethodError(f"method {method!r} is a learning method: it needs a trained checkpoint, and training "
+                      f"(uamp train) is not implemented yet in this version; rule-based methods: "
+                      f"{', '.join(RULE_BASED_METHODS)}")

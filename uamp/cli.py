@@ -1,0 +1,283 @@
+"""The ``uamp`` command line: scenario, eval, bench.
+
+Every command that prints a table accepts ``--json PATH`` and writes the same
+figures there (atomically); bad input ends with a one-line error naming what
+was wrong and what is allowed (exit code 2), never a traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Annotated, Any, Callable, Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from uamp.config import ConfigError, build_env_config
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Uncertainty-aware motion planning for AVs in mixed traffic, on SUMO.")
+bench_app = typer.Typer(no_args_is_help=True, help="Speed benchmarks (ratios measured in one run).")
+app.add_typer(bench_app, name="bench")
+console = Console()
+err_console = Console(stderr=True)
+
+
+class UsageError(Exception):
+    """Bad input from the command line."""
+
+
+def _friendly_errors(fn: Callable) -> Callable:
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from uamp.algos.registry import MethodError
+
+        try:
+            return fn(*args, **kwargs)
+        except (ConfigError, MethodError, UsageError) as exc:
+            err_console.print(f"[bold red]error:[/] {exc}")
+            raise typer.Exit(2) from None
+        except KeyboardInterrupt:
+            err_console.print("[yellow]interrupted[/]")
+            raise typer.Exit(130) from None
+    return wrapper
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Write JSON atomically: a reader never sees a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(_jsonable(data), fh, indent=2, sort_keys=False)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if hasattr(value, "item"):
+        return _jsonable(value.item())
+    return value
+
+
+def _progress() -> Progress:
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    TextColumn("eta"), TimeRemainingColumn(), console=err_console, transient=True)
+
+
+# Options shared by commands that build a scenario.
+ScenarioArg = Annotated[str, typer.Option("--scenario", "-s", help="preset: 2lane, 3lane or 4lane")]
+LanesOpt = Annotated[Optional[int], typer.Option(help="number of lanes, 1 to 6 (overrides the preset)")]
+LengthOpt = Annotated[Optional[float], typer.Option("--length-m", help="road length [m]")]
+SpeedOpt = Annotated[Optional[float], typer.Option("--speed-limit-mps", help="speed limit [m/s]")]
+DensityOpt = Annotated[Optional[str], typer.Option(help="veh/h, or low (800), medium (1200), high (1600)")]
+AvsOpt = Annotated[Optional[int], typer.Option("--num-avs", help="number of AVs (paper: 5, 10, 20)")]
+MixOpt = Annotated[Optional[str], typer.Option(
+    "--style-mix", help="balanced, aggressive, cautious, or shares 'a,n,c' summing to 1")]
+JsonOpt = Annotated[Optional[Path], typer.Option("--json", help="also write the figures to this JSON file")]
+
+
+def _overrides(lanes: int | None, length_m: float | None, speed_limit_mps: float | None, density: str | None,
+               num_avs: int | None, style_mix: str | None) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if lanes is not None:
+        out["lanes"] = lanes
+    if length_m is not None:
+        out["length_m"] = length_m
+    if speed_limit_mps is not None:
+        out["speed_limit_mps"] = speed_limit_mps
+    if density is not None:
+        out["density_vph"] = density
+    if num_avs is not None:
+        out["num_avs"] = num_avs
+    if style_mix is not None:
+        out["style_mix"] = style_mix if "," not in style_mix else _parse_shares(style_mix)
+    return out
+
+
+def _parse_shares(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise ConfigError("style_mix", text, "a name or three comma-separated shares, e.g. 0.2,0.6,0.2") from None
+
+
+def _env_config(scenario: str, overrides: dict[str, Any]):
+    from uamp.scenarios import load_preset
+
+    return build_env_config(None, {**load_preset(scenario), **overrides})
+
+
+@app.command()
+@_friendly_errors
+def scenario(
+    preset: Annotated[str, typer.Argument(help="preset: 2lane, 3lane or 4lane")] = "3lane",
+    lanes: LanesOpt = None, length_m: LengthOpt = None, speed_limit_mps: SpeedOpt = None,
+    density: DensityOpt = None, num_avs: AvsOpt = None, style_mix: MixOpt = None,
+    seed: Annotated[int, typer.Option(help="traffic seed of the demand to describe")] = 0,
+    write_routes: Annotated[Optional[Path], typer.Option(help="write the demand as a SUMO .rou.xml here")] = None,
+    json_path: JsonOpt = None,
+) -> None:
+    """Build a scenario (network cached by content) and describe it and one seed's demand."""
+    from collections import Counter
+
+    from uamp.scenarios.build import build_scenario, generate_demand, write_routes as write_rou
+
+    cfg = _env_config(preset, _overrides(lanes, length_m, speed_limit_mps, density, num_avs, style_mix))
+    sc = cfg.scenario
+    built = build_scenario(sc)
+    demand = generate_demand(sc, seed)
+    styles = Counter(d.style for d in demand)
+    avs = [d for d in demand if d.is_av]
+    info = {
+        "preset": preset, "lanes": sc.lanes, "length_m": sc.length_m, "speed_limit_mps": sc.speed_limit_mps,
+        "density_vph": sc.density_vph, "num_avs": sc.num_avs, "max_avs": sc.max_avs,
+        "style_mix": dict(zip(("aggressive", "normal", "cautious"), sc.style_mix)),
+        "warmup_s": sc.warmup_s, "av_window_s": sc.av_window_s, "horizon_s": sc.horizon_s,
+        "net_file": str(built.net_file), "vtypes_file": str(built.vtypes_file), "content_hash": built.content_hash,
+        "seed": seed, "vehicles": len(demand), "hdv_styles": {k: styles.get(k, 0) for k in
+                                                              ("aggressive", "normal", "cautious")},
+        "av_departures_s": [d.depart_s for d in avs],
+    }
+    if write_routes is not None:
+        write_rou(demand, write_routes)
+        info["routes_file"] = str(write_routes)
+    table = Table(title=f"scenario {preset}", show_header=False)
+    for key, value in info.items():
+        table.add_row(key, ", ".join(f"{v:g}" for v in value) if key == "av_departures_s" else str(value))
+    console.print(table)
+    if json_path:
+        _write_json(json_path, info)
+
+
+METRIC_COLUMNS = (("V_avg", "V_avg ↑", "{:.3f}"), ("T_travel", "T_travel ↓", "{:.3f}"),
+                  ("J_acc", "J_acc ↓", "{:.3f}"), ("R_success", "R_success ↑", "{:.3f}"))
+
+
+def _fmt(summary: dict[str, Any], key: str, fmt: str) -> str:
+    value = summary[key]
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    text = fmt.format(value)
+    ci = summary.get("ci95_over_seeds", {}).get(key)
+    if ci and len(summary.get("seeds", [])) > 1 and not math.isnan(ci["mean"]):
+        text = f"{fmt.format(ci['mean'])} ± {fmt.format((ci['high'] - ci['low']) / 2)}"
+    return text
+
+
+@app.command("eval")
+@_friendly_errors
+def eval_cmd(
+    method: Annotated[list[str], typer.Option("--method", "-m", help="method name; repeat or comma-separate")],
+    scenario: ScenarioArg = "3lane",
+    episodes: Annotated[int, typer.Option(help="episodes per seed")] = 20,
+    seed: Annotated[list[int], typer.Option(help="traffic seed(s); repeat for several")] = [0],  # noqa: B006
+    checkpoint: Annotated[Optional[Path], typer.Option(help="trained policy (learning methods)")] = None,
+    lanes: LanesOpt = None, length_m: LengthOpt = None, speed_limit_mps: SpeedOpt = None,
+    density: DensityOpt = None, num_avs: AvsOpt = None, style_mix: MixOpt = None,
+    json_path: JsonOpt = None,
+) -> None:
+    """Evaluate methods on a scenario: the paper's metric table (mean ± 95% interval over seeds)."""
+    from uamp.algos.registry import PAPER_NAMES, check_method, make_policy
+    from uamp.experiments.evaluate import run_episodes, summarize_runs
+
+    methods = [m.strip() for item in method for m in item.split(",") if m.strip()]
+    for m in methods:
+        check_method(m)
+    if episodes < 1:
+        raise UsageError(f"invalid --episodes={episodes}: at least 1")
+    cfg = _env_config(scenario, _overrides(lanes, length_m, speed_limit_mps, density, num_avs, style_mix))
+    policies = {m: make_policy(m, cfg, checkpoint) for m in methods}
+    results: dict[str, Any] = {}
+    with _progress() as progress:
+        for m, policy in policies.items():
+            task = progress.add_task(f"{m} on {scenario}", total=episodes * len(seed))
+            by_seed = {s: run_episodes(policy, cfg, episodes=episodes, seed=s,
+                                       progress=lambda: progress.advance(task)) for s in seed}
+            results[m] = summarize_runs(by_seed)
+    table = Table(title=f"{scenario}: {cfg.scenario.lanes} lanes, {cfg.scenario.density_vph:g} veh/h, "
+                        f"{cfg.scenario.num_avs} AVs — {episodes} episode(s) x {len(seed)} seed(s)")
+    table.add_column("Method")
+    for _, title, _ in METRIC_COLUMNS:
+        table.add_column(title, justify="right")
+    for title in ("collisions", "teleports", "timeouts", "AV trips", "min TTC [s]", "hard brakes"):
+        table.add_column(title, justify="right")
+    for m, s in results.items():
+        table.add_row(PAPER_NAMES[m], *(_fmt(s, k, f) for k, _, f in METRIC_COLUMNS), str(s["collisions"]),
+                      str(s["teleports"]), str(s["timeouts"]), str(s["av_trips"]), f"{s['min_ttc_s']:.2f}",
+                      str(s["hard_brakes"]))
+    console.print(table)
+    if json_path:
+        payload = {"scenario": scenario, "config": _config_dict(cfg), "episodes_per_seed": episodes,
+                   "seeds": seed, "methods": results}
+        if len(results) == 1:
+            payload.update(next(iter(results.values())))
+        _write_json(json_path, payload)
+
+
+def _config_dict(cfg: Any) -> dict[str, Any]:
+    from uamp.config import to_dict
+
+    return to_dict(cfg)
+
+
+@bench_app.command("env")
+@_friendly_errors
+def bench_env_cmd(
+    scenario: ScenarioArg = "3lane",
+    num_avs: AvsOpt = 10,
+    density: DensityOpt = "medium",
+    episodes: Annotated[int, typer.Option(help="episodes per repeat")] = 3,
+    repeats: Annotated[int, typer.Option(help="alternating repeats; the best of each side is reported")] = 3,
+    seed: int = 0,
+    json_path: JsonOpt = None,
+) -> None:
+    """Env decisions per second beside bare libsumo stepping the same scenario with no queries."""
+    from uamp.experiments.bench import bench_env
+
+    if episodes < 1 or repeats < 1:
+        raise UsageError("--episodes and --repeats must be at least 1")
+    cfg = _env_config(scenario, _overrides(None, None, None, density, num_avs, None))
+    with _progress() as progress:
+        task = progress.add_task("bench env", total=episodes * repeats * 2)
+        result = bench_env(cfg, episodes=episodes, seed=seed, repeats=repeats,
+                           progress=lambda done, total: progress.update(task, completed=done))
+    table = Table(title=f"env speed: {scenario}, {cfg.scenario.num_avs} AVs, {cfg.scenario.density_vph:g} veh/h, "
+                        f"{cfg.decision_interval_s:g} s decisions of {cfg.step_length_s:g} s steps (one core)")
+    table.add_column("measure")
+    table.add_column("value", justify="right")
+    table.add_row("env decisions/s", f"{result['decisions_per_s']:.0f}")
+    table.add_row("bare libsumo decisions/s", f"{result['bare_decisions_per_s']:.0f}")
+    table.add_row("ratio env / bare", f"{result['ratio']:.2f}")
+    table.add_row("agent decisions/s", f"{result['agent_decisions_per_s']:.0f}")
+    table.add_row("mean live AVs per decision", f"{result['mean_active_avs']:.2f}")
+    table.add_row("decisions timed", str(result["decisions"]))
+    console.print(table)
+    if json_path:
+        _write_json(json_path, {"scenario": scenario, **result})
+
+
+def main() -> None:  # pragma: no cover - console entry point
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(app())

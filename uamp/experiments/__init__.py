@@ -1,0 +1,1 @@
+"""Running methods on scenarios: evaluation, benchmarks (and later training grids)."""

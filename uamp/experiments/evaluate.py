@@ -1,0 +1,81 @@
+"""Run a method's policy on a scenario for N episodes and measure it.
+
+Every method, rule-based or learned, goes through :func:`run_episodes`: the
+same env, the same exit classification, the same metrics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from uamp import metrics
+from uamp.algos.policy import Policy
+from uamp.config import EnvConfig, build_env_config
+from uamp.env import HighwayEnv
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    episode: int
+    trips: list[metrics.Trip]
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def run_episodes(policy: Policy, config: EnvConfig, *, episodes: int, seed: int,
+                 progress: Callable[[], None] | None = None) -> list[EpisodeResult]:
+    """``episodes`` episodes of traffic seed sequence ``seed`` (reset(seed) then reset())."""
+    if episodes < 1:
+        raise ValueError(f"invalid episodes={episodes}: at least 1")
+    config = build_env_config(config, dict(policy.env_overrides))
+    env = HighwayEnv(config, seed=seed)
+    results: list[EpisodeResult] = []
+    try:
+        for ep in range(episodes):
+            obs, infos = env.reset(seed=seed) if ep == 0 else env.reset()
+            policy.reset()
+            speeds: dict[str, list[float]] = {}
+            accels: dict[str, list[float]] = {}
+            min_ttc: dict[str, float] = {}
+            exits: dict[str, str] = {}
+            for agent, info in infos.items():
+                min_ttc[agent] = info.get("ttc_s", math.inf)
+            while env.agents:
+                actions = policy.act({a: obs[a] for a in env.agents}, {a: infos[a] for a in env.agents})
+                acting = list(env.agents)
+                obs, _, _, _, infos = env.step(actions)
+                for agent in acting:
+                    info = infos[agent]
+                    speeds.setdefault(agent, []).append(info["speed_mps"])
+                    accels.setdefault(agent, []).append(info["accel_mps2"])
+                    if "exit" in info:
+                        exits[agent] = info["exit"]
+                for agent, info in infos.items():
+                    if "ttc_s" in info:
+                        min_ttc[agent] = min(min_ttc.get(agent, math.inf), info["ttc_s"])
+            trips = [metrics.Trip(agent=a, exit=exits[a], speeds_mps=tuple(speeds[a]),
+                                  accels_mps2=tuple(accels[a]), min_ttc_s=min_ttc.get(a, math.inf))
+                     for a in sorted(exits, key=lambda a: int(a.split("_")[1]))]
+            results.append(EpisodeResult(seed, ep, trips, metrics.summarize(trips)))
+            if progress:
+                progress()
+    finally:
+        env.close()
+    return results
+
+
+def summarize_runs(results_by_seed: dict[int, list[EpisodeResult]]) -> dict[str, Any]:
+    """Pooled metrics over every trip, plus mean and 95% interval over seeds."""
+    all_trips = [t for results in results_by_seed.values() for r in results for t in r.trips]
+    pooled = metrics.summarize(all_trips)
+    per_seed = {seed: metrics.summarize([t for r in results for t in r.trips])
+                for seed, results in results_by_seed.items()}
+    ci = {}
+    for key in ("V_avg", "T_travel", "J_acc", "R_success"):
+        mean, low, high = metrics.mean_ci95([s[key] for s in per_seed.values()])
+        ci[key] = {"mean": mean, "low": low, "high": high}
+    return {**pooled, "episodes": sum(len(r) for r in results_by_seed.values()),
+            "seeds": sorted(results_by_seed), "per_seed": {str(k): v for k, v in per_seed.items()},
+            "ci95_over_seeds": ci}

@@ -1,0 +1,267 @@
+"""Evaluation metrics: pure functions from per-AV trip records to the paper's figures.
+
+This module owns the definitions of the four metrics of the paper's section 5
+("Evaluation Metrics") and DESIGN.md section 6 -- ``V_avg``, ``T_travel``,
+``J_acc``, ``R_success`` -- plus the extras the report shows beside them (exit
+counts, hard brakes, minimum time-to-collision), and the Student-t 95%
+confidence interval used to report every figure over training seeds.
+
+Everything here is a pure function of :class:`Trip` records (numpy only, no
+SUMO): the env and the evaluation loop fill the records, the report formats the
+numbers. A trip is one AV in one episode; episode-level metrics average over
+AV trips, as DESIGN.md section 6 fixes ("share of AV trips that arrive without
+collision").
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+EXITS: tuple[str, ...] = ("arrived", "collided", "teleported", "timeout")
+"""How an AV's trip can end (DESIGN.md section 8, ``infos[agent]["exit"]``)."""
+
+HARD_BRAKE_MPS2: float = -4.0
+"""Default hard-braking threshold [m/s^2]: SUMO's default passenger-car ``decel``
+is 4.5 m/s^2, so an interval at -4 or below is close to a full service brake."""
+
+
+@dataclass(frozen=True)
+class Trip:
+    """One AV's trip in one episode."""
+
+    agent: str
+    """the AV's agent id, e.g. ``"av_0"``"""
+    exit: str
+    """how the trip ended: one of :data:`EXITS`"""
+    speeds_mps: tuple[float, ...]
+    """speed after each decision step the AV took [m/s] (length = decisions)"""
+    accels_mps2: tuple[float, ...]
+    """realised mean longitudinal acceleration of each decision interval [m/s^2]"""
+    min_ttc_s: float = math.inf
+    """smallest time-to-collision observed on the trip [s]; inf if never closing in"""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.agent, str):
+            raise ValueError(f"invalid agent={self.agent!r}: agent ids are strings")
+        if self.exit not in EXITS:
+            raise ValueError(f"invalid exit={self.exit!r}: one of {list(EXITS)}")
+        # Stored as tuples of floats whatever sequence was passed, so a Trip
+        # stays hashable and immutable (a list or a numpy array would not).
+        speeds = tuple(float(v) for v in self.speeds_mps)
+        accels = tuple(float(a) for a in self.accels_mps2)
+        object.__setattr__(self, "speeds_mps", speeds)
+        object.__setattr__(self, "accels_mps2", accels)
+        if len(speeds) != len(accels):
+            raise ValueError(
+                f"invalid speeds_mps/accels_mps2 lengths {len(speeds)}/{len(accels)}: "
+                "one speed and one acceleration per decision step, equal lengths"
+            )
+        # TraCI reports INVALID_DOUBLE_VALUE (-2**30) for a vehicle that has
+        # left the network; a negative or non-finite speed is such a reading
+        # leaking into the record, and would silently wreck V_avg.
+        bad_speeds = [v for v in speeds if not (math.isfinite(v) and v >= 0.0)]
+        if bad_speeds:
+            raise ValueError(f"invalid speeds_mps value {bad_speeds[0]!r}: finite and >= 0 [m/s]")
+        bad_accels = [a for a in accels if not math.isfinite(a)]
+        if bad_accels:
+            raise ValueError(f"invalid accels_mps2 value {bad_accels[0]!r}: finite [m/s^2]")
+        min_ttc = float(self.min_ttc_s)
+        if math.isnan(min_ttc) or min_ttc < 0.0:
+            raise ValueError(f"invalid min_ttc_s={self.min_ttc_s!r}: >= 0 [s], inf if never closing in")
+        object.__setattr__(self, "min_ttc_s", min_ttc)
+
+    @property
+    def decisions(self) -> int:
+        """Number of decision steps the AV took (the paper's active duration T_i)."""
+        return len(self.speeds_mps)
+
+    @property
+    def success(self) -> bool:
+        """Arrived at the goal without collision.
+
+        The env classifies a crashed AV as ``"collided"`` even though SUMO also
+        lists it as arrived, so ``exit == "arrived"`` already excludes collisions.
+        """
+        return self.exit == "arrived"
+
+
+def v_avg(trips: Iterable[Trip]) -> float:
+    """Episodic average speed V_avg [m/s]: mean over AVs of each AV's mean speed.
+
+    Paper section 5, "Episodic Average Speed". Each AV weighs the same whatever
+    its trip length. AVs with no decision step have no speed sample and are
+    skipped; nan if no AV has one.
+    """
+    per_av = [float(np.mean(t.speeds_mps)) for t in trips if t.decisions > 0]
+    return float(np.mean(per_av)) if per_av else math.nan
+
+
+def t_travel(trips: Iterable[Trip]) -> float:
+    """Average travel time T_travel [decision steps]: mean decisions to reach the goal.
+
+    Paper section 5, "Average Travel Time": only trips that reach the goal
+    (successes) have a travel time; nan if there are none.
+    """
+    steps = [t.decisions for t in trips if t.success]
+    return float(np.mean(steps)) if steps else math.nan
+
+
+def j_acc(trips: Iterable[Trip]) -> float:
+    """Acceleration cost J_acc [m/s^2]: mean over AVs of the RMS longitudinal acceleration.
+
+    Paper section 5, equation of J_acc:
+    ``J_acc = 1/|I| * sum_{i in I} sqrt(1/T_i * sum_{t=1}^{T_i} (alpha_t^i)^2)``.
+    I is taken as the AVs with T_i > 0 (the term is undefined for T_i = 0);
+    nan if there are none.
+    """
+    rms_per_av = [math.sqrt(float(np.mean(np.square(t.accels_mps2)))) for t in trips if t.decisions > 0]
+    return float(np.mean(rms_per_av)) if rms_per_av else math.nan
+
+
+def r_success(trips: Iterable[Trip]) -> float:
+    """Success rate R_success in [0, 1]: share of AV trips that arrive without collision.
+
+    Paper section 5, "Success Rate", counted per AV trip (DESIGN.md section 6);
+    nan if there are no trips.
+    """
+    outcomes = [t.success for t in trips]
+    return float(np.mean(outcomes)) if outcomes else math.nan
+
+
+def exit_counts(trips: Iterable[Trip]) -> dict[str, int]:
+    """Number of trips ending in each exit; all of :data:`EXITS` are keys, in that order."""
+    counts = dict.fromkeys(EXITS, 0)
+    for t in trips:
+        counts[t.exit] += 1
+    return counts
+
+
+def hard_brakes(trips: Iterable[Trip], threshold_mps2: float = HARD_BRAKE_MPS2) -> int:
+    """Number of decision intervals with acceleration <= ``threshold_mps2``, over all trips."""
+    if not (math.isfinite(threshold_mps2) and threshold_mps2 < 0.0):
+        raise ValueError(f"invalid threshold_mps2={threshold_mps2!r}: a finite deceleration < 0 [m/s^2]")
+    return sum(sum(1 for a in t.accels_mps2 if a <= threshold_mps2) for t in trips)
+
+
+def min_ttc(trips: Iterable[Trip]) -> float:
+    """Smallest time-to-collision over all trips [s]; inf if there are none."""
+    return min((t.min_ttc_s for t in trips), default=math.inf)
+
+
+def summarize(trips: Iterable[Trip]) -> dict[str, float | int]:
+    """Every metric of a set of trips, under the names the report and ``metrics.jsonl`` use."""
+    trips = list(trips)  # read more than once below
+    counts = exit_counts(trips)
+    return {
+        "V_avg": v_avg(trips),
+        "T_travel": t_travel(trips),
+        "J_acc": j_acc(trips),
+        "R_success": r_success(trips),
+        "collisions": counts["collided"],
+        "teleports": counts["teleported"],
+        "timeouts": counts["timeout"],
+        "arrived": counts["arrived"],
+        "av_trips": len(trips),
+        "hard_brakes": hard_brakes(trips),
+        "min_ttc_s": min_ttc(trips),
+    }
+
+
+def _t_two_sided_coverage(t: float, df: int) -> float:
+    """P(|T| <= t) for Student's t with integer ``df`` degrees of freedom.
+
+    The closed-form finite series of Abramowitz & Stegun 26.7.3 (odd df) and
+    26.7.4 (even df), with theta = atan(t / sqrt(df)); exact up to rounding.
+    """
+    theta = math.atan(t / math.sqrt(df))
+    sin, cos2 = math.sin(theta), math.cos(theta) ** 2
+    if df % 2 == 0:
+        # A = sin(theta) * [1 + 1/2 cos^2 + (1*3)/(2*4) cos^4 + ... up to cos^(df-2)]
+        term, total = 1.0, 1.0
+        for k in range(1, df // 2):
+            term *= cos2 * (2 * k - 1) / (2 * k)
+            total += term
+        return sin * total
+    # A = 2/pi * (theta + sin * [cos + 2/3 cos^3 + (2*4)/(3*5) cos^5 + ... up to cos^(df-2)])
+    if df == 1:
+        return 2.0 * theta / math.pi
+    cos = math.sqrt(cos2)
+    term = total = cos
+    for k in range(1, (df - 1) // 2):
+        term *= cos2 * (2 * k) / (2 * k + 1)
+        total += term
+    return 2.0 / math.pi * (theta + sin * total)
+
+
+@functools.lru_cache(maxsize=256)
+def student_t_critical(df: int, confidence: float = 0.95) -> float:
+    """The two-sided Student-t critical value: t with P(|T| <= t) = ``confidence``.
+
+    scipy is not a dependency, so the quantile is the numeric inverse of the
+    exact CDF (:func:`_t_two_sided_coverage`) by bisection, to float precision.
+    E.g. df=1: 12.706, df=2: 4.303, df=9: 2.262, df=30: 2.042, df -> inf: 1.960.
+    """
+    if isinstance(df, bool) or not isinstance(df, (int, np.integer)) or df < 1:
+        raise ValueError(f"invalid df={df!r}: an integer >= 1")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"invalid confidence={confidence!r}: strictly between 0 and 1")
+    df = int(df)
+    lo, hi = 0.0, 1.0
+    while _t_two_sided_coverage(hi, df) < confidence:  # bracket the root
+        lo, hi = hi, 2.0 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):  # interval can shrink no further in float64
+            break
+        if _t_two_sided_coverage(mid, df) < confidence:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def mean_ci95(values: Iterable[float]) -> tuple[float, float, float]:
+    """Mean and Student-t 95% confidence interval of the mean: ``(mean, low, high)``.
+
+    DESIGN.md section 6 reports every figure as mean and 95% CI over training
+    seeds: half-width = t_{0.975, n-1} * s / sqrt(n) with s the sample standard
+    deviation (ddof=1). nan values (e.g. a seed with no successful trip, whose
+    T_travel is nan) are ignored; with one value low = high = mean; with none,
+    all three are nan. An infinite value makes the mean infinite (or nan) and
+    the bounds nan.
+    """
+    x = np.asarray(list(values), dtype=np.float64)
+    x = x[~np.isnan(x)]
+    n = x.size
+    if n == 0:
+        return math.nan, math.nan, math.nan
+    if not np.all(np.isfinite(x)):
+        with np.errstate(invalid="ignore"):  # inf + -inf: the mean is nan, by design
+            return float(np.mean(x)), math.nan, math.nan
+    mean = float(np.mean(x))
+    if n == 1:
+        return mean, mean, mean
+    half_width = student_t_critical(n - 1) * float(np.std(x, ddof=1)) / math.sqrt(n)
+    return mean, mean - half_width, mean + half_width
+
+
+__all__ = [
+    "EXITS",
+    "HARD_BRAKE_MPS2",
+    "Trip",
+    "exit_counts",
+    "hard_brakes",
+    "j_acc",
+    "mean_ci95",
+    "min_ttc",
+    "r_success",
+    "student_t_critical",
+    "summarize",
+    "t_travel",
+    "v_avg",
+]
