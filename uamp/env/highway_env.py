@@ -52,6 +52,7 @@ class HighwayEnv(ParallelEnv):
         self.agents: list[str] = []
         self.render_mode = None
         self._slot = {a: k for k, a in enumerate(self.possible_agents)}
+        self._av_ids = set(self.possible_agents)
         self._obs_space = spaces.Box(-10.0, 10.0, shape=(F.obs_dim(self.config.max_neighbors),), dtype=np.float32)
         self._action_space = spaces.Discrete(len(ACTIONS))
         self._state_space = spaces.Box(-10.0, 10.0, shape=(F.state_dim(sc.num_avs, sc.lanes, sc.length_m),),
@@ -128,7 +129,8 @@ class HighwayEnv(ParallelEnv):
         acting = list(self.agents)
         lanes = cfg.scenario.lanes
         lane_change: dict[str, str | None] = {}
-        ramps: dict[str, tuple[float, float, float]] = {}
+        limit = cfg.scenario.speed_limit_mps
+        interval = cfg.decision_interval_s
         for agent in acting:
             action = actions.get(agent, KEEP)
             if not (isinstance(action, (int, np.integer)) and 0 <= int(action) < len(ACTIONS)):
@@ -150,14 +152,16 @@ class HighwayEnv(ParallelEnv):
                     lane_change[agent] = "ok"
                 else:
                     lane_change[agent] = "noop"
-            if action == ACCELERATE:
-                ramps[agent] = (v0, cfg.accel_mps2, cfg.scenario.speed_limit_mps)
-            elif action == DECELERATE:
-                ramps[agent] = (v0, -cfg.decel_mps2, cfg.scenario.speed_limit_mps)
+            # Accelerate / decelerate at the primitive's rate, clipped so that the
+            # speed ends the interval within [0, speed limit]; keep holds v0 exactly.
+            if action == ACCELERATE and v0 < limit:
+                self._sim.accelerate(agent, min(cfg.accel_mps2, (limit - v0) / interval), interval)
+            elif action == DECELERATE and v0 > 0.0:
+                self._sim.accelerate(agent, -min(cfg.decel_mps2, v0 / interval), interval)
             else:
-                self._sim.hold_speed(agent, v0)
+                self._sim.hold_speed(agent, min(v0, limit))
 
-        events = self._sim.advance(cfg.substeps, ramps, watch=set(self.possible_agents))
+        events = self._sim.advance(cfg.substeps, watch=self._av_ids)
         joined = self._join_new_agents(events.departed)
         # Nobody left on the road but AVs still to come: skip ahead to the next one.
         while (not joined and self._pending_avs() and self._sim.time_s < self._horizon_s

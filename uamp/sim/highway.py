@@ -107,49 +107,43 @@ class HighwaySim:
         self.api.vehicle.changeLane(veh_id, int(lane), self.cfg.decision_interval_s)
 
     def hold_speed(self, veh_id: str, speed_mps: float) -> None:
+        """Drive at exactly ``speed_mps`` until told otherwise."""
         self.api.vehicle.setSpeed(veh_id, float(speed_mps))
 
-    def advance(self, n_steps: int, ramps: dict[str, tuple[float, float, float]] | None = None,
-                watch: set[str] | None = None) -> IntervalEvents:
+    def accelerate(self, veh_id: str, accel_mps2: float, duration_s: float) -> None:
+        """Constant acceleration for ``duration_s``: SUMO's ``setAcceleration`` changes
+        the speed by exactly accel x step per step (measured), one call per decision
+        instead of a ``setSpeed`` every step; ``slowDown`` would brake harder than asked
+        even in speed mode 32 (DESIGN.md section 1)."""
+        self.api.vehicle.setAcceleration(veh_id, float(accel_mps2), float(duration_s))
+
+    def advance(self, n_steps: int, watch: set[str] | None = None) -> IntervalEvents:
         """Run ``n_steps`` SUMO steps.
 
-        ``ramps`` maps an AV to (start speed, acceleration, speed cap) [m/s, m/s^2,
-        m/s]; its speed is set every step along the ramp. Collisions, teleports
-        and arrivals are read every step, because SUMO reports them for the
-        last step only; a collided or teleported vehicle also shows up as
-        arrived in that step, so callers must classify in that order.
-        ``watch`` (AV ids) limits teleport handling to those vehicles.
+        Collisions, teleports, arrivals and departures are read every step,
+        because SUMO reports them for the last step only (one cheap counter call
+        each, the list only when it is non-empty); a collided or teleported
+        vehicle also shows up as arrived in that step, so callers must classify
+        in that order. ``watch`` (AV ids) limits teleport handling to those vehicles.
         """
         events = IntervalEvents()
         api = self.api
         sim = api.simulation
-        speeds = {vid: v0 for vid, (v0, _, _) in (ramps or {}).items()}
+        step = api.simulationStep
         for _ in range(n_steps):
-            for vid, (_, accel, cap) in (ramps or {}).items():
-                if vid in speeds:
-                    v = min(max(speeds[vid] + accel * self.dt_s, 0.0), cap)
-                    speeds[vid] = v
-                    api.vehicle.setSpeed(vid, v)
-            api.simulationStep()
+            step()
             if sim.getCollidingVehiclesNumber():
-                hit = sim.getCollidingVehiclesIDList()
-                events.collided.update(hit)
-                for vid in hit:
-                    speeds.pop(vid, None)
+                events.collided.update(sim.getCollidingVehiclesIDList())
             if sim.getStartingTeleportNumber():
                 for vid in sim.getStartingTeleportIDList():
                     if watch is None or vid in watch:
                         events.teleported.add(vid)
-                        speeds.pop(vid, None)
                         try:  # a teleported AV's trip is over: it must not reappear and 'arrive'
                             api.vehicle.remove(vid)
                         except Exception:
                             pass
             if sim.getArrivedNumber():
-                arrived = sim.getArrivedIDList()
-                events.arrived.update(arrived)
-                for vid in arrived:
-                    speeds.pop(vid, None)
+                events.arrived.update(sim.getArrivedIDList())
             if sim.getDepartedNumber():
                 events.departed.extend(sim.getDepartedIDList())
         return events
