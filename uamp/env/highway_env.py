@@ -53,6 +53,7 @@ class HighwayEnv(ParallelEnv):
         self.render_mode = None
         self._slot = {a: k for k, a in enumerate(self.possible_agents)}
         self._av_ids = set(self.possible_agents)
+        self._mask_template = np.ones(len(ACTIONS), dtype=np.int8)
         self._obs_space = spaces.Box(-10.0, 10.0, shape=(F.obs_dim(self.config.max_neighbors),), dtype=np.float32)
         self._action_space = spaces.Discrete(len(ACTIONS))
         self._state_space = spaces.Box(-10.0, 10.0, shape=(F.state_dim(sc.num_avs, sc.lanes, sc.length_m),),
@@ -291,25 +292,31 @@ class HighwayEnv(ParallelEnv):
         labels_now = self._labels_since_last(snap)
         obs: dict[str, np.ndarray] = {}
         out: dict[str, dict] = {}
-        for i, agent in enumerate(agents):
-            row = ego_rows[i]
-            lane = int(snap.lane[row])
-            ids = tuple(snap.ids[r] if r >= 0 else "" for r in nbr_rows[i])
-            prev = self._prev_neighbors.get(agent, ())
+        ids_all = snap.ids
+        lanes_of = snap.lane.tolist()
+        speed_of = snap.speed_mps.tolist()
+        x_of = snap.x_m.tolist()
+        ttc = ttc.tolist()
+        no_labels = (-1,) * cfg.max_neighbors
+        style = self._style
+        for i, (agent, row, nbrs) in enumerate(zip(agents, ego_rows.tolist(), nbr_rows.tolist())):
+            lane = lanes_of[row]
+            ids = tuple(ids_all[r] if r >= 0 else "" for r in nbrs)
+            prev = self._prev_neighbors.get(agent)
             obs[agent] = obs_arr[i]
             self._last_obs[agent] = obs_arr[i]
-            mask = np.ones(len(ACTIONS), dtype=np.int8)
+            mask = self._mask_template.copy()
             mask[LEFT] = lane < sc.lanes - 1
             mask[RIGHT] = lane > 0
             out[agent] = {
                 "action_mask": mask,
                 "neighbor_ids": ids,
-                "neighbor_styles": tuple(self._style.get(v, "") for v in ids),
-                "intent_labels": tuple(labels_now.get(v, -1) for v in prev),
-                "speed_mps": float(snap.speed_mps[row]),
+                "neighbor_styles": tuple(style.get(v, "") for v in ids),
+                "intent_labels": no_labels if prev is None else tuple(labels_now.get(v, -1) for v in prev),
+                "speed_mps": speed_of[row],
                 "lane": lane,
-                "x_m": float(snap.x_m[row]),
-                "ttc_s": float(ttc[i]),
+                "x_m": x_of[row],
+                "ttc_s": ttc[i],
             }
             self._prev_neighbors[agent] = ids
         return obs, out
