@@ -213,18 +213,22 @@ def eval_cmd(
             by_seed = {s: run_episodes(policy, cfg, episodes=episodes, seed=s,
                                        progress=lambda: progress.advance(task)) for s in seed}
             results[m] = summarize_runs(by_seed)
-    table = Table(title=f"{scenario}: {cfg.scenario.lanes} lanes, {cfg.scenario.density_vph:g} veh/h, "
-                        f"{cfg.scenario.num_avs} AVs — {episodes} episode(s) x {len(seed)} seed(s)")
+    title = (f"{scenario}: {cfg.scenario.lanes} lanes, {cfg.scenario.density_vph:g} veh/h, "
+             f"{cfg.scenario.num_avs} AVs — {episodes} episode(s) x {len(seed)} seed(s)")
+    table = Table(title=title)
     table.add_column("Method")
-    for _, title, _ in METRIC_COLUMNS:
-        table.add_column(title, justify="right")
-    for title in ("collisions", "teleports", "timeouts", "AV trips", "min TTC [s]", "hard brakes"):
-        table.add_column(title, justify="right")
+    for _, header, _ in METRIC_COLUMNS:
+        table.add_column(header, justify="right")
+    safety = Table(title="exits and safety (all trips)")
+    safety.add_column("Method")
+    for header in ("collided", "teleported", "timeout", "AV trips", "min TTC [s]", "hard brakes"):
+        safety.add_column(header, justify="right")
     for m, s in results.items():
-        table.add_row(PAPER_NAMES[m], *(_fmt(s, k, f) for k, _, f in METRIC_COLUMNS), str(s["collisions"]),
-                      str(s["teleports"]), str(s["timeouts"]), str(s["av_trips"]), f"{s['min_ttc_s']:.2f}",
-                      str(s["hard_brakes"]))
+        table.add_row(PAPER_NAMES[m], *(_fmt(s, k, f) for k, _, f in METRIC_COLUMNS))
+        safety.add_row(PAPER_NAMES[m], str(s["collisions"]), str(s["teleports"]), str(s["timeouts"]),
+                       str(s["av_trips"]), f"{s['min_ttc_s']:.2f}", str(s["hard_brakes"]))
     console.print(table)
+    console.print(safety)
     if json_path:
         payload = {"scenario": scenario, "config": _config_dict(cfg), "episodes_per_seed": episodes,
                    "seeds": seed, "methods": results}

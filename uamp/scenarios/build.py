@@ -32,7 +32,7 @@ EDGE_ID = "highway"
 ROUTE_ID = "highway_route"
 LANE_WIDTH_M = 3.2
 """lane width written into the network [m]; lateral offsets in observations use it"""
-_BUILDER_VERSION = 1
+_BUILDER_VERSION = 2
 """bump when the files this module writes change, so that caches are rebuilt"""
 
 

@@ -4,19 +4,25 @@ The paper (appendix A, table 4) gives each style a driver imperfection
 ``sigma`` and a ``minGap``. SUMO's ``IDM`` and ``EIDM`` car-following models
 ignore ``sigma`` (measured on SUMO 1.28: identical acceleration spread for
 sigma 0 and 0.8, DESIGN.md section 1), so the styles would not differ. We
-realise the paper's sigma through EIDM's driver-error parameters, which do
-produce spread:
+realise the paper's sigma through two of EIDM's driver-error parameters, the
+errors in estimating the gap and the leader's speed:
 
-    sigmaerror = sigmagap = sigmaleader = sigma   (paper's sigma, unitless)
+    sigmagap = sigmaleader = sigma   (paper's sigma, unitless);  sigmaerror = 0
 
-i.e. the paper's imperfection scales EIDM's estimation errors of the own
-speed, of the gap and of the leader's speed (Salles et al. 2020, the EIDM
-paper). ``sigma`` itself is still written so that the vType records the
-paper's value. Beyond the paper, lane-change eagerness follows the style
-(``lcSpeedGain``, ``lcAssertive``: aggressive drivers change lanes for speed
-more readily and accept smaller gaps), because a style that only differs in
-longitudinal noise barely changes the manoeuvres an intent predictor sees.
-``tests/scenarios/test_styles.py`` checks that the styles really differ.
+EIDM's third error, ``sigmaerror`` (the driver's error in its own speed), is
+left at 0 on purpose: at sigma 0.8 it makes a share of EIDM vehicles crawl at
+about 1.6 m/s on an empty road for minutes and rear-end each other (measured:
+48 crawling vehicles in 150 s of aggressive-only traffic on 3 lanes at
+1200 veh/h, none without it), which would turn every AV's record into a
+record of broken human models. With this mapping the HDVs' acceleration
+standard deviation is 0.80 / 0.49 / 0.28 m/s^2 for aggressive / normal /
+cautious traffic (0.21 / 0.23 / 0.15 with no errors at all), measured by
+``tests/scenarios`` on the same setting. ``sigma`` itself is still written so
+that the vType records the paper's value. Beyond the paper, lane-change
+eagerness follows the style (``lcSpeedGain``, ``lcAssertive``: aggressive
+drivers change lanes for speed more readily and accept smaller gaps),
+because a style that only differs in longitudinal noise barely changes the
+manoeuvres an intent predictor sees.
 """
 
 from __future__ import annotations
@@ -52,7 +58,7 @@ class DrivingStyle:
             "vClass": "passenger",
             "carFollowModel": "EIDM",
             "sigma": s,
-            "sigmaerror": s,
+            "sigmaerror": "0",
             "sigmagap": s,
             "sigmaleader": s,
             "minGap": f"{self.min_gap_m:g}",

@@ -99,9 +99,15 @@ class HighwaySim:
         return float(self.api.simulation.getTime())
 
     def take_control(self, veh_id: str) -> None:
-        """Hand an AV to the agent: SUMO's speed and lane-change logic off."""
+        """Hand an AV to the agent: SUMO's speed and lane-change logic off.
+
+        Its declared braking ability becomes the 'decelerate' primitive's, since
+        HDVs judge whether a cut-in in front of it is safe by that value; with
+        the vType's 4.5 m/s^2 they would accept gaps the AV cannot absorb.
+        """
         self.api.vehicle.setSpeedMode(veh_id, SPEED_MODE_ALL_CHECKS_OFF)
         self.api.vehicle.setLaneChangeMode(veh_id, LANE_CHANGE_MODE_TRACI_ONLY)
+        self.api.vehicle.setDecel(veh_id, self.cfg.decel_mps2)
 
     def change_lane(self, veh_id: str, lane: int) -> None:
         self.api.vehicle.changeLane(veh_id, int(lane), self.cfg.decision_interval_s)

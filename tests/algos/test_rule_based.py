@@ -1,0 +1,204 @@
+"""MVCM (our reading, see uamp/algos/rule_based.py) and the SUMO-driven IDM reference."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import uamp
+from uamp.algos.policy import Policy
+from uamp.algos.rule_based import (ACCELERATE, DECELERATE, KEEP, RULE_BASED, IDMPolicy, MVCMParams, MVCMPolicy,
+                                   min_gap_while_braking, mvcm_acceleration, optimal_velocity, primitive_is_safe,
+                                   primitive_motion, sight_distance_m)
+from uamp.config import EnvConfig
+from uamp.env import EXITS
+from uamp.env import features as F
+
+CFG = EnvConfig()  # 3 lanes, 20 m/s, R = 100 m, K = 8, +2 / -3 m/s^2, 1 s decisions
+V_LIM = CFG.scenario.speed_limit_mps
+R = CFG.perception_radius_m
+T25 = math.tanh(2.5)  # tanh(s_c / w) with s_c = 25 m, w = 10 m
+
+
+def make_obs(speed_mps: float, neighbors: list[tuple[float, int, float]] = (), lane: int = 1) -> np.ndarray:
+    """An observation in the env's layout; neighbours are (dx [m], lane offset, speed [m/s])."""
+    nb = len(F.NEIGHBOR_FEATURES)
+    lanes = CFG.scenario.lanes
+    obs = np.zeros(F.obs_dim(CFG.max_neighbors), dtype=np.float32)
+    obs[0] = speed_mps / V_LIM
+    obs[2] = lane / (lanes - 1)
+    ordered = sorted(neighbors, key=lambda n: math.hypot(n[0], n[1] * 3.2))
+    for k, (dx, dlane, v) in enumerate(ordered):
+        base = len(F.EGO_FEATURES) + k * nb
+        obs[base:base + nb] = [1.0, dx / R, dlane / (lanes - 1), (v - speed_mps) / V_LIM, 0.0,
+                               (lane + dlane) / (lanes - 1), 0.0]
+    return obs
+
+
+def test_policies_satisfy_the_protocol_and_registry() -> None:
+    assert set(RULE_BASED) == {"mvcm", "idm"}
+    for name, cls in RULE_BASED.items():
+        policy = cls(CFG)
+        assert isinstance(policy, Policy)
+        assert policy.name == name
+    assert dict(MVCMPolicy.env_overrides) == {}
+    assert dict(IDMPolicy.env_overrides) == {"av_control": "sumo"}
+
+
+def test_optimal_velocity_hand_values() -> None:
+    # V(s) = 20 (tanh((s - 25) / 10) + tanh 2.5) / (1 + tanh 2.5)
+    ov = lambda s: float(optimal_velocity(s, V_LIM, 25.0, 10.0))  # noqa: E731
+    assert ov(0.0) == pytest.approx(0.0, abs=1e-12)
+    assert ov(-3.0) == pytest.approx(0.0, abs=1e-12)  # overlap clamps to a zero gap
+    assert ov(25.0) == pytest.approx(20 * T25 / (1 + T25)) == pytest.approx(9.93262, abs=1e-5)
+    assert ov(30.0) == pytest.approx(14.58493, abs=1e-5)  # 20 (tanh 0.5 + tanh 2.5) / (1 + tanh 2.5)
+    assert ov(40.0) == pytest.approx(19.04509, abs=1e-5)  # 20 (tanh 1.5 + tanh 2.5) / (1 + tanh 2.5)
+    assert ov(1e4) == pytest.approx(20.0)
+
+
+def test_mvcm_acceleration_hand_values() -> None:
+    p = MVCMParams()
+    # Three headways 30, 40, 20 m at 15 m/s; headway 1 was 35 m a second ago, 2 unknown, 3 unchanged.
+    # U = 2/3 V(30) + 2/9 V(40) + 1/9 V(20) = 2/3 14.58493 + 2/9 19.04509 + 1/9 5.28031 = 14.54223
+    # a = 0.85 (14.54223 - 15) + 0.3 * 2/3 (V(30) - V(35)) = -0.38911 + 0.2 (14.58493 - 17.59988) = -0.99210
+    a = mvcm_acceleration(15.0, [30.0, 40.0, 20.0], [35.0, math.nan, 20.0], p, V_LIM)
+    assert a == pytest.approx(-0.99210, abs=1e-5)
+    # One headway: weights renormalise to 1 (Bando's OVM); no memory.
+    assert mvcm_acceleration(0.0, [25.0], [math.nan], p, V_LIM) == pytest.approx(0.85 * 9.93262, abs=1e-5)
+    # Free road: U = v_max.
+    assert mvcm_acceleration(12.0, [], [], p, V_LIM) == pytest.approx(0.85 * 8.0)
+
+
+def test_braking_kinematics_hand_values() -> None:
+    # Both brake from 10 m/s (AV 3, leader 4.5 m/s^2): 10 + 100/9 - 100/6 = 4.444 m at the end.
+    assert min_gap_while_braking(10.0, 10.0, 3.0, 10.0, 4.5) == pytest.approx(10 + 100 / 9 - 100 / 6)
+    # Faster ego braking harder: the minimum is inside, dv^2 / (2 db) = 25 / 7 below the start.
+    assert min_gap_while_braking(10.0, 20.0, 4.5, 15.0, 1.0) == pytest.approx(10 - 25 / 7)
+    # The env's primitives (rate clipped to end in [0, limit], Euler steps of 0.1 s).
+    kw = dict(interval_s=1.0, step_s=0.1, speed_limit_mps=V_LIM)
+    assert primitive_motion(20.0, 2.0, **kw) == pytest.approx((20.0, 20.0))
+    assert primitive_motion(19.5, 2.0, **kw) == pytest.approx((19.5 + 0.5 * 1.1 / 2, 20.0))
+    assert primitive_motion(10.0, -3.0, **kw) == pytest.approx((10 - 3 * 1.1 / 2, 7.0))
+    assert primitive_motion(2.0, -3.0, **kw) == pytest.approx((2 - 2 * 1.1 / 2, 0.0))
+
+
+def test_safety_rule_thresholds() -> None:
+    kw = dict(interval_s=1.0, step_s=0.1, speed_limit_mps=V_LIM, ego_brake_mps2=3.0, params=MVCMParams())
+    # 20 m/s behind a 20 m/s leader that brakes at 4.5 m/s^2 from now: after keeping for 1 s the
+    # gap is g + 17.75 - 20 at 20 vs 15.5 m/s, then 400/6 - 15.5^2/9 to stop: g >= 2 + 22.25 + 39.97.
+    need = 2 + 20 - 17.75 + 400 / 6 - 15.5**2 / 9
+    assert need == pytest.approx(44.22, abs=0.01)
+    assert primitive_is_safe(0.0, need + 0.01, 20.0, 20.0, **kw)
+    assert not primitive_is_safe(0.0, need - 0.01, 20.0, 20.0, **kw)
+    # A stopped car 60 m ahead: keeping at 20 m/s leaves 40 m, less than the 66.7 m needed to stop.
+    assert not primitive_is_safe(0.0, 60.0, 20.0, 0.0, **kw)
+
+
+def test_decelerates_when_closing_fast_and_accelerates_on_empty_road() -> None:
+    policy = MVCMPolicy(CFG)
+    closing = policy.act({"av_0": make_obs(20.0, [(40.0, 0, 5.0)])}, {})
+    assert closing == {"av_0": DECELERATE}
+    empty = policy.act({"av_1": make_obs(10.0)}, {})
+    assert empty == {"av_1": ACCELERATE}
+    cruising = policy.act({"av_2": make_obs(20.0, [(60.0, 0, 20.0), (10.0, 1, 3.0)])}, {})
+    assert cruising == {"av_2": KEEP}  # free road ahead in its lane; a slow car in the next lane is ignored
+
+
+def test_safety_rule_overrides_the_model() -> None:
+    # One leader 8 m ahead at the AV's 2 m/s: OV says V(3 m) = 0.17 m/s, the model decelerates.
+    policy = MVCMPolicy(CFG)
+    assert policy.desired_acceleration("a", make_obs(2.0, [(8.0, 0, 2.0)]), None) < -1.0
+    # A leader hidden behind a full set of K nearer neighbours in the other lanes: the AV must
+    # assume a stopped car at the K-th distance, not at the radius, and brake.
+    crowd = [(dx, dl, 20.0) for dx in (5.0, 12.0, 19.0, 26.0) for dl in (-1, 1)]
+    obs = make_obs(20.0, crowd)
+    assert sight_distance_m(obs, radius_m=R, lanes=3) == pytest.approx(math.hypot(26.0, 3.2), abs=1e-4)
+    assert policy.desired_acceleration("a", obs, None) == pytest.approx(0.0, abs=1e-9)  # MVCM sees a free road
+    assert policy.act({"a": obs}, {}) == {"a": DECELERATE}
+
+
+def test_never_changes_lane() -> None:
+    rng = np.random.default_rng(0)
+    policy = MVCMPolicy(CFG)
+    nb = len(F.NEIGHBOR_FEATURES)
+    seen = set()
+    for step in range(200):
+        obs = rng.uniform(-1.0, 1.0, F.obs_dim(CFG.max_neighbors)).astype(np.float32)
+        obs[0] = rng.uniform(0.0, 1.0)
+        blocks = obs[len(F.EGO_FEATURES):].reshape(-1, nb)
+        blocks[:, 0] = rng.integers(0, 2, len(blocks))
+        blocks[:, 2] = rng.choice([-0.5, 0.0, 0.5], len(blocks))
+        actions = policy.act({f"av_{step % 3}": obs}, {})
+        seen.update(actions.values())
+    assert seen <= {KEEP, ACCELERATE, DECELERATE}
+    assert len(seen) == 3
+
+
+def test_memory_is_the_ov_change_of_the_same_pair_and_cleared_on_reset() -> None:
+    policy = MVCMPolicy(CFG)
+    ids = ("hdv_1",) + ("",) * (CFG.max_neighbors - 1)
+    first, second = make_obs(15.0, [(40.0, 0, 10.0)]), make_obs(15.0, [(35.0, 0, 10.0)])
+    policy.act({"av_0": first}, {"av_0": {"neighbor_ids": ids}})
+    assert len(policy.history["av_0"]) == 1
+    # Gap 35 -> 30 m: a = 0.85 (V(30) - 15) + 0.3 (V(30) - V(35)) = -0.35281 - 0.90449
+    assert policy.desired_acceleration("av_0", second, ids) == pytest.approx(-1.25730, abs=1e-4)
+    other = ("hdv_2",) + ids[1:]  # a different leader: no memory of that pair
+    assert policy.desired_acceleration("av_0", second, other) == pytest.approx(-0.35281, abs=1e-4)
+    policy.reset()
+    assert policy.history == {}
+    assert policy.desired_acceleration("av_0", second, ids) == pytest.approx(-0.35281, abs=1e-4)
+
+
+def _run_episode(policy: MVCMPolicy | IDMPolicy, env) -> tuple[dict[str, str], set[int], float]:
+    """One episode; returns the exits, the actions used and the largest error of the
+    policy's motion model against SUMO [m] (AVs the agent drove, MVCM only)."""
+    cfg = env.config
+    exits: dict[str, str] = {}
+    used: set[int] = set()
+    motion_err = 0.0
+    obs, infos = env.reset(seed=0)
+    policy.reset()
+    while env.agents:
+        actions = policy.act({a: obs[a] for a in env.agents}, {a: infos[a] for a in env.agents})
+        used.update(actions.values())
+        before = {a: (infos[a]["x_m"], infos[a]["speed_mps"]) for a in env.agents}
+        obs, _, _, _, infos = env.step(actions)
+        for agent, info in infos.items():
+            if "exit" in info:
+                assert agent not in exits, f"{agent} exited twice"
+                exits[agent] = info["exit"]
+            elif agent in before and cfg.av_control == "agent":
+                x0, v0 = before[agent]
+                rate = {KEEP: 0.0, ACCELERATE: cfg.accel_mps2, DECELERATE: -cfg.decel_mps2}[actions[agent]]
+                d, _ = primitive_motion(v0, rate, interval_s=cfg.decision_interval_s, step_s=cfg.step_length_s,
+                                        speed_limit_mps=cfg.scenario.speed_limit_mps)
+                motion_err = max(motion_err, abs(info["x_m"] - x0 - d))
+    return exits, used, motion_err
+
+
+def test_mvcm_episode_has_no_collision() -> None:
+    env = uamp.make_env("3lane", seed=0)
+    try:
+        exits, used, motion_err = _run_episode(MVCMPolicy(env.config), env)
+    finally:
+        env.close()
+    assert sorted(exits) == sorted(env.possible_agents)
+    assert set(exits.values()) <= set(EXITS)
+    assert "collided" not in exits.values()
+    assert exits and sum(e == "arrived" for e in exits.values()) >= len(exits) // 2
+    assert used <= {KEEP, ACCELERATE, DECELERATE}
+    assert motion_err < 1e-6  # the safety rule's model of the primitives is SUMO's motion
+
+
+def test_idm_episode_has_no_collision() -> None:
+    env = uamp.make_env("3lane", seed=0, **IDMPolicy.env_overrides)
+    try:
+        exits, used, _ = _run_episode(IDMPolicy(env.config), env)
+    finally:
+        env.close()
+    assert sorted(exits) == sorted(env.possible_agents)
+    assert "collided" not in exits.values()
+    assert sum(e == "arrived" for e in exits.values()) == len(exits)
+    assert used == {KEEP}

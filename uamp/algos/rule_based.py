@@ -1,0 +1,390 @@
+"""Rule-based baselines: MVCM car following (paper appendix "Baseline Details")
+and the ``idm`` reference in which SUMO itself drives the AVs.
+
+MVCM (Wang et al. 2021, ``wang2021mvcm``) is described in the paper only as "a
+V2X-based car-following model that incorporates the optimal velocities of
+multiple preceding vehicles with memory mechanisms". We could not access the
+original article, so :class:`MVCMPolicy` implements *our reading* of it: the
+standard form of that model family, an optimal-velocity (OV) car-following
+model (Bando et al. 1995) extended to ``m`` preceding vehicles with weights
+``beta_j`` (Ge, Dai & Dong 2004; Peng & Sun 2010) and an optimal-velocity-change
+memory term (the OVCM of Peng et al.; its multi-vehicle extensions, "MOVCM").
+
+Model, for AV ``n`` at decision time ``t``::
+
+    a_n(t) = kappa * [U_n(t) - v_n(t)] + lambda * sum_j w_j * [V(s_j(t)) - V(s_j(t - tau))]
+
+    U_n(t) = sum_j w_j * V(s_j(t))                      (weighted optimal velocity of m leaders)
+    s_1    = dx_1 - L,   s_j = dx_j - dx_{j-1} - L      (net gap in front of the (j-1)-th leader)
+    V(s)   = v_max * [tanh((s - s_c) / w) + tanh(s_c / w)] / [1 + tanh(s_c / w)]
+
+``dx_j`` is the distance to the j-th vehicle ahead in the AV's lane (from the
+observation), ``L`` the vehicle length. ``V`` is Bando's tanh optimal velocity
+with a length scale ``w`` and normalised so that V(0) = 0 and V(inf) = v_max.
+``w_j`` are the Ge et al. weights ``beta_j`` renormalised over the headways
+actually observed: with fewer than ``m`` leaders within the perception radius
+the model uses the ones it sees (one leader: Bando's OVM plus memory; none:
+free road, U = v_max). The memory term of headway j is the change of its optimal
+velocity over the memory time ``tau``, taken only when the same two vehicles
+formed that headway ``tau`` ago (stable ``neighbor_ids``); after a cut-in or
+cut-out that headway has no memory and contributes 0.
+
+Parameters (:class:`MVCMParams`), with value and unit:
+
+    m        = 3                            preceding vehicles used
+    beta     = (2/3, 2/9, 1/9)              Ge, Dai & Dong 2004: beta_j = (m-1)/m^j, beta_m = 1/m^(m-1)
+    kappa    = 0.85 1/s                     sensitivity; Helbing & Tilch 1998 OVM calibration
+    lambda   = 0.3 1/s                      memory gain (ours)
+    tau      = 1 s                          memory time = one decision interval
+    v_max    = speed_limit_mps              20 m/s on the presets
+    s_c      = 25 m                         gap at which V = v_max / 2 (ours)
+    w        = 10 m                         width of the tanh (ours); V(40 m) = 0.95 v_max
+    L        = 5 m                          SUMO's passenger-car length
+
+Sources (cited from the literature as we know it; neither the MVCM nor the OVCM
+article was available to us): M. Bando et al., Phys. Rev. E 51 (1995) 1035 (OV
+model); D. Helbing, B. Tilch, Phys. Rev. E 58 (1998) 133 (OV calibration);
+H.X. Ge, S.Q. Dai, L.Y. Dong, Phys. Rev. E 70 (2004) 066134 and G.H. Peng,
+D.H. Sun, Phys. Lett. A 374 (2010) 1694 (several preceding vehicles, weights
+beta_j); G.H. Peng et al., the optimal-velocity-changes-with-memory model
+(OVCM; Commun. Nonlinear Sci. Numer. Simul. 40 (2016) 197). The values marked
+"ours" were chosen for a 20 m/s highway (equilibrium time headway about 2 s
+between 15 and 20 m/s) and are not from the MVCM article.
+
+From acceleration to primitives. Each decision the continuous ``a_n`` is turned
+into the primitive (keep, accelerate +accel_mps2, decelerate -decel_mps2 for one
+interval, speed capped at the limit) whose speed at the end of the interval is
+closest to ``v + a_n * dt``; ties go to keep. The AV never changes lane (MVCM is
+a car-following model).
+
+Safety rule. The primitives are coarse and agent-controlled AVs run with
+SUMO's safety checks off (``uamp.sim.highway.SPEED_MODE_ALL_CHECKS_OFF``), so an
+unsafe choice really crashes. A primitive is allowed only if, with the leader
+braking at ``leader_brake_mps2`` = 4.5 m/s^2 (SUMO's default passenger
+``decel``; our HDV types keep it) from now on, (i) the gap at the end of the
+interval is at least ``min_gap_m`` = 2 m and (ii) the AV can still stop behind
+the leader with the decelerate primitive (``decel_mps2``) afterwards, keeping
+``min_gap_m`` at the closest point. With no leader in the observation the AV
+assumes a stopped vehicle at the limit of what it can see ("drive within
+sight"): the perception radius, or, when all K neighbour slots are filled, the
+distance of the K-th neighbour, since a leader can be crowded out of the K
+nearest by dense adjacent lanes (:func:`sight_distance_m`).
+If the MVCM choice fails, it is downgraded accelerate -> keep -> decelerate;
+decelerate is the fallback.
+
+Limitation: the rule protects against the leader only. An HDV in the next lane that
+changes in close ahead and much slower (SUMO's LC2013 judges the AV's gap with the AV
+vType's ``decel`` of 4.5 m/s^2, more than the 3 m/s^2 of the decelerate primitive)
+can leave a gap that no primitive absorbs. Guarding adjacent lanes as well would
+make the AV crawl past every slow car beside it, so we do not.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from uamp.config import EnvConfig
+from uamp.env import features as F
+from uamp.scenarios.build import LANE_WIDTH_M
+
+KEEP, ACCELERATE, DECELERATE = 0, 1, 2
+"""the only primitives a car-following model uses (3 left and 4 right never)"""
+
+_NB = {name: i for i, name in enumerate(F.NEIGHBOR_FEATURES)}
+_EGO = {name: i for i, name in enumerate(F.EGO_FEATURES)}
+
+
+@dataclass(frozen=True)
+class MVCMParams:
+    """Parameters of our reading of MVCM (module docstring)."""
+
+    weights: tuple[float, ...] = (2 / 3, 2 / 9, 1 / 9)
+    """beta_j of the m preceding vehicles, nearest first (Ge, Dai & Dong 2004; m = len)"""
+    sensitivity_per_s: float = 0.85
+    """kappa: relaxation rate towards the optimal velocity [1/s] (Helbing & Tilch 1998)"""
+    memory_gain_per_s: float = 0.3
+    """lambda: gain of the optimal-velocity change over the memory time [1/s] (ours)"""
+    memory_s: float = 1.0
+    """tau: memory time, a multiple of the decision interval [s]"""
+    ov_inflection_m: float = 25.0
+    """s_c: gap at which the optimal velocity is v_max / 2 [m] (ours)"""
+    ov_width_m: float = 10.0
+    """w: length scale of the tanh optimal velocity [m] (ours)"""
+    vehicle_length_m: float = 5.0
+    """L: length of the vehicle ahead, subtracted from dx to give the net gap [m]"""
+    leader_brake_mps2: float = 4.5
+    """safety rule: worst-case braking of the leader [m/s^2] (SUMO passenger 'decel')"""
+    min_gap_m: float = 2.0
+    """safety rule: smallest net gap allowed, now and in the stopping manoeuvre [m]"""
+
+    def __post_init__(self) -> None:
+        if not self.weights or any(b <= 0 for b in self.weights):
+            raise ValueError(f"invalid weights={self.weights!r}: one or more positive weights")
+        for name in ("sensitivity_per_s", "memory_s", "ov_width_m", "leader_brake_mps2"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"invalid {name}={getattr(self, name)!r}: a positive number")
+        for name in ("memory_gain_per_s", "ov_inflection_m", "vehicle_length_m", "min_gap_m"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"invalid {name}={getattr(self, name)!r}: a non-negative number")
+
+
+# -- pure model ----------------------------------------------------------------
+def optimal_velocity(gap_m: float | np.ndarray, v_max_mps: float, inflection_m: float,
+                     width_m: float) -> float | np.ndarray:
+    """Bando's tanh optimal velocity of a net gap, normalised to V(0) = 0, V(inf) = v_max [m/s].
+    Negative gaps (overlap) give 0."""
+    t0 = math.tanh(inflection_m / width_m)
+    s = np.maximum(gap_m, 0.0)
+    return v_max_mps * (np.tanh((s - inflection_m) / width_m) + t0) / (1.0 + t0)
+
+
+def mvcm_acceleration(speed_mps: float, gaps_m: Sequence[float], past_gaps_m: Sequence[float],
+                      params: MVCMParams, v_max_mps: float) -> float:
+    """MVCM desired acceleration [m/s^2] (module docstring formula).
+
+    ``gaps_m`` are the observed headways s_1..s_k (k <= m, nearest first);
+    ``past_gaps_m[j]`` is the same headway ``tau`` ago, NaN when there is no
+    memory of it. Weights are renormalised over the k observed headways; with
+    none the optimal velocity is v_max (free road).
+    """
+    k = min(len(gaps_m), len(params.weights))
+    if k == 0:
+        return params.sensitivity_per_s * (v_max_mps - speed_mps)
+    w = np.asarray(params.weights[:k], dtype=np.float64)
+    w = w / w.sum()
+    ov = lambda s: optimal_velocity(np.asarray(s, dtype=np.float64), v_max_mps,  # noqa: E731
+                                    params.ov_inflection_m, params.ov_width_m)
+    ov_now = ov(gaps_m[:k])
+    past = np.asarray(past_gaps_m[:k], dtype=np.float64)
+    remembered = np.isfinite(past)
+    change = np.where(remembered, ov_now - ov(np.where(remembered, past, 0.0)), 0.0)
+    return float(params.sensitivity_per_s * (w @ ov_now - speed_mps) + params.memory_gain_per_s * (w @ change))
+
+
+def primitive_motion(speed_mps: float, accel_mps2: float, *, interval_s: float, step_s: float,
+                     speed_limit_mps: float) -> tuple[float, float]:
+    """Distance [m] and end speed [m/s] of the AV over one primitive, as the env applies it:
+    the rate is clipped so the speed ends the interval within [0, limit] (constant over
+    the interval), keep holds min(v, limit); SUMO's Euler update moves each step by
+    the new speed, hence T (T + dt) / 2 instead of T^2 / 2."""
+    if accel_mps2 > 0 and speed_mps < speed_limit_mps:
+        a = min(accel_mps2, (speed_limit_mps - speed_mps) / interval_s)
+    elif accel_mps2 < 0 and speed_mps > 0:
+        a = -min(-accel_mps2, speed_mps / interval_s)
+    else:
+        v = min(speed_mps, speed_limit_mps)
+        return v * interval_s, v
+    return speed_mps * interval_s + a * interval_s * (interval_s + step_s) / 2.0, speed_mps + a * interval_s
+
+
+def braking_motion(speed_mps: float, brake_mps2: float, t_s: float) -> tuple[float, float]:
+    """Distance [m] and speed [m/s] after ``t_s`` of braking at ``brake_mps2`` until standstill."""
+    t = min(t_s, speed_mps / brake_mps2)
+    return speed_mps * t - brake_mps2 * t * t / 2.0, speed_mps - brake_mps2 * t
+
+
+def min_gap_while_braking(gap_m: float, ego_speed_mps: float, ego_brake_mps2: float,
+                          leader_speed_mps: float, leader_brake_mps2: float) -> float:
+    """Smallest net gap [m] when both vehicles brake at constant rates from now until they stop.
+
+    The gap is piecewise quadratic; its minimum is at the start, at the end
+    (both stopped), or where the relative speed is zero while both still move.
+    """
+    v_e, v_l = max(ego_speed_mps, 0.0), max(leader_speed_mps, 0.0)
+    t_e, t_l = v_e / ego_brake_mps2, v_l / leader_brake_mps2
+    times = [0.0, max(t_e, t_l)]
+    if leader_brake_mps2 != ego_brake_mps2:
+        t_eq = (v_l - v_e) / (leader_brake_mps2 - ego_brake_mps2)
+        if 0.0 < t_eq < min(t_e, t_l):
+            times.append(t_eq)
+    return min(gap_m + braking_motion(v_l, leader_brake_mps2, t)[0] - braking_motion(v_e, ego_brake_mps2, t)[0]
+               for t in times)
+
+
+def primitive_is_safe(accel_mps2: float, gap_m: float, speed_mps: float, leader_speed_mps: float, *,
+                      interval_s: float, step_s: float, speed_limit_mps: float, ego_brake_mps2: float,
+                      params: MVCMParams) -> bool:
+    """Safety rule (module docstring): with the leader braking at its worst-case rate from
+    now on, the gap after the primitive and the closest gap of the stop that follows
+    (the AV braking at ``ego_brake_mps2``) are both at least ``min_gap_m``.
+
+    The stop is modelled at a constant rate; the env's last, clipped decelerate
+    interval and its Euler steps add at most b T^2 / 8 + b T dt / 2 (0.5 m at
+    3 m/s^2, 1 s, 0.1 s) to it, which ``min_gap_m`` covers.
+    """
+    b_l = params.leader_brake_mps2
+    d_e, v_e = primitive_motion(speed_mps, accel_mps2, interval_s=interval_s, step_s=step_s,
+                                speed_limit_mps=speed_limit_mps)
+    d_l, v_l = braking_motion(max(leader_speed_mps, 0.0), b_l, interval_s)
+    gap_after = gap_m + d_l - d_e
+    if gap_after < params.min_gap_m:
+        return False
+    return min_gap_while_braking(gap_after, v_e, ego_brake_mps2, v_l, b_l) >= params.min_gap_m
+
+
+def nearest_primitive(desired_accel_mps2: float, speed_mps: float, *, interval_s: float,
+                      speed_limit_mps: float, accel_mps2: float, decel_mps2: float) -> int:
+    """The primitive whose speed after one interval is closest to v + a * dt (ties: keep)."""
+    target = min(max(speed_mps + desired_accel_mps2 * interval_s, 0.0), speed_limit_mps)
+    end_speed = {
+        KEEP: speed_mps,
+        ACCELERATE: min(speed_mps + accel_mps2 * interval_s, speed_limit_mps),
+        DECELERATE: max(speed_mps - decel_mps2 * interval_s, 0.0),
+    }
+    return min((KEEP, ACCELERATE, DECELERATE), key=lambda p: (abs(end_speed[p] - target), p != KEEP))
+
+
+@dataclass(frozen=True)
+class Leader:
+    """One vehicle ahead in the ego's lane, read from the observation."""
+
+    slot: int
+    """index of its neighbour block in the observation"""
+    dx_m: float
+    """distance from the ego's front to its front [m]"""
+    speed_mps: float
+
+
+def leaders_in_lane(observation: np.ndarray, *, radius_m: float, speed_limit_mps: float) -> list[Leader]:
+    """Vehicles ahead in the ego's lane (present, dlane == 0, dx > 0), nearest first."""
+    n_ego = len(F.EGO_FEATURES)
+    blocks = np.asarray(observation[n_ego:], dtype=np.float64).reshape(-1, len(F.NEIGHBOR_FEATURES))
+    ego_speed = float(observation[_EGO["speed"]]) * speed_limit_mps
+    ahead = (blocks[:, _NB["present"]] > 0.5) & (np.abs(blocks[:, _NB["dlane"]]) < 1e-6) & (blocks[:, _NB["dx"]] > 0)
+    slots = np.flatnonzero(ahead)
+    slots = slots[np.argsort(blocks[slots, _NB["dx"]], kind="stable")]
+    return [Leader(int(k), float(blocks[k, _NB["dx"]]) * radius_m,
+                   ego_speed + float(blocks[k, _NB["dspeed"]]) * speed_limit_mps) for k in slots]
+
+
+def sight_distance_m(observation: np.ndarray, *, radius_m: float, lanes: int) -> float:
+    """How far ahead in its own lane the AV can be sure the road is empty when it sees no leader [m].
+
+    The observation holds the nearest K vehicles within the radius. When all K
+    slots are filled, a same-lane vehicle that is not among them can be as close
+    as the K-th neighbour's (Euclidean) distance, not only at the radius:
+    in dense adjacent lanes the leader is crowded out of the observation.
+    """
+    n_ego = len(F.EGO_FEATURES)
+    blocks = np.asarray(observation[n_ego:], dtype=np.float64).reshape(-1, len(F.NEIGHBOR_FEATURES))
+    present = blocks[:, _NB["present"]] > 0.5
+    if not present.all():
+        return radius_m
+    dx_m = blocks[:, _NB["dx"]] * radius_m
+    dy_m = blocks[:, _NB["dlane"]] * max(lanes - 1, 1) * LANE_WIDTH_M
+    return float(min(np.hypot(dx_m, dy_m).max(), radius_m))
+
+
+def headways(leaders: Sequence[Leader], ids: Sequence[str] | None, m: int,
+             vehicle_length_m: float) -> dict[tuple[str, str], float]:
+    """Net gaps s_1..s_m keyed by the pair (vehicle behind, vehicle ahead); "ego" is the AV.
+
+    Without neighbour ids the pair is named by leader rank, so memory then
+    follows the j-th headway whoever forms it.
+    """
+    out: dict[tuple[str, str], float] = {}
+    behind, x_behind = "ego", 0.0
+    for j, leader in enumerate(leaders[:m]):
+        name = ids[leader.slot] if ids is not None and ids[leader.slot] else f"#{j + 1}"
+        out[(behind, name)] = leader.dx_m - x_behind - vehicle_length_m
+        behind, x_behind = name, leader.dx_m
+    return out
+
+
+# -- policies ------------------------------------------------------------------
+class MVCMPolicy:
+    """MVCM car following with the safety rule (module docstring); never changes lane."""
+
+    name = "mvcm"
+    env_overrides: Mapping[str, Any] = MappingProxyType({})
+
+    def __init__(self, env_config: EnvConfig, params: MVCMParams | None = None) -> None:
+        self.env_config = env_config
+        self.params = params or MVCMParams()
+        steps = self.params.memory_s / env_config.decision_interval_s
+        if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+            raise ValueError(f"invalid memory_s={self.params.memory_s!r}: a positive multiple of "
+                             f"decision_interval_s={env_config.decision_interval_s}")
+        self.memory_steps = int(round(steps))
+        self.history: dict[str, deque[tuple[np.ndarray, tuple[str, ...] | None]]] = {}
+        """per agent: its last ``memory_steps`` (observation, neighbour ids), oldest first"""
+
+    def reset(self) -> None:
+        self.history.clear()
+
+    def desired_acceleration(self, agent: str, observation: np.ndarray,
+                             ids: Sequence[str] | None) -> float:
+        """MVCM acceleration of ``agent`` now, using its memory (does not update it)."""
+        cfg, p = self.env_config, self.params
+        kw = dict(radius_m=cfg.perception_radius_m, speed_limit_mps=cfg.scenario.speed_limit_mps)
+        m = len(p.weights)
+        now = headways(leaders_in_lane(observation, **kw), ids, m, p.vehicle_length_m)
+        past: dict[tuple[str, str], float] = {}
+        hist = self.history.get(agent)
+        if hist is not None and len(hist) == self.memory_steps:
+            old_obs, old_ids = hist[0]
+            past = headways(leaders_in_lane(old_obs, **kw), old_ids, m, p.vehicle_length_m)
+        speed = float(observation[_EGO["speed"]]) * cfg.scenario.speed_limit_mps
+        return mvcm_acceleration(speed, list(now.values()), [past.get(pair, math.nan) for pair in now], p,
+                                 cfg.scenario.speed_limit_mps)
+
+    def choose(self, agent: str, observation: np.ndarray, ids: Sequence[str] | None) -> int:
+        """MVCM's primitive, downgraded by the safety rule."""
+        cfg, p = self.env_config, self.params
+        v_lim = cfg.scenario.speed_limit_mps
+        speed = float(observation[_EGO["speed"]]) * v_lim
+        a_des = self.desired_acceleration(agent, observation, ids)
+        action = nearest_primitive(a_des, speed, interval_s=cfg.decision_interval_s, speed_limit_mps=v_lim,
+                                   accel_mps2=cfg.accel_mps2, decel_mps2=cfg.decel_mps2)
+        leaders = leaders_in_lane(observation, radius_m=cfg.perception_radius_m, speed_limit_mps=v_lim)
+        if leaders:
+            gap, v_leader = leaders[0].dx_m - p.vehicle_length_m, leaders[0].speed_mps
+        else:  # drive within sight: a stopped vehicle may be just beyond what the AV sees
+            gap = sight_distance_m(observation, radius_m=cfg.perception_radius_m,
+                                   lanes=cfg.scenario.lanes) - p.vehicle_length_m
+            v_leader = 0.0
+        accel_of = {ACCELERATE: cfg.accel_mps2, KEEP: 0.0}
+        while action != DECELERATE and not primitive_is_safe(
+                accel_of[action], gap, speed, v_leader, interval_s=cfg.decision_interval_s,
+                step_s=cfg.step_length_s, speed_limit_mps=v_lim, ego_brake_mps2=cfg.decel_mps2, params=p):
+            action = KEEP if action == ACCELERATE else DECELERATE
+        return action
+
+    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
+        actions: dict[str, int] = {}
+        for agent, obs in observations.items():
+            info = infos.get(agent, {})
+            ids = tuple(info["neighbor_ids"]) if "neighbor_ids" in info else None
+            actions[agent] = self.choose(agent, obs, ids)
+            self.history.setdefault(agent, deque(maxlen=self.memory_steps)).append(
+                (np.array(obs, dtype=np.float32, copy=True), ids))
+        for agent in [a for a in self.history if a not in observations]:  # left the road: never returns
+            del self.history[agent]
+        return actions
+
+
+class IDMPolicy:
+    """The "human-like AV" reference: SUMO's IDM and LC2013 drive the AVs
+    (``av_control='sumo'``, the env ignores actions); ``act`` returns keep."""
+
+    name = "idm"
+    env_overrides: Mapping[str, Any] = MappingProxyType({"av_control": "sumo"})
+
+    def __init__(self, env_config: EnvConfig | None = None) -> None:
+        self.env_config = env_config
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
+        return {agent: KEEP for agent in observations}
+
+
+RULE_BASED: dict[str, Callable[[EnvConfig], MVCMPolicy | IDMPolicy]] = {"mvcm": MVCMPolicy, "idm": IDMPolicy}
+"""Rule-based methods by name; each is built as ``cls(env_config)``."""
