@@ -24,9 +24,11 @@ def bench_env(config: EnvConfig, *, episodes: int = 3, seed: int = 0, repeats: i
     SUMO over the same episodes, alternating, ``repeats`` times; report the
     best of each (the least disturbed by other load).
 
-    The env is driven by a seeded random policy over keep/accelerate/decelerate
-    so AVs stay on the road about as long as under a real policy.
+    The env is driven by the MVCM baseline, so AVs make whole trips as under a
+    real policy; the policy's own time is not counted.
     """
+    from uamp.algos.rule_based import MVCMPolicy
+
     if config.backend != "libsumo":
         raise ValueError("bench env measures libsumo; use backend='libsumo'")
     built = build_scenario(config.scenario)
@@ -38,23 +40,24 @@ def bench_env(config: EnvConfig, *, episodes: int = 3, seed: int = 0, repeats: i
     done = 0
     for rep in range(repeats):
         env = HighwayEnv(config, seed=seed)
-        rng = np.random.default_rng(seed)
+        policy = MVCMPolicy(config)
         env_t = 0.0
         decisions = agent_decisions = 0
         end_steps = []
         episode_seeds = []
         for ep in range(episodes):
             t0 = time.perf_counter()
-            env.reset(seed=seed + ep)
+            obs, infos = env.reset(seed=seed + ep)
             env_t += time.perf_counter() - t0
+            policy.reset()
             episode_seeds.append(env.episode_seed)
             sumo_seed = int(np.random.SeedSequence([seed + ep, 0]).generate_state(2)[1])
             while env.agents:
-                actions = {a: int(rng.integers(0, 3)) for a in env.agents}
+                actions = policy.act(obs, infos)
                 agent_decisions += len(actions)
                 decisions += 1
                 t0 = time.perf_counter()
-                env.step(actions)
+                obs, _, _, _, infos = env.step(actions)
                 env_t += time.perf_counter() - t0
             end_steps.append(int(round(env.sim_time_s / config.step_length_s)))
             episode_seeds[-1] = (episode_seeds[-1], sumo_seed)
