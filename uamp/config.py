@@ -123,12 +123,16 @@ class ScenarioConfig:
                  "num_avs", self.num_avs, "an integer >= 1")
         _require(self.num_avs <= self.max_avs, "num_avs", self.num_avs,
                  f"at most {self.max_avs}: the vehicles that {self.density_vph:g} veh/h brings in "
-                 f"the {self.av_window_s:g} s AV window (raise density_vph or av_window_s)")
+                 f"the {min(self.av_window_s, self.max_episode_s):g} s AV window (av_window_s, cut at "
+                 f"max_episode_s; raise density_vph, av_window_s or max_episode_s)")
 
     @property
     def max_avs(self) -> int:
-        """Most AVs the demand allows: the expected number of vehicles entering in the AV window."""
-        return int(self.density_vph * self.av_window_s / 3600.0)
+        """Most AVs the demand allows: the expected number of vehicles entering in the AV window.
+
+        The demand ends at the horizon, so a window longer than ``max_episode_s``
+        only holds the vehicles of ``max_episode_s``."""
+        return int(self.density_vph * min(self.av_window_s, self.max_episode_s) / 3600.0)
 
     @property
     def horizon_s(self) -> float:

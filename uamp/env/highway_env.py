@@ -110,6 +110,12 @@ class HighwayEnv(ParallelEnv):
         self._label_snap: Snapshot | None = None
         self._prev_neighbors: dict[str, tuple[str, ...]] = {}
         self._last_obs: dict[str, np.ndarray] = {}
+        self._last_info: dict[str, dict[str, Any]] = {}
+        self._labels_now: dict[str, int] = {}
+        self.early_exits: dict[str, str] = {}
+        """AVs that entered and left without a decision (e.g. crashed on entry), with their exit."""
+        self.not_departed: list[str] = []
+        """AVs that never entered the road before the episode ended (set at its end)."""
         self._horizon_s = cfg.scenario.horizon_s
         first_av = min(d.depart_s for d in self.demand if d.is_av)
         # Warm-up in one go, then decision by decision until the first AV is on the road.
@@ -120,6 +126,9 @@ class HighwayEnv(ParallelEnv):
             joined = self._join_new_agents()
         self._snap = self._sim.snapshot()
         obs, infos = self._observe(self.agents, {})
+        if not self.agents:  # the entry stayed blocked up to the horizon
+            self.not_departed = [a for a in self.possible_agents if a not in self._seen]
+            self._close_sim()
         return obs, infos
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
@@ -167,9 +176,19 @@ class HighwayEnv(ParallelEnv):
         # Nobody left on the road but AVs still to come: skip ahead to the next one.
         while (not joined and self._pending_avs() and self._sim.time_s < self._horizon_s
                and all(self._exit_of(a, events) for a in acting)):
-            joined = self._join_new_agents(self._sim.advance(cfg.substeps).departed)
+            more = self._sim.advance(cfg.substeps, watch=self._av_ids)
+            events.update(more)
+            joined = self._join_new_agents(more.departed)
         self._snap = snap_now = self._sim.snapshot()
         timed_out = self._sim.time_s >= self._horizon_s - 1e-9
+        # An AV that entered and left within one interval, or entered at the
+        # horizon, never acted: its exit is recorded in early_exits, not as an agent.
+        for agent in list(joined):
+            if agent not in snap_now.row_of:
+                self.early_exits[agent] = self._exit_of(agent, events) or "teleported"
+            elif timed_out:
+                self.early_exits[agent] = "timeout"
+        joined = [a for a in joined if a not in self.early_exits]
 
         rewards: dict[str, float] = {}
         terminations: dict[str, bool] = {}
@@ -212,9 +231,9 @@ class HighwayEnv(ParallelEnv):
         observed = [a for a in acting + joined if a in snap_now.row_of]
         obs, infos = self._observe(observed, {})
         for agent in acting:
-            if agent not in obs:  # exited and gone: its last observation
-                obs[agent] = self._last_obs[agent]
-                infos[agent] = {"rewards": terms_of[agent]}
+            if agent not in obs:  # exited and gone: its last observation and infos,
+                obs[agent] = self._last_obs[agent]  # with what its neighbours did since
+                infos[agent] = self._exit_info(agent)
             info = infos[agent]
             info["rewards"] = terms_of[agent]
             info["lane_change"] = lane_change[agent]
@@ -225,8 +244,16 @@ class HighwayEnv(ParallelEnv):
                 info["trip"] = {"decisions": self._decisions[agent], "exit": exits[agent],
                                 "depart_time_s": self._depart_time[agent]}
         if not self.agents:
+            self.not_departed = [a for a in self.possible_agents if a not in self._seen]
             self._close_sim()
         return obs, rewards, terminations, truncations, infos
+
+    def _exit_info(self, agent: str) -> dict[str, Any]:
+        """Infos of an AV that left the road this step: those of its last
+        observation, with the intent labels of the interval it just drove."""
+        info = dict(self._last_info[agent])
+        info["intent_labels"] = tuple(self._labels_now.get(v, -1) for v in info["neighbor_ids"])
+        return info
 
     def state(self) -> np.ndarray:
         """Global state for centralised critics (see :func:`uamp.env.features.global_state`)."""
@@ -279,6 +306,7 @@ class HighwayEnv(ParallelEnv):
         sc = cfg.scenario
         snap = self._snap
         assert snap is not None
+        labels_now = self._labels_now = self._labels_since_last(snap)
         if not agents:
             return {}, {}
         ego_rows = np.fromiter((snap.row_of[a] for a in agents), dtype=np.int64, count=len(agents))
@@ -289,7 +317,6 @@ class HighwayEnv(ParallelEnv):
                                  nbr_rows, hood.density, lanes=sc.lanes, speed_limit_mps=sc.speed_limit_mps,
                                  radius_m=cfg.perception_radius_m)
         ttc = hood.ttc_s
-        labels_now = self._labels_since_last(snap)
         obs: dict[str, np.ndarray] = {}
         out: dict[str, dict] = {}
         ids_all = snap.ids
@@ -319,6 +346,7 @@ class HighwayEnv(ParallelEnv):
                 "ttc_s": ttc[i],
             }
             self._prev_neighbors[agent] = ids
+            self._last_info[agent] = out[agent]
         return obs, out
 
     def _labels_since_last(self, snap: Snapshot) -> dict[str, int]:

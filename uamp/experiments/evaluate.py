@@ -55,10 +55,15 @@ def run_episodes(policy: Policy, config: EnvConfig, *, episodes: int, seed: int,
                 for agent, info in infos.items():
                     if "ttc_s" in info:
                         min_ttc[agent] = min(min_ttc.get(agent, math.inf), info["ttc_s"])
+            # AVs that entered and left without deciding (crashed on entry) are trips too.
+            for agent, exit_ in env.early_exits.items():
+                exits[agent] = exit_
+                speeds[agent], accels[agent] = [], []
             trips = [metrics.Trip(agent=a, exit=exits[a], speeds_mps=tuple(speeds[a]),
                                   accels_mps2=tuple(accels[a]), min_ttc_s=min_ttc.get(a, math.inf))
                      for a in sorted(exits, key=lambda a: int(a.split("_")[1]))]
-            results.append(EpisodeResult(seed, ep, trips, metrics.summarize(trips)))
+            summary = {**metrics.summarize(trips), "not_departed": len(env.not_departed)}
+            results.append(EpisodeResult(seed, ep, trips, summary))
             if progress:
                 progress()
     finally:
@@ -76,6 +81,7 @@ def summarize_runs(results_by_seed: dict[int, list[EpisodeResult]]) -> dict[str,
     for key in ("V_avg", "T_travel", "J_acc", "R_success"):
         mean, low, high = metrics.mean_ci95([s[key] for s in per_seed.values()])
         ci[key] = {"mean": mean, "low": low, "high": high}
-    return {**pooled, "episodes": sum(len(r) for r in results_by_seed.values()),
+    not_departed = sum(r.summary["not_departed"] for results in results_by_seed.values() for r in results)
+    return {**pooled, "not_departed": not_departed, "episodes": sum(len(r) for r in results_by_seed.values()),
             "seeds": sorted(results_by_seed), "per_seed": {str(k): v for k, v in per_seed.items()},
             "ci95_over_seeds": ci}

@@ -169,14 +169,17 @@ def generate_demand(cfg: ScenarioConfig, seed: int) -> list[Departure]:
 
     window_end = cfg.warmup_s + cfg.av_window_s
     in_window = np.flatnonzero((times >= cfg.warmup_s) & (times < window_end))
-    if len(in_window) >= cfg.num_avs:
-        pick = (np.arange(cfg.num_avs) + 0.5) * len(in_window) / cfg.num_avs
-        av_rows = in_window[pick.astype(int)]
-    else:  # an unusually thin window: the first num_avs vehicles after warm-up
-        after = np.flatnonzero(times >= cfg.warmup_s)
-        if len(after) < cfg.num_avs:
-            raise ValueError(f"seed {seed}: only {len(after)} vehicles after warm-up for {cfg.num_avs} AVs")
-        av_rows = after[: cfg.num_avs]
+    if len(in_window) < cfg.num_avs:
+        # An unusually thin window for this seed (the limit num_avs <= max_avs is
+        # on the expected count): top it up with the departures nearest to it.
+        distance = np.maximum(cfg.warmup_s - times, times - window_end).clip(min=0.0)
+        nearest = np.argsort(distance, kind="stable")[: cfg.num_avs]
+        in_window = np.sort(nearest)
+    if len(in_window) < cfg.num_avs:
+        raise ValueError(f"seed {seed}: the whole demand has only {len(in_window)} vehicles for "
+                         f"{cfg.num_avs} AVs; lower num_avs or raise density_vph")
+    pick = (np.arange(cfg.num_avs) + 0.5) * len(in_window) / cfg.num_avs
+    av_rows = in_window[pick.astype(int)]
     av_index = {int(row): k for k, row in enumerate(av_rows)}
 
     demand: list[Departure] = []

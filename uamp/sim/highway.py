@@ -77,6 +77,13 @@ class IntervalEvents:
     arrived: set[str] = field(default_factory=set)
     departed: list[str] = field(default_factory=list)
 
+    def update(self, later: "IntervalEvents") -> None:
+        """Add the events of a later interval."""
+        self.collided |= later.collided
+        self.teleported |= later.teleported
+        self.arrived |= later.arrived
+        self.departed.extend(later.departed)
+
 
 class HighwaySim:
     """One episode's simulation."""
@@ -139,7 +146,17 @@ class HighwaySim:
         for _ in range(n_steps):
             step()
             if sim.getCollidingVehiclesNumber():
-                events.collided.update(sim.getCollidingVehiclesIDList())
+                hit = sim.getCollidingVehiclesIDList()
+                events.collided.update(hit)
+                if self.cfg.collision_action == "warn":
+                    # SUMO keeps both vehicles; a crashed AV's trip is over, so it
+                    # must not drive on as an agent-less ghost blocking others.
+                    for vid in hit:
+                        if watch is not None and vid in watch:
+                            try:
+                                api.vehicle.remove(vid)
+                            except Exception:
+                                pass
             if sim.getStartingTeleportNumber():
                 for vid in sim.getStartingTeleportIDList():
                     if watch is None or vid in watch:
