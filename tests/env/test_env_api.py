@@ -49,11 +49,12 @@ def test_parallel_api_test_passes_on_every_preset(preset, small):
     assert api_warnings == []
 
 
-def test_parallel_seed_test_passes_over_traci(small):
+@pytest.mark.parametrize("preset", PRESETS)
+def test_parallel_seed_test_passes_over_traci_on_every_preset(preset, small):
     made = []
 
     def make_env():
-        env = uamp.make_env("3lane", backend="traci", **small)
+        env = uamp.make_env(preset, backend="traci", **small)
         made.append(env)
         return env
 
@@ -94,10 +95,11 @@ def test_two_traci_envs_and_libsumo_run_the_same_episode_in_lockstep(small, rand
             env.close()
 
 
-def test_same_seed_in_sequence_gives_identical_episodes(small, episode_runner, random_policy):
+@pytest.mark.parametrize("preset", PRESETS)
+def test_same_seed_in_sequence_gives_identical_episodes(preset, small, episode_runner, random_policy):
     episodes, demands = [], []
     for _ in range(2):
-        env = uamp.make_env("3lane", seed=11, **small)
+        env = uamp.make_env(preset, seed=11, **small)
         try:
             episodes.append(episode_runner(env, random_policy(3)))
             demands.append(list(env.demand))

@@ -1,0 +1,75 @@
+"""The command line: tables, JSON with the documented keys, and one-line errors instead of tracebacks."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from uamp.cli import app
+
+SMALL_ARGS = ["--length-m", "300", "--num-avs", "3"]
+
+
+@pytest.fixture
+def runner() -> CliRunner:
+    return CliRunner()
+
+
+@pytest.mark.parametrize("args, field", [
+    (["scenario", "--lanes", "0"], "lanes=0"),
+    (["scenario", "--lanes", "7"], "lanes=7"),
+    (["scenario", "--density", "-5"], "density_vph=-5"),
+    (["scenario", "--density", "fast"], "density_vph='fast'"),
+    (["scenario", "--style-mix", "0.5,0.5,0.5"], "style_mix"),
+    (["scenario", "--style-mix", "calm"], "style_mix='calm'"),
+    (["scenario", "6lane"], "scenario='6lane'"),
+    (["scenario", "--num-avs", "50", "--density", "low"], "num_avs=50"),
+    (["eval", "-m", "nope"], "unknown method 'nope'"),
+    (["eval", "-m", "mvcm", "--episodes", "0"], "--episodes=0"),
+    (["eval", "-m", "ippo"], "learning method"),
+])
+def test_bad_input_is_one_line_naming_the_field(runner, args, field, sumo_children):
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert "error:" in result.output and field in result.output
+    assert "Traceback" not in result.output
+    assert sumo_children() == []
+
+
+def test_scenario_json_describes_the_build(runner, tmp_path):
+    out = tmp_path / "s.json"
+    result = runner.invoke(app, ["scenario", "2lane", "--seed", "3", "--json", str(out),
+                                 "--write-routes", str(tmp_path / "d.rou.xml")])
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    assert data["lanes"] == 2 and data["density_vph"] == 1200.0 and data["num_avs"] == 10
+    assert len(data["av_departures_s"]) == 10
+    assert sum(data["hdv_styles"].values()) + 10 == data["vehicles"]
+    assert (tmp_path / "d.rou.xml").read_text().count("<vehicle ") == data["vehicles"]
+
+
+def test_eval_json_has_the_documented_keys_and_matches_the_table(runner, tmp_path):
+    out = tmp_path / "e.json"
+    result = runner.invoke(app, ["eval", "-m", "idm", "--episodes", "2", "--seed", "1", *SMALL_ARGS,
+                                 "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    for key in ("V_avg", "T_travel", "J_acc", "R_success", "collisions", "teleports", "episodes", "av_trips"):
+        assert key in data, key
+    assert data["episodes"] == 2 and data["av_trips"] == 6
+    assert f"{data['V_avg']:.3f}" in result.output and "R_success" in result.output
+
+
+def test_eval_several_methods_and_seeds_reports_intervals(runner, tmp_path):
+    out = tmp_path / "e.json"
+    result = runner.invoke(app, ["eval", "-m", "mvcm,idm", "--episodes", "1", "--seed", "0", "--seed", "1",
+                                 *SMALL_ARGS, "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    assert set(data["methods"]) == {"mvcm", "idm"}
+    assert "±" in result.output
+    for m in ("mvcm", "idm"):
+        ci = data["methods"][m]["ci95_over_seeds"]["R_success"]
+        assert ci["low"] <= ci["mean"] <= ci["high"]
