@@ -38,11 +38,12 @@ class UsageError(Exception):
 def _friendly_errors(fn: Callable) -> Callable:
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from uamp.algos.checkpoint import CheckpointError
         from uamp.algos.registry import MethodError
 
         try:
             return fn(*args, **kwargs)
-        except (ConfigError, MethodError, UsageError) as exc:
+        except (ConfigError, MethodError, CheckpointError, UsageError) as exc:
             err_console.print(f"[bold red]error:[/] {exc}")
             raise typer.Exit(2) from None
         except KeyboardInterrupt:
@@ -241,6 +242,67 @@ def _config_dict(cfg: Any) -> dict[str, Any]:
     from uamp.config import to_dict
 
     return to_dict(cfg)
+
+
+@app.command()
+@_friendly_errors
+def train(
+    method: Annotated[str, typer.Option("--method", "-m", help="learning method: ippo or rmappo")] = "rmappo",
+    scenario: ScenarioArg = "3lane",
+    steps: Annotated[int, typer.Option(help="training budget in agent decisions")] = 200_000,
+    workers: Annotated[int, typer.Option(help="rollout worker processes (one SUMO each)")] = 1,
+    seed: Annotated[int, typer.Option(help="root seed of the run")] = 0,
+    run_dir: Annotated[Optional[Path], typer.Option(help="run folder (default runs/METHOD-SCENARIO-sSEED)")] = None,
+    resume: Annotated[Optional[Path], typer.Option(help="continue the stopped run in this folder")] = None,
+    episodes_per_iteration: Annotated[int, typer.Option(help="episodes per PPO iteration")] = 8,
+    eval_every: Annotated[int, typer.Option(help="evaluate on held-out traffic every N iterations")] = 10,
+    eval_episodes: Annotated[int, typer.Option(help="held-out episodes per evaluation")] = 4,
+    lr: Annotated[float, typer.Option(help="Adam learning rate (annealed linearly to 0)")] = 5e-4,
+    lanes: LanesOpt = None, length_m: LengthOpt = None, speed_limit_mps: SpeedOpt = None,
+    density: DensityOpt = None, num_avs: AvsOpt = None, style_mix: MixOpt = None,
+) -> None:
+    """Train a learning method with PPO; writes config, metrics.jsonl, TensorBoard and checkpoints."""
+    import dataclasses as dc
+
+    from uamp.algos.ppo import PPOConfig
+    from uamp.experiments.train import TrainConfig, Trainer
+
+    overrides = _overrides(lanes, length_m, speed_limit_mps, density, num_avs, style_mix)
+    cfg = TrainConfig(method=method, scenario=scenario, overrides=overrides, total_steps=steps, workers=workers,
+                      seed=seed, episodes_per_iteration=episodes_per_iteration, eval_every=eval_every,
+                      eval_episodes=eval_episodes, ppo=dc.replace(PPOConfig(), lr=lr))
+    cfg.env_config()  # validate the scenario before anything starts
+    folder = resume or run_dir or Path("runs") / f"{method}-{scenario}-s{seed}"
+    os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
+    trainer = Trainer(cfg, folder, resume=resume is not None)
+    console.print(f"run folder: {folder}  (tensorboard --logdir {folder / 'tb'})")
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[rate]:>6.0f} steps/s  success {task.fields[success]}"),
+                  TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(), console=err_console) as progress:
+        task = progress.add_task(f"{method} on {scenario}", total=trainer.config.total_steps,
+                                 completed=trainer.agent_steps, rate=0.0, success="–")
+
+        def update(row: dict[str, Any]) -> None:
+            ok = row.get("eval/R_success", row.get("rollout/success"))
+            label = "eval" if "eval/R_success" in row else "train"
+            progress.update(task, completed=min(row["agent_steps"], trainer.config.total_steps),
+                            rate=row["time/steps_per_s"], success=f"{ok:.2f} ({label})")
+
+        try:
+            last = trainer.run(progress=update)
+        except KeyboardInterrupt:
+            progress.stop()
+            err_console.print(f"[yellow]interrupted[/]: checkpoint of iteration {trainer.iteration} saved; "
+                              f"continue with: uamp train --method {method} --seed {seed} --resume {folder}")
+            raise typer.Exit(130) from None
+    summary = {k: v for k, v in last.items() if k.startswith("eval/")}
+    table = Table(title=f"{method} on {scenario}: {trainer.agent_steps} agent steps, held-out evaluation")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for k, v in summary.items():
+        table.add_row(k, f"{v:.3f}" if isinstance(v, float) else str(v))
+    console.print(table)
+    console.print(f"checkpoint: {folder / 'checkpoints' / 'final.pt'}")
 
 
 @bench_app.command("env")

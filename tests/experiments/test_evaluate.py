@@ -52,8 +52,10 @@ def test_idm_reference_hands_the_avs_to_sumo_and_mvcm_does_not(small):
 
 def test_learning_methods_are_refused_until_trained(small):
     cfg = _config(small)
-    with pytest.raises(MethodError, match="learning method"):
+    with pytest.raises(MethodError, match="learning method: give a trained --checkpoint"):
         make_policy("rmappo", cfg)
+    with pytest.raises(MethodError, match="not implemented yet"):
+        make_policy("pdrl", cfg, checkpoint="x.pt")
     with pytest.raises(MethodError, match="takes no checkpoint"):
         make_policy("mvcm", cfg, checkpoint="x.pt")
 

@@ -44,6 +44,18 @@ def make_policy(method: str, env_config: EnvConfig, checkpoint: Path | None = No
         if checkpoint is not None:
             raise MethodError(f"method {method!r} is rule-based and takes no checkpoint")
         return RULE_BASED[method](env_config)
-    raise MethodError(f"method {method!r} is a learning method: it needs a trained checkpoint, and training "
-                      f"(uamp train) is not implemented yet in this version; rule-based methods: "
-                      f"{', '.join(RULE_BASED_METHODS)}")
+    from uamp.algos.checkpoint import LearnedPolicy, learner_from_checkpoint, load_checkpoint
+    from uamp.algos.variants import VARIANTS
+    from uamp.env import features as F
+
+    if method not in VARIANTS:
+        raise MethodError(f"method {method!r} is not implemented yet in this version; available: "
+                          f"{', '.join([*RULE_BASED_METHODS, *VARIANTS])}")
+    if checkpoint is None:
+        raise MethodError(f"method {method!r} is a learning method: give a trained --checkpoint "
+                          f"(from `uamp train --method {method}`)")
+    sc = env_config.scenario
+    learner = learner_from_checkpoint(load_checkpoint(Path(checkpoint)), method=method,
+                                      obs_dim=F.obs_dim(env_config.max_neighbors),
+                                      state_dim=F.state_dim(sc.num_avs, sc.lanes, sc.length_m))
+    return LearnedPolicy(learner, method)

@@ -6,7 +6,6 @@ same env, the same exit classification, the same metrics.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -14,6 +13,7 @@ from uamp import metrics
 from uamp.algos.policy import Policy
 from uamp.config import EnvConfig, build_env_config
 from uamp.env import HighwayEnv
+from uamp.env.trips import TripRecorder
 
 
 @dataclass
@@ -36,32 +36,14 @@ def run_episodes(policy: Policy, config: EnvConfig, *, episodes: int, seed: int,
         for ep in range(episodes):
             obs, infos = env.reset(seed=seed) if ep == 0 else env.reset()
             policy.reset()
-            speeds: dict[str, list[float]] = {}
-            accels: dict[str, list[float]] = {}
-            min_ttc: dict[str, float] = {}
-            exits: dict[str, str] = {}
-            for agent, info in infos.items():
-                min_ttc[agent] = info.get("ttc_s", math.inf)
+            recorder = TripRecorder()
+            recorder.reset(infos)
             while env.agents:
                 actions = policy.act({a: obs[a] for a in env.agents}, {a: infos[a] for a in env.agents})
                 acting = list(env.agents)
                 obs, _, _, _, infos = env.step(actions)
-                for agent in acting:
-                    info = infos[agent]
-                    speeds.setdefault(agent, []).append(info["speed_mps"])
-                    accels.setdefault(agent, []).append(info["accel_mps2"])
-                    if "exit" in info:
-                        exits[agent] = info["exit"]
-                for agent, info in infos.items():
-                    if "ttc_s" in info:
-                        min_ttc[agent] = min(min_ttc.get(agent, math.inf), info["ttc_s"])
-            # AVs that entered and left without deciding (crashed on entry) are trips too.
-            for agent, exit_ in env.early_exits.items():
-                exits[agent] = exit_
-                speeds[agent], accels[agent] = [], []
-            trips = [metrics.Trip(agent=a, exit=exits[a], speeds_mps=tuple(speeds[a]),
-                                  accels_mps2=tuple(accels[a]), min_ttc_s=min_ttc.get(a, math.inf))
-                     for a in sorted(exits, key=lambda a: int(a.split("_")[1]))]
+                recorder.step(acting, infos)
+            trips = recorder.trips(env.early_exits)
             summary = {**metrics.summarize(trips), "not_departed": len(env.not_departed)}
             results.append(EpisodeResult(seed, ep, trips, summary))
             if progress:

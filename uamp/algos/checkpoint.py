@@ -1,0 +1,138 @@
+"""Checkpoints of learning methods, and the policy a checkpoint acts with.
+
+A checkpoint holds the networks, the optimiser, the value normaliser, the RNG
+state, the step and every setting needed to rebuild the learner, written
+atomically (temporary file, then rename) and read with ``weights_only=True``
+(no arbitrary code on load). A corrupted file or one made for another method
+or observation layout is refused with a message saying what is wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+
+from uamp.algos.ppo import PPOConfig, PPOLearner
+from uamp.algos.variants import VARIANTS
+
+FORMAT = "uamp-checkpoint"
+VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used, and why."""
+
+
+def save_checkpoint(path: Path, learner: PPOLearner, *, method: str, env_config: Mapping[str, Any],
+                    iteration: int, agent_steps: int, extra: Mapping[str, Any] | None = None) -> Path:
+    """Write a checkpoint atomically: readers see the old file or the new one, never half of one."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": FORMAT, "version": VERSION, "method": method, "variant": learner.variant.name,
+        "obs_dim": learner.obs_dim, "state_dim": learner.state_dim, "n_actions": learner.n_actions,
+        "ppo": _plain(dataclasses.asdict(learner.config)), "env_config": _plain(dict(env_config)),
+        "learner": learner.state_dict(), "iteration": int(iteration), "agent_steps": int(agent_steps),
+        "rng": {"torch": torch.get_rng_state()}, "extra": _plain(dict(extra or {})),
+    }
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _plain(value: Any) -> Any:
+    """Lists instead of tuples and plain floats, so weights_only loading accepts it."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Read and check a checkpoint file."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # truncated, corrupted or foreign file
+        raise CheckpointError(f"cannot read checkpoint {path}: it is corrupted or not a uamp checkpoint "
+                              f"({type(exc).__name__}: {str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a uamp checkpoint")
+    if payload.get("version") != VERSION:
+        raise CheckpointError(f"checkpoint {path} has format version {payload.get('version')}, "
+                              f"this uamp reads version {VERSION}")
+    if payload.get("variant") not in VARIANTS:
+        raise CheckpointError(f"checkpoint {path} is for unknown variant {payload.get('variant')!r}")
+    return payload
+
+
+def learner_from_checkpoint(payload: Mapping[str, Any], *, method: str | None = None, obs_dim: int | None = None,
+                            state_dim: int | None = None) -> PPOLearner:
+    """Rebuild the learner of a checkpoint, refusing one that does not fit."""
+    if method is not None and payload["method"] != method:
+        raise CheckpointError(f"checkpoint was trained with method {payload['method']!r}, not {method!r}")
+    if obs_dim is not None and payload["obs_dim"] != obs_dim:
+        raise CheckpointError(f"checkpoint expects observations of size {payload['obs_dim']}, but this "
+                              f"scenario gives {obs_dim} (max_neighbors differs?)")
+    if state_dim is not None and VARIANTS[payload["variant"]].centralized_critic and payload["state_dim"] != state_dim:
+        raise CheckpointError(f"checkpoint expects a global state of size {payload['state_dim']}, but this "
+                              f"scenario gives {state_dim} (lanes, length or AV count differ?)")
+    ppo = dict(payload["ppo"])
+    ppo["hidden"] = tuple(ppo["hidden"])
+    learner = PPOLearner(VARIANTS[payload["variant"]], payload["obs_dim"], payload["state_dim"],
+                         payload["n_actions"], PPOConfig(**ppo))
+    try:
+        learner.load_state_dict(payload["learner"])
+    except (RuntimeError, KeyError) as exc:
+        raise CheckpointError(f"checkpoint weights do not fit the network: {str(exc).splitlines()[0]}") from None
+    return learner
+
+
+class LearnedPolicy:
+    """A trained actor behind the :class:`~uamp.algos.policy.Policy` interface: greedy
+    (most probable allowed primitive) unless ``deterministic=False``; one recurrent
+    state per AV, reset every episode."""
+
+    env_overrides: Mapping[str, Any] = {}
+
+    def __init__(self, learner: PPOLearner, name: str, deterministic: bool = True, seed: int = 0) -> None:
+        self.learner = learner
+        self.name = name
+        self.deterministic = deterministic
+        self._generator = torch.Generator().manual_seed(seed)
+        self._h: dict[str, torch.Tensor] = {}
+
+    def reset(self) -> None:
+        self._h = {}
+
+    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
+        agents = [a for a in observations if a in infos and "action_mask" in infos[a]]
+        if not agents:
+            return {}
+        for a in agents:
+            if a not in self._h:
+                self._h[a] = self.learner.actor.initial_state(1)[0]
+        obs = np.stack([observations[a] for a in agents])
+        mask = np.stack([infos[a]["action_mask"] for a in agents])
+        h = torch.stack([self._h[a] for a in agents])
+        actions, _, h_new = self.learner.act(obs, mask, h, self._generator, self.deterministic)
+        for i, a in enumerate(agents):
+            self._h[a] = h_new[i]
+        return {a: int(x) for a, x in zip(agents, actions)}

@@ -1,0 +1,301 @@
+"""The one PPO loop body every learning method shares: act, build a batch, update.
+
+Seams as in Stable-Baselines3 (``collect_rollouts -> compute_returns_and_advantage
+-> train``), without its class tower: :class:`PPOLearner` owns the networks,
+the optimiser and the value normaliser; :func:`build_batch` turns finished
+trajectories into chunked tensors with GAE over the variant's TD target;
+:meth:`PPOLearner.update` runs the clipped-surrogate epochs. Rollouts live in
+:mod:`uamp.algos.rollout`; processes and logging in :mod:`uamp.experiments.train`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.distributions import Categorical
+
+from uamp.algos.ppo_core import ValueNorm, compute_advantages_and_returns, normalize_advantages, ppo_losses
+from uamp.algos.variants import Variant
+from uamp.models.networks import SequenceNet, masked_logits
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyper-parameters (defaults after MAPPO's and CleanRL's)."""
+
+    lr: float = 5e-4
+    """Adam learning rate, annealed linearly to 0 over the run when lr_anneal"""
+    lr_anneal: bool = True
+    """decay the learning rate linearly to 0 over total_steps"""
+    gamma: float = 0.99
+    """discount factor per decision (1 s)"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    clip_eps: float = 0.2
+    """PPO ratio clipping"""
+    epochs: int = 5
+    """passes over each batch"""
+    minibatches: int = 4
+    """minibatches per epoch"""
+    entropy_coef: float = 0.01
+    """weight of the entropy bonus"""
+    value_coef: float = 0.5
+    """weight of the value loss"""
+    max_grad_norm: float = 0.5
+    """gradient clipping (global norm)"""
+    chunk_len: int = 10
+    """length of the sequence chunks trained on (recurrent variants backpropagate through them)"""
+    hidden: tuple[int, ...] = (128, 128)
+    """hidden layer widths of actor and critic"""
+
+    def __post_init__(self) -> None:
+        checks = {"lr": self.lr > 0, "gamma": 0 <= self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
+                  "clip_eps": self.clip_eps > 0, "epochs": self.epochs >= 1, "minibatches": self.minibatches >= 1,
+                  "chunk_len": self.chunk_len >= 1,
+                  "max_grad_norm": self.max_grad_norm > 0}
+        for name, ok in checks.items():
+            if not ok:
+                from uamp.config import ConfigError
+
+                raise ConfigError(f"ppo.{name}", getattr(self, name), "see uamp.algos.ppo.PPOConfig")
+
+
+class Trajectory(NamedTuple):
+    """One AV's trip as the rollout recorded it; arrays over its ``T`` decisions."""
+
+    agent: str
+    obs: np.ndarray  # [T, D] float32
+    critic_in: np.ndarray  # [T, C] float32
+    action_mask: np.ndarray  # [T, A] int8
+    actions: np.ndarray  # [T] int64
+    logp: np.ndarray  # [T] float32, log pi_old(a_t | o_t)
+    values: np.ndarray  # [T] float32, critic output (normalised space if the variant normalises)
+    rewards: np.ndarray  # [T] float32
+    terminated: bool  # the trip ended in a true terminal (arrived, collided, teleported)
+    final_value: float  # critic output on the final observation (bootstrap of a time-out), else 0
+    actor_h: np.ndarray  # [T, Ha] hidden state before each step
+    critic_h: np.ndarray  # [T, Hc]
+
+    @property
+    def length(self) -> int:
+        return len(self.actions)
+
+
+class Batch(NamedTuple):
+    """Chunked training tensors: ``L`` steps x ``N`` chunks."""
+
+    obs: Tensor  # [L, N, D]
+    critic_in: Tensor  # [L, N, C]
+    action_mask: Tensor  # [L, N, A]
+    actions: Tensor  # [L, N]
+    old_logp: Tensor  # [L, N]
+    old_values: Tensor  # [L, N] critic space
+    advantages: Tensor  # [L, N] normalised
+    returns: Tensor  # [L, N] critic space (normalised if ValueNorm)
+    valid: Tensor  # [L, N] 1 real step, 0 padding (the active mask)
+    actor_h0: Tensor  # [N, Ha]
+    critic_h0: Tensor  # [N, Hc]
+    stats: dict[str, float]
+
+
+class PPOLearner:
+    """Shared actor and critic for all AVs, with their optimiser and value normaliser."""
+
+    def __init__(self, variant: Variant, obs_dim: int, state_dim: int, n_actions: int, config: PPOConfig) -> None:
+        self.variant = variant
+        self.config = config
+        self.obs_dim, self.state_dim, self.n_actions = obs_dim, state_dim, n_actions
+        self.critic_dim = variant.critic_dim(obs_dim, state_dim)
+        self.actor = SequenceNet(obs_dim, n_actions, config.hidden, variant.recurrent, head_gain=0.01)
+        self.critic = SequenceNet(self.critic_dim, 1, config.hidden, variant.recurrent, head_gain=1.0)
+        self.optimizer = torch.optim.Adam([*self.actor.parameters(), *self.critic.parameters()], lr=config.lr,
+                                          eps=1e-5)
+        self.value_norm = ValueNorm() if variant.value_norm else None
+
+    # -- acting (rollouts and evaluation) --------------------------------------
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, action_mask: np.ndarray, actor_h: Tensor, generator: torch.Generator | None,
+            deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, Tensor]:
+        """Actions and their log-probabilities for ``N`` agents; ``obs [N, D]``,
+        ``action_mask [N, A]``, ``actor_h [N, Ha]`` -> (actions [N], logp [N], new hidden)."""
+        x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
+        starts = torch.zeros(1, x.shape[1])
+        logits, h = self.actor(x, actor_h, starts)
+        logits = masked_logits(logits[0], torch.as_tensor(action_mask))
+        if deterministic:
+            actions = logits.argmax(dim=-1)
+        else:
+            probs = torch.softmax(logits, dim=-1)
+            actions = torch.multinomial(probs, 1, generator=generator).squeeze(-1)
+        logp = torch.log_softmax(logits, dim=-1).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+        return actions.numpy(), logp.numpy(), h
+
+    @torch.no_grad()
+    def value(self, critic_in: np.ndarray, critic_h: Tensor) -> tuple[np.ndarray, Tensor]:
+        """Critic outputs ``[N]`` (normalised space if ValueNorm) and its new hidden state."""
+        x = torch.as_tensor(critic_in, dtype=torch.float32).unsqueeze(0)
+        v, h = self.critic(x, critic_h, torch.zeros(1, x.shape[1]))
+        return v[0, :, 0].numpy(), h
+
+    # -- learning ---------------------------------------------------------------
+    def set_progress(self, fraction_done: float) -> float:
+        """Anneal the learning rate; returns the rate in force."""
+        lr = self.config.lr * (1.0 - fraction_done) if self.config.lr_anneal else self.config.lr
+        lr = max(lr, 0.0)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        return lr
+
+    def update(self, batch: Batch, generator: torch.Generator) -> dict[str, float]:
+        """Clipped-surrogate epochs over shuffled minibatches of chunks."""
+        cfg = self.config
+        n_chunks = batch.actions.shape[1]
+        n_mb = min(cfg.minibatches, n_chunks)
+        sums: dict[str, float] = {}
+        count = 0
+        for _ in range(cfg.epochs):
+            order = torch.randperm(n_chunks, generator=generator)
+            for idx in torch.tensor_split(order, n_mb):
+                stats = self._minibatch_step(batch, idx)
+                for k, v in stats.items():
+                    sums[k] = sums.get(k, 0.0) + v
+                count += 1
+        return {k: v / count for k, v in sums.items()}
+
+    def _minibatch_step(self, b: Batch, idx: Tensor) -> dict[str, float]:
+        cfg, variant = self.config, self.variant
+        starts = torch.zeros(b.actions.shape[0], len(idx))
+        logits, _ = self.actor(b.obs[:, idx], b.actor_h0[idx], starts)
+        logits = masked_logits(logits, b.action_mask[:, idx])
+        dist = Categorical(logits=logits)
+        new_logp = dist.log_prob(b.actions[:, idx])
+        entropy = dist.entropy()
+        values, _ = self.critic(b.critic_in[:, idx], b.critic_h0[idx], starts)
+        losses = ppo_losses(new_logp, b.old_logp[:, idx], b.advantages[:, idx], entropy, values[..., 0],
+                            b.old_values[:, idx], b.returns[:, idx], b.valid[:, idx], clip_eps=cfg.clip_eps,
+                            value_clip_eps=variant.value_clip_eps, huber_delta=variant.huber_delta)
+        loss = losses["policy_loss"] + cfg.value_coef * losses["value_loss"] - cfg.entropy_coef * losses["entropy"]
+        self.optimizer.zero_grad()
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_([*self.actor.parameters(), *self.critic.parameters()],
+                                                   cfg.max_grad_norm)
+        self.optimizer.step()
+        out = {k: float(v.detach()) for k, v in losses.items()}
+        out["grad_norm"] = float(grad_norm)
+        out["loss"] = float(loss.detach())
+        return out
+
+    # -- persistence --------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+                "optimizer": self.optimizer.state_dict(),
+                "value_norm": self.value_norm.state_dict() if self.value_norm is not None else None}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        if "optimizer" in state and state["optimizer"] is not None:
+            self.optimizer.load_state_dict(state["optimizer"])
+        if self.value_norm is not None:
+            self.value_norm.load_state_dict(state["value_norm"])
+
+    def weights(self) -> dict[str, Any]:
+        """What a rollout worker needs: the networks and the value normaliser, no optimiser."""
+        state = self.state_dict()
+        state.pop("optimizer")
+        return state
+
+
+def build_batch(learner: PPOLearner, trajectories: list[Trajectory]) -> Batch:
+    """GAE over the variant's TD target, then chunks of ``chunk_len`` steps.
+
+    Trajectories are padded into ``[T_max, N]`` so that the targets and the GAE
+    recursion run once for the whole batch; ``episode_end`` stops the recursion
+    at each trip's last step, and a time-out bootstraps from its final value.
+    """
+    if not trajectories:
+        raise ValueError("no trajectories to learn from")
+    cfg, variant = learner.config, learner.variant
+    n = len(trajectories)
+    t_max = max(tr.length for tr in trajectories)
+    rewards = torch.zeros(t_max, n, dtype=torch.float64)
+    values = torch.zeros(t_max, n, dtype=torch.float64)
+    next_values = torch.zeros(t_max, n, dtype=torch.float64)
+    terminated = torch.zeros(t_max, n, dtype=torch.float64)
+    episode_end = torch.ones(t_max, n, dtype=torch.float64)  # padding steps end nothing real
+    valid = torch.zeros(t_max, n, dtype=torch.float64)
+
+    def to_value_space(x: np.ndarray) -> Tensor:
+        t = torch.as_tensor(np.asarray(x, dtype=np.float64))
+        return learner.value_norm.denormalize(t) if learner.value_norm is not None else t
+
+    for j, tr in enumerate(trajectories):
+        T = tr.length
+        v = to_value_space(tr.values)
+        rewards[:T, j] = torch.as_tensor(tr.rewards, dtype=torch.float64)
+        values[:T, j] = v
+        final = 0.0 if tr.terminated else float(to_value_space(np.array([tr.final_value]))[0])
+        next_values[:T - 1, j] = v[1:]
+        next_values[T - 1, j] = final
+        terminated[T - 1, j] = 1.0 if tr.terminated else 0.0
+        episode_end[:T - 1, j] = 0.0
+        valid[:T, j] = 1.0
+    advantages, returns = compute_advantages_and_returns(variant.td_target, rewards, values, next_values,
+                                                         terminated, episode_end, cfg.gamma, cfg.gae_lambda)
+    raw_returns = returns
+    advantages = normalize_advantages(advantages, valid)
+    if learner.value_norm is not None:
+        learner.value_norm.update(returns, mask=valid)
+        returns = learner.value_norm.normalize(returns)
+
+    # Chunks: trip j's steps [s, s + L) with the hidden state recorded at s.
+    L = cfg.chunk_len
+    pieces: list[tuple[int, int]] = [(j, s) for j, tr in enumerate(trajectories) for s in range(0, tr.length, L)]
+    m = len(pieces)
+    example = trajectories[0]
+    obs = np.zeros((L, m, example.obs.shape[1]), dtype=np.float32)
+    critic_in = np.zeros((L, m, example.critic_in.shape[1]), dtype=np.float32)
+    mask = np.ones((L, m, example.action_mask.shape[1]), dtype=np.int8)
+    actions = np.zeros((L, m), dtype=np.int64)
+    old_logp = np.zeros((L, m), dtype=np.float32)
+    old_values = np.zeros((L, m), dtype=np.float32)
+    adv = np.zeros((L, m), dtype=np.float32)
+    ret = np.zeros((L, m), dtype=np.float32)
+    val = np.zeros((L, m), dtype=np.float32)
+    actor_h0 = np.zeros((m, example.actor_h.shape[1]), dtype=np.float32)
+    critic_h0 = np.zeros((m, example.critic_h.shape[1]), dtype=np.float32)
+    adv_np, ret_np = advantages.numpy(), returns.numpy()
+    for c, (j, s) in enumerate(pieces):
+        tr = trajectories[j]
+        e = min(s + L, tr.length)
+        k = e - s
+        obs[:k, c] = tr.obs[s:e]
+        critic_in[:k, c] = tr.critic_in[s:e]
+        mask[:k, c] = tr.action_mask[s:e]
+        actions[:k, c] = tr.actions[s:e]
+        old_logp[:k, c] = tr.logp[s:e]
+        old_values[:k, c] = tr.values[s:e]
+        adv[:k, c] = adv_np[s:e, j]
+        ret[:k, c] = ret_np[s:e, j]
+        val[:k, c] = 1.0
+        actor_h0[c] = tr.actor_h[s]
+        critic_h0[c] = tr.critic_h[s]
+    steps = int(valid.sum())
+    stats = {"agent_steps": float(steps), "trajectories": float(n),
+             "explained_variance": explained_variance(values, raw_returns, valid)}
+    t = torch.as_tensor
+    return Batch(t(obs), t(critic_in), t(mask), t(actions), t(old_logp), t(old_values), t(adv), t(ret), t(val),
+                 t(actor_h0), t(critic_h0), stats)
+
+
+def explained_variance(values: Tensor, returns: Tensor, mask: Tensor) -> float:
+    """1 - Var(R - V) / Var(R) over the masked entries (1 = perfect critic, <= 0 = useless)."""
+    w = mask.bool()
+    r, v = returns[w], values[w]
+    var = float(r.var(unbiased=False)) if r.numel() > 1 else 0.0
+    return math.nan if var == 0.0 else 1.0 - float((r - v).var(unbiased=False)) / var

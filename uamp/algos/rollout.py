@@ -1,0 +1,145 @@
+"""Rollouts: run one episode with the shared policy and record every AV's trajectory.
+
+All live AVs act in one batched forward pass per decision; each AV keeps its
+own recurrent state (reset when it enters the road). An AV's trajectory ends
+when it leaves: a true terminal (arrived, collided, teleported) bootstraps
+nothing, a time-out bootstraps from the critic's value of its final
+observation.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from uamp.algos.ppo import PPOLearner, Trajectory
+from uamp.env import HighwayEnv
+from uamp.env.trips import TripRecorder
+from uamp.metrics import Trip
+
+
+@dataclass
+class EpisodeRollout:
+    """What one episode produced."""
+
+    seed: int
+    trajectories: list[Trajectory]
+    trips: list[Trip]
+    episode_return: float
+    """undiscounted reward summed over AVs and steps"""
+    reward_terms: dict[str, float] = field(default_factory=dict)
+    """each named reward term summed over AVs and steps"""
+    env_steps: int = 0
+    agent_steps: int = 0
+    sim_time_s: float = 0.0
+    """wall time spent in env.reset and env.step"""
+    inference_time_s: float = 0.0
+    """wall time spent in the policy and critic forward passes"""
+
+
+class _Buffer:
+    def __init__(self) -> None:
+        self.obs: list[np.ndarray] = []
+        self.critic_in: list[np.ndarray] = []
+        self.mask: list[np.ndarray] = []
+        self.actions: list[int] = []
+        self.logp: list[float] = []
+        self.values: list[float] = []
+        self.rewards: list[float] = []
+        self.actor_h: list[np.ndarray] = []
+        self.critic_h: list[np.ndarray] = []
+
+
+def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torch.Generator | None,
+                deterministic: bool = False) -> EpisodeRollout:
+    """One training episode of traffic seed ``seed``."""
+    variant = learner.variant
+    t0 = time.perf_counter()
+    obs, infos = env.reset(seed=seed)
+    sim_t = time.perf_counter() - t0
+    inf_t = 0.0
+    recorder = TripRecorder()
+    recorder.reset(infos)
+    actor_h: dict[str, torch.Tensor] = {}
+    critic_h: dict[str, torch.Tensor] = {}
+    buffers: dict[str, _Buffer] = {}
+    trajectories: list[Trajectory] = []
+    terms_total: dict[str, float] = {}
+    episode_return = 0.0
+    env_steps = agent_steps = 0
+    state = env.state() if variant.centralized_critic else None
+    while env.agents:
+        agents = list(env.agents)
+        for a in agents:
+            if a not in actor_h:
+                actor_h[a] = learner.actor.initial_state(1)[0]
+                critic_h[a] = learner.critic.initial_state(1)[0]
+                buffers[a] = _Buffer()
+        t1 = time.perf_counter()
+        o = np.stack([obs[a] for a in agents])
+        m = np.stack([infos[a]["action_mask"] for a in agents])
+        c = variant.critic_inputs(o, state) if state is not None else o
+        ah = torch.stack([actor_h[a] for a in agents])
+        ch = torch.stack([critic_h[a] for a in agents])
+        actions, logp, ah_new = learner.act(o, m, ah, generator, deterministic)
+        values, ch_new = learner.value(c, ch)
+        inf_t += time.perf_counter() - t1
+        for i, a in enumerate(agents):
+            b = buffers[a]
+            b.obs.append(o[i])
+            b.critic_in.append(c[i])
+            b.mask.append(m[i])
+            b.actions.append(int(actions[i]))
+            b.logp.append(float(logp[i]))
+            b.values.append(float(values[i]))
+            b.actor_h.append(ah[i].numpy())
+            b.critic_h.append(ch[i].numpy())
+            actor_h[a], critic_h[a] = ah_new[i], ch_new[i]
+        t1 = time.perf_counter()
+        obs, rewards, terminations, truncations, infos = env.step({a: int(x) for a, x in zip(agents, actions)})
+        sim_t += time.perf_counter() - t1
+        env_steps += 1
+        agent_steps += len(agents)
+        recorder.step(agents, infos)
+        state = env.state() if variant.centralized_critic else None
+        finished_truncated = [a for a in agents if truncations.get(a, False) and not terminations.get(a, False)]
+        final_values: dict[str, float] = {}
+        if finished_truncated:
+            t1 = time.perf_counter()
+            fo = np.stack([obs[a] for a in finished_truncated])
+            fc = variant.critic_inputs(fo, state) if state is not None else fo
+            fv, _ = learner.value(fc, torch.stack([critic_h[a] for a in finished_truncated]))
+            inf_t += time.perf_counter() - t1
+            final_values = dict(zip(finished_truncated, fv.tolist()))
+        for a in agents:
+            r = float(rewards[a])
+            buffers[a].rewards.append(r)
+            episode_return += r
+            for k, v in infos[a]["rewards"].items():
+                terms_total[k] = terms_total.get(k, 0.0) + v
+            if terminations.get(a, False) or truncations.get(a, False):
+                trajectories.append(_finish(a, buffers.pop(a), terminated=bool(terminations.get(a, False)),
+                                            final_value=final_values.get(a, 0.0)))
+    trajectories.sort(key=lambda tr: int(tr.agent.rsplit("_", 1)[1]))
+    return EpisodeRollout(seed, trajectories, recorder.trips(env.early_exits), episode_return, terms_total,
+                          env_steps, agent_steps, sim_t, inf_t)
+
+
+def _finish(agent: str, b: _Buffer, terminated: bool, final_value: float) -> Trajectory:
+    return Trajectory(
+        agent=agent,
+        obs=np.asarray(b.obs, dtype=np.float32),
+        critic_in=np.asarray(b.critic_in, dtype=np.float32),
+        action_mask=np.asarray(b.mask, dtype=np.int8),
+        actions=np.asarray(b.actions, dtype=np.int64),
+        logp=np.asarray(b.logp, dtype=np.float32),
+        values=np.asarray(b.values, dtype=np.float32),
+        rewards=np.asarray(b.rewards, dtype=np.float32),
+        terminated=terminated,
+        final_value=float(final_value) if not terminated else 0.0,
+        actor_h=np.asarray(b.actor_h, dtype=np.float32).reshape(len(b.actions), -1),
+        critic_h=np.asarray(b.critic_h, dtype=np.float32).reshape(len(b.actions), -1),
+    )

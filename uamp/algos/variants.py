@@ -1,0 +1,59 @@
+"""Learning methods as registry entries of the one PPO loop (STYLE.md: variants by composition).
+
+A :class:`Variant` names the parts a method supplies: what its critic sees,
+whether its networks are recurrent, how its value head is trained, and the TD
+target that feeds GAE. ``ippo`` and ``rmappo`` are the paper's MARL baselines
+(appendix "Baseline Details"); the paper's own method and its ablations are
+later entries of the same table, not copies of the loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uamp.algos.ppo_core import TDTarget, standard_td_target
+
+
+@dataclass(frozen=True)
+class Variant:
+    """The parts of one learning method."""
+
+    name: str
+    centralized_critic: bool
+    """critic input: the env's global ``state()`` with the agent's own observation
+    (agent-specific global state, as in MAPPO), else the local observation only"""
+    recurrent: bool
+    """GRU actor and critic (rMAPPO), else MLPs"""
+    value_norm: bool
+    """running normalisation of value targets (MAPPO's ValueNorm)"""
+    huber_delta: float | None
+    """Huber value loss with this delta, else squared error"""
+    value_clip_eps: float | None
+    """clip value updates around the rollout's values, else no value clipping"""
+    td_target: TDTarget = field(default=standard_td_target)
+    """the TD target y_t whose errors feed GAE"""
+    description: str = ""
+
+    def critic_dim(self, obs_dim: int, state_dim: int) -> int:
+        return obs_dim + state_dim if self.centralized_critic else obs_dim
+
+    def critic_inputs(self, obs: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """Critic inputs ``[N, C]`` for ``N`` agents' observations ``[N, D]`` and the global state ``[S]``."""
+        if not self.centralized_critic:
+            return obs
+        return np.concatenate([np.broadcast_to(state, (obs.shape[0], state.shape[0])), obs], axis=1)
+
+
+VARIANTS: dict[str, Variant] = {
+    # IPPO (de Witt et al. 2020): independent PPO learners with shared parameters,
+    # decentralised critic on the local observation.
+    "ippo": Variant("ippo", centralized_critic=False, recurrent=False, value_norm=False, huber_delta=None,
+                    value_clip_eps=None, description="independent PPO, decentralised critic"),
+    # rMAPPO (Yu et al. 2022) with the reference implementation's defaults: recurrent
+    # (GRU) actor and critic, centralised critic, value normalisation, Huber loss
+    # (delta 10), value clipping (0.2), active masks (padding excluded from every loss).
+    "rmappo": Variant("rmappo", centralized_critic=True, recurrent=True, value_norm=True, huber_delta=10.0,
+                      value_clip_eps=0.2, description="recurrent MAPPO, centralised critic"),
+}

@@ -1,0 +1,395 @@
+"""Training runs: the PPO loop over parallel, crash-proof rollout workers.
+
+One iteration: every worker process (one SUMO each) plays its share of the
+iteration's episodes with the current weights and streams back each episode
+as it finishes; the learner builds one batch (GAE over the method's TD
+target) and runs the PPO epochs; then metrics, TensorBoard scalars and an
+atomic checkpoint. A worker that dies or hangs is restarted by
+:class:`~uamp.experiments.workers.WorkerPool`: the episode it was playing is
+dropped and counted, and replacement episodes get new traffic seeds.
+
+Seeding (STYLE.md): every random choice derives from the run's root seed
+through ``numpy.random.SeedSequence`` with a tag per use: training traffic
+``(seed, 1, iteration, worker, attempt, episode)`` below 2**31, action sampling
+in the worker from the same traffic seed, minibatch order ``(seed, 2,
+iteration)``, network initialisation ``(seed, 3)``. Evaluation traffic seeds
+start at 2**31, so training never sees them. Nothing carries over between
+iterations but the learner's state, so a run resumed from a checkpoint ends
+exactly as one that was never stopped.
+
+Run folder::
+
+    config.json        resolved settings, versions, git revision
+    metrics.jsonl      one line per iteration (rollout/, train/, time/, workers/, eval/)
+    tb/                TensorBoard scalars, same names
+    checkpoints/latest.pt, checkpoints/final.pt
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping
+
+import numpy as np
+import torch
+
+from uamp import metrics
+from uamp.algos.checkpoint import (CheckpointError, LearnedPolicy, learner_from_checkpoint, load_checkpoint,
+                                   save_checkpoint)
+from uamp.algos.ppo import PPOConfig, PPOLearner, build_batch
+from uamp.algos.registry import MethodError
+from uamp.algos.rollout import EpisodeRollout, run_episode
+from uamp.algos.variants import VARIANTS
+from uamp.config import ConfigError, EnvConfig, build_env_config, env_config_from_dict, to_dict
+from uamp.env import HighwayEnv
+from uamp.env import features as F
+from uamp.experiments.workers import Task, WorkerPool
+from uamp.scenarios import load_preset
+
+EVAL_SEED_BASE = 2**31
+"""evaluation traffic seeds are EVAL_SEED_BASE + k; training seeds are below it"""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run."""
+
+    method: str = "rmappo"
+    """learning method (a VARIANTS entry)"""
+    scenario: str = "3lane"
+    """scenario preset"""
+    overrides: dict[str, Any] = field(default_factory=dict)
+    """scenario / env overrides on top of the preset"""
+    total_steps: int = 200_000
+    """training budget in agent decisions (one AV, one decision)"""
+    episodes_per_iteration: int = 8
+    """episodes collected per PPO iteration, split over the workers"""
+    workers: int = 1
+    """rollout worker processes, one SUMO each"""
+    seed: int = 0
+    """root seed of the run"""
+    eval_every: int = 10
+    """evaluate on held-out traffic every this many iterations (0: only at the end)"""
+    eval_episodes: int = 4
+    """held-out episodes per evaluation"""
+    hang_timeout_s: float = 300.0
+    """a worker silent this long is considered hung and restarted [s]"""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO hyper-parameters"""
+
+    def __post_init__(self) -> None:
+        if self.method not in VARIANTS:
+            raise MethodError(f"method {self.method!r} cannot be trained: one of {', '.join(VARIANTS)}")
+        checks = {"total_steps": self.total_steps >= 1, "episodes_per_iteration": self.episodes_per_iteration >= 1,
+                  "workers": 1 <= self.workers <= 64, "eval_every": self.eval_every >= 0,
+                  "eval_episodes": self.eval_episodes >= 1, "hang_timeout_s": self.hang_timeout_s > 0}
+        for name, ok in checks.items():
+            if not ok:
+                raise ConfigError(name, getattr(self, name), "see `uamp train --help`")
+
+    def env_config(self) -> EnvConfig:
+        return build_env_config(None, {**load_preset(self.scenario), **self.overrides})
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["ppo"]["hidden"] = list(d["ppo"]["hidden"])
+        return d
+
+    @staticmethod
+    def from_dict(d: Mapping[str, Any]) -> "TrainConfig":
+        d = dict(d)
+        ppo = dict(d.pop("ppo", {}))
+        if "hidden" in ppo:
+            ppo["hidden"] = tuple(ppo["hidden"])
+        return TrainConfig(**d, ppo=PPOConfig(**ppo))
+
+
+def train_seed(root: int, iteration: int, worker: int, attempt: int, episode: int) -> int:
+    return int(np.random.SeedSequence([root, 1, iteration, worker, attempt, episode]).generate_state(1)[0]) & 0x7FFFFFFF
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for pkg in ("uamp", "eclipse-sumo", "libsumo", "torch", "pettingzoo", "numpy"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "unknown"
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).resolve().parent)
+        out["git"] = rev.stdout.strip() if rev.returncode == 0 else "unknown"
+    except (OSError, subprocess.TimeoutExpired):
+        out["git"] = "unknown"
+    return out
+
+
+# -- worker side -------------------------------------------------------------------
+
+_CACHE: dict[str, Any] = {}
+
+
+def _worker_env_and_learner(args: Mapping[str, Any]) -> tuple[HighwayEnv, PPOLearner]:
+    torch.set_num_threads(1)
+    env_key = json.dumps(args["env"], sort_keys=True)
+    if _CACHE.get("env_key") != env_key:
+        if "env" in _CACHE:
+            _CACHE["env"].close()
+        _CACHE["env"] = HighwayEnv(env_config_from_dict(args["env"]))
+        _CACHE["env_key"] = env_key
+    learner_key = json.dumps([args["variant"], args["dims"], args["ppo"]], sort_keys=True)
+    if _CACHE.get("learner_key") != learner_key:
+        ppo = dict(args["ppo"])
+        ppo["hidden"] = tuple(ppo["hidden"])
+        _CACHE["learner"] = PPOLearner(VARIANTS[args["variant"]], *args["dims"], PPOConfig(**ppo))
+        _CACHE["learner_key"] = learner_key
+    learner: PPOLearner = _CACHE["learner"]
+    weights = dict(args["weights"])
+    learner.actor.load_state_dict(weights["actor"])
+    learner.critic.load_state_dict(weights["critic"])
+    if learner.value_norm is not None:
+        learner.value_norm.load_state_dict(weights["value_norm"])
+    return _CACHE["env"], learner
+
+
+def rollout_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[EpisodeRollout]:
+    """Worker task: this worker's training episodes of one iteration, one at a time."""
+    env, learner = _worker_env_and_learner(args)
+    for j in range(skip, args["episodes"]):
+        seed = train_seed(args["seed"], args["iteration"], args["worker"], attempt, j)
+        generator = torch.Generator().manual_seed(seed)
+        yield run_episode(env, learner, seed, generator)
+
+
+def eval_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[list[metrics.Trip]]:
+    """Worker task: deterministic episodes on held-out traffic, through the evaluation path."""
+    from uamp.experiments.evaluate import run_episodes
+
+    env, learner = _worker_env_and_learner(args)
+    env.close()  # run_episodes opens its own env (one libsumo simulation per process)
+    _CACHE.pop("env_key", None)
+    _CACHE.pop("env", None)
+    policy = LearnedPolicy(learner, args["method"])
+    cfg = env_config_from_dict(args["env"])
+    for k in range(skip, args["episodes"]):
+        yield run_episodes(policy, cfg, episodes=1, seed=EVAL_SEED_BASE + args["first"] + k)[0].trips
+
+
+# -- parent side -------------------------------------------------------------------
+
+def _split(total: int, parts: int) -> list[int]:
+    return [total // parts + (1 if i < total % parts else 0) for i in range(parts)]
+
+
+class Trainer:
+    """A training run in ``run_dir``; :meth:`run` trains until the budget is spent."""
+
+    def __init__(self, config: TrainConfig, run_dir: Path, *, resume: bool = False) -> None:
+        self.run_dir = Path(run_dir)
+        self.ckpt_dir = self.run_dir / "checkpoints"
+        self.env_config = config.env_config()
+        sc = self.env_config.scenario
+        self.dims = (F.obs_dim(self.env_config.max_neighbors), F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5)
+        self.iteration = 0
+        self.agent_steps = 0
+        if resume:
+            payload = load_checkpoint(self.ckpt_dir / "latest.pt")
+            stored = TrainConfig.from_dict(payload["extra"]["train_config"])
+            if stored.method != config.method or stored.seed != config.seed or stored.scenario != config.scenario:
+                raise CheckpointError(f"run {self.run_dir} was started as {stored.method}/{stored.scenario}/seed "
+                                      f"{stored.seed}; resume it with the same settings")
+            self.config = dataclasses.replace(stored, total_steps=max(stored.total_steps, config.total_steps),
+                                              workers=config.workers)
+            self.learner = learner_from_checkpoint(payload, method=config.method, obs_dim=self.dims[0],
+                                                   state_dim=self.dims[1])
+            self.iteration = payload["iteration"]
+            self.agent_steps = payload["agent_steps"]
+            torch.set_rng_state(payload["rng"]["torch"])
+            self._truncate_metrics(self.iteration)
+        else:
+            self.config = config
+            if (self.ckpt_dir / "latest.pt").exists():
+                raise CheckpointError(f"{self.run_dir} already holds a run; use --resume or another --run-dir")
+            torch.manual_seed(int(np.random.SeedSequence([config.seed, 3]).generate_state(1)[0]))
+            self.learner = PPOLearner(VARIANTS[config.method], *self.dims, config.ppo)
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            _write_json(self.run_dir / "config.json", {
+                "train": self.config.to_dict(), "env": to_dict(self.env_config), "versions": versions(),
+                "command": os.environ.get("UAMP_COMMAND", "")})
+        self.metrics_path = self.run_dir / "metrics.jsonl"
+        self._writer = None
+        self.interrupted = False
+
+    # -- the loop ---------------------------------------------------------------
+    def run(self, progress: Callable[[dict[str, Any]], None] | None = None,
+            stop_after_iterations: int | None = None) -> dict[str, Any]:
+        """Train until ``total_steps`` (or ``stop_after_iterations`` more iterations);
+        Ctrl-C saves a checkpoint of the last completed iteration first."""
+        cfg = self.config
+        done_state = self._state_snapshot()
+        last: dict[str, Any] = {}
+        with WorkerPool(cfg.workers, hang_timeout_s=cfg.hang_timeout_s) as pool:
+            try:
+                ran = 0
+                while self.agent_steps < cfg.total_steps:
+                    if stop_after_iterations is not None and ran >= stop_after_iterations:
+                        break
+                    last = self._iteration(pool)
+                    done_state = self._state_snapshot()
+                    ran += 1
+                    if progress:
+                        progress(last)
+                if self.agent_steps >= cfg.total_steps and "eval/R_success" not in last:
+                    last.update(self._evaluate(pool))
+                    self._log(last, replace_last=True)
+                    save_checkpoint(self.ckpt_dir / "final.pt", self.learner, method=cfg.method,
+                                    env_config=to_dict(self.env_config), iteration=self.iteration,
+                                    agent_steps=self.agent_steps, extra={"train_config": cfg.to_dict()})
+            except KeyboardInterrupt:
+                self.interrupted = True
+                self._save_snapshot(done_state)
+                raise
+            finally:
+                if self._writer is not None:
+                    self._writer.close()
+        return last
+
+    def _iteration(self, pool: WorkerPool) -> dict[str, Any]:
+        cfg = self.config
+        it = self.iteration
+        t0 = time.perf_counter()
+        weights = self.learner.weights()
+        base = {"env": to_dict(self.env_config), "variant": cfg.method, "ppo": dataclasses.asdict(cfg.ppo),
+                "dims": list(self.dims), "weights": weights, "iteration": it, "seed": cfg.seed}
+        tasks = [Task("uamp.experiments.train:rollout_job", {**base, "worker": w, "episodes": n}, units=n)
+                 for w, n in enumerate(_split(cfg.episodes_per_iteration, cfg.workers)) if n > 0]
+        results = pool.run(tasks)
+        episodes: list[EpisodeRollout] = [ep for r in results for ep in r.items]
+        t_collect = time.perf_counter() - t0
+
+        t1 = time.perf_counter()
+        trajectories = [tr for ep in episodes for tr in ep.trajectories]
+        batch = build_batch(self.learner, trajectories)
+        lr = self.learner.set_progress(min(self.agent_steps / cfg.total_steps, 1.0))
+        gen = torch.Generator().manual_seed(int(np.random.SeedSequence([cfg.seed, 2, it]).generate_state(1)[0]))
+        train_stats = self.learner.update(batch, gen)
+        t_update = time.perf_counter() - t1
+
+        steps = sum(ep.agent_steps for ep in episodes)
+        self.agent_steps += steps
+        self.iteration += 1
+        trips = [t for ep in episodes for t in ep.trips]
+        summary = metrics.summarize(trips)
+        sim_s = sum(ep.sim_time_s for ep in episodes)
+        inf_s = sum(ep.inference_time_s for ep in episodes)
+        busy = sim_s + inf_s + t_update
+        wall = time.perf_counter() - t0
+        row: dict[str, Any] = {
+            "iteration": self.iteration, "agent_steps": self.agent_steps,
+            "rollout/episodes": len(episodes), "rollout/agent_steps": steps,
+            "rollout/return": float(np.mean([ep.episode_return for ep in episodes])),
+            "rollout/return_per_av": float(sum(ep.episode_return for ep in episodes) / max(len(trips), 1)),
+            "rollout/success": summary["R_success"], "rollout/collision_rate": summary["collisions"] / max(len(trips), 1),
+            "rollout/timeout_rate": summary["timeouts"] / max(len(trips), 1),
+            "rollout/V_avg": summary["V_avg"], "rollout/T_travel": summary["T_travel"], "rollout/J_acc": summary["J_acc"],
+            **{f"train/{k}": v for k, v in train_stats.items()},
+            "train/lr": lr, "train/explained_variance": batch.stats["explained_variance"],
+            "workers/restarts": pool.restarts, "workers/dropped_episodes": pool.dropped_units,
+            "time/steps_per_s": steps / wall, "time/collect_s": t_collect, "time/update_s": t_update,
+            "time/sim_share": sim_s / busy, "time/inference_share": inf_s / busy, "time/update_share": t_update / busy,
+        }
+        if cfg.eval_every and self.iteration % cfg.eval_every == 0:
+            row.update(self._evaluate(pool))
+        self._log(row)
+        save_checkpoint(self.ckpt_dir / "latest.pt", self.learner, method=cfg.method,
+                        env_config=to_dict(self.env_config), iteration=self.iteration, agent_steps=self.agent_steps,
+                        extra={"train_config": cfg.to_dict()})
+        return row
+
+    def _evaluate(self, pool: WorkerPool) -> dict[str, Any]:
+        cfg = self.config
+        base = {"env": to_dict(self.env_config), "variant": cfg.method, "method": cfg.method,
+                "ppo": dataclasses.asdict(cfg.ppo), "dims": list(self.dims), "weights": self.learner.weights()}
+        tasks, first = [], 0
+        for n in _split(cfg.eval_episodes, cfg.workers):
+            if n:
+                tasks.append(Task("uamp.experiments.train:eval_job", {**base, "first": first, "episodes": n}, units=n))
+                first += n
+        trips = [t for r in pool.run(tasks) for ep_trips in r.items for t in ep_trips]
+        s = metrics.summarize(trips)
+        return {"eval/R_success": s["R_success"], "eval/V_avg": s["V_avg"], "eval/T_travel": s["T_travel"],
+                "eval/J_acc": s["J_acc"], "eval/collisions": s["collisions"], "eval/timeouts": s["timeouts"],
+                "eval/av_trips": s["av_trips"]}
+
+    # -- persistence --------------------------------------------------------------
+    def _state_snapshot(self) -> dict[str, Any]:
+        return {"iteration": self.iteration, "agent_steps": self.agent_steps,
+                "learner": copy.deepcopy(self.learner.state_dict()), "rng": torch.get_rng_state()}
+
+    def _save_snapshot(self, snap: dict[str, Any]) -> None:
+        """Checkpoint the state of the last completed iteration (the learner may be mid-update)."""
+        learner = PPOLearner(self.learner.variant, *self.dims, self.config.ppo)
+        learner.load_state_dict(snap["learner"])
+        save_checkpoint(self.ckpt_dir / "latest.pt", learner, method=self.config.method,
+                        env_config=to_dict(self.env_config), iteration=snap["iteration"],
+                        agent_steps=snap["agent_steps"], extra={"train_config": self.config.to_dict()})
+        self._truncate_metrics(snap["iteration"])
+
+    def _log(self, row: dict[str, Any], replace_last: bool = False) -> None:
+        if replace_last:
+            self._truncate_metrics(self.iteration - 1)
+        with open(self.metrics_path, "a") as fh:
+            fh.write(json.dumps(_jsonable(row)) + "\n")
+        writer = self._tensorboard()
+        for key, value in row.items():
+            if "/" in key and isinstance(value, (int, float)) and np.isfinite(value):
+                writer.add_scalar(key, value, self.agent_steps)
+        writer.flush()
+
+    def _tensorboard(self):
+        if self._writer is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            # purge_step drops events of iterations after the checkpoint a resume started from.
+            self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.agent_steps or None)
+        return self._writer
+
+    def _truncate_metrics(self, iteration: int) -> None:
+        """Keep the metrics lines of iterations up to ``iteration`` (a resume repeats the rest)."""
+        path = self.run_dir / "metrics.jsonl"
+        if not path.exists():
+            return
+        kept = [line for line in path.read_text().splitlines() if line and json.loads(line)["iteration"] <= iteration]
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("".join(line + "\n" for line in kept))
+        os.replace(tmp, path)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    return value
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
+    """The metrics.jsonl rows of a run."""
+    path = Path(run_dir) / "metrics.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines() if line] if path.exists() else []

@@ -1,0 +1,1 @@
+"""Neural networks: actors, critics (and later the intent predictor)."""
