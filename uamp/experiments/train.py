@@ -229,6 +229,10 @@ class Trainer:
         self.metrics_path = self.run_dir / "metrics.jsonl"
         self._writer = None
         self.interrupted = False
+        self.on_episode: Callable[[WorkerPool, EpisodeRollout], None] | None = None
+        """called in this process as each training episode arrives (progress, tests)"""
+        self.last_episode_seeds: list[int] = []
+        """traffic seeds of the episodes in the latest batch, in batch order"""
 
     # -- the loop ---------------------------------------------------------------
     def run(self, progress: Callable[[dict[str, Any]], None] | None = None,
@@ -273,8 +277,12 @@ class Trainer:
                 "dims": list(self.dims), "weights": weights, "iteration": it, "seed": cfg.seed}
         tasks = [Task("uamp.experiments.train:rollout_job", {**base, "worker": w, "episodes": n}, units=n)
                  for w, n in enumerate(_split(cfg.episodes_per_iteration, cfg.workers)) if n > 0]
-        results = pool.run(tasks)
+        hook = self.on_episode
+        restarts, dropped = pool.restarts, pool.dropped_units
+        results = pool.run(tasks, on_item=(lambda _task, ep: hook(pool, ep)) if hook else None)
+        restarts, dropped = pool.restarts - restarts, pool.dropped_units - dropped
         episodes: list[EpisodeRollout] = [ep for r in results for ep in r.items]
+        self.last_episode_seeds = [ep.seed for ep in episodes]
         t_collect = time.perf_counter() - t0
 
         t1 = time.perf_counter()
@@ -304,7 +312,7 @@ class Trainer:
             "rollout/V_avg": summary["V_avg"], "rollout/T_travel": summary["T_travel"], "rollout/J_acc": summary["J_acc"],
             **{f"train/{k}": v for k, v in train_stats.items()},
             "train/lr": lr, "train/explained_variance": batch.stats["explained_variance"],
-            "workers/restarts": pool.restarts, "workers/dropped_episodes": pool.dropped_units,
+            "workers/restarts": restarts, "workers/dropped_episodes": dropped,
             "time/steps_per_s": steps / wall, "time/collect_s": t_collect, "time/update_s": t_update,
             "time/sim_share": sim_s / busy, "time/inference_share": inf_s / busy, "time/update_share": t_update / busy,
         }

@@ -1,0 +1,205 @@
+"""The PPO loop end to end: critic inputs, determinism, resume, worker crashes, checkpoints, run folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from uamp.algos.checkpoint import CheckpointError, learner_from_checkpoint, load_checkpoint, save_checkpoint
+from uamp.algos.ppo import PPOConfig, PPOLearner
+from uamp.algos.rollout import run_episode
+from uamp.algos.variants import VARIANTS
+from uamp.cli import app
+from uamp.config import build_env_config, to_dict
+from uamp.env import HighwayEnv
+from uamp.env import features as F
+from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics, train_seed
+from uamp.scenarios import load_preset
+
+SMALL_PPO = PPOConfig(hidden=(32, 32), epochs=2, minibatches=2, chunk_len=5)
+
+
+def _train_config(small, **kw) -> TrainConfig:
+    base = dict(method="rmappo", overrides=dict(small), total_steps=100_000, workers=1, episodes_per_iteration=2,
+                eval_every=2, eval_episodes=1, ppo=SMALL_PPO, seed=3)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def _deterministic(rows):
+    return [{k: v for k, v in r.items() if not k.startswith("time/")} for r in rows]
+
+
+class RecordingEnv(HighwayEnv):
+    """Remembers every global state it handed out."""
+
+    def state(self):
+        s = super().state()
+        self.states.append(s.copy())
+        return s
+
+
+@pytest.mark.parametrize("method", ["ippo", "rmappo"])
+def test_centralised_critic_receives_state_and_decentralised_one_does_not(small, method):
+    cfg = build_env_config(None, {**load_preset("3lane"), **small})
+    env = RecordingEnv(cfg)
+    env.states = []
+    sc = cfg.scenario
+    obs_dim, state_dim = F.obs_dim(cfg.max_neighbors), F.state_dim(sc.num_avs, sc.lanes, sc.length_m)
+    learner = PPOLearner(VARIANTS[method], obs_dim, state_dim, 5, SMALL_PPO)
+    try:
+        rollout = run_episode(env, learner, seed=1, generator=torch.Generator().manual_seed(0))
+    finally:
+        env.close()
+    steps = sum(tr.length for tr in rollout.trajectories)
+    assert steps == rollout.agent_steps > 20
+    for tr in rollout.trajectories:
+        if method == "rmappo":
+            assert tr.critic_in.shape == (tr.length, state_dim + obs_dim)
+            np.testing.assert_array_equal(tr.critic_in[:, state_dim:], tr.obs)
+            recorded = {s.tobytes() for s in env.states}
+            assert all(row[:state_dim].tobytes() in recorded for row in tr.critic_in)
+            assert tr.actor_h.shape[1] == 32  # GRU state carried
+        else:
+            assert tr.critic_in.shape == (tr.length, obs_dim)
+            np.testing.assert_array_equal(tr.critic_in, tr.obs)
+            assert tr.actor_h.shape[1] == 0
+    if method == "ippo":
+        assert env.states == []  # the decentralised critic never asks for the global state
+
+
+def test_two_runs_with_the_same_seed_and_one_worker_are_identical(small, tmp_path):
+    rows, weights = [], []
+    for name in ("a", "b"):
+        trainer = Trainer(_train_config(small), tmp_path / name)
+        trainer.run(stop_after_iterations=2)
+        rows.append(_deterministic(read_metrics(tmp_path / name)))
+        weights.append(trainer.learner.actor.state_dict())
+    assert len(rows[0]) == 2 and rows[0] == rows[1]
+    assert "eval/R_success" in rows[0][1]
+    for key in weights[0]:
+        assert torch.equal(weights[0][key], weights[1][key])
+    other = Trainer(_train_config(small, seed=4), tmp_path / "c")
+    other.run(stop_after_iterations=1)
+    assert _deterministic(read_metrics(tmp_path / "c"))[0] != rows[0][0]
+
+
+def test_a_stopped_and_resumed_run_ends_identical_to_an_uninterrupted_one(small, tmp_path):
+    straight = Trainer(_train_config(small), tmp_path / "straight")
+    straight.run(stop_after_iterations=3)
+    first = Trainer(_train_config(small), tmp_path / "resumed")
+    first.run(stop_after_iterations=1)
+    # A stale line past the checkpoint (as a crash between log and checkpoint would leave) is dropped.
+    with open(tmp_path / "resumed" / "metrics.jsonl", "a") as fh:
+        fh.write(json.dumps({"iteration": 2, "stale": True}) + "\n")
+    again = Trainer(_train_config(small), tmp_path / "resumed", resume=True)
+    assert again.iteration == 1
+    again.run(stop_after_iterations=2)
+    assert _deterministic(read_metrics(tmp_path / "resumed")) == _deterministic(read_metrics(tmp_path / "straight"))
+    a = load_checkpoint(tmp_path / "straight" / "checkpoints" / "latest.pt")
+    b = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "latest.pt")
+    assert a["iteration"] == b["iteration"] == 3 and a["agent_steps"] == b["agent_steps"]
+    for part in ("actor", "critic"):
+        for key, value in a["learner"][part].items():
+            assert torch.equal(value, b["learner"][part][key])
+    assert a["learner"]["optimizer"]["state"].keys() == b["learner"]["optimizer"]["state"].keys()
+
+
+def test_a_worker_killed_mid_rollout_does_not_stop_training_nor_leak_its_episode(small, tmp_path):
+    cfg = _train_config(small, episodes_per_iteration=3, eval_every=0)
+    trainer = Trainer(cfg, tmp_path / "run")
+    killed = []
+
+    def kill_once(pool, episode) -> None:
+        if not killed:  # first episode of the first iteration arrived: kill the worker playing the second
+            killed.append(pool.pids[0])
+            os.kill(pool.pids[0], signal.SIGKILL)
+
+    trainer.on_episode = kill_once
+    trainer.run(stop_after_iterations=1)
+    row = read_metrics(tmp_path / "run")[0]
+    assert killed and row["workers/restarts"] == 1 and row["workers/dropped_episodes"] == 1
+    assert row["rollout/episodes"] == 3
+    seeds = trainer.last_episode_seeds
+    # Episode 0 of attempt 0 was delivered; episode 1 of attempt 0 died with the worker and is
+    # absent; episodes 1 and 2 were replayed by the restarted worker with new traffic (attempt 1).
+    assert seeds == [train_seed(3, 0, 0, 0, 0), train_seed(3, 0, 0, 1, 1), train_seed(3, 0, 0, 1, 2)]
+    assert train_seed(3, 0, 0, 0, 1) not in seeds
+    trainer.on_episode = None
+    trainer.run(stop_after_iterations=1)  # training goes on
+    assert trainer.iteration == 2
+    assert read_metrics(tmp_path / "run")[1]["workers/restarts"] == 0  # counted per iteration
+
+
+def test_corrupted_or_mismatched_checkpoints_are_refused(small, tmp_path):
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="corrupted or not a uamp checkpoint"):
+        load_checkpoint(garbage)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+    cfg = build_env_config(None, {**load_preset("3lane"), **small})
+    sc = cfg.scenario
+    dims = (F.obs_dim(cfg.max_neighbors), F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5)
+    good = save_checkpoint(tmp_path / "ippo.pt", PPOLearner(VARIANTS["ippo"], *dims, SMALL_PPO), method="ippo",
+                           env_config=to_dict(cfg), iteration=1, agent_steps=10)
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[:200])
+    with pytest.raises(CheckpointError, match="corrupted"):
+        load_checkpoint(truncated)
+    payload = load_checkpoint(good)
+    with pytest.raises(CheckpointError, match="trained with method 'ippo', not 'rmappo'"):
+        learner_from_checkpoint(payload, method="rmappo")
+    with pytest.raises(CheckpointError, match="observations of size"):
+        learner_from_checkpoint(payload, method="ippo", obs_dim=dims[0] + 7)
+    runner = CliRunner()
+    result = runner.invoke(app, ["eval", "-m", "ippo", "--checkpoint", str(garbage), "--length-m", "300"])
+    assert result.exit_code == 2 and "corrupted" in result.output and "Traceback" not in result.output
+    # A decentralised critic does not see the global state: a checkpoint fits another lane count.
+    result = runner.invoke(app, ["eval", "-m", "ippo", "--checkpoint", str(good), "--episodes", "1",
+                                 "--length-m", "300", "--num-avs", "3", "--lanes", "2"])
+    assert result.exit_code == 0, result.output
+    central = save_checkpoint(tmp_path / "rmappo.pt", PPOLearner(VARIANTS["rmappo"], *dims, SMALL_PPO),
+                              method="rmappo", env_config=to_dict(cfg), iteration=1, agent_steps=10)
+    with pytest.raises(CheckpointError, match="global state of size"):
+        learner_from_checkpoint(load_checkpoint(central), method="rmappo", state_dim=dims[1] + 1)
+    result = runner.invoke(app, ["eval", "-m", "rmappo", "--checkpoint", str(central), "--length-m", "300",
+                                 "--num-avs", "3", "--lanes", "2"])
+    assert result.exit_code == 2 and "global state of size" in result.output
+
+
+def test_run_folder_config_tensorboard_and_eval_through_the_cli(small, tmp_path):
+    trainer = Trainer(_train_config(small, total_steps=1), tmp_path / "run")
+    last = trainer.run()  # a budget of 1 step: one iteration, then the final evaluation
+    assert trainer.iteration == 1 and "eval/R_success" in last
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["train"]["method"] == "rmappo" and config["env"]["scenario"]["num_avs"] == 3
+    for pkg in ("uamp", "eclipse-sumo", "torch", "git"):
+        assert pkg in config["versions"]
+    rows = read_metrics(tmp_path / "run")
+    assert len(rows) == 1 and rows[0]["eval/av_trips"] == 3
+    for key in ("rollout/success", "rollout/V_avg", "rollout/J_acc", "train/policy_loss", "train/value_loss",
+                "train/entropy", "train/approx_kl", "train/clip_fraction", "time/steps_per_s"):
+        assert key in rows[0], key
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path / "run" / "tb"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"rollout/success", "train/entropy", "time/steps_per_s", "eval/R_success"} <= tags
+    final = tmp_path / "run" / "checkpoints" / "final.pt"
+    out = tmp_path / "e.json"
+    overrides = [f"--{k.replace('_', '-')}={v}" for k, v in small.items() if k in ("length_m", "num_avs")]
+    result = CliRunner().invoke(app, ["eval", "-m", "rmappo", "--checkpoint", str(final), "--episodes", "1",
+                                      *overrides, "--json", str(out)])
+    # The CLI has no warm-up/window options: the checkpoint's state size must still match.
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    assert data["av_trips"] == 3 and 0.0 <= data["R_success"] <= 1.0
+    assert EVAL_SEED_BASE > 2**30  # evaluation seeds are disjoint from training seeds (< 2**31)
