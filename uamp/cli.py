@@ -197,7 +197,7 @@ def eval_cmd(
     json_path: JsonOpt = None,
 ) -> None:
     """Evaluate methods on a scenario: the paper's metric table (mean ± 95% interval over seeds)."""
-    from uamp.algos.registry import PAPER_NAMES, check_method, make_policy
+    from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS, check_method, make_policy
     from uamp.experiments.evaluate import run_episodes, summarize_runs
 
     methods = [m.strip() for item in method for m in item.split(",") if m.strip()]
@@ -206,7 +206,11 @@ def eval_cmd(
     if episodes < 1:
         raise UsageError(f"invalid --episodes={episodes}: at least 1")
     cfg = _env_config(scenario, _overrides(lanes, length_m, speed_limit_mps, density, num_avs, style_mix))
-    policies = {m: make_policy(m, cfg, checkpoint) for m in methods}
+    learned = [m for m in methods if m not in RULE_BASED_METHODS]
+    if checkpoint is not None and len(learned) > 1:
+        raise UsageError(f"one --checkpoint for several learning methods ({', '.join(learned)}): evaluate them "
+                         f"one at a time")
+    policies = {m: make_policy(m, cfg, checkpoint if m in learned else None) for m in methods}
     results: dict[str, Any] = {}
     with _progress() as progress:
         for m, policy in policies.items():
@@ -247,11 +251,14 @@ def _config_dict(cfg: Any) -> dict[str, Any]:
 @app.command()
 @_friendly_errors
 def train(
-    method: Annotated[str, typer.Option("--method", "-m", help="learning method: ippo or rmappo")] = "rmappo",
-    scenario: ScenarioArg = "3lane",
-    steps: Annotated[int, typer.Option(help="training budget in agent decisions")] = 200_000,
+    method: Annotated[Optional[str], typer.Option(
+        "--method", "-m", help="learning method: ippo or rmappo [default: rmappo]")] = None,
+    scenario: Annotated[Optional[str], typer.Option(
+        "--scenario", "-s", help="preset: 2lane, 3lane or 4lane [default: 3lane]")] = None,
+    steps: Annotated[Optional[int], typer.Option(
+        help="training budget in agent decisions [default: 200000; with --resume: the run's own]")] = None,
     workers: Annotated[int, typer.Option(help="rollout worker processes (one SUMO each)")] = 1,
-    seed: Annotated[int, typer.Option(help="root seed of the run")] = 0,
+    seed: Annotated[Optional[int], typer.Option(help="root seed of the run [default: 0]")] = None,
     run_dir: Annotated[Optional[Path], typer.Option(help="run folder (default runs/METHOD-SCENARIO-sSEED)")] = None,
     resume: Annotated[Optional[Path], typer.Option(help="continue the stopped run in this folder")] = None,
     episodes_per_iteration: Annotated[int, typer.Option(help="episodes per PPO iteration")] = 8,
@@ -268,13 +275,22 @@ def train(
     from uamp.experiments.train import TrainConfig, Trainer
 
     overrides = _overrides(lanes, length_m, speed_limit_mps, density, num_avs, style_mix)
-    cfg = TrainConfig(method=method, scenario=scenario, overrides=overrides, total_steps=steps, workers=workers,
-                      seed=seed, episodes_per_iteration=episodes_per_iteration, eval_every=eval_every,
-                      eval_episodes=eval_episodes, ppo=dc.replace(PPOConfig(), lr=lr))
-    cfg.env_config()  # validate the scenario before anything starts
-    folder = resume or run_dir or Path("runs") / f"{method}-{scenario}-s{seed}"
     os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
-    trainer = Trainer(cfg, folder, resume=resume is not None)
+    if resume is not None:
+        if overrides:
+            raise UsageError("--resume continues a run with its own scenario; drop the scenario options")
+        folder = resume
+        trainer = Trainer.resume_run(resume, workers=workers, total_steps=steps,
+                                     expect={"method": method, "seed": seed, "scenario": scenario})
+    else:
+        cfg = TrainConfig(method=method or "rmappo", scenario=scenario or "3lane", overrides=overrides,
+                          total_steps=steps or 200_000, workers=workers, seed=seed or 0,
+                          episodes_per_iteration=episodes_per_iteration, eval_every=eval_every,
+                          eval_episodes=eval_episodes, ppo=dc.replace(PPOConfig(), lr=lr))
+        cfg.env_config()  # validate the scenario before anything starts
+        folder = run_dir or Path("runs") / f"{cfg.method}-{cfg.scenario}-s{cfg.seed}"
+        trainer = Trainer(cfg, folder)
+    method, scenario = trainer.config.method, trainer.config.scenario
     console.print(f"run folder: {folder}  (tensorboard --logdir {folder / 'tb'})")
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[rate]:>6.0f} steps/s  success {task.fields[success]}"),
@@ -292,8 +308,8 @@ def train(
             last = trainer.run(progress=update)
         except KeyboardInterrupt:
             progress.stop()
-            err_console.print(f"[yellow]interrupted[/]: checkpoint of iteration {trainer.iteration} saved; "
-                              f"continue with: uamp train --method {method} --seed {seed} --resume {folder}")
+            err_console.print(f"[yellow]interrupted[/]: checkpoint of iteration {trainer.saved_iteration} saved; "
+                              f"continue with: uamp train --resume {folder}")
             raise typer.Exit(130) from None
     summary = {k: v for k, v in last.items() if k.startswith("eval/")}
     table = Table(title=f"{method} on {scenario}: {trainer.agent_steps} agent steps, held-out evaluation")
@@ -347,3 +363,74 @@ def main() -> None:  # pragma: no cover - console entry point
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(app())
+
+
+@bench_app.command("train")
+@_friendly_errors
+def bench_train_cmd(
+    method: Annotated[str, typer.Option("--method", "-m", help="learning method")] = "rmappo",
+    scenario: ScenarioArg = "3lane",
+    iterations: Annotated[int, typer.Option(help="timed PPO iterations per worker count")] = 4,
+    episodes_per_iteration: Annotated[int, typer.Option(help="episodes per iteration")] = 8,
+    json_path: JsonOpt = None,
+) -> None:
+    """Agent-steps/s of training with 1 and 2 rollout workers, and where the time goes."""
+    from uamp.experiments.bench import bench_train
+
+    if iterations < 1 or episodes_per_iteration < 1:
+        raise UsageError("--iterations and --episodes-per-iteration must be at least 1")
+    with _progress() as progress:
+        task = progress.add_task("bench train", total=2 * (iterations + 1))
+        result = bench_train(method, scenario, iterations=iterations, episodes_per_iteration=episodes_per_iteration,
+                             progress=lambda done, total: progress.update(task, completed=done))
+    table = Table(title=f"training speed: {method} on {scenario}, {episodes_per_iteration} episodes per iteration")
+    table.add_column("measure")
+    table.add_column("1 worker", justify="right")
+    table.add_column("2 workers", justify="right")
+    table.add_row("agent steps/s", f"{result['agent_steps_per_s_1']:.0f}", f"{result['agent_steps_per_s_2']:.0f}")
+    for k in ("sim", "inference", "update"):
+        table.add_row(f"share of time: {k}", f"{result['shares_1'][k]:.2f}", f"{result['shares_2'][k]:.2f}")
+    console.print(table)
+    console.print(f"scaling 2 workers / 1 worker: {result['scaling']:.2f}x")
+    if json_path:
+        _write_json(json_path, result)
+
+
+@bench_app.command("learn")
+@_friendly_errors
+def bench_learn_cmd(
+    method: Annotated[str, typer.Option("--method", "-m", help="learning method")] = "rmappo",
+    scenario: ScenarioArg = "3lane",
+    steps: Annotated[int, typer.Option(help="training budget in agent decisions")] = 600_000,
+    workers: Annotated[int, typer.Option(help="rollout workers")] = 2,
+    seed: int = 0,
+    eval_episodes: Annotated[int, typer.Option(help="held-out episodes for the final evaluation")] = 20,
+    run_dir: Annotated[Optional[Path], typer.Option(help="keep the training run here")] = None,
+    json_path: JsonOpt = None,
+) -> None:
+    """Learning benchmark: train, then held-out success of the policy beside a random policy's."""
+    from uamp.experiments.bench import bench_learn
+
+    with _progress() as progress:
+        task = progress.add_task(f"train {method}", total=steps)
+        result = bench_learn(method, scenario, steps=steps, workers=workers, seed=seed, eval_episodes=eval_episodes,
+                             run_dir=run_dir,
+                             progress=lambda row: progress.update(task, completed=min(row["agent_steps"], steps)))
+    curve = Table(title=f"learning curve: {method} on {scenario} (held-out success every 10 iterations)")
+    for col in ("agent steps", "train success", "held-out success"):
+        curve.add_column(col, justify="right")
+    for point in result["curve"]:
+        if point["eval_success"] is not None:
+            curve.add_row(str(point["agent_steps"]), f"{point['rollout_success']:.3f}", f"{point['eval_success']:.3f}")
+    console.print(curve)
+    table = Table(title=f"after {result['budget_agent_steps']} agent steps ({result['train_wall_s'] / 60:.1f} min "
+                        f"on {workers} workers): {result['final']['episodes']} held-out episodes")
+    table.add_column("policy")
+    for _, header, _ in METRIC_COLUMNS:
+        table.add_column(header, justify="right")
+    table.add_column("collided", justify="right")
+    for name, s in ((method, result["final"]), ("random", result["random"])):
+        table.add_row(name, *(_fmt(s, k, f) for k, _, f in METRIC_COLUMNS), str(s["collisions"]))
+    console.print(table)
+    if json_path:
+        _write_json(json_path, result)

@@ -38,7 +38,7 @@ def make_obs(speed_mps: float, neighbors: list[tuple[float, int, float]] = (), l
 
 
 def test_policies_satisfy_the_protocol_and_registry() -> None:
-    assert set(RULE_BASED) == {"mvcm", "idm"}
+    assert set(RULE_BASED) == {"mvcm", "idm", "random"}
     for name, cls in RULE_BASED.items():
         policy = cls(CFG)
         assert isinstance(policy, Policy)
@@ -202,3 +202,15 @@ def test_idm_episode_has_no_collision() -> None:
     assert "collided" not in exits.values()
     assert sum(e == "arrived" for e in exits.values()) == len(exits)
     assert used == {KEEP}
+
+
+def test_random_policy_is_seeded_and_respects_the_mask() -> None:
+    policy = RULE_BASED["random"](CFG)
+    obs = {f"av_{k}": np.zeros(F.obs_dim(8), dtype=np.float32) for k in range(4)}
+    infos = {a: {"action_mask": np.array([1, 1, 1, 0, 1], dtype=np.int8)} for a in obs}
+    first = [policy.act(obs, infos) for _ in range(50)]
+    policy.reset()
+    again = [policy.act(obs, infos) for _ in range(50)]
+    assert first == again
+    chosen = {a for step in first for a in step.values()}
+    assert chosen == {0, 1, 2, 4}  # every allowed primitive, never the masked left change

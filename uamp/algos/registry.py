@@ -7,12 +7,12 @@ from pathlib import Path
 from uamp.algos.policy import Policy
 from uamp.config import EnvConfig
 
-METHODS: tuple[str, ...] = ("mvcm", "idm", "ippo", "rmappo", "pdrl", "mappo-pis", "uamp",
+METHODS: tuple[str, ...] = ("mvcm", "idm", "random", "ippo", "rmappo", "pdrl", "mappo-pis", "uamp",
                             "uamp-no-intent", "uamp-no-ucvl")
-"""Every method name the tool knows, rule-based first."""
-RULE_BASED_METHODS: tuple[str, ...] = ("mvcm", "idm")
+"""Every method name the tool knows, rule-based first ('random' is a reference floor, not a paper method)."""
+RULE_BASED_METHODS: tuple[str, ...] = ("mvcm", "idm", "random")
 LEARNED_METHODS: tuple[str, ...] = tuple(m for m in METHODS if m not in RULE_BASED_METHODS)
-PAPER_NAMES: dict[str, str] = {"mvcm": "MVCM", "idm": "IDM (SUMO)", "ippo": "IPPO", "rmappo": "rMAPPO",
+PAPER_NAMES: dict[str, str] = {"mvcm": "MVCM", "idm": "IDM (SUMO)", "random": "Random", "ippo": "IPPO", "rmappo": "rMAPPO",
                                "pdrl": "P-DRL", "mappo-pis": "MAPPO-PIS", "uamp": "UAMP",
                                "uamp-no-intent": "UAMP w/o intent", "uamp-no-ucvl": "UAMP w/o UCVL"}
 

@@ -386,5 +386,28 @@ class IDMPolicy:
         return {agent: KEEP for agent in observations}
 
 
-RULE_BASED: dict[str, Callable[[EnvConfig], MVCMPolicy | IDMPolicy]] = {"mvcm": MVCMPolicy, "idm": IDMPolicy}
+class RandomPolicy:
+    """Reference floor for learning curves: a uniformly random allowed primitive,
+    from its own generator (seeded, reset with the policy)."""
+
+    name = "random"
+    env_overrides: Mapping[str, Any] = MappingProxyType({})
+
+    def __init__(self, env_config: EnvConfig | None = None, seed: int = 0) -> None:
+        self.seed = seed
+        self.reset()
+
+    def reset(self) -> None:
+        self._rng = np.random.default_rng(self.seed)
+
+    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
+        actions = {}
+        for agent in observations:
+            mask = np.asarray(infos.get(agent, {}).get("action_mask", np.ones(5)), dtype=bool)
+            actions[agent] = int(self._rng.choice(np.flatnonzero(mask)))
+        return actions
+
+
+RULE_BASED: dict[str, Callable[[EnvConfig], MVCMPolicy | IDMPolicy | RandomPolicy]] = {
+    "mvcm": MVCMPolicy, "idm": IDMPolicy, "random": RandomPolicy}
 """Rule-based methods by name; each is built as ``cls(env_config)``."""

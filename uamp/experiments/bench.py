@@ -8,6 +8,7 @@ interval) with no queries at all.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -99,4 +100,90 @@ def bench_env(config: EnvConfig, *, episodes: int = 3, seed: int = 0, repeats: i
         "ratio": bare_best / env_best,
         "env_seconds": env_times,
         "bare_seconds": bare_times,
+    }
+
+
+def bench_train(method: str = "rmappo", scenario: str = "3lane", *, iterations: int = 4,
+                episodes_per_iteration: int = 8, seed: int = 0, overrides: dict[str, Any] | None = None,
+                progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Agent-steps per second of training with 1 and with 2 rollout workers.
+
+    Each measurement runs ``iterations + 1`` PPO iterations of the same method
+    and batch size; the first (worker start-up, imports) is not timed. The
+    per-iteration wall time covers collection, batch building and the update.
+    Shares of time are of the busy time: SUMO (env reset/step, summed over
+    workers), policy and critic inference (summed over workers), and the update.
+    """
+    import tempfile
+
+    from uamp.experiments.train import TrainConfig, Trainer, read_metrics
+
+    out: dict[str, Any] = {"method": method, "scenario": scenario, "iterations_timed": iterations,
+                           "episodes_per_iteration": episodes_per_iteration}
+    done = 0
+    for workers in (1, 2):
+        cfg = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), total_steps=10**12,
+                          workers=workers, seed=seed, episodes_per_iteration=episodes_per_iteration, eval_every=0)
+        with tempfile.TemporaryDirectory(prefix="uamp-bench-train-") as tmp:
+            trainer = Trainer(cfg, Path(tmp) / "run")
+
+            def tick(_row: dict[str, Any]) -> None:
+                nonlocal done
+                done += 1
+                if progress:
+                    progress(done, 2 * (iterations + 1))
+
+            trainer.run(progress=tick, stop_after_iterations=iterations + 1)
+            rows = read_metrics(Path(tmp) / "run")[1:]
+        steps = sum(r["rollout/agent_steps"] for r in rows)
+        wall = sum(r["rollout/agent_steps"] / r["time/steps_per_s"] for r in rows)
+        out[f"agent_steps_per_s_{workers}"] = steps / wall
+        out[f"shares_{workers}"] = {k: float(np.mean([r[f"time/{k}_share"] for r in rows]))
+                                    for k in ("sim", "inference", "update")}
+    out["scaling"] = out["agent_steps_per_s_2"] / out["agent_steps_per_s_1"]
+    out["share_sim"], out["share_inference"], out["share_update"] = (out["shares_2"][k] for k in
+                                                                      ("sim", "inference", "update"))
+    return out
+
+
+LEARN_EVAL_SEED = 2**31 + 1_000_000
+"""first traffic seed of the learning benchmark's held-out evaluation (training seeds are < 2**31)"""
+
+
+def bench_learn(method: str = "rmappo", scenario: str = "3lane", *, steps: int = 600_000, workers: int = 2,
+                seed: int = 0, eval_episodes: int = 20, eval_every: int = 10, run_dir: Path | None = None,
+                overrides: dict[str, Any] | None = None,
+                progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Train ``method`` for ``steps`` agent decisions, then evaluate the final policy
+    and a uniformly random policy on the same held-out traffic; returns the
+    budget, the wall time, the learning curve (held-out success during training)
+    and the final figures of both."""
+    import tempfile
+
+    from uamp.algos.checkpoint import LearnedPolicy
+    from uamp.algos.rule_based import RandomPolicy
+    from uamp.experiments.evaluate import run_episodes, summarize_runs
+    from uamp.experiments.train import TrainConfig, Trainer, read_metrics
+
+    cfg = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), total_steps=steps,
+                      workers=workers, seed=seed, eval_every=eval_every, eval_episodes=4)
+    with tempfile.TemporaryDirectory(prefix="uamp-bench-learn-") as tmp:
+        folder = Path(run_dir) if run_dir is not None else Path(tmp) / "run"
+        trainer = Trainer(cfg, folder)
+        t0 = time.perf_counter()
+        trainer.run(progress=progress)
+        train_s = time.perf_counter() - t0
+        rows = read_metrics(folder)
+    env_config = cfg.env_config()
+    final = summarize_runs({LEARN_EVAL_SEED: run_episodes(LearnedPolicy(trainer.learner, method), env_config,
+                                                          episodes=eval_episodes, seed=LEARN_EVAL_SEED)})
+    random = summarize_runs({LEARN_EVAL_SEED: run_episodes(RandomPolicy(env_config), env_config,
+                                                           episodes=eval_episodes, seed=LEARN_EVAL_SEED)})
+    keys = ("V_avg", "T_travel", "J_acc", "R_success", "collisions", "timeouts", "av_trips", "episodes")
+    return {
+        "method": method, "scenario": scenario, "seed": seed, "workers": workers,
+        "budget_agent_steps": trainer.agent_steps, "iterations": trainer.iteration, "train_wall_s": train_s,
+        "curve": [{"agent_steps": r["agent_steps"], "rollout_success": r["rollout/success"],
+                   "eval_success": r.get("eval/R_success")} for r in rows],
+        "final": {k: final[k] for k in keys}, "random": {k: random[k] for k in keys},
     }

@@ -194,7 +194,10 @@ def _split(total: int, parts: int) -> list[int]:
 class Trainer:
     """A training run in ``run_dir``; :meth:`run` trains until the budget is spent."""
 
-    def __init__(self, config: TrainConfig, run_dir: Path, *, resume: bool = False) -> None:
+    def __init__(self, config: TrainConfig, run_dir: Path, *, resume: bool = False,
+                 total_steps: int | None = None) -> None:
+        """``resume``: continue the run in ``run_dir`` with its stored settings; only
+        ``workers`` (from ``config``) and ``total_steps`` (if given) may change."""
         self.run_dir = Path(run_dir)
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.env_config = config.env_config()
@@ -208,7 +211,7 @@ class Trainer:
             if stored.method != config.method or stored.seed != config.seed or stored.scenario != config.scenario:
                 raise CheckpointError(f"run {self.run_dir} was started as {stored.method}/{stored.scenario}/seed "
                                       f"{stored.seed}; resume it with the same settings")
-            self.config = dataclasses.replace(stored, total_steps=max(stored.total_steps, config.total_steps),
+            self.config = dataclasses.replace(stored, total_steps=total_steps or stored.total_steps,
                                               workers=config.workers)
             self.learner = learner_from_checkpoint(payload, method=config.method, obs_dim=self.dims[0],
                                                    state_dim=self.dims[1])
@@ -217,7 +220,7 @@ class Trainer:
             torch.set_rng_state(payload["rng"]["torch"])
             self._truncate_metrics(self.iteration)
         else:
-            self.config = config
+            self.config = dataclasses.replace(config, total_steps=total_steps or config.total_steps)
             if (self.ckpt_dir / "latest.pt").exists():
                 raise CheckpointError(f"{self.run_dir} already holds a run; use --resume or another --run-dir")
             torch.manual_seed(int(np.random.SeedSequence([config.seed, 3]).generate_state(1)[0]))
@@ -233,6 +236,21 @@ class Trainer:
         """called in this process as each training episode arrives (progress, tests)"""
         self.last_episode_seeds: list[int] = []
         """traffic seeds of the episodes in the latest batch, in batch order"""
+        self.saved_iteration: int | None = None
+        """the iteration whose checkpoint Ctrl-C saved"""
+
+    @classmethod
+    def resume_run(cls, run_dir: Path, *, workers: int | None = None, total_steps: int | None = None,
+                   expect: Mapping[str, Any] | None = None) -> "Trainer":
+        """Continue the run in ``run_dir`` with its stored settings; ``expect`` (e.g. a
+        method or seed the user named) must agree with them."""
+        payload = load_checkpoint(Path(run_dir) / "checkpoints" / "latest.pt")
+        stored = TrainConfig.from_dict(payload["extra"]["train_config"])
+        for key, value in (expect or {}).items():
+            if value is not None and getattr(stored, key) != value:
+                raise CheckpointError(f"run {run_dir} has {key}={getattr(stored, key)!r}, not {value!r}")
+        config = dataclasses.replace(stored, workers=workers or stored.workers)
+        return cls(config, run_dir, resume=True, total_steps=total_steps)
 
     # -- the loop ---------------------------------------------------------------
     def run(self, progress: Callable[[dict[str, Any]], None] | None = None,
@@ -253,9 +271,10 @@ class Trainer:
                     ran += 1
                     if progress:
                         progress(last)
-                if self.agent_steps >= cfg.total_steps and "eval/R_success" not in last:
-                    last.update(self._evaluate(pool))
-                    self._log(last, replace_last=True)
+                if self.agent_steps >= cfg.total_steps:
+                    if "eval/R_success" not in last:  # the budget is spent: always end on an evaluation
+                        last.update(self._evaluate(pool))
+                        self._log(last, replace_last=True)
                     save_checkpoint(self.ckpt_dir / "final.pt", self.learner, method=cfg.method,
                                     env_config=to_dict(self.env_config), iteration=self.iteration,
                                     agent_steps=self.agent_steps, extra={"train_config": cfg.to_dict()})
@@ -352,6 +371,7 @@ class Trainer:
                         env_config=to_dict(self.env_config), iteration=snap["iteration"],
                         agent_steps=snap["agent_steps"], extra={"train_config": self.config.to_dict()})
         self._truncate_metrics(snap["iteration"])
+        self.saved_iteration = snap["iteration"]
 
     def _log(self, row: dict[str, Any], replace_last: bool = False) -> None:
         if replace_last:
