@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import os
 import signal
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -19,7 +21,7 @@ from uamp.cli import app
 from uamp.config import build_env_config, to_dict
 from uamp.env import HighwayEnv
 from uamp.env import features as F
-from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics, train_seed
+from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics, rollout_job, train_seed
 from uamp.scenarios import load_preset
 
 SMALL_PPO = PPOConfig(hidden=(32, 32), epochs=2, minibatches=2, chunk_len=5)
@@ -111,15 +113,26 @@ def test_a_stopped_and_resumed_run_ends_identical_to_an_uninterrupted_one(small,
     assert a["learner"]["optimizer"]["state"].keys() == b["learner"]["optimizer"]["state"].keys()
 
 
-def test_a_worker_killed_mid_rollout_does_not_stop_training_nor_leak_its_episode(small, tmp_path):
+def slow_rollout_job(args, attempt, skip):
+    """rollout_job, but the first try of episode 1 dawdles before it starts, so that the
+    test's SIGKILL reliably lands in the middle of that episode."""
+    if args["worker"] == 1 and attempt == 0:
+        time.sleep(2.0)
+    yield from rollout_job(args, attempt, skip)
+
+
+def test_a_worker_killed_mid_rollout_does_not_stop_training_nor_leak_its_episode(small, tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(os.path.dirname(__file__))  # spawned workers import this module
     cfg = _train_config(small, episodes_per_iteration=3, eval_every=0)
     trainer = Trainer(cfg, tmp_path / "run")
+    trainer.rollout_fn = f"{__name__}:slow_rollout_job"
     killed = []
 
     def kill_once(pool, episode) -> None:
-        if not killed:  # first episode of the first iteration arrived: kill the worker playing the second
-            killed.append(pool.pids[0])
-            os.kill(pool.pids[0], signal.SIGKILL)
+        if not killed:  # episode 0 arrived; kill the worker once it is into episode 1
+            pid = pool.pids[0]
+            killed.append(pid)
+            threading.Timer(0.5, os.kill, (pid, signal.SIGKILL)).start()
 
     trainer.on_episode = kill_once
     trainer.run(stop_after_iterations=1)
@@ -127,10 +140,10 @@ def test_a_worker_killed_mid_rollout_does_not_stop_training_nor_leak_its_episode
     assert killed and row["workers/restarts"] == 1 and row["workers/dropped_episodes"] == 1
     assert row["rollout/episodes"] == 3
     seeds = trainer.last_episode_seeds
-    # Episode 0 of attempt 0 was delivered; episode 1 of attempt 0 died with the worker and is
-    # absent; episodes 1 and 2 were replayed by the restarted worker with new traffic (attempt 1).
-    assert seeds == [train_seed(3, 0, 0, 0, 0), train_seed(3, 0, 0, 1, 1), train_seed(3, 0, 0, 1, 2)]
-    assert train_seed(3, 0, 0, 0, 1) not in seeds
+    # Episode 0 was delivered; episode 1 died with the worker (attempt 0) and is absent: the
+    # restarted worker replayed it with new traffic (attempt 1); episode 2 ran as planned.
+    assert seeds == [train_seed(3, 0, 0, 0, 0), train_seed(3, 0, 1, 1, 0), train_seed(3, 0, 2, 0, 0)]
+    assert train_seed(3, 0, 1, 0, 0) not in seeds
     trainer.on_episode = None
     trainer.run(stop_after_iterations=1)  # training goes on
     assert trainer.iteration == 2

@@ -50,8 +50,8 @@ class PPOConfig:
     """gradient clipping (global norm)"""
     chunk_len: int = 10
     """length of the sequence chunks trained on (recurrent variants backpropagate through them)"""
-    hidden: tuple[int, ...] = (128, 128)
-    """hidden layer widths of actor and critic"""
+    hidden: tuple[int, ...] = (64, 64)
+    """hidden layer widths of actor and critic (64 as in MAPPO's reference implementation)"""
 
     def __post_init__(self) -> None:
         checks = {"lr": self.lr > 0, "gamma": 0 <= self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
@@ -118,7 +118,7 @@ class PPOLearner:
         self.value_norm = ValueNorm() if variant.value_norm else None
 
     # -- acting (rollouts and evaluation) --------------------------------------
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(self, obs: np.ndarray, action_mask: np.ndarray, actor_h: Tensor, generator: torch.Generator | None,
             deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, Tensor]:
         """Actions and their log-probabilities for ``N`` agents; ``obs [N, D]``,
@@ -135,7 +135,7 @@ class PPOLearner:
         logp = torch.log_softmax(logits, dim=-1).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
         return actions.numpy(), logp.numpy(), h
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def value(self, critic_in: np.ndarray, critic_h: Tensor) -> tuple[np.ndarray, Tensor]:
         """Critic outputs ``[N]`` (normalised space if ValueNorm) and its new hidden state."""
         x = torch.as_tensor(critic_in, dtype=torch.float32).unsqueeze(0)

@@ -10,7 +10,7 @@ dropped and counted, and replacement episodes get new traffic seeds.
 
 Seeding (STYLE.md): every random choice derives from the run's root seed
 through ``numpy.random.SeedSequence`` with a tag per use: training traffic
-``(seed, 1, iteration, worker, attempt, episode)`` below 2**31, action sampling
+``(seed, 1, iteration, episode index, attempt, 0)`` below 2**31, action sampling
 in the worker from the same traffic seed, minibatch order ``(seed, 2,
 iteration)``, network initialisation ``(seed, 3)``. Evaluation traffic seeds
 start at 2**31, so training never sees them. Nothing carries over between
@@ -238,6 +238,8 @@ class Trainer:
         """traffic seeds of the episodes in the latest batch, in batch order"""
         self.saved_iteration: int | None = None
         """the iteration whose checkpoint Ctrl-C saved"""
+        self.rollout_fn = "uamp.experiments.train:rollout_job"
+        """the worker task that plays one training episode ('module:function')"""
 
     @classmethod
     def resume_run(cls, run_dir: Path, *, workers: int | None = None, total_steps: int | None = None,
@@ -294,8 +296,10 @@ class Trainer:
         weights = self.learner.weights()
         base = {"env": to_dict(self.env_config), "variant": cfg.method, "ppo": dataclasses.asdict(cfg.ppo),
                 "dims": list(self.dims), "weights": weights, "iteration": it, "seed": cfg.seed}
-        tasks = [Task("uamp.experiments.train:rollout_job", {**base, "worker": w, "episodes": n}, units=n)
-                 for w, n in enumerate(_split(cfg.episodes_per_iteration, cfg.workers)) if n > 0]
+        # One task per episode: free workers take the next one (load balancing), and each
+        # episode's seed depends on its index, never on which process played it.
+        tasks = [Task(self.rollout_fn, {**base, "worker": j, "episodes": 1}, units=1)
+                 for j in range(cfg.episodes_per_iteration)]
         hook = self.on_episode
         restarts, dropped = pool.restarts, pool.dropped_units
         results = pool.run(tasks, on_item=(lambda _task, ep: hook(pool, ep)) if hook else None)

@@ -35,7 +35,7 @@ class SequenceNet(nn.Module):
             width = h
         self.encoder = nn.Sequential(*layers)
         self.recurrent = recurrent
-        self.gru = nn.GRUCell(width, width) if recurrent else None
+        self.gru = nn.GRU(width, width) if recurrent else None
         if self.gru is not None:
             for name, param in self.gru.named_parameters():
                 if "weight" in name:
@@ -55,11 +55,15 @@ class SequenceNet(nn.Module):
         z = self.encoder(x)  # [T, B, W]
         if self.gru is None:
             return self.head(z), h0
+        if not bool(starts.any()):  # no reset inside the sequence: one fused GRU call
+            out, h = self.gru(z, h0.unsqueeze(0))
+            return self.head(out), h[0]
         h = h0
         outs = []
         for t in range(z.shape[0]):
-            h = self.gru(z[t], h * (1.0 - starts[t]).unsqueeze(-1))
-            outs.append(h)
+            o, hn = self.gru(z[t:t + 1], (h * (1.0 - starts[t]).unsqueeze(-1)).unsqueeze(0))
+            h = hn[0]
+            outs.append(o[0])
         return self.head(torch.stack(outs)), h
 
 
