@@ -13,6 +13,7 @@ from __future__ import annotations
 import atexit
 import itertools
 import os
+import subprocess
 import weakref
 from typing import Any
 
@@ -72,10 +73,19 @@ class SumoSession:
             return
         self.closed = True
         _live_sessions.discard(self)
+        process = getattr(self.api, "_process", None)  # TraCI's SUMO child (None for libsumo)
         try:
-            self.api.close()
-        except Exception:  # already gone (SUMO died or was closed by its own end)
+            self.api.close(wait=False) if process is not None else self.api.close()
+        except Exception:  # SUMO already gone, or the socket was cut mid-command (Ctrl-C)
             pass
+        if process is not None:
+            # TraCI's own close neither waits with a limit nor kills a SUMO whose socket was
+            # interrupted mid-command, which then lives on as an orphan: make sure it ends.
+            try:
+                process.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait(timeout=5)
 
     def __del__(self) -> None:
         try:
