@@ -50,8 +50,9 @@ class PPOConfig:
     """gradient clipping (global norm)"""
     chunk_len: int = 10
     """length of the sequence chunks trained on (recurrent variants backpropagate through them)"""
-    hidden: tuple[int, ...] = (64, 64)
-    """hidden layer widths of actor and critic (64 as in MAPPO's reference implementation)"""
+    hidden: tuple[int, ...] = (128, 128)
+    """hidden layer widths of actor and critic (MAPPO's reference uses 64; 64 peaked as high on
+    3lane but then fell from 1.0 to 0.8 held-out success by 600k steps, 128 stayed at 0.975)"""
 
     def __post_init__(self) -> None:
         checks = {"lr": self.lr > 0, "gamma": 0 <= self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
