@@ -10,8 +10,6 @@ or observation layout is refused with a message saying what is wrong.
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -19,6 +17,7 @@ import numpy as np
 import torch
 
 from uamp.algos.ppo import PPOConfig, PPOLearner
+from uamp.atomic import write_atomic
 from uamp.algos.variants import VARIANTS
 
 FORMAT = "uamp-checkpoint"
@@ -33,7 +32,6 @@ def save_checkpoint(path: Path, learner: PPOLearner, *, method: str, env_config:
                     iteration: int, agent_steps: int, extra: Mapping[str, Any] | None = None) -> Path:
     """Write a checkpoint atomically: readers see the old file or the new one, never half of one."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format": FORMAT, "version": VERSION, "method": method, "variant": learner.variant.name,
         "obs_dim": learner.obs_dim, "state_dim": learner.state_dim, "n_actions": learner.n_actions,
@@ -41,14 +39,7 @@ def save_checkpoint(path: Path, learner: PPOLearner, *, method: str, env_config:
         "learner": learner.state_dict(), "iteration": int(iteration), "agent_steps": int(agent_steps),
         "rng": {"torch": torch.get_rng_state()}, "extra": _plain(dict(extra or {})),
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, lambda tmp: torch.save(payload, tmp))
     return path
 
 

@@ -42,6 +42,7 @@ import numpy as np
 import torch
 
 from uamp import metrics
+from uamp.atomic import jsonable, write_atomic, write_json
 from uamp.algos.checkpoint import (CheckpointError, LearnedPolicy, learner_from_checkpoint, load_checkpoint,
                                    save_checkpoint)
 from uamp.algos.ppo import PPOConfig, PPOLearner, build_batch
@@ -226,7 +227,7 @@ class Trainer:
             torch.manual_seed(int(np.random.SeedSequence([config.seed, 3]).generate_state(1)[0]))
             self.learner = PPOLearner(VARIANTS[config.method], *self.dims, config.ppo)
             self.run_dir.mkdir(parents=True, exist_ok=True)
-            _write_json(self.run_dir / "config.json", {
+            write_json(self.run_dir / "config.json", {
                 "train": self.config.to_dict(), "env": to_dict(self.env_config), "versions": versions(),
                 "command": os.environ.get("UAMP_COMMAND", "")})
         self.metrics_path = self.run_dir / "metrics.jsonl"
@@ -381,7 +382,7 @@ class Trainer:
         if replace_last:
             self._truncate_metrics(self.iteration - 1)
         with open(self.metrics_path, "a") as fh:
-            fh.write(json.dumps(_jsonable(row)) + "\n")
+            fh.write(json.dumps(jsonable(row)) + "\n")
         writer = self._tensorboard()
         for key, value in row.items():
             if "/" in key and isinstance(value, (int, float)) and np.isfinite(value):
@@ -402,23 +403,7 @@ class Trainer:
         if not path.exists():
             return
         kept = [line for line in path.read_text().splitlines() if line and json.loads(line)["iteration"] <= iteration]
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text("".join(line + "\n" for line in kept))
-        os.replace(tmp, path)
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    return value
-
-
-def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
-    os.replace(tmp, path)
+        write_atomic(path, lambda tmp: tmp.write_text("".join(line + "\n" for line in kept)))
 
 
 def read_metrics(run_dir: Path) -> list[dict[str, Any]]:

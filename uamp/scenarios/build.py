@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uamp.atomic import write_atomic
 from uamp.config import STYLES, ScenarioConfig
 from uamp.scenarios.styles import AV_VTYPE_ID, DRIVING_STYLES, av_vtype_attributes
 from uamp.sumo_install import sumo_binary, sumo_environ, sumo_version
@@ -201,8 +202,5 @@ def write_routes(demand: list[Departure], path: Path) -> Path:
     for d in sorted(demand, key=lambda d: d.depart_s):
         ET.SubElement(routes, "vehicle", id=d.veh_id, type=d.vtype, route=ROUTE_ID,
                       depart=f"{d.depart_s:.1f}", departLane=str(d.lane), departSpeed="max")
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(_xml_bytes(_indent(routes)))
-    os.replace(tmp, path)
-    return path
+    data = _xml_bytes(_indent(routes))
+    return write_atomic(Path(path), lambda tmp: tmp.write_bytes(data))

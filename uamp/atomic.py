@@ -1,0 +1,60 @@
+"""Atomic file writes: a reader (or a crash) never sees half a file.
+
+Everything the tool writes for users (JSON results, checkpoints, datasets,
+figures) goes through these: the data is written to a temporary file in the
+target's folder, then renamed over the target in one step.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary path to write to; renamed to ``path`` if the block succeeds, removed if not."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_atomic(path: Path, writer: Callable[[Path], Any]) -> Path:
+    """``writer(tmp_path)`` writes the content; the result appears at ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        writer(tmp)
+    return Path(path)
+
+
+def jsonable(value: Any) -> Any:
+    """Plain JSON values: non-finite floats become null / "inf", numpy scalars plain numbers."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
+        try:
+            value = value.item()
+        except (TypeError, ValueError):
+            pass
+    if isinstance(value, float) and not math.isfinite(value):
+        return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    return value
+
+
+def write_json(path: Path, data: Any) -> Path:
+    """JSON (indented, non-finite numbers made explicit) written atomically."""
+    text = json.dumps(jsonable(data), indent=2) + "\n"
+    return write_atomic(path, lambda tmp: tmp.write_text(text))
