@@ -11,17 +11,17 @@ is left behind.
 from __future__ import annotations
 
 import atexit
-import itertools
 import os
 import subprocess
+import time
 import weakref
 from typing import Any
 
 from uamp.sumo_install import sumo_binary, sumo_environ
 
-_label_counter = itertools.count()
 _live_sessions: "weakref.WeakSet[SumoSession]" = weakref.WeakSet()
 _libsumo_owner: "weakref.ref[SumoSession] | None" = None
+_CONNECT_TIMEOUT_S = 60.0
 
 
 class SumoSessionError(RuntimeError):
@@ -55,17 +55,44 @@ class SumoSession:
             _libsumo_owner = weakref.ref(self)
         elif backend == "traci":
             os.environ.setdefault("SUMO_HOME", sumo_environ()["SUMO_HOME"])
-            import traci
-
-            self._label = f"uamp-{os.getpid()}-{next(_label_counter)}"
-            try:
-                traci.start([binary, *args], label=self._label)
-            except Exception as exc:
-                raise SumoSessionError(f"SUMO failed to start: {exc}") from exc
-            self.api = traci.getConnection(self._label)
+            self.api = self._start_traci([binary, *args])
         else:
             raise SumoSessionError(f"unknown backend {backend!r}: 'libsumo' or 'traci'")
         _live_sessions.add(self)
+
+    @staticmethod
+    def _start_traci(cmd: list[str]) -> Any:
+        """Start SUMO as a child process and connect to it.
+
+        Not ``traci.start``: it sleeps a whole second before its first retry
+        (SUMO needs a few milliseconds to listen), and an exception or Ctrl-C
+        during its retries orphans the SUMO it started. Here the connection is
+        retried every 20 ms and the child is killed if connecting fails for any
+        reason, KeyboardInterrupt included.
+        """
+        from sumolib.miscutils import getFreeSocketPort
+        from traci.connection import Connection
+
+        port = getFreeSocketPort()
+        process = subprocess.Popen([*cmd, "--remote-port", str(port)], stdout=subprocess.DEVNULL,
+                                   env=sumo_environ())
+        try:
+            deadline = time.monotonic() + _CONNECT_TIMEOUT_S
+            while True:
+                try:
+                    return Connection("localhost", port, process, None, True, None)
+                except OSError:
+                    if process.poll() is not None:
+                        raise SumoSessionError(f"SUMO exited with code {process.returncode} before accepting "
+                                               f"a TraCI connection (its error is printed above)") from None
+                    if time.monotonic() > deadline:
+                        raise SumoSessionError(f"SUMO did not accept a TraCI connection within "
+                                               f"{_CONNECT_TIMEOUT_S:g} s") from None
+                    time.sleep(0.02)
+        except BaseException:
+            process.kill()
+            process.wait()
+            raise
 
     def close(self) -> None:
         """Stop the simulation; safe to call more than once."""

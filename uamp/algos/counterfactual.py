@@ -1,0 +1,225 @@
+"""The transition model f of the uncertainty-calibrated TD target (paper eq. 14):
+counterfactual next observations õ(t+1) = f(o_t, a_auto, a_hdv) for each sampled
+joint HDV intent (DESIGN.md section 4; the paper does not give f).
+
+f is a constant-acceleration kinematic prediction over one decision interval,
+made in the ego frame from the observation alone (layout in
+:mod:`uamp.env.features`). It returns the *physical* observation; the intent
+part of the augmented observation ô(t+1) (paper eq. 9) is whatever the
+predictor makes of õ(t+1), and :class:`Counterfactual.source_slot` tells the
+caller which input neighbour ended up in which slot.
+
+Assumptions (this is the model the paper left open):
+
+1. **Ego.** It moves by its primitive exactly as :class:`uamp.env.HighwayEnv`
+   applies it: ``keep`` holds min(v, v_lim); ``accelerate`` / ``decelerate``
+   change the speed at ``accel_mps2`` / ``decel_mps2``, the rate clipped so the
+   speed ends the interval within [0, v_lim]; ``left`` = lane + 1 and ``right``
+   = lane - 1, instantaneous, at constant speed, a no-op with no lane to go to.
+   Its next acceleration feature is the rate applied (0 for keep and lane changes).
+2. **HDV neighbours** follow their sampled primitive for the whole interval:
+   ``keep`` constant speed; ``accelerate`` +``hdv_accel_mps2``; ``decelerate``
+   -``hdv_decel_mps2``, clipped so the speed ends at >= 0 (no reversing);
+   ``left`` / ``right`` change lane by one, clipped to the road (a right on
+   lane 0 stays), instantaneous and at constant speed. There is no upper speed
+   clip: SUMO's HDVs drive at up to their ``speedFactor`` times the limit. Their
+   next acceleration feature is the rate applied. The rates are the *mean*
+   accelerations of HDV intervals labelled accelerate / decelerate (about
+   0.9 and -1.2 m/s^2, :data:`HDV_ACCEL_MPS2`), not the EIDM maxima (2.6 / 4.5):
+   a label only says the mean exceeded ``intent_threshold_mps2``.
+3. **AV neighbours** keep their current acceleration (from the observation),
+   clipped like the ego's to end within [0, v_lim], and their lane: another
+   AV's action is not known to the ego (its slot's intent is ignored).
+4. **Positions** follow SUMO's default Euler update (each step moves by the
+   new speed), so a constant rate ``a`` over ``T`` moves ``v T + a T (T + dt) / 2``
+   with ``dt = step_s``; ``step_s = 0`` gives exact continuous kinematics.
+   Use :func:`transition_kwargs` to take every constant from an ``EnvConfig``.
+5. **No interaction.** Vehicles move independently over the interval: nobody
+   reacts to anybody (a vehicle may overtake its leader through it, a lane
+   change is never refused for safety). This is the "open-loop intent" reading
+   of eq. 14; collisions are for the reward, not for f.
+6. **Observation rebuilt.** dx, dlane, dspeed, daccel, the neighbour lane and
+   the ego features are recomputed from the predicted states. A neighbour
+   whose new Euclidean distance (lateral = lane difference x 3.2 m) exceeds the
+   perception radius becomes padding; the remaining ones are re-sorted by the
+   new distance (stable, so ties keep their old order) and padded at the end.
+7. **Nothing is invented.** Vehicles outside the observation (beyond the radius
+   or crowded out of the K nearest) stay unknown, so no vehicle enters;
+   leaving the road at its end cannot be seen from the observation either.
+8. **Local density** (ego feature 3) is kept: it counts vehicles the
+   observation does not hold.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from uamp.config import EnvConfig
+from uamp.env import features as F
+from uamp.scenarios.build import LANE_WIDTH_M
+
+KEEP, ACCELERATE, DECELERATE, LEFT, RIGHT = range(5)
+N_PRIMITIVES = 5
+
+HDV_ACCEL_MPS2 = 0.9
+"""default HDV rate under 'accelerate' [m/s^2]: mean speed change per 1 s interval of the
+HDV intervals labelled accelerate (0.89, 771 intervals; 3lane preset, seeds 1-5, MVCM AVs)"""
+HDV_DECEL_MPS2 = 1.2
+"""default HDV rate under 'decelerate' [m/s^2]: the same for intervals labelled decelerate
+(-1.23, 576 intervals, same runs)"""
+
+_NB = {name: i for i, name in enumerate(F.NEIGHBOR_FEATURES)}
+_EGO = {name: i for i, name in enumerate(F.EGO_FEATURES)}
+_N_EGO = len(F.EGO_FEATURES)
+_N_NB = len(F.NEIGHBOR_FEATURES)
+
+
+class Counterfactual(NamedTuple):
+    """Predicted next observations for each sampled joint intent."""
+
+    obs: np.ndarray
+    """[N, S, D] float32, in the env's layout"""
+    source_slot: np.ndarray
+    """[N, S, K] int64: neighbour slot in the input observation of the vehicle now in each slot, -1 = padding"""
+
+
+def transition_kwargs(config: EnvConfig, *, hdv_accel_mps2: float = HDV_ACCEL_MPS2,
+                      hdv_decel_mps2: float = HDV_DECEL_MPS2) -> dict[str, Any]:
+    """The keyword arguments of :func:`counterfactual_next_obs` for an env config."""
+    return dict(lanes=config.scenario.lanes, speed_limit_mps=config.scenario.speed_limit_mps,
+                radius_m=config.perception_radius_m, interval_s=config.decision_interval_s,
+                accel_mps2=config.accel_mps2, decel_mps2=config.decel_mps2,
+                hdv_accel_mps2=hdv_accel_mps2, hdv_decel_mps2=hdv_decel_mps2,
+                step_s=config.step_length_s)
+
+
+def euler_distance_m(speed_mps: np.ndarray, rate_mps2: np.ndarray, *, interval_s: float,
+                     step_s: float) -> np.ndarray:
+    """Distance [m] over ``interval_s`` at a constant rate, SUMO's Euler update (assumption 4)."""
+    return speed_mps * interval_s + rate_mps2 * interval_s * (interval_s + step_s) / 2.0
+
+
+def clip_rate(speed_mps: np.ndarray, rate_mps2: np.ndarray, *, interval_s: float,
+              speed_limit_mps: float | None) -> np.ndarray:
+    """The rate clipped so the speed ends the interval in [0, limit] (no upper bound for ``None``)."""
+    rate = np.maximum(rate_mps2, -np.maximum(speed_mps, 0.0) / interval_s)
+    if speed_limit_mps is not None:
+        rate = np.minimum(rate, np.maximum(speed_limit_mps - speed_mps, 0.0) / interval_s)
+    return rate
+
+
+def ego_motion(speed_mps: np.ndarray, actions: np.ndarray, *, speed_limit_mps: float, interval_s: float,
+               accel_mps2: float, decel_mps2: float, step_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distance [m], end speed [m/s] and rate [m/s^2] of each ego under its primitive,
+    as the env applies it (vectorised :func:`uamp.algos.rule_based.primitive_motion`)."""
+    accelerating = (actions == ACCELERATE) & (speed_mps < speed_limit_mps)
+    braking = (actions == DECELERATE) & (speed_mps > 0.0)
+    rate = np.where(accelerating, np.minimum(accel_mps2, (speed_limit_mps - speed_mps) / interval_s), 0.0)
+    rate = np.where(braking, -np.minimum(decel_mps2, speed_mps / interval_s), rate)
+    held = np.minimum(speed_mps, speed_limit_mps)  # keep (and a clipped primitive) holds min(v, limit)
+    moving = accelerating | braking
+    distance = np.where(moving, euler_distance_m(speed_mps, rate, interval_s=interval_s, step_s=step_s),
+                        held * interval_s)
+    end_speed = np.where(moving, speed_mps + rate * interval_s, held)
+    return distance, end_speed, rate
+
+
+def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_intents: np.ndarray, *, lanes: int,
+                              speed_limit_mps: float, radius_m: float, interval_s: float, accel_mps2: float,
+                              decel_mps2: float, hdv_accel_mps2: float, hdv_decel_mps2: float,
+                              step_s: float = 0.0) -> Counterfactual:
+    """Next observations [N, S, D] and where each neighbour went, for each of the S joint
+    intents ``hdv_intents`` [N, S, K] (primitive per neighbour slot; ignored for padding
+    and AV slots) and the egos' primitives ``ego_actions`` [N]. Module docstring."""
+    obs = np.asarray(obs, dtype=np.float64)
+    ego_actions = np.asarray(ego_actions)
+    hdv_intents = np.asarray(hdv_intents)
+    if obs.ndim != 2 or (obs.shape[1] - _N_EGO) % _N_NB or obs.shape[1] < _N_EGO:
+        raise ValueError(f"obs has shape {obs.shape}: expected [N, {_N_EGO} + K * {_N_NB}]")
+    n, d = obs.shape
+    k = (d - _N_EGO) // _N_NB
+    if ego_actions.shape != (n,) or not np.issubdtype(ego_actions.dtype, np.integer):
+        raise ValueError(f"ego_actions has shape {ego_actions.shape} and dtype {ego_actions.dtype}: "
+                         f"expected integers of shape ({n},)")
+    if ((ego_actions < 0) | (ego_actions >= N_PRIMITIVES)).any():
+        raise ValueError(f"ego_actions must be primitives 0..{N_PRIMITIVES - 1}, got {np.unique(ego_actions)}")
+    if hdv_intents.ndim != 3 or hdv_intents.shape[0] != n or hdv_intents.shape[2] != k \
+            or not np.issubdtype(hdv_intents.dtype, np.integer):
+        raise ValueError(f"hdv_intents has shape {hdv_intents.shape} and dtype {hdv_intents.dtype}: "
+                         f"expected integers of shape ({n}, S, {k})")
+    s = hdv_intents.shape[1]
+    lane_scale = max(lanes - 1, 1)
+    top_lane = lanes - 1
+
+    # Current states, ego frame (x = 0 at the ego).
+    ego_v = obs[:, _EGO["speed"]] * speed_limit_mps  # [N]
+    ego_lane = np.rint(obs[:, _EGO["lane"]] * lane_scale).astype(np.int64)  # [N]
+    blocks = obs[:, _N_EGO:].reshape(n, k, _N_NB)
+    present = blocks[..., _NB["present"]] > 0.5  # [N, K]
+    is_av = present & (blocks[..., _NB["is_av"]] > 0.5)
+    is_hdv = present & ~is_av
+    x_m = blocks[..., _NB["dx"]] * radius_m
+    lane = np.rint(blocks[..., _NB["lane"]] * lane_scale).astype(np.int64)
+    v = ego_v[:, None] + blocks[..., _NB["dspeed"]] * speed_limit_mps
+    a = (obs[:, _EGO["accel"], None] + blocks[..., _NB["daccel"]]) * F.ACCEL_SCALE_MPS2
+    bad = is_hdv[:, None, :] & ((hdv_intents < 0) | (hdv_intents >= N_PRIMITIVES))
+    if bad.any():
+        raise ValueError(f"hdv_intents of present HDV slots must be primitives 0..{N_PRIMITIVES - 1}, "
+                         f"got {np.unique(hdv_intents[bad])}")
+
+    # Ego (assumption 1).
+    ego_dist, ego_v_next, ego_rate = ego_motion(ego_v, ego_actions, speed_limit_mps=speed_limit_mps,
+                                                interval_s=interval_s, accel_mps2=accel_mps2,
+                                                decel_mps2=decel_mps2, step_s=step_s)
+    ego_lane_next = np.clip(ego_lane + (ego_actions == LEFT) - (ego_actions == RIGHT), 0, top_lane)
+
+    # Neighbours [N, S, K]: HDVs by their sampled intent (2), AVs by their current acceleration (3).
+    hdv_rate = np.select([hdv_intents == ACCELERATE, hdv_intents == DECELERATE],
+                         [hdv_accel_mps2, -hdv_decel_mps2], 0.0)
+    v3 = np.broadcast_to(v[:, None, :], (n, s, k))
+    hdv_rate = clip_rate(v3, hdv_rate, interval_s=interval_s, speed_limit_mps=None)
+    av_rate = clip_rate(v, a, interval_s=interval_s, speed_limit_mps=speed_limit_mps)[:, None, :]
+    rate = np.where(is_av[:, None, :], av_rate, np.where(is_hdv[:, None, :], hdv_rate, 0.0))
+    x_next = x_m[:, None, :] + euler_distance_m(v3, rate, interval_s=interval_s, step_s=step_s) \
+        - ego_dist[:, None, None]
+    v_next = v3 + rate * interval_s
+    shift = np.where(is_hdv[:, None, :], (hdv_intents == LEFT).astype(np.int64) - (hdv_intents == RIGHT), 0)
+    lane_next = np.clip(lane[:, None, :] + shift, 0, top_lane)
+
+    # Rebuild the observation (assumptions 6-8).
+    dlane_next = lane_next - ego_lane_next[:, None, None]
+    dist = np.hypot(x_next, dlane_next * LANE_WIDTH_M)
+    seen = present[:, None, :] & (dist <= radius_m)
+    order = np.argsort(np.where(seen, dist, np.inf), axis=2, kind="stable")  # [N, S, K]
+    take = lambda arr: np.take_along_axis(arr, order, axis=2)  # noqa: E731
+    seen_sorted = take(seen)
+    new_blocks = np.stack([
+        np.ones((n, s, k)),
+        take(x_next) / radius_m,
+        take(dlane_next) / lane_scale,
+        (take(v_next) - ego_v_next[:, None, None]) / speed_limit_mps,
+        (take(rate) - ego_rate[:, None, None]) / F.ACCEL_SCALE_MPS2,
+        take(lane_next) / lane_scale,
+        take(np.broadcast_to(is_av[:, None, :], (n, s, k))).astype(np.float64),
+    ], axis=-1) * seen_sorted[..., None]
+    out = np.empty((n, s, d), dtype=np.float32)
+    out[..., _EGO["speed"]] = (ego_v_next / speed_limit_mps)[:, None]
+    out[..., _EGO["accel"]] = (ego_rate / F.ACCEL_SCALE_MPS2)[:, None]
+    out[..., _EGO["lane"]] = (ego_lane_next / lane_scale)[:, None]
+    out[..., _EGO["density"]] = obs[:, None, _EGO["density"]]
+    out[..., _N_EGO:] = new_blocks.reshape(n, s, k * _N_NB)
+    return Counterfactual(out, np.where(seen_sorted, order, -1))
+
+
+def counterfactual_next_obs(obs: np.ndarray, ego_actions: np.ndarray, hdv_intents: np.ndarray, *, lanes: int,
+                            speed_limit_mps: float, radius_m: float, interval_s: float, accel_mps2: float,
+                            decel_mps2: float, hdv_accel_mps2: float, hdv_decel_mps2: float,
+                            step_s: float = 0.0) -> np.ndarray:
+    """õ(t+1) = f(o_t, a_auto, a_hdv) (paper eq. 14): [N, S, D] float32 for
+    ``obs`` [N, D], ``ego_actions`` [N] and ``hdv_intents`` [N, S, K] (module docstring)."""
+    return counterfactual_transition(
+        obs, ego_actions, hdv_intents, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m,
+        interval_s=interval_s, accel_mps2=accel_mps2, decel_mps2=decel_mps2, hdv_accel_mps2=hdv_accel_mps2,
+        hdv_decel_mps2=hdv_decel_mps2, step_s=step_s).obs
