@@ -229,7 +229,7 @@ def _config_dict(cfg: Any) -> dict[str, Any]:
 @_friendly_errors
 def train(
     method: Annotated[Optional[str], typer.Option(
-        "--method", "-m", help="learning method: ippo or rmappo [default: rmappo]")] = None,
+        "--method", "-m", help="learning method: ippo, rmappo or pdrl [default: rmappo]")] = None,
     scenario: Annotated[Optional[str], typer.Option(
         "--scenario", "-s", help="preset: 2lane, 3lane or 4lane [default: 3lane]")] = None,
     steps: Annotated[Optional[int], typer.Option(

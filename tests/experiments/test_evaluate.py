@@ -55,7 +55,7 @@ def test_learning_methods_are_refused_until_trained(small):
     with pytest.raises(MethodError, match="learning method: give a trained --checkpoint"):
         make_policy("rmappo", cfg)
     with pytest.raises(MethodError, match="not implemented yet"):
-        make_policy("pdrl", cfg, checkpoint="x.pt")
+        make_policy("uamp", cfg, checkpoint="x.pt")
     with pytest.raises(MethodError, match="takes no checkpoint"):
         make_policy("mvcm", cfg, checkpoint="x.pt")
 

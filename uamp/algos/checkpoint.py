@@ -16,8 +16,10 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
+from uamp.algos.augment import make_augmenter
 from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.atomic import write_atomic
+from uamp.config import EnvConfig
 from uamp.algos.variants import VARIANTS
 
 FORMAT = "uamp-checkpoint"
@@ -103,15 +105,18 @@ class LearnedPolicy:
 
     env_overrides: Mapping[str, Any] = {}
 
-    def __init__(self, learner: PPOLearner, name: str, deterministic: bool = True, seed: int = 0) -> None:
+    def __init__(self, learner: PPOLearner, name: str, env_config: EnvConfig, deterministic: bool = True,
+                 seed: int = 0) -> None:
         self.learner = learner
         self.name = name
+        self.augmenter = make_augmenter(learner.variant.augment, env_config)
         self.deterministic = deterministic
         self._generator = torch.Generator().manual_seed(seed)
         self._h: dict[str, torch.Tensor] = {}
 
     def reset(self) -> None:
         self._h = {}
+        self.augmenter.reset()
 
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
         agents = [a for a in observations if a in infos and "action_mask" in infos[a]]
@@ -120,7 +125,7 @@ class LearnedPolicy:
         for a in agents:
             if a not in self._h:
                 self._h[a] = self.learner.actor.initial_state(1)[0]
-        obs = np.stack([observations[a] for a in agents])
+        obs = self.augmenter(agents, np.stack([observations[a] for a in agents]), infos)
         mask = np.stack([infos[a]["action_mask"] for a in agents])
         h = torch.stack([self._h[a] for a in agents])
         actions, _, h_new = self.learner.act(obs, mask, h, self._generator, self.deterministic)

@@ -44,6 +44,7 @@ def make_policy(method: str, env_config: EnvConfig, checkpoint: Path | None = No
         if checkpoint is not None:
             raise MethodError(f"method {method!r} is rule-based and takes no checkpoint")
         return RULE_BASED[method](env_config)
+    from uamp.algos.augment import augmented_obs_dim
     from uamp.algos.checkpoint import LearnedPolicy, learner_from_checkpoint, load_checkpoint
     from uamp.algos.variants import VARIANTS
     from uamp.env import features as F
@@ -56,6 +57,6 @@ def make_policy(method: str, env_config: EnvConfig, checkpoint: Path | None = No
                           f"(from `uamp train --method {method}`)")
     sc = env_config.scenario
     learner = learner_from_checkpoint(load_checkpoint(Path(checkpoint)), method=method,
-                                      obs_dim=F.obs_dim(env_config.max_neighbors),
+                                      obs_dim=augmented_obs_dim(VARIANTS[method].augment, env_config),
                                       state_dim=F.state_dim(sc.num_avs, sc.lanes, sc.length_m))
-    return LearnedPolicy(learner, method)
+    return LearnedPolicy(learner, method, env_config)

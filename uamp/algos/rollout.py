@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from uamp.algos.augment import ObservationAugmenter, make_augmenter
 from uamp.algos.ppo import PPOLearner, Trajectory
 from uamp.env import HighwayEnv
 from uamp.env.trips import TripRecorder
@@ -54,9 +55,12 @@ class _Buffer:
 
 
 def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torch.Generator | None,
-                deterministic: bool = False) -> EpisodeRollout:
-    """One training episode of traffic seed ``seed``."""
+                deterministic: bool = False, augmenter: ObservationAugmenter | None = None) -> EpisodeRollout:
+    """One training episode of traffic seed ``seed``; ``augmenter`` builds the method's
+    observation from the env's (default: the variant's own)."""
     variant = learner.variant
+    augmenter = augmenter or make_augmenter(variant.augment, env.config)
+    augmenter.reset()
     t0 = time.perf_counter()
     obs, infos = env.reset(seed=seed)
     sim_t = time.perf_counter() - t0
@@ -79,7 +83,7 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
                 critic_h[a] = learner.critic.initial_state(1)[0]
                 buffers[a] = _Buffer()
         t1 = time.perf_counter()
-        o = np.stack([obs[a] for a in agents])
+        o = augmenter(agents, np.stack([obs[a] for a in agents]), infos)
         m = np.stack([infos[a]["action_mask"] for a in agents])
         c = variant.critic_inputs(o, state) if state is not None else o
         ah = torch.stack([actor_h[a] for a in agents])
@@ -109,7 +113,7 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
         final_values: dict[str, float] = {}
         if finished_truncated:
             t1 = time.perf_counter()
-            fo = np.stack([obs[a] for a in finished_truncated])
+            fo = augmenter(finished_truncated, np.stack([obs[a] for a in finished_truncated]), infos)
             fc = variant.critic_inputs(fo, state) if state is not None else fo
             fv, _ = learner.value(fc, torch.stack([critic_h[a] for a in finished_truncated]))
             inf_t += time.perf_counter() - t1

@@ -34,6 +34,8 @@ class Variant:
     """clip value updates around the rollout's values, else no value clipping"""
     td_target: TDTarget = field(default=standard_td_target)
     """the TD target y_t whose errors feed GAE"""
+    augment: str = "none"
+    """what the observation carries beyond the shared base (uamp.algos.augment)"""
     description: str = ""
 
     def critic_dim(self, obs_dim: int, state_dim: int) -> int:
@@ -56,4 +58,9 @@ VARIANTS: dict[str, Variant] = {
     # (delta 10), value clipping (0.2), active masks (padding excluded from every loss).
     "rmappo": Variant("rmappo", centralized_critic=True, recurrent=True, value_norm=True, huber_delta=10.0,
                       value_clip_eps=0.2, description="recurrent MAPPO, centralised critic"),
+    # P-DRL (Shi et al. 2025): physics-informed prediction of the neighbours fed to
+    # DRL; here IPPO's learner with the deterministic IDM/MOBIL intents appended.
+    "pdrl": Variant("pdrl", centralized_critic=False, recurrent=False, value_norm=False, huber_delta=None,
+                    value_clip_eps=None, augment="physics",
+                    description="IPPO with physics-based (IDM/MOBIL) neighbour intents in the observation"),
 }

@@ -175,8 +175,9 @@ def bench_learn(method: str = "rmappo", scenario: str = "3lane", *, steps: int =
         train_s = time.perf_counter() - t0
         rows = read_metrics(folder)
     env_config = cfg.env_config()
-    final = summarize_runs({LEARN_EVAL_SEED: run_episodes(LearnedPolicy(trainer.learner, method), env_config,
-                                                          episodes=eval_episodes, seed=LEARN_EVAL_SEED)})
+    policy = LearnedPolicy(trainer.learner, method, env_config)
+    final = summarize_runs({LEARN_EVAL_SEED: run_episodes(policy, env_config, episodes=eval_episodes,
+                                                          seed=LEARN_EVAL_SEED)})
     random = summarize_runs({LEARN_EVAL_SEED: run_episodes(RandomPolicy(env_config), env_config,
                                                            episodes=eval_episodes, seed=LEARN_EVAL_SEED)})
     keys = ("V_avg", "T_travel", "J_acc", "R_success", "collisions", "timeouts", "av_trips", "episodes")

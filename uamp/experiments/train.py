@@ -43,6 +43,7 @@ import torch
 
 from uamp import metrics
 from uamp.atomic import jsonable, write_atomic, write_json
+from uamp.algos.augment import augmented_obs_dim
 from uamp.algos.checkpoint import (CheckpointError, LearnedPolicy, learner_from_checkpoint, load_checkpoint,
                                    save_checkpoint)
 from uamp.algos.ppo import PPOConfig, PPOLearner, build_batch
@@ -180,8 +181,8 @@ def eval_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[list[
     env.close()  # run_episodes opens its own env (one libsumo simulation per process)
     _CACHE.pop("env_key", None)
     _CACHE.pop("env", None)
-    policy = LearnedPolicy(learner, args["method"])
     cfg = env_config_from_dict(args["env"])
+    policy = LearnedPolicy(learner, args["method"], cfg)
     for k in range(skip, args["episodes"]):
         yield run_episodes(policy, cfg, episodes=1, seed=EVAL_SEED_BASE + args["first"] + k)[0].trips
 
@@ -203,7 +204,8 @@ class Trainer:
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.env_config = config.env_config()
         sc = self.env_config.scenario
-        self.dims = (F.obs_dim(self.env_config.max_neighbors), F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5)
+        self.dims = (augmented_obs_dim(VARIANTS[config.method].augment, self.env_config),
+                     F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5)
         self.iteration = 0
         self.agent_steps = 0
         if resume:
