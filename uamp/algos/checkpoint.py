@@ -110,6 +110,7 @@ class LearnedPolicy:
         self.learner = learner
         self.name = name
         self.augmenter = make_augmenter(learner.variant.augment, env_config)
+        torch.set_num_threads(1)  # tiny per-step batches: threads only add spin-wait overhead
         self.deterministic = deterministic
         self._generator = torch.Generator().manual_seed(seed)
         self._h: dict[str, torch.Tensor] = {}

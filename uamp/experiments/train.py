@@ -200,6 +200,10 @@ class Trainer:
                  total_steps: int | None = None) -> None:
         """``resume``: continue the run in ``run_dir`` with its stored settings; only
         ``workers`` (from ``config``) and ``total_steps`` (if given) may change."""
+        # One intra-op thread: the networks are small, and OpenMP threads spinning beside
+        # busy rollout workers (or anything else on the machine) made an update 12x slower
+        # (measured: 6.3 s instead of 0.5 s with one other busy core).
+        torch.set_num_threads(1)
         self.run_dir = Path(run_dir)
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.env_config = config.env_config()
