@@ -24,6 +24,9 @@ def atomic_path(path: Path) -> Iterator[Path]:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the permissions open() would
         yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:
@@ -58,3 +61,17 @@ def write_json(path: Path, data: Any) -> Path:
     """JSON (indented, non-finite numbers made explicit) written atomically."""
     text = json.dumps(jsonable(data), indent=2) + "\n"
     return write_atomic(path, lambda tmp: tmp.write_text(text))
+
+
+def plain(value: Any) -> Any:
+    """Plain dicts, lists and numbers only (tuples and arrays become lists, non-finite
+    floats strings), so that ``torch.load(weights_only=True)`` accepts the payload."""
+    if isinstance(value, dict):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        return plain(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return value

@@ -38,10 +38,12 @@ def _friendly_errors(fn: Callable) -> Callable:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         from uamp.algos.checkpoint import CheckpointError
         from uamp.algos.registry import MethodError
+        from uamp.experiments.intent import IntentDataError
+        from uamp.models.intent import PredictorError
 
         try:
             return fn(*args, **kwargs)
-        except (ConfigError, MethodError, CheckpointError, UsageError) as exc:
+        except (ConfigError, MethodError, CheckpointError, IntentDataError, PredictorError, UsageError) as exc:
             err_console.print(f"[bold red]error:[/] {exc}")
             raise typer.Exit(2) from None
         except KeyboardInterrupt:
@@ -411,3 +413,12 @@ def bench_learn_cmd(
     console.print(table)
     if json_path:
         _write_json(json_path, result)
+
+
+def _mount_intent_commands() -> None:
+    from uamp.experiments.intent import intent_app
+
+    app.add_typer(intent_app, name="intent", help="The intent predictor: record data, train, evaluate calibration.")
+
+
+_mount_intent_commands()

@@ -18,7 +18,7 @@ import torch
 
 from uamp.algos.augment import make_augmenter
 from uamp.algos.ppo import PPOConfig, PPOLearner
-from uamp.atomic import write_atomic
+from uamp.atomic import plain, write_atomic
 from uamp.config import EnvConfig
 from uamp.algos.variants import VARIANTS
 
@@ -37,23 +37,12 @@ def save_checkpoint(path: Path, learner: PPOLearner, *, method: str, env_config:
     payload = {
         "format": FORMAT, "version": VERSION, "method": method, "variant": learner.variant.name,
         "obs_dim": learner.obs_dim, "state_dim": learner.state_dim, "n_actions": learner.n_actions,
-        "ppo": _plain(dataclasses.asdict(learner.config)), "env_config": _plain(dict(env_config)),
+        "ppo": plain(dataclasses.asdict(learner.config)), "env_config": plain(dict(env_config)),
         "learner": learner.state_dict(), "iteration": int(iteration), "agent_steps": int(agent_steps),
-        "rng": {"torch": torch.get_rng_state()}, "extra": _plain(dict(extra or {})),
+        "rng": {"torch": torch.get_rng_state()}, "extra": plain(dict(extra or {})),
     }
     write_atomic(path, lambda tmp: torch.save(payload, tmp))
     return path
-
-
-def _plain(value: Any) -> Any:
-    """Lists instead of tuples and plain floats, so weights_only loading accepts it."""
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:

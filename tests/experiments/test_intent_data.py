@@ -1,0 +1,277 @@
+"""Intent predictor experiments: metrics against hand-computed values, the dataset
+format, sequence bookkeeping, recording from the env, learning above the
+majority class on held-out traffic, and the ``intent`` commands."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from uamp.algos.rule_based import MVCMPolicy
+from uamp.config import build_env_config
+from uamp.env import HighwayEnv
+from uamp.experiments import intent as I
+from uamp.models.intent import IntentTracker, PredictorConfig
+from uamp.scenarios import load_preset
+
+# -- metrics -------------------------------------------------------------------------
+PROBS = np.array([
+    [0.70, 0.10, 0.10, 0.05, 0.05],  # label 0: hit, confidence 0.7
+    [0.40, 0.30, 0.10, 0.10, 0.10],  # label 1: miss, confidence 0.4
+    [0.10, 0.80, 0.05, 0.05, 0.00],  # label 1: hit, confidence 0.8
+    [0.25, 0.25, 0.30, 0.10, 0.10],  # label 4: miss, confidence 0.3
+])
+LABELS = np.array([0, 1, 1, 4])
+
+
+def test_metrics_on_four_hand_computed_predictions():
+    assert I.accuracy(PROBS, LABELS) == 0.5
+    assert I.negative_log_likelihood(PROBS, LABELS) == pytest.approx(
+        -(math.log(0.7) + math.log(0.3) + math.log(0.8) + math.log(0.1)) / 4)
+    # sum_c (p_c - y_c)^2 per sample: 0.115, 0.68, 0.055, 1.035
+    assert I.brier_score(PROBS, LABELS) == pytest.approx((0.115 + 0.68 + 0.055 + 1.035) / 4)
+    # one sample per bin: |1 - 0.7|, |0 - 0.4|, |1 - 0.8|, |0 - 0.3|
+    assert I.expected_calibration_error(PROBS, LABELS) == pytest.approx((0.3 + 0.4 + 0.2 + 0.3) / 4)
+    assert I.majority_class(LABELS) == 1 and I.constant_accuracy(LABELS, 1) == 0.5
+    assert I.constant_accuracy(LABELS, I.KEEP) == 0.25
+    m = I.classification_metrics(PROBS, LABELS)
+    assert m["majority_class"] == "accelerate" and m["majority_accuracy"] == 0.5 and m["keep_accuracy"] == 0.25
+    assert m["label_shares"] == [0.25, 0.5, 0.0, 0.0, 0.25] and m["samples"] == 4
+
+
+def test_ece_pools_samples_of_a_bin_and_puts_confidence_one_in_the_last_bin():
+    probs = np.array([[0.72, 0.28, 0, 0, 0], [0.78, 0.22, 0, 0, 0], [0.95, 0.05, 0, 0, 0], [1.0, 0, 0, 0, 0]])
+    labels = np.array([0, 1, 0, 0])
+    rb = I.reliability_bins(probs, labels)
+    assert rb["count"].tolist() == [0] * 7 + [2, 0, 2]
+    assert rb["accuracy"][7] == 0.5 and rb["confidence"][7] == pytest.approx(0.75)
+    assert rb["confidence"][9] == pytest.approx(0.975) and np.isnan(rb["accuracy"][0])
+    assert I.expected_calibration_error(probs, labels) == pytest.approx(2 / 4 * 0.25 + 2 / 4 * 0.025)
+    assert I.brier_score(probs[3:], labels[3:]) == 0.0 and I.negative_log_likelihood(probs[3:], labels[3:]) == 0.0
+    assert np.isnan(I.accuracy(np.zeros((0, 5)), np.zeros(0, int)))
+
+
+def test_normalized_entropy_spans_zero_to_one():
+    h = I.normalized_entropy(np.array([[0.2] * 5, [1, 0, 0, 0, 0], [0] * 5, [0.5, 0.5, 0, 0, 0]]))
+    np.testing.assert_allclose(h, [1.0, 0.0, 0.0, math.log(2) / math.log(5)])
+
+
+# -- dataset and sequences ----------------------------------------------------------------
+def toy_dataset() -> I.IntentDataset:
+    """Episode 0: ego 0 for three steps, ego 1 for one step; K = 3 slots.
+    Ego 0 sees tracks 5, 7 / 7, 9 (5 left) / 5 (back), 7, 9 ; track 8 is an AV."""
+    tracks = np.array([[5, 7, -1], [7, 9, 8], [5, 7, 9], [7, -1, -1]], dtype=np.int32)
+    hdv = (tracks >= 0) & (tracks != 8)
+    n, k = tracks.shape
+    labels = np.where(hdv, np.array([[0, 1, -1], [2, 0, -1], [0, 0, -1], [3, -1, -1]]), -1).astype(np.int8)
+    return I.IntentDataset(
+        features=np.arange(n * k * 7, dtype=np.float32).reshape(n, k, 7) / 100, adjacency=np.zeros((n, k, k), bool),
+        hdv_mask=hdv, track_ids=tracks, labels=labels, styles=np.where(hdv, 1, -1).astype(np.int8),
+        dist_m=np.where(tracks >= 0, 10.0, np.inf).astype(np.float32), episode=np.zeros(n, np.int32),
+        ego=np.array([0, 0, 0, 1], np.int32), step=np.array([0, 1, 2, 0], np.int32),
+        meta={"format": I.DATA_FORMAT, "version": I.DATA_VERSION, "style_mix": [0.2, 0.6, 0.2]})
+
+
+def test_previous_slots_follow_vehicles_and_restart_a_returning_one():
+    ds = toy_dataset()
+    seqs = I.ego_sequences(ds)
+    assert [s.tolist() for s in seqs] == [[0, 1, 2], [3]]
+    prev = I.previous_slots(ds, seqs)
+    assert prev.tolist() == [[-1, -1, -1],   # first decision: all fresh
+                             [1, -1, -1],    # 7 was in slot 1; 9 new; the AV gets no state
+                             [-1, 0, 1],     # 5 came back: fresh; 7 was slot 0, 9 slot 1
+                             [-1, -1, -1]]   # another ego: its own states
+
+
+def test_dataset_round_trip_and_refusals(tmp_path):
+    ds = toy_dataset()
+    umask = os.umask(0o022)
+    try:
+        path = I.save_dataset(ds, tmp_path / "d.npz")
+    finally:
+        os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o644  # as open() would make it, not mkstemp's 0600
+    back = I.load_dataset(path)
+    for name in I.ARRAYS:
+        assert np.array_equal(getattr(back, name), getattr(ds, name)) and getattr(back, name).dtype == I.ARRAYS[name][0]
+    assert back.meta == ds.meta and not back.features.flags.writeable
+    assert not list(tmp_path.glob(".d.npz.*"))
+
+    pooled = I.concat_datasets([back, ds])
+    assert pooled.rows == 8 and pooled.episode.tolist() == [0] * 4 + [1] * 4
+    assert len(I.ego_sequences(pooled)) == 4 and pooled.meta["style_mix"] == [0.2, 0.6, 0.2]
+
+    data = path.read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(I.IntentDataError, match="cannot read dataset .*cut.npz: it is corrupted"):
+        I.load_dataset(tmp_path / "cut.npz")
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(I.IntentDataError, match="is not a uamp intent dataset: no features"):
+        I.load_dataset(tmp_path / "other.npz")
+    arrays = {k: v for k, v in ds.arrays().items()}
+    arrays["labels"] = arrays["labels"].astype(np.int64)
+    np.savez(tmp_path / "dtype.npz", **arrays, meta_json=np.array(json.dumps(ds.meta)))
+    with pytest.raises(I.IntentDataError, match="array labels has dtype int64"):
+        I.load_dataset(tmp_path / "dtype.npz")
+    with pytest.raises(I.IntentDataError, match="does not exist"):
+        I.load_dataset(tmp_path / "missing.npz")
+
+
+# -- recording, training, evaluation on a short scenario ---------------------------------------
+SMALL = {"length_m": 300.0, "num_avs": 3, "warmup_s": 20.0, "max_episode_s": 60.0, "av_window_s": 30.0}
+
+
+def small_config():
+    return build_env_config(None, {**load_preset("3lane"), **SMALL})
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    """10 training and 5 held-out episodes of the short scenario (different seeds)."""
+    folder = tmp_path_factory.mktemp("intent")
+    cfg = small_config()
+    train = I.record_dataset(cfg, 10, 0, folder / "train.npz")
+    test = I.record_dataset(cfg, 5, 1, folder / "test.npz")
+    return {"train": train, "test": test, "folder": folder}
+
+
+def test_recorded_rows_are_consistent(recordings):
+    ds = I.load_dataset(recordings["train"])
+    assert ds.meta["episodes"] == 10 and ds.meta["policy"] == "mvcm" and len(ds.meta["episode_seeds"]) == 10
+    present = ds.track_ids >= 0
+    assert np.all(ds.hdv_mask <= present) and np.all(np.isfinite(ds.dist_m) == present)
+    assert np.all(ds.labels[~ds.hdv_mask] == -1) and np.all(ds.styles[~ds.hdv_mask] == -1)
+    assert np.all(np.isin(ds.styles[ds.hdv_mask], [0, 1, 2]))
+    assert np.all(ds.adjacency <= (ds.hdv_mask[:, :, None] & ds.hdv_mask[:, None, :]))
+    assert np.all(ds.dist_m[present] <= 100.0 + 1e-3)
+    for seq in I.ego_sequences(ds):  # every ego decides at every step from 0 until it leaves
+        assert ds.step[seq].tolist() == list(range(len(seq)))
+    assert len(I.ego_sequences(ds)) == 30
+    shares = np.bincount(ds.labels[ds.labelled], minlength=5) / ds.labelled.sum()
+    assert ds.labelled.sum() > 500 and 0.5 < shares[0] < 0.95  # keep dominates, but not everything
+
+
+def test_tracker_online_matches_the_training_unroll(recordings):
+    """The tracker on a replayed episode gives the probabilities the training unroll gives."""
+    cfg = small_config()
+    ds = I.load_dataset(recordings["train"])
+    torch.manual_seed(0)
+    pcfg = PredictorConfig.for_env(cfg, hidden=16)
+    model = pcfg.build().eval()
+    offline = I.predict_dataset(model, ds)
+    row_of = {(int(e), int(a), int(s)): i for i, (e, a, s) in enumerate(zip(ds.episode, ds.ego, ds.step))}
+    tracker = IntentTracker(model, pcfg)
+    policy = MVCMPolicy(cfg)
+    env = HighwayEnv(cfg, seed=0)
+    compared = 0
+    try:
+        obs, infos = env.reset(seed=0)
+        decisions: dict[str, int] = {}
+        while env.agents:
+            agents = list(env.agents)
+            online = tracker.step({a: obs[a] for a in agents}, {a: infos[a] for a in agents})
+            for a in agents:
+                t = decisions.get(a, 0)
+                decisions[a] = t + 1
+                np.testing.assert_allclose(online[a], offline[row_of[(0, int(a.split("_")[1]), t)]], atol=1e-5)
+                compared += 1
+            obs, _, _, _, infos = env.step(policy.act({a: obs[a] for a in agents}, {a: infos[a] for a in agents}))
+    finally:
+        env.close()
+    assert compared == int((ds.episode == 0).sum()) and compared > 20
+
+
+def test_training_is_deterministic(recordings):
+    ds = I.load_dataset(recordings["test"])
+    runs = [I.train_predictor(ds, epochs=2, seed=7, hidden=8, batch_sequences=4)[0] for _ in range(2)]
+    other = I.train_predictor(ds, epochs=2, seed=8, hidden=8, batch_sequences=4)[0]
+    for (name, p), q, r in zip(runs[0].state_dict().items(), runs[1].state_dict().values(),
+                               other.state_dict().values()):
+        assert torch.equal(p, q), name
+    assert any(not torch.equal(p, r) for p, r in zip(runs[0].state_dict().values(), other.state_dict().values()))
+    with pytest.raises(I.IntentDataError, match="invalid chunk_steps=0"):
+        I.train_predictor(ds, chunk_steps=0)
+
+
+def test_learns_above_the_majority_class_on_held_out_traffic(recordings):
+    train, test = I.load_dataset(recordings["train"]), I.load_dataset(recordings["test"])
+    model, _, summary = I.train_predictor(train, epochs=30, seed=0, batch_sequences=4, lr=1e-2)
+    assert summary["loss_per_epoch"][-1] < 0.75 * summary["loss_per_epoch"][0]
+    ev = I.evaluate_predictor(model, {"test": test}, label_prior=summary["label_prior"])
+    overall = ev.summary["overall"]
+    assert overall["accuracy"] >= overall["majority_accuracy"] + 0.03, overall
+    assert overall["nll"] < ev.summary["train_prior"]["nll"]
+    assert overall["ece"] < 0.1
+    assert sum(ev.summary["per_style"][s]["samples"] for s in ("aggressive", "normal", "cautious")) == \
+        overall["samples"] == int(test.labelled.sum())
+    row = ev.summary["datasets"][0]
+    assert 0.0 < row["mean_normalized_entropy"] < 1.0
+    if ev.summary["epsilon_available"]:
+        assert 0.0 <= row["mean_epsilon"] <= 1.0
+
+
+# -- command line ------------------------------------------------------------------------------
+def test_intent_commands_record_train_eval(recordings, tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "rec.npz"
+    result = runner.invoke(I.intent_app, ["record", "--episodes", "1", "--seed", "3", "--out", str(out),
+                                          "--length-m", "300", "--num-avs", "3", "--style-mix", "cautious"])
+    assert result.exit_code == 0, result.output
+    rec = I.load_dataset(out)
+    assert rec.meta["style_mix"] == [0.1, 0.3, 0.6] and rec.meta["seed"] == 3 and f"{rec.rows} rows" in result.output
+
+    pred = tmp_path / "p.pt"
+    result = runner.invoke(I.intent_app, ["train", str(recordings["test"]), str(out), "--out", str(pred),
+                                          "--epochs", "2", "--hidden", "8", "--json", str(tmp_path / "t.json")])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "t.json").read_text())
+    assert len(summary["loss_per_epoch"]) == 2 and summary["train"]["hidden"] == 8
+    assert summary["train_rows"] == I.load_dataset(recordings["test"]).rows + rec.rows
+    assert summary["dataset_meta"]["style_mix"] is None  # two mixes pooled
+    assert [p["style_mix"] for p in summary["dataset_meta"]["pooled"]] == [[0.2, 0.6, 0.2], [0.1, 0.3, 0.6]]
+
+    result = runner.invoke(I.intent_app, ["eval", str(pred), "--data", str(recordings["test"]), "--data", str(out),
+                                          "--json", str(tmp_path / "e.json"), "--plot", str(tmp_path / "rel.png")])
+    assert result.exit_code == 0, result.output
+    data = json.loads((tmp_path / "e.json").read_text())
+    assert {"overall", "per_style", "train_prior", "datasets", "reliability"} <= set(data)
+    assert [d["style_mix"] for d in data["datasets"]] == [[0.2, 0.6, 0.2], [0.1, 0.3, 0.6]]
+    assert f"{data['overall']['accuracy']:.3f}" in result.output and "cautious" in result.output
+    assert (tmp_path / "rel.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "rel.pdf").read_bytes()[:5] == b"%PDF-"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["train", "missing.npz", "--out", "p.pt"], "dataset missing.npz does not exist"),
+    (["train", "{test}", "--out", "p.pt", "--epochs", "0"], "invalid --epochs=0"),
+    (["eval", "missing.pt", "--data", "{test}"], "predictor file missing.pt does not exist"),
+    (["eval", "{bad}", "--data", "{test}"], "corrupted or not a uamp intent predictor"),
+    (["record", "--out", "x.npz", "--episodes", "0"], "invalid --episodes=0"),
+    (["record", "--out", "x.npz", "--style-mix", "calm"], "style_mix='calm'"),
+    (["record", "--out", "x.npz", "--policy", "ppo"], "invalid policy='ppo'"),
+])
+def test_bad_input_is_one_line_naming_the_argument(recordings, tmp_path, monkeypatch, args, message, sumo_children):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    args = [a.format(test=recordings["test"], bad=tmp_path / "bad.pt") for a in args]
+    result = CliRunner().invoke(I.intent_app, args)
+    assert result.exit_code == 2, result.output
+    assert "error:" in result.output and message in result.output and "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert sumo_children() == []
+
+
+def test_intent_app_mounts_under_the_main_cli():
+    import typer
+
+    app = typer.Typer()
+    app.add_typer(I.intent_app, name="intent")
+    result = CliRunner().invoke(app, ["intent", "--help"])
+    assert result.exit_code == 0
+    assert all(cmd in result.output for cmd in ("record", "train", "eval"))

@@ -1,0 +1,824 @@
+"""Intent predictor experiments: record labelled data from env episodes, train by
+truncated BPTT, measure accuracy and calibration (``uamp intent record|train|eval``).
+
+Dataset (one ``.npz``, written atomically, read with ``allow_pickle=False``): one
+row per (episode, ego AV, decision step), ``K`` neighbour slots per row::
+
+    features   [N, K, F] float32  INTENT_FEATURES of each slot (uamp.models.intent)
+    adjacency  [N, K, K] bool     interaction graph (present HDVs only)
+    hdv_mask   [N, K]    bool     slot holds a present HDV
+    track_ids  [N, K]    int32    the slot's vehicle as a per-episode integer id, -1 padding
+    labels     [N, K]    int8     primitive the slot's HDV performed over the next
+                                  interval (the next step's intent_labels), -1 none
+    styles     [N, K]    int8     0 aggressive, 1 normal, 2 cautious, -1 AV / padding
+    dist_m     [N, K]    float32  ego-to-slot Euclidean distance [m], inf padding
+    episode, ego, step  [N] int32 episode index, AV index (av_3 -> 3), decision index
+    meta_json  str                format, version, env config, seeds, policy, versions
+
+Training carries each HDV's LSTM state along an ego's sequence by track id with
+exactly the rule of :class:`~uamp.models.intent.IntentTracker` (new when the
+vehicle enters the ego's slots, dropped when it leaves them), so a trained
+predictor behaves online as it did in training.
+
+Metrics are pure numpy functions of ``probs [M, A]`` and ``labels [M]``:
+accuracy, negative log-likelihood (nats), multi-class Brier score (sum over
+classes, in [0, 2]), expected calibration error over 10 equal-width bins of the
+top-label confidence (bin b holds confidences in [b/10, (b+1)/10), the last bin
+includes 1), and the normalised entropy H / ln|A| in [0, 1] that DESIGN.md
+section 4 uses as the scale of ε.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import json
+import math
+import time
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Callable, Iterator, Mapping, Optional, Sequence
+
+import numpy as np
+import torch
+import typer
+
+from uamp.config import ACTIONS, STYLES, ConfigError, EnvConfig, build_env_config, env_config_from_dict, to_dict
+from uamp.atomic import atomic_path
+from uamp.models.intent import (INTENT_FEATURES, IntentPredictor, PredictorConfig, PredictorError,
+                                intent_probs, load_predictor, save_predictor, slot_distances_m)
+
+DATA_FORMAT = "uamp-intent-data"
+DATA_VERSION = 1
+KEEP = ACTIONS.index("keep")
+STYLE_CODE: dict[str, int] = {s: i for i, s in enumerate(STYLES)}
+"""driving style -> code in ``styles`` (anything else, AVs and padding, is -1)"""
+ARRAYS: dict[str, tuple[type, int]] = {
+    "features": (np.float32, 3), "adjacency": (np.bool_, 3), "hdv_mask": (np.bool_, 2), "track_ids": (np.int32, 2),
+    "labels": (np.int8, 2), "styles": (np.int8, 2), "dist_m": (np.float32, 2),
+    "episode": (np.int32, 1), "ego": (np.int32, 1), "step": (np.int32, 1),
+}
+"""array name -> (dtype, number of dimensions) of the dataset file"""
+
+
+class IntentDataError(ValueError):
+    """A dataset or an experiment setting that cannot be used, and why."""
+
+
+# == dataset ==========================================================================
+@dataclass(frozen=True)
+class IntentDataset:
+    """Recorded rows (module docstring); arrays are read-only views of one recording."""
+
+    features: np.ndarray
+    adjacency: np.ndarray
+    hdv_mask: np.ndarray
+    track_ids: np.ndarray
+    labels: np.ndarray
+    styles: np.ndarray
+    dist_m: np.ndarray
+    episode: np.ndarray
+    ego: np.ndarray
+    step: np.ndarray
+    meta: dict[str, Any]
+
+    @property
+    def rows(self) -> int:
+        return len(self.episode)
+
+    @property
+    def max_neighbors(self) -> int:
+        return self.features.shape[1]
+
+    @property
+    def labelled(self) -> np.ndarray:
+        """[N, K] bool: HDV slots with a ground-truth intent."""
+        return self.hdv_mask & (self.labels >= 0)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {name: getattr(self, name) for name in ARRAYS}
+
+
+def save_dataset(dataset: IntentDataset, path: Path) -> Path:
+    """Write ``dataset`` as a compressed npz atomically (temporary file, then rename)."""
+    arrays = {name: np.asarray(a, dtype=ARRAYS[name][0]) for name, a in dataset.arrays().items()}
+    arrays["meta_json"] = np.array(json.dumps(dataset.meta, sort_keys=True))
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:  # a file object: np.savez adds no suffix
+        np.savez_compressed(fh, **arrays)
+    return Path(path)
+
+
+def load_dataset(path: Path) -> IntentDataset:
+    """Read and check a dataset file; anything wrong raises :class:`IntentDataError` naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise IntentDataError(f"dataset {path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            stored = {name: npz[name] for name in npz.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        first = str(exc).splitlines()[0][:200] if str(exc) else ""
+        raise IntentDataError(f"cannot read dataset {path}: it is corrupted or not an npz file "
+                              f"({type(exc).__name__}: {first})") from None
+    missing = [name for name in (*ARRAYS, "meta_json") if name not in stored]
+    if missing:
+        raise IntentDataError(f"{path} is not a uamp intent dataset: no {', '.join(missing)}")
+    try:
+        meta = json.loads(str(stored.pop("meta_json")))
+    except json.JSONDecodeError:
+        raise IntentDataError(f"dataset {path} has unreadable metadata (meta_json)") from None
+    if not isinstance(meta, dict) or meta.get("format") != DATA_FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else None
+        raise IntentDataError(f"{path} is not a uamp intent dataset (format {found!r}, expected {DATA_FORMAT!r})")
+    if meta.get("version") != DATA_VERSION:
+        raise IntentDataError(f"dataset {path} has format version {meta.get('version')}, "
+                              f"this uamp reads {DATA_VERSION}")
+    n = len(stored["episode"])
+    k = stored["hdv_mask"].shape[1] if stored["hdv_mask"].ndim == 2 else -1
+    for name, (dtype, ndim) in ARRAYS.items():
+        a = stored[name]
+        if a.dtype != dtype or a.ndim != ndim or len(a) != n or (ndim >= 2 and a.shape[1] != k) \
+                or (name == "adjacency" and a.shape[2] != k):
+            raise IntentDataError(f"dataset {path}: array {name} has dtype {a.dtype} and shape {a.shape}, "
+                                  f"expected {np.dtype(dtype)} with {ndim} dims, {n} rows and {k} slots")
+    if stored["features"].shape[2] != len(INTENT_FEATURES):
+        raise IntentDataError(f"dataset {path} has {stored['features'].shape[2]} features per slot, this uamp uses "
+                              f"{len(INTENT_FEATURES)} ({', '.join(INTENT_FEATURES)})")
+    labels = stored["labels"]
+    if labels.size and (labels.min() < -1 or labels.max() >= len(ACTIONS)):
+        raise IntentDataError(f"dataset {path}: labels outside -1..{len(ACTIONS) - 1}")
+    for a in stored.values():
+        a.setflags(write=False)
+    return IntentDataset(**stored, meta=meta)
+
+
+def concat_datasets(datasets: Sequence[IntentDataset]) -> IntentDataset:
+    """One dataset of several recordings; episode indices are renumbered so they stay distinct."""
+    if not datasets:
+        raise IntentDataError("no dataset given")
+    geometry = {_geometry(d.meta) for d in datasets}
+    if len(geometry) > 1:
+        raise IntentDataError(f"datasets of different perception (radius_m, lanes, max_neighbors) {sorted(geometry)} "
+                              f"cannot be pooled: one predictor reads one observation scaling")
+    offset, episodes = 0, []
+    for d in datasets:
+        episodes.append(d.episode + offset)
+        offset += int(d.episode.max()) + 1 if d.rows else 0
+    arrays = {name: np.concatenate([getattr(d, name) for d in datasets]) for name in ARRAYS if name != "episode"}
+    return IntentDataset(**arrays, episode=np.concatenate(episodes).astype(np.int32),
+                         meta={**datasets[0].meta, "episodes": offset,
+                               "style_mix": _same([d.meta.get("style_mix") for d in datasets]),
+                               "seed": _same([d.meta.get("seed") for d in datasets]),
+                               "pooled": [_meta_summary(d.meta) for d in datasets]})
+
+
+def _same(values: list[Any]) -> Any:
+    """The common value, or None when the pooled recordings differ."""
+    return values[0] if all(v == values[0] for v in values) else None
+
+
+def _geometry(meta: Mapping[str, Any]) -> tuple[float, int, int]:
+    env = meta.get("env_config") or {}
+    return (float(env.get("perception_radius_m", -1.0)), int(env.get("scenario", {}).get("lanes", -1)),
+            int(env.get("max_neighbors", -1)))
+
+
+def record_episodes(env_config: EnvConfig, episodes: int, seed: int, *, policy: str = "mvcm",
+                    progress: Callable[[], None] | None = None) -> IntentDataset:
+    """Play ``episodes`` episodes of traffic seed sequence ``seed`` (``reset(seed)``,
+    then ``reset()``, as :func:`uamp.experiments.evaluate.run_episodes`) with the
+    rule-based ``policy`` driving the AVs, and collect one row per ego and step."""
+    from uamp.algos.rule_based import RULE_BASED
+    from uamp.env import HighwayEnv
+    from uamp.experiments.train import versions
+
+    if not isinstance(episodes, int) or episodes < 1:
+        raise IntentDataError(f"invalid episodes={episodes!r}: at least 1")
+    if policy not in RULE_BASED:
+        raise IntentDataError(f"invalid policy={policy!r}: one of {', '.join(sorted(RULE_BASED))}")
+    config = build_env_config(env_config, dict(getattr(RULE_BASED[policy], "env_overrides", {})))
+    driver = RULE_BASED[policy](config)
+    pcfg = PredictorConfig.for_env(config)
+    cols: dict[str, list[np.ndarray]] = {name: [] for name in ARRAYS}
+    episode_seeds: list[int] = []
+    env = HighwayEnv(config, seed=seed)
+    try:
+        for ep in range(episodes):
+            obs, infos = env.reset(seed=seed) if ep == 0 else env.reset()
+            episode_seeds.append(int(env.episode_seed))
+            driver.reset()
+            track_of: dict[str, int] = {}
+            decisions: dict[str, int] = {}
+            while env.agents:
+                agents = list(env.agents)
+                o = np.stack([obs[a] for a in agents])
+                feats, mask, adj = pcfg.graph_inputs(o)
+                ids = [tuple(infos[a]["neighbor_ids"]) for a in agents]
+                cols["features"].append(feats)
+                cols["adjacency"].append(adj)
+                cols["hdv_mask"].append(mask)
+                cols["dist_m"].append(slot_distances_m(o, radius_m=pcfg.radius_m, lanes=pcfg.lanes))
+                cols["track_ids"].append(np.array([[track_of.setdefault(v, len(track_of)) if v else -1 for v in row]
+                                                   for row in ids], dtype=np.int32))
+                cols["styles"].append(np.array([[STYLE_CODE.get(s, -1) for s in infos[a]["neighbor_styles"]]
+                                                for a in agents], dtype=np.int8))
+                cols["episode"].append(np.full(len(agents), ep, dtype=np.int32))
+                cols["ego"].append(np.array([int(a.rsplit("_", 1)[1]) for a in agents], dtype=np.int32))
+                cols["step"].append(np.array([decisions.get(a, 0) for a in agents], dtype=np.int32))
+                for a in agents:
+                    decisions[a] = decisions.get(a, 0) + 1
+                actions = driver.act({a: obs[a] for a in agents}, {a: infos[a] for a in agents})
+                obs, _, _, _, infos = env.step(actions)
+                # The intents performed over this interval arrive with the next step's
+                # infos, aligned with this step's neighbor_ids (also for an AV that left).
+                step_labels = np.array([infos[a]["intent_labels"] for a in agents], dtype=np.int8)
+                cols["labels"].append(np.where(mask, step_labels, -1).astype(np.int8))
+            if progress:
+                progress()
+    finally:
+        env.close()
+    k = config.max_neighbors
+    empty = {"features": (0, k, len(INTENT_FEATURES)), "adjacency": (0, k, k)}
+    arrays = {name: (np.concatenate(parts).astype(ARRAYS[name][0]) if parts
+                     else np.zeros(empty.get(name, (0, k) if ARRAYS[name][1] == 2 else (0,)), ARRAYS[name][0]))
+              for name, parts in cols.items()}
+    meta = {"format": DATA_FORMAT, "version": DATA_VERSION, "env_config": to_dict(config), "seed": int(seed),
+            "episodes": episodes, "episode_seeds": episode_seeds, "policy": policy,
+            "features": list(INTENT_FEATURES), "style_mix": list(config.scenario.style_mix), "versions": versions()}
+    return IntentDataset(**arrays, meta=meta)
+
+
+def record_dataset(env_config: EnvConfig, episodes: int, seed: int, out: Path, *, policy: str = "mvcm",
+                   progress: Callable[[], None] | None = None) -> Path:
+    """:func:`record_episodes`, saved to ``out`` (atomically); returns the path."""
+    dataset = record_episodes(env_config, episodes, seed, policy=policy, progress=progress)
+    dataset.meta["source"] = str(out)
+    return save_dataset(dataset, out)
+
+
+# == sequences ==============================================================================
+def ego_sequences(dataset: IntentDataset) -> list[np.ndarray]:
+    """Row indices of each ego's consecutive decisions in one episode, in step order."""
+    if dataset.rows == 0:
+        return []
+    order = np.lexsort((dataset.step, dataset.ego, dataset.episode))
+    ep, ego, step = dataset.episode[order], dataset.ego[order], dataset.step[order]
+    breaks = np.flatnonzero((np.diff(ep) != 0) | (np.diff(ego) != 0) | (np.diff(step) != 1)) + 1
+    return np.split(order, breaks)
+
+
+def previous_slots(dataset: IntentDataset, sequences: Sequence[np.ndarray] | None = None) -> np.ndarray:
+    """``[N, K]`` int64: for each HDV slot, the slot of the same vehicle in the ego's
+    previous row, or -1 when it was not there (a fresh LSTM state, as the tracker does)."""
+    seqs = ego_sequences(dataset) if sequences is None else sequences
+    prev = np.full(dataset.hdv_mask.shape, -1, dtype=np.int64)
+    cur = np.concatenate([s[1:] for s in seqs]) if seqs else np.zeros(0, np.int64)
+    before = np.concatenate([s[:-1] for s in seqs]) if seqs else np.zeros(0, np.int64)
+    if len(cur) == 0:
+        return prev
+    tid, m = dataset.track_ids, dataset.hdv_mask
+    same = ((tid[cur][:, :, None] == tid[before][:, None, :]) & m[cur][:, :, None] & m[before][:, None, :]
+            & (tid[cur][:, :, None] >= 0))  # [P, K_now, K_before]
+    prev[cur] = np.where(same.any(axis=2), same.argmax(axis=2), -1)
+    return prev
+
+
+@dataclass
+class _Tensors:
+    """The dataset as tensors with one extra all-padding row at index N (for time padding)."""
+
+    features: torch.Tensor
+    adjacency: torch.Tensor
+    mask: torch.Tensor
+    labels: torch.Tensor
+    prev: torch.Tensor
+    pad: int
+
+    @classmethod
+    def of(cls, ds: IntentDataset, prev: np.ndarray) -> "_Tensors":
+        def padded(a: np.ndarray, fill: Any) -> torch.Tensor:
+            return torch.from_numpy(np.concatenate([a, np.full((1, *a.shape[1:]), fill, dtype=a.dtype)]))
+
+        labels = np.where(ds.labelled, ds.labels, -1).astype(np.int64)
+        return cls(padded(np.asarray(ds.features), 0.0), padded(np.asarray(ds.adjacency), False),
+                   padded(np.asarray(ds.hdv_mask), False), padded(labels, -1), padded(prev, -1), ds.rows)
+
+
+def _time_index(seqs: Sequence[np.ndarray], pad: int) -> torch.Tensor:
+    """``[T, B]`` row index of each sequence's t-th decision, ``pad`` after its end."""
+    t_max = max(len(s) for s in seqs)
+    idx = np.full((t_max, len(seqs)), pad, dtype=np.int64)
+    for b, s in enumerate(seqs):
+        idx[:len(s), b] = s
+    return torch.from_numpy(idx)
+
+
+def _carry(hc: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
+    """The previous step's state of each slot's vehicle ``[B, K, 2H]``, zeros where fresh."""
+    gathered = torch.gather(hc, 1, prev.clamp(min=0).unsqueeze(-1).expand(-1, -1, hc.shape[-1]))
+    return gathered * (prev >= 0).unsqueeze(-1).to(hc.dtype)
+
+
+# == training ================================================================================
+@dataclass(frozen=True)
+class IntentTrainConfig:
+    """Supervised training of the intent predictor (truncated BPTT, Adam)."""
+
+    epochs: int = 30
+    """passes over the dataset's ego sequences"""
+    seed: int = 0
+    """root seed: network initialisation (seed, 1) and sequence order (seed, 2, epoch)"""
+    hidden: int = 32
+    """LSTM and attention width H"""
+    lr: float = 3e-3
+    """Adam learning rate"""
+    chunk_steps: int = 20
+    """truncated BPTT: gradient through at most this many decisions; the state is carried on, detached"""
+    batch_sequences: int = 32
+    """ego sequences unrolled side by side per update"""
+    grad_clip: float = 1.0
+    """gradient norm clip"""
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "hidden", "chunk_steps", "batch_sequences"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise IntentDataError(f"invalid {name}={value!r}: an integer >= 1")
+        for name in ("lr", "grad_clip"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise IntentDataError(f"invalid {name}={value!r}: a positive number")
+
+
+@contextlib.contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    """Run torch on one thread: the per-decision ops are tiny, and on a busy machine
+    thread synchronisation made an epoch 80x slower (106 s against 1.3 s, measured)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def _seed(*tags: int) -> int:
+    return int(np.random.SeedSequence(list(tags)).generate_state(1)[0])
+
+
+def train_predictor(dataset: IntentDataset, config: IntentTrainConfig | None = None, *,
+                    progress: Callable[[int, float], None] | None = None, **overrides: Any
+                    ) -> tuple[IntentPredictor, PredictorConfig, dict[str, Any]]:
+    """Train on every labelled HDV slot by cross-entropy; returns (predictor, its
+    config, a training summary). ``overrides`` are :class:`IntentTrainConfig`
+    fields (``epochs=5, seed=1``). Two runs with the same seed give the same weights."""
+    cfg = dataclasses.replace(config or IntentTrainConfig(), **overrides)
+    with _one_torch_thread():
+        return _train(dataset, cfg, progress)
+
+
+def _train(dataset: IntentDataset, cfg: IntentTrainConfig, progress: Callable[[int, float], None] | None
+           ) -> tuple[IntentPredictor, PredictorConfig, dict[str, Any]]:
+    from uamp.experiments.train import versions
+
+    seqs = ego_sequences(dataset)
+    n_labels = int(dataset.labelled.sum())
+    if n_labels == 0:
+        raise IntentDataError("the dataset has no labelled HDV slot to train on (record more episodes)")
+    if "env_config" not in dataset.meta:
+        raise IntentDataError("the dataset's metadata has no env_config (record it with 'uamp intent record')")
+    pcfg = PredictorConfig.for_env(env_config_from_dict(dataset.meta["env_config"]), hidden=cfg.hidden)
+    data = _Tensors.of(dataset, previous_slots(dataset, seqs))
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(_seed(cfg.seed, 1))
+        model = pcfg.build()
+    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    losses: list[float] = []
+    started = time.perf_counter()
+    model.train()
+    for epoch in range(cfg.epochs):
+        order = torch.randperm(len(seqs), generator=torch.Generator().manual_seed(_seed(cfg.seed, 2, epoch)))
+        total, count = 0.0, 0
+        for start in range(0, len(seqs), cfg.batch_sequences):
+            idx = _time_index([seqs[i] for i in order[start:start + cfg.batch_sequences].tolist()], data.pad)
+            hc = model.initial_state(idx.shape[1], dataset.max_neighbors)
+            for c0 in range(0, idx.shape[0], cfg.chunk_steps):
+                loss = torch.zeros(())
+                labelled = 0
+                for t in range(c0, min(c0 + cfg.chunk_steps, idx.shape[0])):
+                    r = idx[t]
+                    logits, hc = model(data.features[r], _carry(hc, data.prev[r]), data.mask[r], data.adjacency[r])
+                    y = data.labels[r]
+                    sel = y >= 0
+                    if bool(sel.any()):
+                        loss = loss + torch.nn.functional.cross_entropy(logits[sel], y[sel], reduction="sum")
+                        labelled += int(sel.sum())
+                if labelled:
+                    optimiser.zero_grad()
+                    (loss / labelled).backward()
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+                    optimiser.step()
+                    total += float(loss.detach())
+                    count += labelled
+                hc = hc.detach()  # truncated BPTT: the state goes on, its gradient stops here
+        losses.append(total / max(count, 1))
+        if progress:
+            progress(epoch + 1, losses[-1])
+    model.eval()
+    prior = np.bincount(dataset.labels[dataset.labelled].astype(np.int64), minlength=len(ACTIONS)) / n_labels
+    summary = {"train": dataclasses.asdict(cfg), "loss_per_epoch": losses, "train_labels": n_labels,
+               "train_rows": dataset.rows, "train_sequences": len(seqs), "label_prior": prior.tolist(),
+               "train_wall_s": time.perf_counter() - started, "dataset_meta": _meta_summary(dataset.meta),
+               "versions": versions()}
+    return model, pcfg, summary
+
+
+def _meta_summary(meta: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: meta[k] for k in ("seed", "episodes", "policy", "style_mix", "source", "pooled") if k in meta}
+
+
+def predict_dataset(model: IntentPredictor, dataset: IntentDataset, *, batch_sequences: int = 256) -> np.ndarray:
+    """Intent distributions ``[N, K, A]`` of every row, each ego sequence unrolled from its start."""
+    seqs = ego_sequences(dataset)
+    data = _Tensors.of(dataset, previous_slots(dataset, seqs))
+    out = np.zeros((dataset.rows, dataset.max_neighbors, model.n_intents), dtype=np.float32)
+    model.eval()
+    with torch.no_grad(), _one_torch_thread():
+        for start in range(0, len(seqs), batch_sequences):
+            idx = _time_index(seqs[start:start + batch_sequences], data.pad)
+            hc = model.initial_state(idx.shape[1], dataset.max_neighbors)
+            for t in range(idx.shape[0]):
+                r = idx[t]
+                logits, hc = model(data.features[r], _carry(hc, data.prev[r]), data.mask[r], data.adjacency[r])
+                real = r < data.pad
+                out[r[real].numpy()] = intent_probs(logits, data.mask[r])[real].numpy()
+    return out
+
+
+# == metrics (pure numpy) ======================================================================
+def _check(probs: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    probs = np.asarray(probs, dtype=np.float64)
+    labels = np.asarray(labels, dtype=np.int64)
+    if probs.ndim != 2 or labels.shape != probs.shape[:1]:
+        raise ValueError(f"probs must be [M, A] and labels [M], got {probs.shape} and {labels.shape}")
+    return probs, labels
+
+
+def accuracy(probs: np.ndarray, labels: np.ndarray) -> float:
+    """Share of samples whose most probable class is the label (ties: lowest index)."""
+    probs, labels = _check(probs, labels)
+    return float(np.mean(probs.argmax(axis=1) == labels)) if len(labels) else math.nan
+
+
+def negative_log_likelihood(probs: np.ndarray, labels: np.ndarray, floor: float = 1e-12) -> float:
+    """Mean ``-ln p(label)`` [nats]; probabilities are floored at ``floor`` so a confident miss stays finite."""
+    probs, labels = _check(probs, labels)
+    if not len(labels):
+        return math.nan
+    return float(-np.mean(np.log(np.maximum(probs[np.arange(len(labels)), labels], floor))))
+
+
+def brier_score(probs: np.ndarray, labels: np.ndarray) -> float:
+    """Mean over samples of ``sum_c (p_c - 1[c = label])^2``, in [0, 2]."""
+    probs, labels = _check(probs, labels)
+    if not len(labels):
+        return math.nan
+    onehot = np.eye(probs.shape[1])[labels]
+    return float(np.mean(np.sum((probs - onehot) ** 2, axis=1)))
+
+
+def reliability_bins(probs: np.ndarray, labels: np.ndarray, bins: int = 10) -> dict[str, np.ndarray]:
+    """Per equal-width bin of top-label confidence: ``count``, mean ``confidence``
+    and ``accuracy`` (nan where empty), and the bin ``edges`` [bins + 1]."""
+    probs, labels = _check(probs, labels)
+    conf = probs.max(axis=1)
+    hit = (probs.argmax(axis=1) == labels).astype(np.float64)
+    b = np.minimum((conf * bins).astype(np.int64), bins - 1)  # [b/bins, (b+1)/bins); 1.0 in the last bin
+    count = np.bincount(b, minlength=bins).astype(np.int64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_conf = np.bincount(b, weights=conf, minlength=bins) / count
+        acc = np.bincount(b, weights=hit, minlength=bins) / count
+    return {"edges": np.linspace(0.0, 1.0, bins + 1), "count": count, "confidence": mean_conf, "accuracy": acc}
+
+
+def expected_calibration_error(probs: np.ndarray, labels: np.ndarray, bins: int = 10) -> float:
+    """``sum_b n_b / M * |accuracy_b - confidence_b|`` over equal-width confidence bins (top label)."""
+    rb = reliability_bins(probs, labels, bins)
+    total = rb["count"].sum()
+    if total == 0:
+        return math.nan
+    filled = rb["count"] > 0
+    return float(np.sum(rb["count"][filled] / total * np.abs(rb["accuracy"][filled] - rb["confidence"][filled])))
+
+
+def constant_accuracy(labels: np.ndarray, cls: int) -> float:
+    """Accuracy of always predicting ``cls``."""
+    labels = np.asarray(labels)
+    return float(np.mean(labels == cls)) if len(labels) else math.nan
+
+
+def majority_class(labels: np.ndarray, n_classes: int = len(ACTIONS)) -> int:
+    return int(np.bincount(np.asarray(labels, dtype=np.int64), minlength=n_classes).argmax())
+
+
+def normalized_entropy(probs: np.ndarray) -> np.ndarray:
+    """``H(p) / ln A`` of each distribution ``[..., A]`` in [0, 1] (0 for an all-zero padding row)."""
+    p = np.asarray(probs, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = -np.sum(np.where(p > 0, p * np.log(p), 0.0), axis=-1)
+    return h / math.log(p.shape[-1])
+
+
+def classification_metrics(probs: np.ndarray, labels: np.ndarray, bins: int = 10) -> dict[str, Any]:
+    """Accuracy, NLL, Brier, ECE, and the constant baselines (majority class of these
+    labels, always keep) on one set of samples."""
+    probs, labels = _check(probs, labels)
+    out: dict[str, Any] = {"samples": int(len(labels)), "accuracy": accuracy(probs, labels),
+                           "nll": negative_log_likelihood(probs, labels), "brier": brier_score(probs, labels),
+                           "ece": expected_calibration_error(probs, labels, bins),
+                           "keep_accuracy": constant_accuracy(labels, KEEP)}
+    if len(labels):
+        cls = majority_class(labels, probs.shape[1])
+        out.update(majority_class=ACTIONS[cls], majority_accuracy=constant_accuracy(labels, cls),
+                   label_shares=(np.bincount(labels, minlength=probs.shape[1]) / len(labels)).tolist())
+    else:
+        out.update(majority_class=None, majority_accuracy=math.nan, label_shares=[math.nan] * probs.shape[1])
+    return out
+
+
+# == evaluation ================================================================================
+def _epsilon_fn() -> Callable[..., Any] | None:
+    """``uamp.uncertainty.epsilon`` if that module exists (it is written separately)."""
+    try:
+        from uamp.uncertainty import epsilon
+    except ImportError:
+        return None
+    return epsilon
+
+
+@dataclass(frozen=True)
+class IntentEvaluation:
+    """Figures of :func:`evaluate_predictor` and the pooled labelled samples they come from."""
+
+    summary: dict[str, Any]
+    """JSON-ready figures: overall, per_style, train_prior, datasets, reliability"""
+    probs: np.ndarray
+    """[M, A] predicted distributions of the labelled HDV slots"""
+    labels: np.ndarray
+    """[M] their ground-truth primitives"""
+    styles: np.ndarray
+    """[M] their style codes (STYLE_CODE)"""
+
+
+def evaluate_predictor(model: IntentPredictor, datasets: Mapping[str, IntentDataset], *,
+                       label_prior: Sequence[float] | None = None, alpha_per_m: float = 0.05,
+                       bins: int = 10) -> IntentEvaluation:
+    """Metrics of ``model`` on labelled HDV slots, pooled over ``datasets`` and per
+    driving style; per dataset (one style mix each) the mean normalised entropy of
+    every tracked HDV and, if :mod:`uamp.uncertainty` is there, the mean ε per ego
+    decision with proximity decay ``alpha_per_m`` [1/m]."""
+    if not datasets:
+        raise IntentDataError("no dataset to evaluate on")
+    epsilon = _epsilon_fn()
+    pooled_p, pooled_y, pooled_s = [], [], []
+    per_dataset = []
+    for name, ds in datasets.items():
+        if ds.features.shape[2] != model.feature_dim:
+            raise IntentDataError(f"dataset {name} has {ds.features.shape[2]} features per slot, the predictor "
+                                  f"takes {model.feature_dim}")
+        probs = predict_dataset(model, ds)
+        lab = ds.labelled
+        pooled_p.append(probs[lab])
+        pooled_y.append(ds.labels[lab].astype(np.int64))
+        pooled_s.append(ds.styles[lab].astype(np.int64))
+        ent = normalized_entropy(probs)[ds.hdv_mask]
+        row: dict[str, Any] = {"name": name, "style_mix": ds.meta.get("style_mix"), "episodes": ds.meta.get("episodes"),
+                               "seed": ds.meta.get("seed"), "rows": ds.rows, "labelled": int(lab.sum()),
+                               "accuracy": accuracy(probs[lab], ds.labels[lab]),
+                               "mean_normalized_entropy": float(ent.mean()) if ent.size else math.nan,
+                               "mean_epsilon": None}
+        if epsilon is not None:
+            has_hdv = ds.hdv_mask.any(axis=1)
+            dist = np.where(ds.hdv_mask, ds.dist_m, 0.0).astype(np.float32)
+            try:
+                eps = np.asarray(epsilon(probs[has_hdv], dist[has_hdv], ds.hdv_mask[has_hdv], alpha_per_m), dtype=float)
+                row["mean_epsilon"] = float(eps.mean()) if eps.size else math.nan
+            except Exception as exc:  # a module written separately: report, do not fail the evaluation
+                row["mean_epsilon_error"] = f"{type(exc).__name__}: {exc}"
+        per_dataset.append(row)
+    p, y, s = np.concatenate(pooled_p), np.concatenate(pooled_y), np.concatenate(pooled_s)
+    result: dict[str, Any] = {"overall": classification_metrics(p, y, bins),
+                              "per_style": {style: classification_metrics(p[s == code], y[s == code], bins)
+                                            for style, code in STYLE_CODE.items()},
+                              "datasets": per_dataset, "alpha_per_m": alpha_per_m,
+                              "epsilon_available": epsilon is not None,
+                              "reliability": {k: v.tolist() for k, v in reliability_bins(p, y, bins).items()}}
+    if label_prior is not None and len(y):
+        prior = np.broadcast_to(np.asarray(label_prior, dtype=np.float64), p.shape)
+        result["train_prior"] = {"accuracy": accuracy(prior, y), "nll": negative_log_likelihood(prior, y),
+                                 "brier": brier_score(prior, y), "ece": expected_calibration_error(prior, y, bins)}
+    return IntentEvaluation(result, p, y, s)
+
+
+def plot_reliability(probs: np.ndarray, labels: np.ndarray, styles: np.ndarray, path: Path, *,
+                     bins: int = 10, title: str = "intent predictor reliability") -> list[Path]:
+    """Reliability diagram (accuracy against confidence per bin, overall bars and
+    per-style lines, sample counts below), written atomically as PNG and PDF
+    (``path`` and the same name with the other suffix). Returns both paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    path = Path(path)
+    fig = Figure(figsize=(5.0, 5.6))
+    ax, ax_n = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    rb = reliability_bins(probs, labels, bins)
+    centers = (rb["edges"][:-1] + rb["edges"][1:]) / 2
+    width = 1.0 / bins
+    ax.plot([0, 1], [0, 1], ls="--", color="0.5", lw=1, label="perfect calibration")
+    ax.bar(centers, np.nan_to_num(rb["accuracy"]), width=width * 0.9, color="tab:blue", alpha=0.6,
+           label=f"all (ECE {expected_calibration_error(probs, labels, bins):.3f})")
+    for style, code in STYLE_CODE.items():
+        sel = styles == code
+        if sel.sum() == 0:
+            continue
+        rs = reliability_bins(probs[sel], labels[sel], bins)
+        ax.plot(rs["confidence"], rs["accuracy"], marker="o", ms=3, lw=1,
+                label=f"{style} (ECE {expected_calibration_error(probs[sel], labels[sel], bins):.3f})")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("accuracy")
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=8)
+    ax_n.bar(centers, rb["count"], width=width * 0.9, color="0.4")
+    ax_n.set_yscale("log")
+    ax_n.set_xlabel("top-label confidence")
+    ax_n.set_ylabel("samples")
+    fig.tight_layout()
+    other = ".pdf" if path.suffix.lower() != ".pdf" else ".png"
+    written = []
+    for target in (path if path.suffix else path.with_suffix(".png"), path.with_suffix(other)):
+        with atomic_path(target) as tmp:
+            fig.savefig(tmp, format=target.suffix.lstrip(".").lower(), dpi=150)
+        written.append(target)
+    return written
+
+
+# == command line: uamp intent record | train | eval ==========================================
+intent_app = typer.Typer(no_args_is_help=True,
+                         help="Intent predictor (paper eqs. 2-4): record labelled data, train, evaluate calibration.")
+
+
+def _one_line_errors(fn: Callable) -> Callable:
+    """Bad input ends with ``error: ...`` on stderr and exit code 2, as in :mod:`uamp.cli`."""
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from rich.console import Console
+
+        try:
+            return fn(*args, **kwargs)
+        except (ConfigError, IntentDataError, PredictorError) as exc:
+            Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+        except KeyboardInterrupt:
+            Console(stderr=True).print("[yellow]interrupted[/]")
+            raise typer.Exit(130) from None
+    return wrapper
+
+
+def _cli() -> Any:
+    """uamp.cli, imported when a command runs (it mounts this app, so not at import time)."""
+    import uamp.cli
+
+    return uamp.cli
+
+
+_Mix = Annotated[Optional[str], typer.Option("--style-mix", help="balanced, aggressive, cautious, or shares 'a,n,c'")]
+JsonOpt = Annotated[Optional[Path], typer.Option("--json", help="also write the figures to this JSON file")]
+
+
+@intent_app.command("record")
+@_one_line_errors
+def record_cmd(
+    out: Annotated[Path, typer.Option("--out", "-o", help="dataset file to write (.npz)")],
+    scenario: Annotated[str, typer.Option("--scenario", "-s", help="preset: 2lane, 3lane or 4lane")] = "3lane",
+    episodes: Annotated[int, typer.Option(help="episodes to record")] = 30,
+    seed: Annotated[int, typer.Option(help="traffic seed sequence (use another one for held-out data)")] = 0,
+    policy: Annotated[str, typer.Option(help="rule-based policy driving the AVs: mvcm, idm or random")] = "mvcm",
+    style_mix: _Mix = None,
+    lanes: Annotated[Optional[int], typer.Option(help="number of lanes (overrides the preset)")] = None,
+    length_m: Annotated[Optional[float], typer.Option("--length-m", help="road length [m]")] = None,
+    density: Annotated[Optional[str], typer.Option(help="veh/h, or low, medium, high")] = None,
+    num_avs: Annotated[Optional[int], typer.Option("--num-avs", help="number of AVs")] = None,
+) -> None:
+    """Record HDV intent labels from env episodes (one row per ego AV and decision)."""
+    cli = _cli()
+    if episodes < 1:
+        raise IntentDataError(f"invalid --episodes={episodes}: at least 1")
+    cfg = cli._env_config(scenario, cli._overrides(lanes, length_m, None, density, num_avs, style_mix))
+    started = time.perf_counter()
+    with cli._progress() as progress:
+        task = progress.add_task(f"record {scenario}", total=episodes)
+        path = record_dataset(cfg, episodes, seed, out, policy=policy, progress=lambda: progress.advance(task))
+    ds = load_dataset(path)
+    lab = ds.labels[ds.labelled].astype(np.int64)
+    shares = np.bincount(lab, minlength=len(ACTIONS)) / max(len(lab), 1)
+    cli.console.print(f"{path}: {ds.rows} rows, {int(ds.hdv_mask.sum())} HDV slots, {len(lab)} labelled "
+                      f"({', '.join(f'{a} {s:.3f}' for a, s in zip(ACTIONS, shares))}) "
+                      f"in {time.perf_counter() - started:.1f} s")
+
+
+@intent_app.command("train")
+@_one_line_errors
+def train_cmd(
+    data: Annotated[list[Path], typer.Argument(help="dataset(s) from 'uamp intent record', pooled")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="predictor file to write (.pt)")],
+    epochs: Annotated[int, typer.Option(help="passes over the ego sequences")] = 30,
+    seed: Annotated[int, typer.Option(help="root seed (initialisation, sequence order)")] = 0,
+    hidden: Annotated[int, typer.Option(help="LSTM / attention width")] = 32,
+    lr: Annotated[float, typer.Option(help="Adam learning rate")] = 3e-3,
+    chunk_steps: Annotated[int, typer.Option(help="truncated BPTT length [decisions]")] = 20,
+    batch_sequences: Annotated[int, typer.Option(help="ego sequences per update")] = 32,
+    json_path: JsonOpt = None,
+) -> None:
+    """Train the intent predictor by truncated BPTT over the recorded ego sequences."""
+    cli = _cli()
+    cfg = _train_config(epochs=epochs, seed=seed, hidden=hidden, lr=lr, chunk_steps=chunk_steps,
+                        batch_sequences=batch_sequences)
+    ds = concat_datasets([load_dataset(path) for path in data]) if len(data) > 1 else load_dataset(data[0])
+    with cli._progress() as progress:
+        task = progress.add_task("train intent predictor", total=cfg.epochs)
+        model, pcfg, summary = train_predictor(ds, cfg, progress=lambda e, loss: progress.update(task, completed=e))
+    summary["dataset_meta"]["source"] = [str(p) for p in data]
+    save_predictor(out, model, pcfg, extra=summary)
+    losses = summary["loss_per_epoch"]
+    cli.console.print(f"{out}: {summary['train_labels']} labelled slots in {summary['train_sequences']} ego "
+                      f"sequences, cross-entropy {losses[0]:.4f} -> {losses[-1]:.4f} nats after {cfg.epochs} "
+                      f"epoch(s), {summary['train_wall_s']:.1f} s")
+    if json_path:
+        cli._write_json(json_path, {"predictor": str(out), **summary})
+
+
+def _train_config(**fields: Any) -> IntentTrainConfig:
+    try:
+        return IntentTrainConfig(**fields)
+    except IntentDataError as exc:  # name the option as typed on the command line
+        name = str(exc).split("=", 1)[0].removeprefix("invalid ")
+        raise IntentDataError(str(exc).replace(f"invalid {name}=", f"invalid --{name.replace('_', '-')}=")) from None
+
+
+@intent_app.command("eval")
+@_one_line_errors
+def eval_cmd(
+    predictor: Annotated[Path, typer.Argument(help="predictor from 'uamp intent train'")],
+    data: Annotated[list[Path], typer.Option("--data", "-d", help="held-out dataset; repeat for several style mixes")],
+    json_path: JsonOpt = None,
+    plot: Annotated[Optional[Path], typer.Option(help="reliability diagram (PNG, plus a PDF beside it)")] = None,
+    alpha_per_m: Annotated[float, typer.Option("--alpha-per-m", help="ε proximity decay α [1/m]")] = 0.05,
+) -> None:
+    """Accuracy, NLL, Brier and ECE of a predictor on held-out data, overall and per driving style."""
+    from rich.table import Table
+
+    cli = _cli()
+    if not (math.isfinite(alpha_per_m) and alpha_per_m > 0):
+        raise IntentDataError(f"invalid --alpha-per-m={alpha_per_m}: a positive decay rate in 1/m")
+    model, _, extra = load_predictor(predictor)
+    datasets: dict[str, IntentDataset] = {}
+    for path in data:
+        datasets[str(path) if str(path) not in datasets else f"{path}#{len(datasets)}"] = load_dataset(path)
+    evaluation = evaluate_predictor(model, datasets, label_prior=extra.get("label_prior"), alpha_per_m=alpha_per_m)
+    result = evaluation.summary
+    table = Table(title=f"intent predictor {predictor.name} on {', '.join(Path(n).name for n in datasets)}")
+    for col in ("slots", "samples", "accuracy ↑", "NLL ↓", "Brier ↓", "ECE ↓", "majority acc", "keep acc"):
+        table.add_column(col, justify="right" if col != "slots" else "left")
+
+    def fmt(x: Any) -> str:
+        return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
+
+    for name, m in (("all HDVs", result["overall"]), *result["per_style"].items()):
+        table.add_row(name, str(m["samples"]), fmt(m["accuracy"]), fmt(m["nll"]), fmt(m["brier"]), fmt(m["ece"]),
+                      f"{fmt(m['majority_accuracy'])} ({m['majority_class']})", fmt(m["keep_accuracy"]))
+    if "train_prior" in result:
+        tp = result["train_prior"]
+        table.add_row("train prior (constant)", str(result["overall"]["samples"]), fmt(tp["accuracy"]),
+                      fmt(tp["nll"]), fmt(tp["brier"]), fmt(tp["ece"]), "", "")
+    cli.console.print(table)
+    mixes = Table(title="per dataset (style mix): uncertainty of the predictions")
+    for col in ("dataset", "style mix a/n/c", "labelled", "accuracy", "mean H/ln5", f"mean ε (α={alpha_per_m:g}/m)"):
+        mixes.add_column(col, justify="left" if col == "dataset" else "right")
+    for row in result["datasets"]:
+        mix = "/".join(f"{x:g}" for x in row["style_mix"]) if row["style_mix"] else "?"
+        eps = fmt(row["mean_epsilon"]) if result["epsilon_available"] else "n/a (no uamp.uncertainty)"
+        mixes.add_row(Path(row["name"]).name, mix, str(row["labelled"]), fmt(row["accuracy"]),
+                      fmt(row["mean_normalized_entropy"]), eps)
+    cli.console.print(mixes)
+    if plot is not None:
+        written = plot_reliability(evaluation.probs, evaluation.labels, evaluation.styles, plot,
+                                   title=f"reliability: {predictor.name}")
+        result["plots"] = [str(w) for w in written]
+        cli.console.print(f"reliability diagram: {', '.join(map(str, written))}")
+    if json_path:
+        cli._write_json(json_path, {"predictor": str(predictor), **result})

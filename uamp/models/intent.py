@@ -1,0 +1,323 @@
+"""The intent predictor of the paper's "Intent Representation Learning" (eqs. 2-4).
+
+This module owns what the predictor sees and how it thinks:
+
+* :func:`neighbor_features`, :func:`hdv_mask`, :func:`interaction_graph` and
+  :func:`slot_distances_m` -- pure functions of an observation batch (layout of
+  :mod:`uamp.env.features`); nothing else is read, so the predictor runs on what
+  an AV really observes.
+* :class:`IntentPredictor` -- one decision step of the network: a per-HDV
+  ``LSTMCell`` with shared weights (eq. 2), one graph-attention layer over the
+  ego-centric interaction graph (eq. 3) and an MLP decoder to the logits of the
+  five primitives (eq. 4).
+* :class:`IntentTracker` -- the online use: it keeps each HDV's LSTM state
+  across decisions, keyed by (ego agent id, vehicle id), and turns observations
+  and ``infos`` into per-slot intent distributions.
+* :func:`save_predictor` / :func:`load_predictor` -- checkpoints (torch
+  ``state_dict`` + settings, read with ``weights_only=True``).
+
+Nodes are the present HDV slots only: AVs follow the ego's own policy and get
+no intent (paper, section 3). The graph's edges, which the paper leaves as
+"spatial proximity or lane-level relevance", are ours: two HDVs are linked when
+they are within ``proximity_m`` = 40 m of each other along the road and at most
+``lane_reach`` = 1 lane apart (the vehicles that can interact within one 1 s
+decision at highway speeds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from uamp.atomic import atomic_path, plain
+from uamp.config import ACTIONS, EnvConfig
+from uamp.env.features import EGO_FEATURES, NEIGHBOR_FEATURES
+from uamp.scenarios.build import LANE_WIDTH_M
+
+INTENT_FEATURES: tuple[str, ...] = ("dx", "dlane", "dspeed", "daccel", "lane", "speed", "accel")
+"""Per-HDV input u_t^v of eq. 2: the observation's relative block, plus the
+vehicle's own speed (ego speed + dspeed, / v_lim) and own acceleration (ego
+accel + daccel, / 3 m/s^2) -- both already in the observation's units."""
+FEATURE_DIM = len(INTENT_FEATURES)
+N_INTENTS = len(ACTIONS)
+PROXIMITY_M = 40.0
+"""longitudinal distance within which two HDVs are linked in the interaction graph [m]"""
+LANE_REACH = 1
+"""largest lane difference of two linked HDVs [lanes]"""
+
+_EGO = {name: i for i, name in enumerate(EGO_FEATURES)}
+_NB = {name: i for i, name in enumerate(NEIGHBOR_FEATURES)}
+_NB_DIM = len(NEIGHBOR_FEATURES)
+
+
+# -- observation -> graph inputs (pure) ------------------------------------------
+def _blocks(obs: np.ndarray, max_neighbors: int | None = None) -> np.ndarray:
+    """The neighbour blocks ``[N, K, len(NEIGHBOR_FEATURES)]`` of an observation batch ``[N, D]``."""
+    obs = np.asarray(obs, dtype=np.float32)
+    if obs.ndim != 2:
+        raise ValueError(f"observations must be [N, D], got shape {obs.shape}")
+    k, rest = divmod(obs.shape[1] - len(EGO_FEATURES), _NB_DIM)
+    if rest or k < 1 or (max_neighbors is not None and k != max_neighbors):
+        raise ValueError(f"observation width {obs.shape[1]} is not {len(EGO_FEATURES)} + K x {_NB_DIM}"
+                         + (f" with K = max_neighbors = {max_neighbors}" if max_neighbors is not None else ""))
+    return obs[:, len(EGO_FEATURES):].reshape(len(obs), k, _NB_DIM)
+
+
+def neighbor_features(obs: np.ndarray, max_neighbors: int) -> np.ndarray:
+    """Per neighbour slot the :data:`INTENT_FEATURES` ``[N, K, F]``, float32; zeros for padding."""
+    obs = np.asarray(obs, dtype=np.float32)
+    nb = _blocks(obs, max_neighbors)
+    present = nb[..., _NB["present"]:_NB["present"] + 1]
+    own_speed = obs[:, None, _EGO["speed"]] + nb[..., _NB["dspeed"]]
+    own_accel = obs[:, None, _EGO["accel"]] + nb[..., _NB["daccel"]]
+    out = np.concatenate([nb[..., [_NB[n] for n in INTENT_FEATURES[:5]]], own_speed[..., None], own_accel[..., None]],
+                         axis=-1)
+    return (out * present).astype(np.float32)
+
+
+def hdv_mask(obs: np.ndarray) -> np.ndarray:
+    """``[N, K]`` bool: slots holding a present HDV (the graph's nodes)."""
+    nb = _blocks(obs)
+    return (nb[..., _NB["present"]] > 0.5) & (nb[..., _NB["is_av"]] < 0.5)
+
+
+def _lane_index(nb: np.ndarray, lanes: int) -> np.ndarray:
+    return np.rint(nb[..., _NB["lane"]] * max(lanes - 1, 1)).astype(np.int64)
+
+
+def interaction_graph(obs: np.ndarray, *, radius_m: float, lanes: int, proximity_m: float = PROXIMITY_M,
+                      lane_reach: int = LANE_REACH) -> np.ndarray:
+    """Ego-centric interaction graph ``[N, K, K]`` bool (symmetric, no self loops):
+    ``v``--``u`` when both are present HDVs, ``|dx_v - dx_u| <= proximity_m`` and
+    their lanes differ by at most ``lane_reach``.
+
+    ``radius_m`` and ``lanes`` undo the observation's scaling (dx / R, lane / (lanes-1)).
+    """
+    nb = _blocks(obs)
+    node = hdv_mask(obs)
+    x_m = nb[..., _NB["dx"]].astype(np.float64) * radius_m
+    lane = _lane_index(nb, lanes)
+    near = np.abs(x_m[:, :, None] - x_m[:, None, :]) <= proximity_m + 1e-6  # float32 obs: 40 m stays 40 m
+    relevant = np.abs(lane[:, :, None] - lane[:, None, :]) <= lane_reach
+    k = nb.shape[1]
+    return near & relevant & node[:, :, None] & node[:, None, :] & ~np.eye(k, dtype=bool)[None]
+
+
+def slot_distances_m(obs: np.ndarray, *, radius_m: float, lanes: int) -> np.ndarray:
+    """Euclidean ego-to-slot distance ``[N, K]`` [m] as the env measures it (lateral =
+    lane difference x lane width); inf for padding. The input of the proximity weights of ε."""
+    nb = _blocks(obs)
+    dx_m = nb[..., _NB["dx"]].astype(np.float64) * radius_m
+    dlane = np.rint(nb[..., _NB["dlane"]] * max(lanes - 1, 1))
+    dist = np.hypot(dx_m, dlane * LANE_WIDTH_M)
+    return np.where(nb[..., _NB["present"]] > 0.5, dist, np.inf).astype(np.float32)
+
+
+# -- the network (eqs. 2-4) ----------------------------------------------------------
+class GraphAttention(nn.Module):
+    """Eq. 3: ``h̄_v = tanh(W1 h_v + sum_u alpha_vu W2 h_u)`` with GAT attention
+    ``alpha_vu = softmax_u LeakyReLU(a1 . W1 h_v + a2 . W2 h_u)`` over the graph
+    neighbours ``u`` of ``v`` (Velickovic et al. 2018); a node without neighbours
+    keeps ``tanh(W1 h_v)``."""
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.w_self = nn.Linear(hidden, hidden)
+        self.w_nbr = nn.Linear(hidden, hidden, bias=False)
+        self.att_self = nn.Linear(hidden, 1, bias=False)
+        self.att_nbr = nn.Linear(hidden, 1, bias=False)
+
+    def forward(self, h: Tensor, adjacency: Tensor) -> tuple[Tensor, Tensor]:
+        """``h [B, K, H]``, ``adjacency [B, K, K]`` bool -> (``h̄ [B, K, H]``, ``alpha [B, K, K]``)."""
+        s = self.w_self(h)
+        m = self.w_nbr(h)
+        score = nn.functional.leaky_relu(self.att_self(s) + self.att_nbr(m).transpose(1, 2), 0.2)  # [B, v, u]
+        # -1e9 rather than -inf: a row with no edge would be 0/0; it is zeroed below instead.
+        alpha = torch.softmax(score.masked_fill(~adjacency, -1e9), dim=-1) * adjacency
+        return torch.tanh(s + alpha @ m), alpha
+
+
+class IntentPredictor(nn.Module):
+    """Eqs. 2-4 on one decision step for ``B`` egos with ``K`` neighbour slots each.
+
+    The recurrent state ``hc`` is ``[h, c]`` concatenated, ``[B, K, 2H]``; slots
+    outside ``hdv_mask`` get a zero state and zero logits.
+    """
+
+    def __init__(self, feature_dim: int = FEATURE_DIM, hidden: int = 32, n_intents: int = N_INTENTS) -> None:
+        super().__init__()
+        self.feature_dim = feature_dim
+        self.hidden = hidden
+        self.n_intents = n_intents
+        self.cell = nn.LSTMCell(feature_dim, hidden)  # eq. 2, F_psi, one set of weights for every HDV
+        self.graph = GraphAttention(hidden)  # eq. 3
+        self.decoder = nn.Sequential(nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, n_intents))  # eq. 4
+
+    def initial_state(self, batch: int, slots: int) -> Tensor:
+        return torch.zeros(batch, slots, 2 * self.hidden)
+
+    def forward(self, features: Tensor, hc: Tensor, hdv_mask: Tensor, adjacency: Tensor) -> tuple[Tensor, Tensor]:
+        """``features [B, K, F]``, ``hc [B, K, 2H]``, ``hdv_mask [B, K]`` bool,
+        ``adjacency [B, K, K]`` bool -> (``logits [B, K, A]``, new ``hc [B, K, 2H]``)."""
+        b, k, f = features.shape
+        hdim = self.hidden
+        h, c = hc[..., :hdim], hc[..., hdim:]
+        h, c = self.cell(features.reshape(b * k, f), (h.reshape(b * k, hdim), c.reshape(b * k, hdim)))
+        keep = hdv_mask.unsqueeze(-1).to(h.dtype)
+        h = h.view(b, k, hdim) * keep
+        c = c.view(b, k, hdim) * keep
+        eye = torch.eye(k, dtype=torch.bool, device=features.device)
+        edges = adjacency & hdv_mask.unsqueeze(2) & hdv_mask.unsqueeze(1) & ~eye
+        h_bar, _ = self.graph(h, edges)
+        logits = self.decoder(h_bar) * keep
+        return logits, torch.cat([h, c], dim=-1)
+
+
+def intent_probs(logits: Tensor, hdv_mask: Tensor) -> Tensor:
+    """Softmax over the primitives, zero on slots outside ``hdv_mask`` ``[..., K, A]``."""
+    return torch.softmax(logits, dim=-1) * hdv_mask.unsqueeze(-1).to(logits.dtype)
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    """Everything needed to rebuild a predictor and the inputs it was trained on."""
+
+    feature_dim: int = FEATURE_DIM
+    """width of u_t^v (eq. 2)"""
+    hidden: int = 32
+    """LSTM and attention width H"""
+    n_intents: int = N_INTENTS
+    """number of primitives (decoder outputs)"""
+    max_neighbors: int = 8
+    """neighbour slots K of the observation"""
+    radius_m: float = 100.0
+    """perception radius R of the observation's dx / R [m]"""
+    lanes: int = 3
+    """lane count of the observation's lane / (lanes-1)"""
+    proximity_m: float = PROXIMITY_M
+    """graph edge: longitudinal distance [m]"""
+    lane_reach: int = LANE_REACH
+    """graph edge: lane difference [lanes]"""
+
+    @classmethod
+    def for_env(cls, env_config: EnvConfig, hidden: int = 32) -> "PredictorConfig":
+        return cls(hidden=hidden, max_neighbors=env_config.max_neighbors, radius_m=env_config.perception_radius_m,
+                   lanes=env_config.scenario.lanes)
+
+    def build(self) -> IntentPredictor:
+        return IntentPredictor(self.feature_dim, self.hidden, self.n_intents)
+
+    def graph_inputs(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(features [N, K, F], hdv mask [N, K], adjacency [N, K, K]) of an observation batch."""
+        return (neighbor_features(obs, self.max_neighbors), hdv_mask(obs),
+                interaction_graph(obs, radius_m=self.radius_m, lanes=self.lanes, proximity_m=self.proximity_m,
+                                  lane_reach=self.lane_reach))
+
+
+# -- online tracking -------------------------------------------------------------------
+class IntentTracker:
+    """Per-HDV recurrent state across decisions, keyed by (ego agent id, vehicle id).
+
+    A state is created (zeros) when an HDV enters an ego's perception (appears in
+    its ``neighbor_ids``) and dropped when it leaves them, so a vehicle that
+    leaves and comes back starts afresh, while a vehicle that only changes slot
+    (the slots are sorted by distance) keeps its state. Call :meth:`step` once
+    per decision with every active agent; the states of agents not passed are
+    dropped (agents never return).
+    """
+
+    def __init__(self, predictor: IntentPredictor, config: PredictorConfig) -> None:
+        self.predictor = predictor.eval()
+        self.config = config
+        self.states: dict[tuple[str, str], Tensor] = {}
+        """(agent, vehicle id) -> [2H] LSTM state after the latest step"""
+
+    def reset(self) -> None:
+        """Forget every state (call at the start of each episode)."""
+        self.states = {}
+
+    def step(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]
+             ) -> dict[str, np.ndarray]:
+        """Per agent the intent distributions ``[K, A]`` float32 of its neighbour
+        slots (rows of zeros for padding and AV slots)."""
+        agents = list(observations)
+        if not agents:
+            self.states = {}
+            return {}
+        obs = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])
+        feats, mask, adj = self.config.graph_inputs(obs)
+        k = feats.shape[1]
+        hc = self.predictor.initial_state(len(agents), k)
+        ids_of: list[tuple[str, ...]] = []
+        for i, agent in enumerate(agents):
+            info = infos.get(agent)
+            if info is None or "neighbor_ids" not in info:
+                raise ValueError(f"infos[{agent!r}] has no 'neighbor_ids': the tracker keys states by vehicle id")
+            ids = tuple(info["neighbor_ids"])
+            if len(ids) != k:
+                raise ValueError(f"infos[{agent!r}]['neighbor_ids'] has {len(ids)} entries for {k} slots")
+            ids_of.append(ids)
+            for slot in np.flatnonzero(mask[i]):
+                if not ids[slot]:
+                    raise ValueError(f"{agent}: slot {slot} holds an HDV in the observation but no neighbor id")
+                state = self.states.get((agent, ids[slot]))
+                if state is not None:
+                    hc[i, slot] = state
+        with torch.no_grad():
+            mask_t = torch.from_numpy(mask)
+            logits, hc_new = self.predictor(torch.from_numpy(feats), hc, mask_t, torch.from_numpy(adj))
+            probs = intent_probs(logits, mask_t).numpy()
+        self.states = {(agent, ids_of[i][slot]): hc_new[i, slot].clone()
+                       for i, agent in enumerate(agents) for slot in np.flatnonzero(mask[i])}
+        return {agent: probs[i].astype(np.float32) for i, agent in enumerate(agents)}
+
+
+# -- checkpoints ---------------------------------------------------------------------------
+PREDICTOR_FORMAT = "uamp-intent-predictor"
+PREDICTOR_VERSION = 1
+
+
+class PredictorError(ValueError):
+    """A predictor file that cannot be used, and why."""
+
+
+def save_predictor(path: Path, predictor: IntentPredictor, config: PredictorConfig,
+                   extra: Mapping[str, Any] | None = None) -> Path:
+    """Write ``{format, version, config, state_dict, extra}`` atomically (temporary file, then rename)."""
+    payload = {"format": PREDICTOR_FORMAT, "version": PREDICTOR_VERSION, "config": asdict(config),
+               "state_dict": predictor.state_dict(), "extra": plain(dict(extra or {}))}
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+    return Path(path)
+
+
+def load_predictor(path: Path) -> tuple[IntentPredictor, PredictorConfig, dict[str, Any]]:
+    """(predictor in eval mode, its config, the ``extra`` saved with it); a missing,
+    corrupted or foreign file raises :class:`PredictorError` saying so."""
+    path = Path(path)
+    if not path.is_file():
+        raise PredictorError(f"predictor file {path} does not exist")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # truncated, corrupted, or a pickle with code in it
+        first = str(exc).splitlines()[0][:200] if str(exc) else ""
+        raise PredictorError(f"cannot read predictor {path}: it is corrupted or not a uamp intent predictor "
+                             f"({type(exc).__name__}: {first})") from None
+    if not isinstance(payload, dict) or payload.get("format") != PREDICTOR_FORMAT:
+        raise PredictorError(f"{path} is not a uamp intent predictor (no '{PREDICTOR_FORMAT}' header)")
+    if payload.get("version") != PREDICTOR_VERSION:
+        raise PredictorError(f"predictor {path} has format version {payload.get('version')}, "
+                             f"this uamp reads version {PREDICTOR_VERSION}")
+    try:
+        config = PredictorConfig(**payload["config"])
+        model = config.build()
+        model.load_state_dict(payload["state_dict"])
+    except (KeyError, TypeError, RuntimeError) as exc:
+        raise PredictorError(f"predictor {path} does not match this uamp's network "
+                             f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
+    return model.eval(), config, dict(payload.get("extra", {}))
