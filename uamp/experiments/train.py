@@ -200,10 +200,11 @@ class Trainer:
                  total_steps: int | None = None) -> None:
         """``resume``: continue the run in ``run_dir`` with its stored settings; only
         ``workers`` (from ``config``) and ``total_steps`` (if given) may change."""
-        # One intra-op thread: the networks are small, and OpenMP threads spinning beside
-        # busy rollout workers (or anything else on the machine) made an update 12x slower
-        # (measured: 6.3 s instead of 0.5 s with one other busy core).
-        torch.set_num_threads(1)
+        # The update runs while the rollout workers wait, so it uses as many threads as
+        # there are workers (the cores the run was given): 0.44 s instead of 0.57 s per
+        # update with 2. Not more: with a core busy elsewhere every parallel region
+        # waits for a descheduled thread (measured 6.3 s with 2 threads, 0.5 s with 1).
+        torch.set_num_threads(max(1, min(config.workers, os.cpu_count() or 1)))
         self.run_dir = Path(run_dir)
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.env_config = config.env_config()
