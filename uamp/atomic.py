@@ -75,3 +75,26 @@ def plain(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)
     return value
+
+
+def read_torch_payload(path: Path, *, file_format: str, version: int, what: str,
+                       error: type[Exception]) -> dict[str, Any]:
+    """Load a dict saved with ``torch.save`` that carries ``format`` and ``version``
+    headers, with ``weights_only=True`` (no code runs on load). A missing, truncated,
+    foreign or other-version file raises ``error`` with a message saying which."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{what} {path} does not exist")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # truncated, corrupted, or a pickle with code in it
+        first = str(exc).splitlines()[0][:200] if str(exc) else ""
+        raise error(f"cannot read {what} {path}: it is corrupted or not a uamp {what} "
+                    f"({type(exc).__name__}: {first})") from None
+    if not isinstance(payload, dict) or payload.get("format") != file_format:
+        raise error(f"{path} is not a uamp {what} (no '{file_format}' header)")
+    if payload.get("version") != version:
+        raise error(f"{what} {path} has format version {payload.get('version')}, this uamp reads version {version}")
+    return payload

@@ -62,6 +62,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from uamp.checks import require_same_shape
+
 __all__ = [
     "DEFAULT_ALPHA_PER_M",
     "PROB_SUM_ATOL",
@@ -468,21 +470,10 @@ def robust_expectation_batch(values: Tensor | np.ndarray, probs: Tensor | np.nda
 # --------------------------------------------------------------------------- calibrated TD targets (13)
 
 
-def _require_same_shape(**tensors: Tensor) -> None:
-    items = list(tensors.items())
-    first_name, first = items[0]
-    for name, tensor in items[1:]:
-        if tensor.shape != first.shape:
-            raise ValueError(f"{name} has shape {tuple(tensor.shape)} but {first_name} has "
-                             f"{tuple(first.shape)}: all must be [T] or [T, B] alike")
-    if first.dim() == 0:
-        raise ValueError(f"{first_name} is a scalar: expected [T] or [T, B] (time first)")
-
-
 def _ucvl_parts(rewards: Tensor, next_values: Tensor, terminated: Tensor, gamma: float,
                 extras: Mapping[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
     """Validate a UCVL call; return ``(E_P[V(o~)], gap, has_counterfactuals)``, each ``[T, *B]`` float64."""
-    _require_same_shape(rewards=rewards, next_values=next_values, terminated=terminated)
+    require_same_shape(rewards=rewards, next_values=next_values, terminated=terminated)
     if not 0.0 <= gamma <= 1.0:
         raise ValueError(f"gamma = {gamma!r} must lie in [0, 1]")
     missing = [key for key in EXTRAS_KEYS if key not in extras]

@@ -250,7 +250,7 @@ def test_intent_commands_record_train_eval(recordings, tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["train", "missing.npz", "--out", "p.pt"], "dataset missing.npz does not exist"),
     (["train", "{test}", "--out", "p.pt", "--epochs", "0"], "invalid --epochs=0"),
-    (["eval", "missing.pt", "--data", "{test}"], "predictor file missing.pt does not exist"),
+    (["eval", "missing.pt", "--data", "{test}"], "intent predictor missing.pt does not exist"),
     (["eval", "{bad}", "--data", "{test}"], "corrupted or not a uamp intent predictor"),
     (["record", "--out", "x.npz", "--episodes", "0"], "invalid --episodes=0"),
     (["record", "--out", "x.npz", "--style-mix", "calm"], "style_mix='calm'"),

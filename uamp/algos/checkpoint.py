@@ -18,7 +18,7 @@ import torch
 
 from uamp.algos.augment import make_augmenter
 from uamp.algos.ppo import PPOConfig, PPOLearner
-from uamp.atomic import plain, write_atomic
+from uamp.atomic import plain, read_torch_payload, write_atomic
 from uamp.config import EnvConfig
 from uamp.algos.variants import VARIANTS
 
@@ -47,19 +47,8 @@ def save_checkpoint(path: Path, learner: PPOLearner, *, method: str, env_config:
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
     """Read and check a checkpoint file."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # truncated, corrupted or foreign file
-        raise CheckpointError(f"cannot read checkpoint {path}: it is corrupted or not a uamp checkpoint "
-                              f"({type(exc).__name__}: {str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a uamp checkpoint")
-    if payload.get("version") != VERSION:
-        raise CheckpointError(f"checkpoint {path} has format version {payload.get('version')}, "
-                              f"this uamp reads version {VERSION}")
+    payload = read_torch_payload(path, file_format=FORMAT, version=VERSION, what="checkpoint",
+                                 error=CheckpointError)
     if payload.get("variant") not in VARIANTS:
         raise CheckpointError(f"checkpoint {path} is for unknown variant {payload.get('variant')!r}")
     return payload

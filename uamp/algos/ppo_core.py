@@ -38,6 +38,8 @@ from typing import Mapping, Protocol, runtime_checkable
 import torch
 from torch import Tensor
 
+from uamp.checks import require_same_shape
+
 __all__ = [
     "TDTarget",
     "ValueNorm",
@@ -52,18 +54,6 @@ __all__ = [
 ]
 
 _NO_EXTRAS: Mapping[str, Tensor] = {}
-
-
-def _require_same_shape(**tensors: Tensor) -> None:
-    """Raise if the named tensors do not all have one shape (no silent broadcasting)."""
-    items = list(tensors.items())
-    first_name, first = items[0]
-    for name, tensor in items[1:]:
-        if tensor.shape != first.shape:
-            raise ValueError(f"{name} has shape {tuple(tensor.shape)} but {first_name} has "
-                             f"{tuple(first.shape)}: all must be [T] or [T, B] alike")
-    if first.dim() == 0:
-        raise ValueError(f"{first_name} is a scalar: expected [T] or [T, B] (time first)")
 
 
 def _require_unit_interval(name: str, value: float) -> None:
@@ -91,7 +81,7 @@ def standard_td_targets(rewards: Tensor, next_values: Tensor, terminated: Tensor
     Returns:
         ``[T]`` or ``[T, B]``, y_t.
     """
-    _require_same_shape(rewards=rewards, next_values=next_values, terminated=terminated)
+    require_same_shape(rewards=rewards, next_values=next_values, terminated=terminated)
     _require_unit_interval("gamma", gamma)
     return rewards + gamma * (1.0 - terminated) * next_values
 
@@ -143,7 +133,7 @@ def gae_from_targets(targets: Tensor, values: Tensor, episode_end: Tensor, gamma
     Returns:
         ``(advantages, returns)``, both shaped like ``values``, with ``returns = advantages + values``.
     """
-    _require_same_shape(targets=targets, values=values, episode_end=episode_end)
+    require_same_shape(targets=targets, values=values, episode_end=episode_end)
     _require_unit_interval("gamma", gamma)
     _require_unit_interval("lam", lam)
     deltas = targets - values  # [T, *B]
@@ -165,7 +155,7 @@ def compute_advantages_and_returns(td_target: TDTarget, rewards: Tensor, values:
     its trajectory (``terminated <= episode_end``), otherwise the recursion
     would carry advantages across a terminal.
     """
-    _require_same_shape(rewards=rewards, values=values, next_values=next_values, terminated=terminated,
+    require_same_shape(rewards=rewards, values=values, next_values=next_values, terminated=terminated,
                         episode_end=episode_end)
     if bool((terminated > episode_end).any()):
         raise ValueError("terminated is 1 at a step where episode_end is 0: every terminal step must also "
@@ -204,7 +194,7 @@ def ppo_losses(new_logp: Tensor, old_logp: Tensor, advantages: Tensor, entropy: 
         ``clip_fraction``: share of samples with ``|r - 1| > clip_eps`` (detached).
         All values are 0-dim tensors.
     """
-    _require_same_shape(new_logp=new_logp, old_logp=old_logp, advantages=advantages, entropy=entropy,
+    require_same_shape(new_logp=new_logp, old_logp=old_logp, advantages=advantages, entropy=entropy,
                         values=values, old_values=old_values, returns=returns, mask=mask)
     if not clip_eps > 0.0:
         raise ValueError(f"clip_eps = {clip_eps!r} must be > 0")

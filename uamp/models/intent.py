@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from uamp.atomic import atomic_path, plain
+from uamp.atomic import atomic_path, plain, read_torch_payload
 from uamp.config import ACTIONS, EnvConfig
 from uamp.env.features import EGO_FEATURES, NEIGHBOR_FEATURES
 from uamp.scenarios.build import LANE_WIDTH_M
@@ -299,20 +299,8 @@ def save_predictor(path: Path, predictor: IntentPredictor, config: PredictorConf
 def load_predictor(path: Path) -> tuple[IntentPredictor, PredictorConfig, dict[str, Any]]:
     """(predictor in eval mode, its config, the ``extra`` saved with it); a missing,
     corrupted or foreign file raises :class:`PredictorError` saying so."""
-    path = Path(path)
-    if not path.is_file():
-        raise PredictorError(f"predictor file {path} does not exist")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # truncated, corrupted, or a pickle with code in it
-        first = str(exc).splitlines()[0][:200] if str(exc) else ""
-        raise PredictorError(f"cannot read predictor {path}: it is corrupted or not a uamp intent predictor "
-                             f"({type(exc).__name__}: {first})") from None
-    if not isinstance(payload, dict) or payload.get("format") != PREDICTOR_FORMAT:
-        raise PredictorError(f"{path} is not a uamp intent predictor (no '{PREDICTOR_FORMAT}' header)")
-    if payload.get("version") != PREDICTOR_VERSION:
-        raise PredictorError(f"predictor {path} has format version {payload.get('version')}, "
-                             f"this uamp reads version {PREDICTOR_VERSION}")
+    payload = read_torch_payload(path, file_format=PREDICTOR_FORMAT, version=PREDICTOR_VERSION,
+                                 what="intent predictor", error=PredictorError)
     try:
         config = PredictorConfig(**payload["config"])
         model = config.build()
