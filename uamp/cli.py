@@ -416,7 +416,7 @@ def bench_learn_cmd(
 
 
 def _mount_intent_commands() -> None:
-    from uamp.experiments.intent import intent_app
+    from uamp.cli_intent import intent_app
 
     app.add_typer(intent_app, name="intent", help="The intent predictor: record data, train, evaluate calibration.")
 

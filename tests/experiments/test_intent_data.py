@@ -13,6 +13,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+import uamp.cli_intent as C
 from uamp.algos.rule_based import MVCMPolicy
 from uamp.config import build_env_config
 from uamp.env import HighwayEnv
@@ -220,14 +221,14 @@ def test_learns_above_the_majority_class_on_held_out_traffic(recordings):
 def test_intent_commands_record_train_eval(recordings, tmp_path):
     runner = CliRunner()
     out = tmp_path / "rec.npz"
-    result = runner.invoke(I.intent_app, ["record", "--episodes", "1", "--seed", "3", "--out", str(out),
+    result = runner.invoke(C.intent_app, ["record", "--episodes", "1", "--seed", "3", "--out", str(out),
                                           "--length-m", "300", "--num-avs", "3", "--style-mix", "cautious"])
     assert result.exit_code == 0, result.output
     rec = I.load_dataset(out)
     assert rec.meta["style_mix"] == [0.1, 0.3, 0.6] and rec.meta["seed"] == 3 and f"{rec.rows} rows" in result.output
 
     pred = tmp_path / "p.pt"
-    result = runner.invoke(I.intent_app, ["train", str(recordings["test"]), str(out), "--out", str(pred),
+    result = runner.invoke(C.intent_app, ["train", str(recordings["test"]), str(out), "--out", str(pred),
                                           "--epochs", "2", "--hidden", "8", "--json", str(tmp_path / "t.json")])
     assert result.exit_code == 0, result.output
     summary = json.loads((tmp_path / "t.json").read_text())
@@ -236,7 +237,7 @@ def test_intent_commands_record_train_eval(recordings, tmp_path):
     assert summary["dataset_meta"]["style_mix"] is None  # two mixes pooled
     assert [p["style_mix"] for p in summary["dataset_meta"]["pooled"]] == [[0.2, 0.6, 0.2], [0.1, 0.3, 0.6]]
 
-    result = runner.invoke(I.intent_app, ["eval", str(pred), "--data", str(recordings["test"]), "--data", str(out),
+    result = runner.invoke(C.intent_app, ["eval", str(pred), "--data", str(recordings["test"]), "--data", str(out),
                                           "--json", str(tmp_path / "e.json"), "--plot", str(tmp_path / "rel.png")])
     assert result.exit_code == 0, result.output
     data = json.loads((tmp_path / "e.json").read_text())
@@ -260,7 +261,7 @@ def test_bad_input_is_one_line_naming_the_argument(recordings, tmp_path, monkeyp
     monkeypatch.chdir(tmp_path)
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
     args = [a.format(test=recordings["test"], bad=tmp_path / "bad.pt") for a in args]
-    result = CliRunner().invoke(I.intent_app, args)
+    result = CliRunner().invoke(C.intent_app, args)
     assert result.exit_code == 2, result.output
     assert "error:" in result.output and message in result.output and "Traceback" not in result.output
     assert len(result.output.strip().splitlines()) == 1
@@ -268,10 +269,8 @@ def test_bad_input_is_one_line_naming_the_argument(recordings, tmp_path, monkeyp
 
 
 def test_intent_app_mounts_under_the_main_cli():
-    import typer
+    from uamp.cli import app
 
-    app = typer.Typer()
-    app.add_typer(I.intent_app, name="intent")
     result = CliRunner().invoke(app, ["intent", "--help"])
     assert result.exit_code == 0
     assert all(cmd in result.output for cmd in ("record", "train", "eval"))
