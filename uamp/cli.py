@@ -287,8 +287,11 @@ def train(
             last = trainer.run(progress=update)
         except KeyboardInterrupt:
             progress.stop()
-            err_console.print(f"[yellow]interrupted[/]: checkpoint of iteration {trainer.saved_iteration} saved; "
-                              f"continue with: uamp train --resume {folder}")
+            if trainer.saved_iteration is None:
+                err_console.print("[yellow]interrupted[/] before the first iteration finished: nothing saved")
+            else:
+                err_console.print(f"[yellow]interrupted[/]: checkpoint of iteration {trainer.saved_iteration} "
+                                  f"saved; continue with: uamp train --resume {folder}")
             raise typer.Exit(130) from None
     summary = {k: v for k, v in last.items() if k.startswith("eval/")}
     table = Table(title=f"{method} on {scenario}: {trainer.agent_steps} agent steps, held-out evaluation")

@@ -27,7 +27,6 @@ Run folder::
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 import os
@@ -245,7 +244,8 @@ class Trainer:
         self.last_episode_seeds: list[int] = []
         """traffic seeds of the episodes in the latest batch, in batch order"""
         self.saved_iteration: int | None = None
-        """the iteration whose checkpoint Ctrl-C saved"""
+        """after Ctrl-C: the iteration of the checkpoint on disk (None: none completed)"""
+        self._checkpointed_iteration: int | None = self.iteration if resume else None
         self.rollout_fn = "uamp.experiments.train:rollout_job"
         """the worker task that plays one training episode ('module:function')"""
 
@@ -265,10 +265,12 @@ class Trainer:
     # -- the loop ---------------------------------------------------------------
     def run(self, progress: Callable[[dict[str, Any]], None] | None = None,
             stop_after_iterations: int | None = None) -> dict[str, Any]:
-        """Train until ``total_steps`` (or ``stop_after_iterations`` more iterations);
-        Ctrl-C saves a checkpoint of the last completed iteration first."""
+        """Train until ``total_steps`` (or ``stop_after_iterations`` more iterations).
+
+        Every completed iteration ends with an atomic checkpoint, so on Ctrl-C the
+        checkpoint of the last completed iteration is already on disk; the metrics
+        of a half-done iteration are dropped so that ``--resume`` repeats it."""
         cfg = self.config
-        done_state = self._state_snapshot()
         last: dict[str, Any] = {}
         with WorkerPool(cfg.workers, hang_timeout_s=cfg.hang_timeout_s) as pool:
             try:
@@ -277,7 +279,6 @@ class Trainer:
                     if stop_after_iterations is not None and ran >= stop_after_iterations:
                         break
                     last = self._iteration(pool)
-                    done_state = self._state_snapshot()
                     ran += 1
                     if progress:
                         progress(last)
@@ -290,7 +291,8 @@ class Trainer:
                                     agent_steps=self.agent_steps, extra={"train_config": cfg.to_dict()})
             except KeyboardInterrupt:
                 self.interrupted = True
-                self._save_snapshot(done_state)
+                self.saved_iteration = self._checkpointed_iteration
+                self._truncate_metrics(self._checkpointed_iteration or 0)
                 raise
             finally:
                 if self._writer is not None:
@@ -353,6 +355,7 @@ class Trainer:
         save_checkpoint(self.ckpt_dir / "latest.pt", self.learner, method=cfg.method,
                         env_config=to_dict(self.env_config), iteration=self.iteration, agent_steps=self.agent_steps,
                         extra={"train_config": cfg.to_dict()})
+        self._checkpointed_iteration = self.iteration
         return row
 
     def _evaluate(self, pool: WorkerPool) -> dict[str, Any]:
@@ -371,20 +374,6 @@ class Trainer:
                 "eval/av_trips": s["av_trips"]}
 
     # -- persistence --------------------------------------------------------------
-    def _state_snapshot(self) -> dict[str, Any]:
-        return {"iteration": self.iteration, "agent_steps": self.agent_steps,
-                "learner": copy.deepcopy(self.learner.state_dict()), "rng": torch.get_rng_state()}
-
-    def _save_snapshot(self, snap: dict[str, Any]) -> None:
-        """Checkpoint the state of the last completed iteration (the learner may be mid-update)."""
-        learner = PPOLearner(self.learner.variant, *self.dims, self.config.ppo)
-        learner.load_state_dict(snap["learner"])
-        save_checkpoint(self.ckpt_dir / "latest.pt", learner, method=self.config.method,
-                        env_config=to_dict(self.env_config), iteration=snap["iteration"],
-                        agent_steps=snap["agent_steps"], extra={"train_config": self.config.to_dict()})
-        self._truncate_metrics(snap["iteration"])
-        self.saved_iteration = snap["iteration"]
-
     def _log(self, row: dict[str, Any], replace_last: bool = False) -> None:
         if replace_last:
             self._truncate_metrics(self.iteration - 1)
