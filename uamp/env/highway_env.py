@@ -67,6 +67,9 @@ class HighwayEnv(ParallelEnv):
         self._snap: Snapshot | None = None
         self.demand: list[Departure] = []
         self.episode_seed: int | None = None
+        """traffic seed of the current episode (generate_demand)"""
+        self.episode_sumo_seed: int | None = None
+        """SUMO's --seed of the current episode"""
 
     # -- spaces ---------------------------------------------------------------
     @functools.lru_cache(maxsize=None)
@@ -93,6 +96,7 @@ class HighwayEnv(ParallelEnv):
             self._episode = 0
         traffic_seed, sumo_seed = np.random.SeedSequence([self._base_seed, self._episode]).generate_state(2)
         self.episode_seed = int(traffic_seed)
+        self.episode_sumo_seed = int(sumo_seed)
         self._episode += 1
         cfg = self.config
         if self._built is None:

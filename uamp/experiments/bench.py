@@ -51,17 +51,16 @@ def bench_env(config: EnvConfig, *, episodes: int = 3, seed: int = 0, repeats: i
             obs, infos = env.reset(seed=seed + ep)
             env_t += time.perf_counter() - t0
             policy.reset()
-            episode_seeds.append(env.episode_seed)
-            sumo_seed = int(np.random.SeedSequence([seed + ep, 0]).generate_state(2)[1])
+            episode_seeds.append((env.episode_seed, env.episode_sumo_seed))
             while env.agents:
-                actions = policy.act(obs, infos)
-                agent_decisions += len(actions)
+                live = env.agents
+                actions = policy.act({a: obs[a] for a in live}, {a: infos[a] for a in live})
+                agent_decisions += len(live)
                 decisions += 1
                 t0 = time.perf_counter()
                 obs, _, _, _, infos = env.step(actions)
                 env_t += time.perf_counter() - t0
             end_steps.append(int(round(env.sim_time_s / config.step_length_s)))
-            episode_seeds[-1] = (episode_seeds[-1], sumo_seed)
             done += 1
             if progress:
                 progress(done, total)
