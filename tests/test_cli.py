@@ -73,3 +73,16 @@ def test_eval_several_methods_and_seeds_reports_intervals(runner, tmp_path):
     for m in ("mvcm", "idm"):
         ci = data["methods"][m]["ci95_over_seeds"]["R_success"]
         assert ci["low"] <= ci["mean"] <= ci["high"]
+
+
+def test_python_dash_m_sees_every_command():
+    """`python -m uamp.cli` (used by subprocess tests and scripts) registers all commands first."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "uamp.cli", "bench", "--help"], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert all(cmd in out.stdout for cmd in ("env", "train", "learn"))
+    top = subprocess.run([sys.executable, "-m", "uamp.cli", "--help"], capture_output=True, text=True, timeout=120)
+    assert all(cmd in top.stdout for cmd in ("scenario", "eval", "train", "bench", "intent"))

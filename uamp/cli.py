@@ -339,12 +339,6 @@ def bench_env_cmd(
         _write_json(json_path, {"scenario": scenario, **result})
 
 
-def main() -> None:  # pragma: no cover - console entry point
-    app()
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(app())
 
 
 @bench_app.command("train")
@@ -425,3 +419,7 @@ def _mount_intent_commands() -> None:
 
 
 _mount_intent_commands()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(app())
