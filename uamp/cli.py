@@ -372,6 +372,39 @@ def bench_train_cmd(
         _write_json(json_path, result)
 
 
+@bench_app.command("infer")
+@_friendly_errors
+def bench_infer_cmd(
+    scenario: ScenarioArg = "3lane",
+    num_avs: AvsOpt = 20,
+    length_m: Annotated[Optional[float], typer.Option(
+        "--length-m", help="road length [m]; 2000 puts all 20 AVs on the road at once")] = 2000.0,
+    episodes: Annotated[int, typer.Option(help="episodes to record decisions from")] = 2,
+    json_path: JsonOpt = None,
+) -> None:
+    """UAMP's inference per decision (intent predictor + policy) beside simulating one decision."""
+    from uamp.experiments.bench import bench_inference
+
+    if episodes < 1:
+        raise UsageError(f"invalid --episodes={episodes}: at least 1")
+    cfg = _env_config(scenario, _overrides(None, length_m, None, None, num_avs, None))
+    with _progress() as progress:
+        progress.add_task("bench infer", total=None)
+        result = bench_inference(cfg, episodes=episodes)
+    table = Table(title=f"inference per decision: {result['live_avs_per_decision']:.1f} live AVs "
+                        f"(of {result['num_avs']}), {result['decisions_timed']} decisions, one thread")
+    table.add_column("part")
+    table.add_column("ms per decision", justify="right")
+    table.add_row("intent predictor (LSTM per HDV + graph attention)", f"{result['predictor_ms']:.2f}")
+    table.add_row("policy (actor on the augmented observation)", f"{result['policy_ms']:.2f}")
+    table.add_row("inference total", f"{result['inference_ms']:.2f}")
+    table.add_row("simulating the decision (env.step)", f"{result['simulation_ms']:.2f}")
+    console.print(table)
+    console.print(f"inference / simulation: {result['inference_over_simulation']:.2f}")
+    if json_path:
+        _write_json(json_path, result)
+
+
 @bench_app.command("learn")
 @_friendly_errors
 def bench_learn_cmd(

@@ -187,3 +187,75 @@ def bench_learn(method: str = "rmappo", scenario: str = "3lane", *, steps: int =
                    "eval_success": r.get("eval/R_success")} for r in rows],
         "final": {k: final[k] for k in keys}, "random": {k: random[k] for k in keys},
     }
+
+
+def bench_inference(config: EnvConfig, *, episodes: int = 2, seed: int = 0, min_live: int | None = None,
+                    repeats: int = 20) -> dict[str, Any]:
+    """Per-decision cost of UAMP's inference (intent predictor + policy) beside the cost
+    of simulating that decision.
+
+    MVCM drives ``episodes`` episodes; the decisions with at least ``min_live`` AVs on
+    the road (default: 90% of the most seen) are recorded with their observations and
+    infos, and the time of each of those ``env.step`` calls is kept. Then the intent
+    tracker (LSTM per HDV + graph attention, paper eqs. 2-4) and an actor on the
+    augmented observation (obs + K x 5 intent probabilities, the rMAPPO-sized MLP)
+    are timed on the same decisions, ``repeats`` times each, one thread.
+    Untrained weights: the cost does not depend on them.
+    """
+    import torch
+
+    from uamp.algos.ppo import PPOConfig, PPOLearner
+    from uamp.algos.rule_based import MVCMPolicy
+    from uamp.algos.variants import VARIANTS
+    from uamp.env import features as F
+    from uamp.models.intent import IntentTracker, PredictorConfig
+
+    torch.set_num_threads(1)
+    env = HighwayEnv(config, seed=seed)
+    policy = MVCMPolicy(config)
+    recorded: list[tuple[int, float, dict, dict]] = []
+    try:
+        for ep in range(episodes):
+            obs, infos = env.reset(seed=seed + ep)
+            policy.reset()
+            while env.agents:
+                live = list(env.agents)
+                step_obs = {a: obs[a] for a in live}
+                step_infos = {a: infos[a] for a in live}
+                actions = policy.act(step_obs, step_infos)
+                t0 = time.perf_counter()
+                obs, _, _, _, infos = env.step(actions)
+                recorded.append((len(live), time.perf_counter() - t0, step_obs, step_infos))
+    finally:
+        env.close()
+    most = max(n for n, *_ in recorded)
+    threshold = int(np.ceil(0.9 * most)) if min_live is None else min_live
+    chosen = [r for r in recorded if r[0] >= threshold]
+    pconfig = PredictorConfig.for_env(config)
+    tracker = IntentTracker(pconfig.build().eval(), pconfig)
+    k = config.max_neighbors
+    sc = config.scenario
+    learner = PPOLearner(VARIANTS["rmappo"], F.obs_dim(k) + 5 * k, F.state_dim(sc.num_avs, sc.lanes, sc.length_m),
+                         5, PPOConfig())
+    predictor_s = policy_s = 0.0
+    calls = 0
+    for _ in range(repeats):
+        tracker.reset()
+        for _n, _t, step_obs, step_infos in chosen:
+            agents = list(step_obs)
+            t0 = time.perf_counter()
+            probs = tracker.step(step_obs, step_infos)
+            t1 = time.perf_counter()
+            o = np.stack([step_obs[a] for a in agents])
+            aug = np.concatenate([o, np.stack([probs[a] for a in agents]).reshape(len(agents), -1)], axis=1)
+            mask = np.stack([step_infos[a]["action_mask"] for a in agents])
+            learner.act(aug, mask, learner.actor.initial_state(len(agents)), None, deterministic=True)
+            t2 = time.perf_counter()
+            predictor_s += t1 - t0
+            policy_s += t2 - t1
+            calls += 1
+    sim_s = float(np.mean([t for _n, t, *_ in chosen]))
+    return {"num_avs": sc.num_avs, "live_avs_per_decision": float(np.mean([n for n, *_ in chosen])),
+            "decisions_timed": len(chosen), "predictor_ms": 1e3 * predictor_s / calls,
+            "policy_ms": 1e3 * policy_s / calls, "inference_ms": 1e3 * (predictor_s + policy_s) / calls,
+            "simulation_ms": 1e3 * sim_s, "inference_over_simulation": (predictor_s + policy_s) / calls / sim_s}
