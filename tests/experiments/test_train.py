@@ -215,4 +215,6 @@ def test_run_folder_config_tensorboard_and_eval_through_the_cli(small, tmp_path)
     assert result.exit_code == 0, result.output
     data = json.loads(out.read_text())
     assert data["av_trips"] == 3 and 0.0 <= data["R_success"] <= 1.0
-    assert EVAL_SEED_BASE > 2**30  # evaluation seeds are disjoint from training seeds (< 2**31)
+    # Evaluation traffic seeds (EVAL_SEED_BASE + k) are disjoint from every training seed.
+    train_seeds = {train_seed(s, it, j, a, 0) for s in range(3) for it in range(20) for j in range(8) for a in range(2)}
+    assert max(train_seeds) < EVAL_SEED_BASE and len(train_seeds) == 3 * 20 * 8 * 2
