@@ -129,7 +129,7 @@ class HighwayEnv(ParallelEnv):
             self._sim.advance(1)
             joined = self._join_new_agents()
         self._snap = self._sim.snapshot()
-        obs, infos = self._observe(self.agents, {})
+        obs, infos = self._observe(self.agents)
         if not self.agents:  # the entry stayed blocked up to the horizon
             self.not_departed = [a for a in self.possible_agents if a not in self._seen]
             self._close_sim()
@@ -233,7 +233,7 @@ class HighwayEnv(ParallelEnv):
 
         self.agents = [a for a in acting if a not in exits] + joined
         observed = [a for a in acting + joined if a in snap_now.row_of]
-        obs, infos = self._observe(observed, {})
+        obs, infos = self._observe(observed)
         for agent in acting:
             if agent not in obs:  # exited and gone: its last observation and infos,
                 obs[agent] = self._last_obs[agent]  # with what its neighbours did since
@@ -305,7 +305,7 @@ class HighwayEnv(ParallelEnv):
             return "arrived"
         return None
 
-    def _observe(self, agents: list[str], infos: dict) -> tuple[dict, dict]:
+    def _observe(self, agents: list[str]) -> tuple[dict, dict]:
         cfg = self.config
         sc = cfg.scenario
         snap = self._snap

@@ -35,17 +35,15 @@ def bench_env(config: EnvConfig, *, episodes: int = 3, seed: int = 0, repeats: i
     built = build_scenario(config.scenario)
     env_times: list[float] = []
     bare_times: list[float] = []
-    decisions = agent_decisions = 0
-    end_steps: list[int] = []
     total = repeats * episodes * 2
     done = 0
-    for rep in range(repeats):
+    for _ in range(repeats):
         env = HighwayEnv(config, seed=seed)
         policy = MVCMPolicy(config)
         env_t = 0.0
-        decisions = agent_decisions = 0
-        end_steps = []
-        episode_seeds = []
+        decisions = agent_decisions = 0  # the same in every repeat: same seeds, same policy
+        end_steps: list[int] = []
+        episode_seeds: list[tuple[int, int]] = []
         for ep in range(episodes):
             t0 = time.perf_counter()
             obs, infos = env.reset(seed=seed + ep)
