@@ -73,7 +73,9 @@ __all__ = [
     "robust_expectation",
     "robust_expectation_batch",
     "sample_joint_intents",
+    "sample_joint_intents_batch",
     "sampled_support",
+    "sampled_support_batch",
     "ucvl_target_anchored",
     "ucvl_target_literal",
 ]
@@ -317,6 +319,78 @@ def sampled_support(probs: np.ndarray, joint: np.ndarray) -> tuple[np.ndarray, n
     if not total > 0.0:
         raise ValueError("joint holds only intents of probability 0 under probs: nothing to renormalise")
     return unique_joint, product / total
+
+
+def sample_joint_intents_batch(probs: np.ndarray, mask: np.ndarray, n_samples: int,
+                               rng: np.random.Generator) -> np.ndarray:
+    """:func:`sample_joint_intents` for ``N`` egos at once, each with its own HDV slots.
+
+    Args:
+        probs: ``[N, K, A]`` per-slot intent distributions; rows outside ``mask`` are ignored.
+        mask: ``[N, K]`` bool, True for the HDV slots (the factors of the product (8)).
+        n_samples: S >= 1 joint intents per ego.
+        rng: the numpy generator to draw from.
+
+    Returns:
+        ``[N, S, K]`` int64 intents; slots outside ``mask`` hold 0.
+    """
+    p = _as_float_array("probs", probs)
+    if p.ndim != 3:
+        raise ValueError(f"probs has shape {p.shape}: expected [N, K, A] (egos, slots, actions)")
+    valid = _as_mask("mask", mask, p.shape[:-1], "probs[..., 0]")
+    _check_distribution_rows("probs", p, valid, _sum_tolerance(np.asarray(probs).dtype, p.shape[-1]))
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
+        raise ValueError(f"n_samples = {n_samples!r} must be an integer >= 1")
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    p = np.where(valid[..., None], p, np.eye(p.shape[-1])[0])  # padding: a point mass, drawn as 0
+    cdf = np.cumsum(p, axis=-1)
+    cdf = cdf / cdf[..., -1:]
+    u = rng.random((p.shape[0], int(n_samples), p.shape[1]))  # [N, S, K]
+    joint = (u[..., None] >= cdf[:, None, :, :]).sum(axis=-1).astype(np.int64)
+    return np.where(valid[:, None, :], joint, 0)
+
+
+def sampled_support_batch(probs: np.ndarray, mask: np.ndarray, joint: np.ndarray) -> np.ndarray:
+    """:func:`sampled_support` for ``N`` egos at once, keeping the sample axis.
+
+    The nominal probability of each *distinct* sampled joint intent is its product
+    probability (8) over the HDV slots, renormalised over the distinct ones; a
+    repeated sample gets probability 0 at its later positions, so that
+    ``[N, S]`` rows can feed the UCVL targets (``cf_probs``: 0 = not part of the
+    support). An ego without an HDV slot gets an all-0 row (no counterfactuals).
+
+    Args:
+        probs: ``[N, K, A]``; mask: ``[N, K]`` HDV slots; joint: ``[N, S, K]`` intents
+            (entries outside ``mask`` are ignored).
+
+    Returns:
+        ``[N, S]`` float64 nominal probabilities, rows summing to 1 or all 0.
+    """
+    p = _as_float_array("probs", probs)
+    if p.ndim != 3:
+        raise ValueError(f"probs has shape {p.shape}: expected [N, K, A] (egos, slots, actions)")
+    valid = _as_mask("mask", mask, p.shape[:-1], "probs[..., 0]")
+    j = np.asarray(joint)
+    n, k, a = p.shape
+    if j.ndim != 3 or j.shape[0] != n or j.shape[2] != k or not np.issubdtype(j.dtype, np.integer):
+        raise ValueError(f"joint has shape {j.shape} and dtype {j.dtype}: expected integers of shape ({n}, S, {k})")
+    j = np.where(valid[:, None, :], j, 0)
+    if j.size and (j.min() < 0 or j.max() >= a):
+        raise ValueError(f"joint has an intent outside [0, {a}): one per action of probs")
+    factors = np.take_along_axis(p[:, None, :, :], j[..., None], axis=-1)[..., 0]  # [N, S, K]
+    product = np.where(valid[:, None, :], factors, 1.0).prod(axis=-1)  # [N, S]
+    codes = (j * (a ** np.arange(k, dtype=np.int64))).sum(axis=-1)  # [N, S], one integer per joint intent
+    order = np.argsort(codes, axis=1, kind="stable")
+    sorted_codes = np.take_along_axis(codes, order, axis=1)
+    repeat_sorted = np.zeros_like(sorted_codes, dtype=bool)
+    repeat_sorted[:, 1:] = sorted_codes[:, 1:] == sorted_codes[:, :-1]
+    repeat = np.empty_like(repeat_sorted)
+    np.put_along_axis(repeat, order, repeat_sorted, axis=1)
+    nominal = np.where(repeat, 0.0, product)
+    nominal = np.where(valid.any(axis=1)[:, None], nominal, 0.0)
+    total = nominal.sum(axis=1, keepdims=True)
+    return np.divide(nominal, total, out=np.zeros_like(nominal), where=total > 0.0)
 
 
 # --------------------------------------------------------------------------- the inner minimum over the TV ball (9)

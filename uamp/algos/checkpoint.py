@@ -87,7 +87,7 @@ class LearnedPolicy:
                  seed: int = 0) -> None:
         self.learner = learner
         self.name = name
-        self.augmenter = make_augmenter(learner.variant.augment, env_config)
+        self.augmenter = make_augmenter(learner.variant.augment, env_config, learner.predictor)
         torch.set_num_threads(1)  # tiny per-step batches: threads only add spin-wait overhead
         self.deterministic = deterministic
         self._generator = torch.Generator().manual_seed(seed)
@@ -110,4 +110,8 @@ class LearnedPolicy:
         actions, _, h_new = self.learner.act(obs, mask, h, self._generator, self.deterministic)
         for i, a in enumerate(agents):
             self._h[a] = h_new[i]
-        return {a: int(x) for a, x in zip(agents, actions)}
+        chosen = {a: int(x) for a, x in zip(agents, actions)}
+        self.augmenter.observe_actions(chosen)
+        self.last_obs = obs
+        self.last_agents = agents
+        return chosen

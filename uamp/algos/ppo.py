@@ -19,9 +19,15 @@ import torch
 from torch import Tensor
 from torch.distributions import Categorical
 
-from uamp.algos.ppo_core import ValueNorm, compute_advantages_and_returns, normalize_advantages, ppo_losses
+from uamp.algos.ppo_core import (TDTarget, ValueNorm, compute_advantages_and_returns, normalize_advantages,
+                                 ppo_losses)
+from uamp.algos.ucvl import UCVLContext, counterfactuals, learner_critic_value
 from uamp.algos.variants import Variant
+from uamp.models.intent import IntentPredictor
 from uamp.models.networks import SequenceNet, masked_logits
+from uamp.uncertainty import ucvl_target_anchored, ucvl_target_literal
+
+UCVL_TARGETS: dict[str, TDTarget] = {"anchored": ucvl_target_anchored, "literal": ucvl_target_literal}
 
 
 @dataclass(frozen=True)
@@ -53,17 +59,36 @@ class PPOConfig:
     hidden: tuple[int, ...] = (128, 128)
     """hidden layer widths of actor and critic (MAPPO's reference uses 64; 64 peaked as high on
     3lane but then fell from 1.0 to 0.8 held-out success by 600k steps, 128 stayed at 0.975)"""
+    # -- the paper's method (variants with a learned predictor / UCVL) --
+    ucvl_target: str = "anchored"
+    """UCVL TD target: 'anchored' (V(o_t+1) minus the robustness gap) or 'literal' (paper eq. 13)"""
+    ucvl_samples: int = 16
+    """joint HDV intents sampled per step for the calibrated target"""
+    uncertainty_alpha_per_m: float = 0.05
+    """spatial decay alpha of the proximity weights of epsilon [1/m]"""
+    predictor_hidden: int = 32
+    """intent predictor LSTM / attention width"""
+    predictor_lr: float = 3e-3
+    """Adam learning rate of the online intent predictor training"""
+    predictor_epochs: int = 2
+    """passes over each iteration's labelled rollouts to train the predictor online (0: frozen)"""
 
     def __post_init__(self) -> None:
         checks = {"lr": self.lr > 0, "gamma": 0 <= self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
                   "clip_eps": self.clip_eps > 0, "epochs": self.epochs >= 1, "minibatches": self.minibatches >= 1,
                   "chunk_len": self.chunk_len >= 1,
-                  "max_grad_norm": self.max_grad_norm > 0}
+                  "max_grad_norm": self.max_grad_norm > 0,
+                  "ucvl_target": self.ucvl_target in UCVL_TARGETS, "ucvl_samples": self.ucvl_samples >= 1,
+                  "uncertainty_alpha_per_m": self.uncertainty_alpha_per_m > 0,
+                  "predictor_hidden": self.predictor_hidden >= 1, "predictor_lr": self.predictor_lr > 0,
+                  "predictor_epochs": self.predictor_epochs >= 0}
         for name, ok in checks.items():
             if not ok:
                 from uamp.config import ConfigError
 
-                raise ConfigError(f"ppo.{name}", getattr(self, name), "see uamp.algos.ppo.PPOConfig")
+                allowed = f"one of {', '.join(UCVL_TARGETS)}" if name == "ucvl_target" else \
+                    "see uamp.algos.ppo.PPOConfig"
+                raise ConfigError(f"ppo.{name}", getattr(self, name), allowed)
 
 
 class Trajectory(NamedTuple):
@@ -81,6 +106,7 @@ class Trajectory(NamedTuple):
     final_value: float  # critic output on the final observation (bootstrap of a time-out), else 0
     actor_h: np.ndarray  # [T, Ha] hidden state before each step
     critic_h: np.ndarray  # [T, Hc]
+    intents: np.ndarray | None = None  # [T, K, A] the predictor's distributions (variants with a predictor)
 
     @property
     def length(self) -> int:
@@ -117,6 +143,16 @@ class PPOLearner:
         self.optimizer = torch.optim.Adam([*self.actor.parameters(), *self.critic.parameters()], lr=config.lr,
                                           eps=1e-5)
         self.value_norm = ValueNorm() if variant.value_norm else None
+        self.predictor: IntentPredictor | None = None
+        self.predictor_optimizer: torch.optim.Optimizer | None = None
+        if variant.uses_predictor:
+            self.predictor = IntentPredictor(hidden=config.predictor_hidden).eval()
+            self.predictor_optimizer = torch.optim.Adam(self.predictor.parameters(), lr=config.predictor_lr)
+
+    @property
+    def td_target(self) -> TDTarget:
+        """The TD target feeding GAE: the variant's, or the configured UCVL target."""
+        return UCVL_TARGETS[self.config.ucvl_target] if self.variant.ucvl else self.variant.td_target
 
     # -- acting (rollouts and evaluation) --------------------------------------
     @torch.inference_mode()
@@ -193,9 +229,13 @@ class PPOLearner:
 
     # -- persistence --------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
-        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
-                "optimizer": self.optimizer.state_dict(),
-                "value_norm": self.value_norm.state_dict() if self.value_norm is not None else None}
+        state = {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+                 "optimizer": self.optimizer.state_dict(),
+                 "value_norm": self.value_norm.state_dict() if self.value_norm is not None else None}
+        if self.predictor is not None:
+            state["predictor"] = self.predictor.state_dict()
+            state["predictor_optimizer"] = self.predictor_optimizer.state_dict()
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.actor.load_state_dict(state["actor"])
@@ -204,24 +244,36 @@ class PPOLearner:
             self.optimizer.load_state_dict(state["optimizer"])
         if self.value_norm is not None:
             self.value_norm.load_state_dict(state["value_norm"])
+        if self.predictor is not None:
+            if "predictor" not in state:
+                raise KeyError("predictor: the state holds no intent predictor")
+            self.predictor.load_state_dict(state["predictor"])
+            if state.get("predictor_optimizer") is not None:
+                self.predictor_optimizer.load_state_dict(state["predictor_optimizer"])
 
     def weights(self) -> dict[str, Any]:
-        """What a rollout worker needs: the networks and the value normaliser, no optimiser."""
+        """What a rollout worker needs: the networks and the value normaliser, no optimisers."""
         state = self.state_dict()
         state.pop("optimizer")
+        state.pop("predictor_optimizer", None)
         return state
 
 
-def build_batch(learner: PPOLearner, trajectories: list[Trajectory]) -> Batch:
+def build_batch(learner: PPOLearner, trajectories: list[Trajectory], ucvl: UCVLContext | None = None,
+                rng: np.random.Generator | None = None) -> Batch:
     """GAE over the variant's TD target, then chunks of ``chunk_len`` steps.
 
     Trajectories are padded into ``[T_max, N]`` so that the targets and the GAE
     recursion run once for the whole batch; ``episode_end`` stops the recursion
     at each trip's last step, and a time-out bootstraps from its final value.
+    A UCVL variant needs ``ucvl`` (the env's geometry) and ``rng`` (the joint
+    intent samples): :mod:`uamp.algos.ucvl`.
     """
     if not trajectories:
         raise ValueError("no trajectories to learn from")
     cfg, variant = learner.config, learner.variant
+    if variant.ucvl and (ucvl is None or rng is None):
+        raise ValueError(f"{variant.name} learns with UCVL: build_batch needs its UCVLContext and an rng")
     n = len(trajectories)
     t_max = max(tr.length for tr in trajectories)
     rewards = torch.zeros(t_max, n, dtype=torch.float64)
@@ -246,8 +298,13 @@ def build_batch(learner: PPOLearner, trajectories: list[Trajectory]) -> Batch:
         terminated[T - 1, j] = 1.0 if tr.terminated else 0.0
         episode_end[:T - 1, j] = 0.0
         valid[:T, j] = 1.0
-    advantages, returns = compute_advantages_and_returns(variant.td_target, rewards, values, next_values,
-                                                         terminated, episode_end, cfg.gamma, cfg.gae_lambda)
+    extras: dict[str, Tensor] = {}
+    ucvl_stats: dict[str, float] = {}
+    if variant.ucvl:
+        extras, ucvl_stats = _ucvl_extras(learner, trajectories, ucvl, rng, t_max, next_values, terminated)
+    advantages, returns = compute_advantages_and_returns(learner.td_target, rewards, values, next_values,
+                                                         terminated, episode_end, cfg.gamma, cfg.gae_lambda,
+                                                         extras)
     raw_returns = returns
     advantages = normalize_advantages(advantages, valid)
     if learner.value_norm is not None:
@@ -288,7 +345,7 @@ def build_batch(learner: PPOLearner, trajectories: list[Trajectory]) -> Batch:
         critic_h0[c] = tr.critic_h[s]
     steps = int(valid.sum())
     stats = {"agent_steps": float(steps), "trajectories": float(n),
-             "explained_variance": explained_variance(values, raw_returns, valid)}
+             "explained_variance": explained_variance(values, raw_returns, valid), **ucvl_stats}
     t = torch.as_tensor
     return Batch(t(obs), t(critic_in), t(mask), t(actions), t(old_logp), t(old_values), t(adv), t(ret), t(val),
                  t(actor_h0), t(critic_h0), stats)
@@ -300,3 +357,36 @@ def explained_variance(values: Tensor, returns: Tensor, mask: Tensor) -> float:
     r, v = returns[w], values[w]
     var = float(r.var(unbiased=False)) if r.numel() > 1 else 0.0
     return math.nan if var == 0.0 else 1.0 - float((r - v).var(unbiased=False)) / var
+
+
+def _ucvl_extras(learner: PPOLearner, trajectories: list[Trajectory], ctx: UCVLContext, rng: np.random.Generator,
+                 t_max: int, next_values: Tensor, terminated: Tensor) -> tuple[dict[str, Tensor], dict[str, float]]:
+    """``cf_values``, ``cf_probs`` ``[T_max, N, S]`` and ``eps`` ``[T_max, N]`` of every real step."""
+    for tr in trajectories:
+        if tr.intents is None:
+            raise ValueError(f"trajectory of {tr.agent} has no intent distributions: UCVL needs the predictor's")
+    obs = np.concatenate([tr.obs for tr in trajectories])
+    cf = counterfactuals(learner_critic_value(learner), obs, np.concatenate([tr.actions for tr in trajectories]),
+                         np.concatenate([tr.intents for tr in trajectories]), ctx, rng)
+    n, s = len(trajectories), ctx.samples
+    cf_values = torch.zeros(t_max, n, s, dtype=torch.float64)
+    cf_probs = torch.zeros(t_max, n, s, dtype=torch.float64)
+    eps = torch.zeros(t_max, n, dtype=torch.float64)
+    start = 0
+    for j, tr in enumerate(trajectories):
+        T = tr.length
+        cf_values[:T, j] = torch.from_numpy(cf.cf_values[start:start + T])
+        cf_probs[:T, j] = torch.from_numpy(cf.cf_probs[start:start + T])
+        eps[:T, j] = torch.from_numpy(cf.eps[start:start + T])
+        start += T
+    nominal, robust = cf.nominal_and_robust()
+    has = cf.has_support
+    # The observed next value of every step, in step order (for how far the counterfactuals sit from it).
+    observed = torch.cat([next_values[:tr.length, j] for j, tr in enumerate(trajectories)]).numpy()
+    live = torch.cat([1.0 - terminated[:tr.length, j] for j, tr in enumerate(trajectories)]).numpy() > 0.5
+    sel = has & live
+    stats = {"ucvl/eps_mean": float(cf.eps.mean()), "ucvl/eps_p90": float(np.quantile(cf.eps, 0.9)),
+             "ucvl/support_mean": float((cf.cf_probs > 0).sum(axis=1)[has].mean()) if has.any() else 0.0,
+             "ucvl/gap_mean": float((nominal - robust)[sel].mean()) if sel.any() else 0.0,
+             "ucvl/cf_minus_observed": float((nominal - observed)[sel].mean()) if sel.any() else 0.0}
+    return {"cf_values": cf_values, "cf_probs": cf_probs, "eps": eps}, stats

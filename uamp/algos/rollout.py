@@ -5,6 +5,11 @@ own recurrent state (reset when it enters the road). An AV's trajectory ends
 when it leaves: a true terminal (arrived, collided, teleported) bootstraps
 nothing, a time-out bootstraps from the critic's value of its final
 observation.
+
+Variants with the learned intent predictor also record, per step, the
+predictor's distributions (for UCVL) and its labelled training rows (the HDV
+intents performed over the interval, which the next step's infos bring): the
+trainer fits the predictor on them online (:mod:`uamp.experiments.train`).
 """
 
 from __future__ import annotations
@@ -15,10 +20,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from uamp.algos.augment import ObservationAugmenter, make_augmenter
+from uamp.algos.augment import ObservationAugmenter, PredictedIntents, make_augmenter
 from uamp.algos.ppo import PPOLearner, Trajectory
 from uamp.env import HighwayEnv
+from uamp.config import STYLES
 from uamp.env.trips import TripRecorder
+from uamp.models.intent import slot_distances_m
 from uamp.metrics import Trip
 
 
@@ -38,7 +45,11 @@ class EpisodeRollout:
     sim_time_s: float = 0.0
     """wall time spent in env.reset and env.step"""
     inference_time_s: float = 0.0
-    """wall time spent in the policy and critic forward passes"""
+    """wall time spent in the policy, critic and predictor forward passes"""
+    intent_rows: dict[str, np.ndarray] | None = None
+    """labelled predictor rows in the layout of uamp.experiments.intent (variants with a predictor)"""
+    predicted: tuple[np.ndarray, np.ndarray] | None = None
+    """(probs [M, A], labels [M]) of every labelled HDV slot as predicted online, before training on it"""
 
 
 class _Buffer:
@@ -52,6 +63,57 @@ class _Buffer:
         self.rewards: list[float] = []
         self.actor_h: list[np.ndarray] = []
         self.critic_h: list[np.ndarray] = []
+        self.intents: list[np.ndarray] = []
+
+
+STYLE_CODE = {s: i for i, s in enumerate(STYLES)}
+
+
+class _IntentRows:
+    """The predictor's labelled rows of one episode (uamp.experiments.intent layout)."""
+
+    def __init__(self, radius_m: float, lanes: int) -> None:
+        self.radius_m, self.lanes = radius_m, lanes
+        self.cols: dict[str, list[np.ndarray]] = {k: [] for k in (
+            "features", "adjacency", "hdv_mask", "track_ids", "labels", "styles", "dist_m", "episode", "ego", "step")}
+        self.probs: list[np.ndarray] = []
+        self.track_of: dict[str, int] = {}
+        self.decisions: dict[str, int] = {}
+        self.pending: tuple[list[str], np.ndarray, np.ndarray] | None = None
+
+    def record(self, agents: list[str], obs: np.ndarray, infos, aug: PredictedIntents) -> None:
+        """One decision: ``obs`` [N, D] the env's (physical) observations of ``agents``."""
+        feats, mask, adj = aug.last_inputs
+        c = self.cols
+        c["features"].append(feats)
+        c["adjacency"].append(adj)
+        c["hdv_mask"].append(mask)
+        c["dist_m"].append(slot_distances_m(obs, radius_m=self.radius_m, lanes=self.lanes))
+        c["track_ids"].append(np.array([[self.track_of.setdefault(v, len(self.track_of)) if v else -1
+                                         for v in infos[a]["neighbor_ids"]] for a in agents], dtype=np.int32))
+        c["styles"].append(np.array([[STYLE_CODE.get(x, -1) for x in infos[a]["neighbor_styles"]] for a in agents],
+                                    dtype=np.int8))
+        c["episode"].append(np.zeros(len(agents), dtype=np.int32))
+        c["ego"].append(np.array([int(a.rsplit("_", 1)[1]) for a in agents], dtype=np.int32))
+        c["step"].append(np.array([self.decisions.get(a, 0) for a in agents], dtype=np.int32))
+        for a in agents:
+            self.decisions[a] = self.decisions.get(a, 0) + 1
+        self.pending = (agents, mask, aug.last_probs)
+
+    def labels(self, infos) -> None:
+        """The intents performed over the interval just simulated (the next step's infos)."""
+        agents, mask, probs = self.pending
+        labels = np.array([infos[a]["intent_labels"] for a in agents], dtype=np.int8)
+        labels = np.where(mask, labels, -1).astype(np.int8)
+        self.cols["labels"].append(labels)
+        sel = labels >= 0
+        self.probs.append(np.concatenate([probs[sel], labels[sel][:, None].astype(np.float32)], axis=1))
+        self.pending = None
+
+    def arrays(self) -> tuple[dict[str, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        rows = {k: np.concatenate(v) for k, v in self.cols.items()}
+        pl = np.concatenate(self.probs) if self.probs else np.zeros((0, 6), dtype=np.float32)
+        return rows, (pl[:, :-1], pl[:, -1].astype(np.int64))
 
 
 def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torch.Generator | None,
@@ -59,8 +121,10 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
     """One training episode of traffic seed ``seed``; ``augmenter`` builds the method's
     observation from the env's (default: the variant's own)."""
     variant = learner.variant
-    augmenter = augmenter or make_augmenter(variant.augment, env.config)
+    augmenter = augmenter or make_augmenter(variant.augment, env.config, learner.predictor)
     augmenter.reset()
+    rows = (_IntentRows(env.config.perception_radius_m, env.config.scenario.lanes)
+            if isinstance(augmenter, PredictedIntents) else None)
     t0 = time.perf_counter()
     obs, infos = env.reset(seed=seed)
     sim_t = time.perf_counter() - t0
@@ -83,14 +147,18 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
                 critic_h[a] = learner.critic.initial_state(1)[0]
                 buffers[a] = _Buffer()
         t1 = time.perf_counter()
-        o = augmenter(agents, np.stack([obs[a] for a in agents]), infos)
+        base = np.stack([obs[a] for a in agents])
+        o = augmenter(agents, base, infos)
         m = np.stack([infos[a]["action_mask"] for a in agents])
         c = variant.critic_inputs(o, state) if state is not None else o
         ah = torch.stack([actor_h[a] for a in agents])
         ch = torch.stack([critic_h[a] for a in agents])
         actions, logp, ah_new = learner.act(o, m, ah, generator, deterministic)
         values, ch_new = learner.value(c, ch)
+        augmenter.observe_actions(dict(zip(agents, actions.tolist())))
         inf_t += time.perf_counter() - t1
+        if rows is not None:
+            rows.record(agents, base, infos, augmenter)
         for i, a in enumerate(agents):
             b = buffers[a]
             b.obs.append(o[i])
@@ -101,6 +169,8 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
             b.values.append(float(values[i]))
             b.actor_h.append(ah[i].numpy())
             b.critic_h.append(ch[i].numpy())
+            if rows is not None:
+                b.intents.append(augmenter.last_probs[i])
             actor_h[a], critic_h[a] = ah_new[i], ch_new[i]
         t1 = time.perf_counter()
         obs, rewards, terminations, truncations, infos = env.step({a: int(x) for a, x in zip(agents, actions)})
@@ -108,12 +178,14 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
         env_steps += 1
         agent_steps += len(agents)
         recorder.step(agents, infos)
+        if rows is not None:
+            rows.labels(infos)
         state = env.state() if variant.centralized_critic else None
         finished_truncated = [a for a in agents if truncations.get(a, False) and not terminations.get(a, False)]
         final_values: dict[str, float] = {}
         if finished_truncated:
             t1 = time.perf_counter()
-            fo = augmenter(finished_truncated, np.stack([obs[a] for a in finished_truncated]), infos)
+            fo = augmenter(finished_truncated, np.stack([obs[a] for a in finished_truncated]), infos, final=True)
             fc = variant.critic_inputs(fo, state) if state is not None else fo
             fv, _ = learner.value(fc, torch.stack([critic_h[a] for a in finished_truncated]))
             inf_t += time.perf_counter() - t1
@@ -128,8 +200,11 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
                 trajectories.append(_finish(a, buffers.pop(a), terminated=bool(terminations.get(a, False)),
                                             final_value=final_values.get(a, 0.0)))
     trajectories.sort(key=lambda tr: int(tr.agent.rsplit("_", 1)[1]))
-    return EpisodeRollout(seed, trajectories, recorder.trips(env.early_exits), episode_return, terms_total,
-                          env_steps, agent_steps, sim_t, inf_t)
+    out = EpisodeRollout(seed, trajectories, recorder.trips(env.early_exits), episode_return, terms_total,
+                         env_steps, agent_steps, sim_t, inf_t)
+    if rows is not None and rows.cols["features"]:
+        out.intent_rows, out.predicted = rows.arrays()
+    return out
 
 
 def _finish(agent: str, b: _Buffer, terminated: bool, final_value: float) -> Trajectory:
@@ -146,4 +221,5 @@ def _finish(agent: str, b: _Buffer, terminated: bool, final_value: float) -> Tra
         final_value=float(final_value) if not terminated else 0.0,
         actor_h=np.asarray(b.actor_h, dtype=np.float32).reshape(len(b.actions), -1),
         critic_h=np.asarray(b.critic_h, dtype=np.float32).reshape(len(b.actions), -1),
+        intents=np.asarray(b.intents, dtype=np.float32) if b.intents else None,
     )

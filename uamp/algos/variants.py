@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uamp.algos.augment import PREDICTOR_AUGMENTATIONS
 from uamp.algos.ppo_core import TDTarget, standard_td_target
 
 
@@ -36,7 +37,22 @@ class Variant:
     """the TD target y_t whose errors feed GAE"""
     augment: str = "none"
     """what the observation carries beyond the shared base (uamp.algos.augment)"""
+    ucvl: bool = False
+    """uncertainty-calibrated value learning: the TD target is PPOConfig.ucvl_target over
+    counterfactual next observations (uamp.algos.ucvl); needs the predictor and a local critic"""
     description: str = ""
+
+    def __post_init__(self) -> None:
+        if self.ucvl and not self.uses_predictor:
+            raise ValueError(f"{self.name}: UCVL needs the intent predictor (augment in {PREDICTOR_AUGMENTATIONS})")
+        if self.ucvl and (self.centralized_critic or self.recurrent):
+            raise ValueError(f"{self.name}: UCVL evaluates the critic on counterfactual local observations, "
+                             "so the critic must be decentralised and feed-forward")
+
+    @property
+    def uses_predictor(self) -> bool:
+        """the rollouts run (and train) the learned intent predictor"""
+        return self.augment in PREDICTOR_AUGMENTATIONS
 
     def critic_dim(self, obs_dim: int, state_dim: int) -> int:
         return obs_dim + state_dim if self.centralized_critic else obs_dim
@@ -63,4 +79,23 @@ VARIANTS: dict[str, Variant] = {
     "pdrl": Variant("pdrl", centralized_critic=False, recurrent=False, value_norm=False, huber_delta=None,
                     value_clip_eps=None, augment="physics",
                     description="IPPO with physics-based (IDM/MOBIL) neighbour intents in the observation"),
+    # MAPPO-PIS (Guo et al. 2024): MAPPO (centralised critic, value normalisation, Huber
+    # loss, value clipping; feed-forward as MAPPO's default) whose AVs share their intended
+    # manoeuvre with AV neighbours; HDV intents enter as the predictor's most probable one.
+    "mappo-pis": Variant("mappo-pis", centralized_critic=True, recurrent=False, value_norm=True, huber_delta=10.0,
+                         value_clip_eps=0.2, augment="pis",
+                         description="MAPPO with intent sharing among AVs and deterministic HDV intents"),
+    # UAMP (the paper): the predictor's distributions in the observation (eq. 9), PPO with
+    # the uncertainty-calibrated TD target (eq. 13) on a critic V(ô_t) of the local
+    # augmented observation.
+    "uamp": Variant("uamp", centralized_critic=False, recurrent=False, value_norm=False, huber_delta=None,
+                    value_clip_eps=None, augment="intent", ucvl=True,
+                    description="intent distributions in the observation, uncertainty-calibrated values"),
+    # Ablations (paper, "Ablation Study").
+    "uamp-no-intent": Variant("uamp-no-intent", centralized_critic=False, recurrent=False, value_norm=False,
+                              huber_delta=None, value_clip_eps=None, augment="intent-hidden", ucvl=True,
+                              description="UAMP without intent prediction in the observation (UCVL kept)"),
+    "uamp-no-ucvl": Variant("uamp-no-ucvl", centralized_critic=False, recurrent=False, value_norm=False,
+                            huber_delta=None, value_clip_eps=None, augment="intent",
+                            description="UAMP with the standard TD target (intent distributions kept)"),
 }

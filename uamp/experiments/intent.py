@@ -365,38 +365,23 @@ def _seed(*tags: int) -> int:
     return int(np.random.SeedSequence(list(tags)).generate_state(1)[0])
 
 
-def train_predictor(dataset: IntentDataset, config: IntentTrainConfig | None = None, *,
-                    progress: Callable[[int, float], None] | None = None, **overrides: Any
-                    ) -> tuple[IntentPredictor, PredictorConfig, dict[str, Any]]:
-    """Train on every labelled HDV slot by cross-entropy; returns (predictor, its
-    config, a training summary). ``overrides`` are :class:`IntentTrainConfig`
-    fields (``epochs=5, seed=1``). Two runs with the same seed give the same weights."""
-    cfg = dataclasses.replace(config or IntentTrainConfig(), **overrides)
-    with _one_torch_thread():
-        return _train(dataset, cfg, progress)
-
-
-def _train(dataset: IntentDataset, cfg: IntentTrainConfig, progress: Callable[[int, float], None] | None
-           ) -> tuple[IntentPredictor, PredictorConfig, dict[str, Any]]:
-    from uamp.experiments.train import versions
-
-    seqs = ego_sequences(dataset)
-    n_labels = int(dataset.labelled.sum())
-    if n_labels == 0:
-        raise IntentDataError("the dataset has no labelled HDV slot to train on (record more episodes)")
-    if "env_config" not in dataset.meta:
-        raise IntentDataError("the dataset's metadata has no env_config (record it with 'uamp intent record')")
-    pcfg = PredictorConfig.for_env(env_config_from_dict(dataset.meta["env_config"]), hidden=cfg.hidden)
+def fit_epochs(model: IntentPredictor, optimiser: torch.optim.Optimizer, dataset: IntentDataset,
+               cfg: IntentTrainConfig, *, seed_tags: Sequence[int], epochs: int | None = None,
+               sequences: Sequence[np.ndarray] | None = None,
+               progress: Callable[[int, float], None] | None = None) -> list[float]:
+    """``epochs`` (default ``cfg.epochs``) passes of truncated-BPTT cross-entropy over the
+    dataset's ego sequences, updating ``model`` in place with ``optimiser``; sequence order
+    from ``(*seed_tags, epoch)``. Returns the mean loss per labelled slot of each epoch.
+    Used offline (:func:`train_predictor`) and online during RL, where the trainer calls it
+    on each iteration's rollouts."""
+    seqs = ego_sequences(dataset) if sequences is None else sequences
+    if not seqs:
+        return []
     data = _Tensors.of(dataset, previous_slots(dataset, seqs))
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(_seed(cfg.seed, 1))
-        model = pcfg.build()
-    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     losses: list[float] = []
-    started = time.perf_counter()
     model.train()
-    for epoch in range(cfg.epochs):
-        order = torch.randperm(len(seqs), generator=torch.Generator().manual_seed(_seed(cfg.seed, 2, epoch)))
+    for epoch in range(cfg.epochs if epochs is None else epochs):
+        order = torch.randperm(len(seqs), generator=torch.Generator().manual_seed(_seed(*seed_tags, epoch)))
         total, count = 0.0, 0
         for start in range(0, len(seqs), cfg.batch_sequences):
             idx = _time_index([seqs[i] for i in order[start:start + cfg.batch_sequences].tolist()], data.pad)
@@ -423,6 +408,38 @@ def _train(dataset: IntentDataset, cfg: IntentTrainConfig, progress: Callable[[i
         losses.append(total / max(count, 1))
         if progress:
             progress(epoch + 1, losses[-1])
+    model.eval()
+    return losses
+
+
+def train_predictor(dataset: IntentDataset, config: IntentTrainConfig | None = None, *,
+                    progress: Callable[[int, float], None] | None = None, **overrides: Any
+                    ) -> tuple[IntentPredictor, PredictorConfig, dict[str, Any]]:
+    """Train on every labelled HDV slot by cross-entropy; returns (predictor, its
+    config, a training summary). ``overrides`` are :class:`IntentTrainConfig`
+    fields (``epochs=5, seed=1``). Two runs with the same seed give the same weights."""
+    cfg = dataclasses.replace(config or IntentTrainConfig(), **overrides)
+    with _one_torch_thread():
+        return _train(dataset, cfg, progress)
+
+
+def _train(dataset: IntentDataset, cfg: IntentTrainConfig, progress: Callable[[int, float], None] | None
+           ) -> tuple[IntentPredictor, PredictorConfig, dict[str, Any]]:
+    from uamp.experiments.train import versions
+
+    seqs = ego_sequences(dataset)
+    n_labels = int(dataset.labelled.sum())
+    if n_labels == 0:
+        raise IntentDataError("the dataset has no labelled HDV slot to train on (record more episodes)")
+    if "env_config" not in dataset.meta:
+        raise IntentDataError("the dataset's metadata has no env_config (record it with 'uamp intent record')")
+    pcfg = PredictorConfig.for_env(env_config_from_dict(dataset.meta["env_config"]), hidden=cfg.hidden)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(_seed(cfg.seed, 1))
+        model = pcfg.build()
+    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    started = time.perf_counter()
+    losses = fit_epochs(model, optimiser, dataset, cfg, seed_tags=(cfg.seed, 2), sequences=seqs, progress=progress)
     model.eval()
     prior = np.bincount(dataset.labels[dataset.labelled].astype(np.int64), minlength=len(ACTIONS)) / n_labels
     summary = {"train": dataclasses.asdict(cfg), "loss_per_epoch": losses, "train_labels": n_labels,

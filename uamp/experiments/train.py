@@ -48,6 +48,7 @@ from uamp.algos.checkpoint import (CheckpointError, LearnedPolicy, learner_from_
 from uamp.algos.ppo import PPOConfig, PPOLearner, build_batch
 from uamp.algos.registry import MethodError
 from uamp.algos.rollout import EpisodeRollout, run_episode
+from uamp.algos.ucvl import UCVLContext
 from uamp.algos.variants import VARIANTS
 from uamp.config import ConfigError, EnvConfig, build_env_config, env_config_from_dict, to_dict
 from uamp.env import HighwayEnv
@@ -83,6 +84,9 @@ class TrainConfig:
     """held-out episodes per evaluation"""
     hang_timeout_s: float = 300.0
     """a worker silent this long is considered hung and restarted [s]"""
+    predictor: str | None = None
+    """start the intent predictor from this file (`uamp intent train`), else from scratch;
+    either way it is trained online unless ppo.predictor_epochs is 0"""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO hyper-parameters"""
 
@@ -95,6 +99,10 @@ class TrainConfig:
         for name, ok in checks.items():
             if not ok:
                 raise ConfigError(name, getattr(self, name), "see `uamp train --help`")
+        if self.predictor is not None and not VARIANTS[self.method].uses_predictor:
+            raise ConfigError("predictor", self.predictor,
+                              f"only for methods with an intent predictor "
+                              f"({', '.join(m for m, v in VARIANTS.items() if v.uses_predictor)})")
 
     def env_config(self) -> EnvConfig:
         return build_env_config(None, {**load_preset(self.scenario), **self.overrides})
@@ -160,6 +168,8 @@ def _worker_env_and_learner(args: Mapping[str, Any]) -> tuple[HighwayEnv, PPOLea
     learner.critic.load_state_dict(weights["critic"])
     if learner.value_norm is not None:
         learner.value_norm.load_state_dict(weights["value_norm"])
+    if learner.predictor is not None:
+        learner.predictor.load_state_dict(weights["predictor"])
     return _CACHE["env"], learner
 
 
@@ -232,6 +242,8 @@ class Trainer:
                 raise CheckpointError(f"{self.run_dir} already holds a run; use --resume or another --run-dir")
             torch.manual_seed(int(np.random.SeedSequence([config.seed, 3]).generate_state(1)[0]))
             self.learner = PPOLearner(VARIANTS[config.method], *self.dims, config.ppo)
+            if config.predictor is not None:
+                _warm_start_predictor(self.learner, Path(config.predictor), self.env_config)
             self.run_dir.mkdir(parents=True, exist_ok=True)
             write_json(self.run_dir / "config.json", {
                 "train": self.config.to_dict(), "env": to_dict(self.env_config), "versions": versions(),
@@ -320,11 +332,21 @@ class Trainer:
 
         t1 = time.perf_counter()
         trajectories = [tr for ep in episodes for tr in ep.trajectories]
-        batch = build_batch(self.learner, trajectories)
+        variant = self.learner.variant
+        ucvl = None
+        if variant.ucvl:
+            ucvl = UCVLContext.for_env(self.env_config, samples=cfg.ppo.ucvl_samples,
+                                       alpha_per_m=cfg.ppo.uncertainty_alpha_per_m,
+                                       append_intents=variant.augment == "intent")
+        rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 5, it]))
+        batch = build_batch(self.learner, trajectories, ucvl, rng)
         lr = self.learner.set_progress(min(self.agent_steps / cfg.total_steps, 1.0))
         gen = torch.Generator().manual_seed(int(np.random.SeedSequence([cfg.seed, 2, it]).generate_state(1)[0]))
         train_stats = self.learner.update(batch, gen)
         t_update = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        intent_stats = self._train_predictor(episodes, it) if variant.uses_predictor else {}
+        t_predictor = time.perf_counter() - t2
 
         steps = sum(ep.agent_steps for ep in episodes)
         self.agent_steps += steps
@@ -333,7 +355,7 @@ class Trainer:
         summary = metrics.summarize(trips)
         sim_s = sum(ep.sim_time_s for ep in episodes)
         inf_s = sum(ep.inference_time_s for ep in episodes)
-        busy = sim_s + inf_s + t_update
+        busy = sim_s + inf_s + t_update + t_predictor
         wall = time.perf_counter() - t0
         row: dict[str, Any] = {
             "iteration": self.iteration, "agent_steps": self.agent_steps,
@@ -345,9 +367,11 @@ class Trainer:
             "rollout/V_avg": summary["V_avg"], "rollout/T_travel": summary["T_travel"], "rollout/J_acc": summary["J_acc"],
             **{f"train/{k}": v for k, v in train_stats.items()},
             "train/lr": lr, "train/explained_variance": batch.stats["explained_variance"],
+            **{k: v for k, v in batch.stats.items() if k.startswith("ucvl/")}, **intent_stats,
             "workers/restarts": restarts, "workers/dropped_episodes": dropped,
             "time/steps_per_s": steps / wall, "time/collect_s": t_collect, "time/update_s": t_update,
             "time/sim_share": sim_s / busy, "time/inference_share": inf_s / busy, "time/update_share": t_update / busy,
+            "time/predictor_s": t_predictor,
         }
         if cfg.eval_every and self.iteration % cfg.eval_every == 0:
             row.update(self._evaluate(pool))
@@ -357,6 +381,38 @@ class Trainer:
                         extra={"train_config": cfg.to_dict()})
         self._checkpointed_iteration = self.iteration
         return row
+
+    def _train_predictor(self, episodes: list[EpisodeRollout], it: int) -> dict[str, float]:
+        """Score the predictor on this iteration's rollouts as it predicted them online (before
+        seeing their labels), then fit it on them: ``ppo.predictor_epochs`` passes."""
+        from uamp.experiments.intent import (IntentTrainConfig, accuracy, concat_datasets, fit_epochs,
+                                             negative_log_likelihood)
+
+        learner, cfg = self.learner, self.config
+        parts = [ep for ep in episodes if ep.intent_rows is not None]
+        if not parts:
+            return {}
+        probs = np.concatenate([ep.predicted[0] for ep in parts])
+        labels = np.concatenate([ep.predicted[1] for ep in parts])
+        stats: dict[str, float] = {"intent/labels": float(len(labels))}
+        if len(labels):
+            stats["intent/accuracy"] = accuracy(probs, labels)
+            stats["intent/nll"] = negative_log_likelihood(probs, labels)
+            stats["intent/keep_rate"] = float(np.mean(labels == 0))
+        if cfg.ppo.predictor_epochs == 0 or not len(labels):
+            return stats
+        data = concat_datasets([_rows_dataset(ep.intent_rows, i, self.env_config) for i, ep in enumerate(parts)])
+        icfg = IntentTrainConfig(hidden=cfg.ppo.predictor_hidden, lr=cfg.ppo.predictor_lr)
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # tiny per-step ops: one thread (experiments.intent)
+        try:
+            losses = fit_epochs(learner.predictor, learner.predictor_optimizer, data, icfg,
+                                seed_tags=(cfg.seed, 6, it), epochs=cfg.ppo.predictor_epochs)
+        finally:
+            torch.set_num_threads(threads)
+        if losses:
+            stats["intent/train_loss"] = losses[-1]
+        return stats
 
     def _evaluate(self, pool: WorkerPool) -> dict[str, Any]:
         cfg = self.config
@@ -400,6 +456,30 @@ class Trainer:
             return
         kept = [line for line in path.read_text().splitlines() if line and json.loads(line)["iteration"] <= iteration]
         write_atomic(path, lambda tmp: tmp.write_text("".join(line + "\n" for line in kept)))
+
+
+def _rows_dataset(rows: Mapping[str, np.ndarray], episode: int, env_config: EnvConfig):
+    """One rollout's predictor rows as an :class:`~uamp.experiments.intent.IntentDataset` (episode ``episode``)."""
+    from uamp.experiments.intent import DATA_FORMAT, DATA_VERSION, IntentDataset
+
+    arrays = dict(rows)
+    arrays["episode"] = np.full_like(arrays["episode"], episode)
+    return IntentDataset(**arrays, meta={"format": DATA_FORMAT, "version": DATA_VERSION,
+                                         "env_config": to_dict(env_config)})
+
+
+def _warm_start_predictor(learner: PPOLearner, path: Path, env_config: EnvConfig) -> None:
+    """Load a predictor trained by `uamp intent train` into the learner, after checking it fits."""
+    from uamp.models.intent import PredictorConfig, load_predictor
+
+    predictor, pcfg, _ = load_predictor(path)
+    want = PredictorConfig.for_env(env_config, hidden=learner.config.predictor_hidden)
+    if pcfg != want:
+        diff = {k: (getattr(pcfg, k), getattr(want, k)) for k in dataclasses.asdict(want)
+                if getattr(pcfg, k) != getattr(want, k)}
+        raise ConfigError("predictor", str(path), "a predictor for this scenario and ppo.predictor_hidden; it differs "
+                          "in " + ", ".join(f"{k} (file {a}, run {b})" for k, (a, b) in diff.items()))
+    learner.predictor.load_state_dict(predictor.state_dict())
 
 
 def read_metrics(run_dir: Path) -> list[dict[str, Any]]:

@@ -241,13 +241,16 @@ class IntentTracker:
         """Forget every state (call at the start of each episode)."""
         self.states = {}
 
-    def step(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]
-             ) -> dict[str, np.ndarray]:
+    def step(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]],
+             commit: bool = True) -> dict[str, np.ndarray]:
         """Per agent the intent distributions ``[K, A]`` float32 of its neighbour
-        slots (rows of zeros for padding and AV slots)."""
+        slots (rows of zeros for padding and AV slots). ``commit=False`` predicts
+        without advancing any state (e.g. for the final observation of an AV that
+        leaves, while the others carry on)."""
         agents = list(observations)
         if not agents:
-            self.states = {}
+            if commit:
+                self.states = {}
             return {}
         obs = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])
         feats, mask, adj = self.config.graph_inputs(obs)
@@ -272,8 +275,9 @@ class IntentTracker:
             mask_t = torch.from_numpy(mask)
             logits, hc_new = self.predictor(torch.from_numpy(feats), hc, mask_t, torch.from_numpy(adj))
             probs = intent_probs(logits, mask_t).numpy()
-        self.states = {(agent, ids_of[i][slot]): hc_new[i, slot].clone()
-                       for i, agent in enumerate(agents) for slot in np.flatnonzero(mask[i])}
+        if commit:
+            self.states = {(agent, ids_of[i][slot]): hc_new[i, slot].clone()
+                           for i, agent in enumerate(agents) for slot in np.flatnonzero(mask[i])}
         return {agent: probs[i].astype(np.float32) for i, agent in enumerate(agents)}
 
 

@@ -1,0 +1,155 @@
+"""Uncertainty-calibrated value learning in the PPO loop (paper eqs. 8-14, appendix algorithm).
+
+For every recorded step ``t`` of an AV, with its augmented observation ô_t,
+its primitive a_t and the predictor's distributions p_t^v of its HDV
+neighbours:
+
+1. ε_t from the distributions and the slot distances (eqs. 5-7,
+   :func:`uamp.uncertainty.epsilon`);
+2. S joint HDV intents sampled from the product distribution (8), with the
+   nominal distribution on their distinct values
+   (:func:`uamp.uncertainty.sampled_support_batch`);
+3. for each, the counterfactual next observation õ_{t+1} = f(o_t, a_t, a_hdv)
+   (:func:`uamp.algos.counterfactual.counterfactual_transition`);
+4. the critic's value of each õ_{t+1}; its intent part is the distribution
+   the vehicle now in each slot had at t (carried by ``source_slot``): the
+   predictor's next output would need the LSTM stepped on a state that never
+   happened, and over one decision the distributions change little;
+5. ``cf_values``, ``cf_probs`` and ``eps`` as the ``extras`` of the UCVL TD
+   targets (:func:`uamp.uncertainty.ucvl_target_anchored` or
+   :func:`~uamp.uncertainty.ucvl_target_literal`), which feed GAE unchanged.
+
+The critic must see the local (augmented) observation, as the paper's
+``V_phi(ô_t, i)``: a counterfactual global state cannot be built from one
+AV's observation, and a recurrent critic has no state for a step that never
+happened. :class:`uamp.algos.variants.Variant` enforces both.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+
+from uamp.algos.counterfactual import counterfactual_transition, transition_kwargs
+from uamp.config import ACTIONS, EnvConfig
+from uamp.env import features as F
+from uamp.models.intent import hdv_mask, slot_distances_m
+from uamp.uncertainty import epsilon, robust_expectation_batch, sample_joint_intents_batch, sampled_support_batch
+
+CRITIC_CHUNK = 32768
+"""counterfactual observations per critic forward pass (bounds memory)"""
+
+
+@dataclass(frozen=True)
+class UCVLContext:
+    """What the counterfactuals need beyond the learner: the env's geometry and the method's settings."""
+
+    transition: dict[str, Any]
+    """keyword arguments of counterfactual_transition (transition_kwargs of the env config)"""
+    radius_m: float
+    lanes: int
+    max_neighbors: int
+    samples: int
+    """S, joint intents sampled per step"""
+    alpha_per_m: float
+    """spatial decay of the proximity weights [1/m]"""
+    append_intents: bool
+    """the observation carries the distributions (augment 'intent'), so õ gets them too"""
+
+    @classmethod
+    def for_env(cls, config: EnvConfig, *, samples: int, alpha_per_m: float, append_intents: bool) -> "UCVLContext":
+        return cls(transition_kwargs(config), config.perception_radius_m, config.scenario.lanes,
+                   config.max_neighbors, samples, alpha_per_m, append_intents)
+
+    @property
+    def base_dim(self) -> int:
+        return F.obs_dim(self.max_neighbors)
+
+
+class Counterfactuals(NamedTuple):
+    """Per step: the radius, the support and the critic on it."""
+
+    eps: np.ndarray  # [M] float64 in [0, 1]
+    cf_probs: np.ndarray  # [M, S] nominal on the distinct samples, 0 = repeat / none
+    cf_values: np.ndarray  # [M, S] critic values V(õ) in value space (denormalised)
+    joint: np.ndarray  # [M, S, K] sampled intents (0 outside HDV slots)
+
+    @property
+    def has_support(self) -> np.ndarray:
+        return self.cf_probs.sum(axis=1) > 0.0
+
+    def nominal_and_robust(self) -> tuple[np.ndarray, np.ndarray]:
+        """``E_P[V(õ)]`` and ``min_{Q in U} E_Q[V(õ)]`` per step; NaN where there is no HDV neighbour."""
+        has = self.has_support
+        nominal = np.full(len(self.eps), np.nan)
+        robust = np.full(len(self.eps), np.nan)
+        if has.any():
+            p, v = self.cf_probs[has], self.cf_values[has]
+            nominal[has] = (p * v).sum(axis=1)
+            robust[has] = robust_expectation_batch(v, p, self.eps[has], support=p > 0.0)
+        return nominal, robust
+
+
+def step_epsilon(obs: np.ndarray, probs: np.ndarray, ctx: UCVLContext) -> np.ndarray:
+    """ε of each step ``[M]`` from the physical observations ``[M, D0+]`` and distributions ``[M, K, A]``."""
+    base = np.asarray(obs)[:, :ctx.base_dim]
+    mask = hdv_mask(base)
+    dist = slot_distances_m(base, radius_m=ctx.radius_m, lanes=ctx.lanes)
+    p = np.where(mask[..., None], probs, 0.0)
+    return epsilon(p, np.where(mask, dist, 0.0), mask, ctx.alpha_per_m)
+
+
+def counterfactuals(critic_value, obs: np.ndarray, actions: np.ndarray, probs: np.ndarray, ctx: UCVLContext,
+                    rng: np.random.Generator) -> Counterfactuals:
+    """The UCVL quantities of ``M`` steps.
+
+    Args:
+        critic_value: ``x [B, D] -> V [B]`` in value space (denormalised).
+        obs: ``[M, D]`` the observations the critic saw (the physical part first).
+        actions: ``[M]`` the primitives taken.
+        probs: ``[M, K, A]`` the predictor's distributions at each step.
+        ctx: geometry and settings.
+        rng: draws the joint intents.
+    """
+    obs = np.asarray(obs, dtype=np.float32)
+    m = len(obs)
+    k, n_a, s = ctx.max_neighbors, len(ACTIONS), ctx.samples
+    if probs.shape != (m, k, n_a):
+        raise ValueError(f"probs has shape {probs.shape}: expected ({m}, {k}, {n_a})")
+    base = obs[:, :ctx.base_dim]
+    mask = hdv_mask(base)
+    probs = np.where(mask[..., None], np.asarray(probs, dtype=np.float64), 0.0)
+    # Float32 softmax rows: renormalise in float64 so the sum checks hold to 1e-12.
+    sums = probs.sum(axis=-1, keepdims=True)
+    probs = np.where(mask[..., None], probs / np.where(sums > 0, sums, 1.0), 0.0)
+    eps = step_epsilon(base, probs, ctx)
+    joint = sample_joint_intents_batch(probs, mask, s, rng)
+    cf_probs = sampled_support_batch(probs, mask, joint)
+    cf = counterfactual_transition(base, np.asarray(actions, dtype=np.int64), joint, **ctx.transition)
+    x = cf.obs  # [M, S, D0]
+    if ctx.append_intents:
+        src = cf.source_slot  # [M, S, K]
+        carried = np.take_along_axis(probs[:, None, :, :], np.maximum(src, 0)[..., None], axis=2)
+        carried = np.where((src >= 0)[..., None], carried, 0.0).astype(np.float32)
+        x = np.concatenate([x, carried.reshape(m, s, k * n_a)], axis=2)
+    if x.shape[2] != obs.shape[1]:
+        raise ValueError(f"counterfactual observations have width {x.shape[2]} but the critic's inputs have "
+                         f"{obs.shape[1]}: UCVL needs a critic on the local observation")
+    flat = x.reshape(m * s, -1)
+    values = np.concatenate([critic_value(flat[i:i + CRITIC_CHUNK]) for i in range(0, len(flat), CRITIC_CHUNK)]) \
+        if len(flat) else np.zeros(0)
+    return Counterfactuals(eps, cf_probs, values.reshape(m, s).astype(np.float64), joint)
+
+
+def learner_critic_value(learner) -> Any:
+    """``x [B, D] -> V [B]`` (value space) of a :class:`~uamp.algos.ppo.PPOLearner`'s feed-forward critic."""
+    def value(x: np.ndarray) -> np.ndarray:
+        v, _ = learner.value(x, learner.critic.initial_state(len(x)))
+        t = torch.as_tensor(v, dtype=torch.float64)
+        if learner.value_norm is not None:
+            t = learner.value_norm.denormalize(t)
+        return t.numpy()
+    return value
