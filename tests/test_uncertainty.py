@@ -430,3 +430,62 @@ def test_ucvl_targets_reject_bad_extras() -> None:
         call({**EXTRAS, "cf_values": bad_values})
     with pytest.raises(ValueError, match="gamma = 1.5 must lie in"):
         ucvl_target_anchored(REWARDS, NEXT_VALUES, TERMINATED, 1.5, EXTRAS)
+
+
+# --------------------------------------------------------------------------- batched sampling and support
+
+
+def _random_probs(rng, n, k, a=5):
+    p = rng.dirichlet(np.ones(a) * 0.5, size=(n, k))
+    return p
+
+
+def test_batched_joint_intents_follow_each_slots_distribution_and_skip_padding():
+    from uamp.uncertainty import sample_joint_intents_batch
+
+    probs = np.zeros((2, 3, 5))
+    probs[0, 0] = [0.7, 0.3, 0.0, 0.0, 0.0]
+    probs[0, 1] = [0.0, 0.0, 0.0, 0.0, 1.0]
+    probs[1, 0] = [0.2, 0.2, 0.2, 0.2, 0.2]
+    mask = np.array([[True, True, False], [True, False, False]])
+    joint = sample_joint_intents_batch(probs, mask, 20000, np.random.default_rng(0))
+    assert joint.shape == (2, 20000, 3)
+    assert abs(np.mean(joint[0, :, 0] == 0) - 0.7) < 0.015 and set(np.unique(joint[0, :, 0])) == {0, 1}
+    assert (joint[0, :, 1] == 4).all()
+    assert (joint[0, :, 2] == 0).all() and (joint[1, :, 1:] == 0).all()  # padding slots hold 0
+    counts = np.bincount(joint[1, :, 0], minlength=5) / 20000
+    np.testing.assert_allclose(counts, 0.2, atol=0.015)
+
+
+def test_batched_support_matches_the_single_ego_support():
+    from uamp.uncertainty import sample_joint_intents_batch, sampled_support, sampled_support_batch
+
+    rng = np.random.default_rng(3)
+    probs = _random_probs(rng, 6, 4)
+    mask = rng.random((6, 4)) < 0.7
+    mask[0] = False  # an ego without HDV neighbours
+    joint = sample_joint_intents_batch(probs, mask, 12, rng)
+    nominal = sampled_support_batch(probs, mask, joint)
+    assert nominal.shape == (6, 12)
+    assert (nominal[0] == 0).all()
+    for i in range(1, 6):
+        cols = np.flatnonzero(mask[i])
+        unique, expected = sampled_support(probs[i, cols], joint[i][:, cols])
+        got = nominal[i][nominal[i] > 0]
+        np.testing.assert_allclose(np.sort(got), np.sort(expected), rtol=1e-12)
+        assert len(got) == len(unique) and abs(nominal[i].sum() - 1.0) < 1e-12
+        # the first occurrence of each distinct joint intent carries its probability, repeats carry 0
+        codes = [tuple(row) for row in joint[i][:, cols]]
+        firsts = {c: codes.index(c) for c in set(codes)}
+        assert {j for j in range(12) if nominal[i, j] > 0} == set(firsts.values())
+
+
+def test_batched_support_refuses_a_malformed_joint():
+    from uamp.uncertainty import sampled_support_batch
+
+    probs = np.full((2, 3, 5), 0.2)
+    mask = np.ones((2, 3), dtype=bool)
+    with pytest.raises(ValueError, match=r"joint has shape \(2, 4\)"):
+        sampled_support_batch(probs, mask, np.zeros((2, 4), dtype=np.int64))
+    with pytest.raises(ValueError, match="outside \\[0, 5\\)"):
+        sampled_support_batch(probs, mask, np.full((2, 1, 3), 7))

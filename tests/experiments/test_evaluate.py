@@ -6,6 +6,8 @@ import math
 
 import pytest
 
+from uamp.algos.checkpoint import CheckpointError
+
 from uamp.algos.registry import MethodError, env_overrides_for, make_policy
 from uamp.config import build_env_config
 from uamp.experiments.evaluate import run_episodes, summarize_runs
@@ -54,10 +56,19 @@ def test_learning_methods_are_refused_until_trained(small):
     cfg = _config(small)
     with pytest.raises(MethodError, match="learning method: give a trained --checkpoint"):
         make_policy("rmappo", cfg)
-    with pytest.raises(MethodError, match="not implemented yet"):
+    with pytest.raises(MethodError, match="learning method: give a trained --checkpoint"):
+        make_policy("uamp", cfg)
+    with pytest.raises(CheckpointError, match="checkpoint x.pt does not exist"):
         make_policy("uamp", cfg, checkpoint="x.pt")
     with pytest.raises(MethodError, match="takes no checkpoint"):
         make_policy("mvcm", cfg, checkpoint="x.pt")
+
+
+def test_every_learning_method_is_a_variant_of_the_one_loop():
+    from uamp.algos.registry import LEARNED_METHODS
+    from uamp.algos.variants import VARIANTS
+
+    assert set(LEARNED_METHODS) == set(VARIANTS)
 
 
 def test_summary_over_seeds_has_a_95_interval(small):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -218,3 +219,74 @@ def test_run_folder_config_tensorboard_and_eval_through_the_cli(small, tmp_path)
     # Evaluation traffic seeds (EVAL_SEED_BASE + k) are disjoint from every training seed.
     train_seeds = {train_seed(s, it, j, a, 0) for s in range(3) for it in range(20) for j in range(8) for a in range(2)}
     assert max(train_seeds) < EVAL_SEED_BASE and len(train_seeds) == 3 * 20 * 8 * 2
+
+
+def _predictor_state(trainer):
+    return {k: v.clone() for k, v in trainer.learner.predictor.state_dict().items()}
+
+
+def test_uamp_trains_its_predictor_online_and_logs_the_uncertainty(small, tmp_path):
+    trainer = Trainer(_train_config(small, method="uamp"), tmp_path / "u")
+    initial = _predictor_state(trainer)
+    trainer.run(stop_after_iterations=2)
+    rows = read_metrics(tmp_path / "u")
+    for key in ("ucvl/eps_mean", "ucvl/eps_p90", "ucvl/gap_mean", "ucvl/support_mean", "intent/accuracy",
+                "intent/nll", "intent/train_loss", "time/predictor_s"):
+        assert key in rows[0], key
+    assert 0.0 < rows[0]["ucvl/eps_mean"] <= 1.0 and rows[0]["ucvl/gap_mean"] >= 0.0
+    assert rows[0]["intent/labels"] > 50 and 0.0 <= rows[1]["intent/accuracy"] <= 1.0
+    after = trainer.learner.predictor.state_dict()
+    assert any(not torch.equal(initial[k], after[k]) for k in initial)
+    # ppo.predictor_epochs = 0: the predictor stays as it started
+    frozen = Trainer(_train_config(small, method="uamp", ppo=dataclasses.replace(SMALL_PPO, predictor_epochs=0)),
+                     tmp_path / "f")
+    start = _predictor_state(frozen)
+    frozen.run(stop_after_iterations=1)
+    assert all(torch.equal(start[k], v) for k, v in frozen.learner.predictor.state_dict().items())
+    assert "intent/train_loss" not in read_metrics(tmp_path / "f")[0]
+
+
+def test_a_resumed_uamp_run_ends_identical_including_its_predictor(small, tmp_path):
+    cfg = _train_config(small, method="uamp", eval_every=0)
+    straight = Trainer(cfg, tmp_path / "s")
+    straight.run(stop_after_iterations=2)
+    Trainer(cfg, tmp_path / "r").run(stop_after_iterations=1)
+    again = Trainer(cfg, tmp_path / "r", resume=True)
+    again.run(stop_after_iterations=1)
+    assert _deterministic(read_metrics(tmp_path / "r")) == _deterministic(read_metrics(tmp_path / "s"))
+    a = load_checkpoint(tmp_path / "s" / "checkpoints" / "latest.pt")["learner"]
+    b = load_checkpoint(tmp_path / "r" / "checkpoints" / "latest.pt")["learner"]
+    for part in ("actor", "critic", "predictor"):
+        for key, value in a[part].items():
+            assert torch.equal(value, b[part][key]), (part, key)
+
+
+def test_a_warm_start_predictor_must_fit_the_scenario(small, tmp_path):
+    from uamp.config import ConfigError
+    from uamp.models.intent import PredictorConfig, save_predictor
+
+    env_cfg = build_env_config(None, {**load_preset("3lane"), **small})
+    good = PredictorConfig.for_env(env_cfg)
+    torch.manual_seed(9)
+    model = good.build()
+    save_predictor(tmp_path / "good.pt", model, good)
+    save_predictor(tmp_path / "two_lanes.pt", model, dataclasses.replace(good, lanes=2))
+    with pytest.raises(ConfigError, match="differs in lanes \\(file 2, run 3\\)"):
+        Trainer(_train_config(small, method="uamp", predictor=str(tmp_path / "two_lanes.pt")), tmp_path / "a")
+    with pytest.raises(ConfigError, match="only for methods with an intent predictor"):
+        _train_config(small, method="ippo", predictor=str(tmp_path / "good.pt"))
+    trainer = Trainer(_train_config(small, method="uamp", predictor=str(tmp_path / "good.pt")), tmp_path / "b")
+    for key, value in model.state_dict().items():
+        assert torch.equal(value, trainer.learner.predictor.state_dict()[key])
+
+
+@pytest.mark.parametrize("method", ["uamp", "mappo-pis"])
+def test_predictor_methods_evaluate_from_their_checkpoint_through_the_cli(small, tmp_path, method):
+    trainer = Trainer(_train_config(small, method=method, total_steps=1), tmp_path / "run")
+    trainer.run()
+    out = tmp_path / "e.json"
+    overrides = [f"--{k.replace('_', '-')}={v}" for k, v in small.items() if k in ("length_m", "num_avs")]
+    result = CliRunner().invoke(app, ["eval", "-m", method, "--checkpoint", str(tmp_path / "run" / "checkpoints" /
+                                      "final.pt"), "--episodes", "1", *overrides, "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    assert json.loads(out.read_text())["av_trips"] == 3

@@ -49,9 +49,6 @@ def make_policy(method: str, env_config: EnvConfig, checkpoint: Path | None = No
     from uamp.algos.variants import VARIANTS
     from uamp.env import features as F
 
-    if method not in VARIANTS:
-        raise MethodError(f"method {method!r} is not implemented yet in this version; available: "
-                          f"{', '.join([*RULE_BASED_METHODS, *VARIANTS])}")
     if checkpoint is None:
         raise MethodError(f"method {method!r} is a learning method: give a trained --checkpoint "
                           f"(from `uamp train --method {method}`)")

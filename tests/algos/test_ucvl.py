@@ -1,0 +1,204 @@
+"""UCVL in the loop: counterfactual values, the calibrated targets through build_batch, variant rules."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from uamp.algos.counterfactual import counterfactual_transition
+from uamp.algos.ppo import PPOConfig, PPOLearner, Trajectory, build_batch
+from uamp.algos.ucvl import UCVLContext, counterfactuals, step_epsilon
+from uamp.algos.variants import VARIANTS, Variant
+from uamp.config import build_env_config
+from uamp.env import features as F
+from uamp.models.intent import hdv_mask, slot_distances_m
+from uamp.scenarios import load_preset
+from uamp.uncertainty import epsilon, robust_expectation, sample_joint_intents_batch, sampled_support_batch
+
+K = 8
+CFG = build_env_config(None, load_preset("3lane"))
+
+
+def _road_obs(rng: np.random.Generator, n_egos: int = 3, n_vehicles: int = 14) -> np.ndarray:
+    """Observations of ``n_egos`` AVs on a random 3-lane road, in the env's layout."""
+    x = np.sort(rng.uniform(0, 200, n_vehicles))
+    lane = rng.integers(0, 3, n_vehicles)
+    speed = rng.uniform(10, 22, n_vehicles)
+    accel = rng.uniform(-1.5, 1.5, n_vehicles)
+    is_av = np.zeros(n_vehicles, dtype=bool)
+    egos = np.arange(2, 2 + 3 * n_egos, 3)[:n_egos]
+    is_av[egos] = True
+    is_av[1] = True  # one AV neighbour as well
+    nb = F.neighborhood(x, lane, speed, egos, radius_m=100.0, k=K, lanes=3)
+    return F.observations(x, lane, speed, accel, is_av, egos, nb.rows, nb.density, lanes=3, speed_limit_mps=20.0,
+                          radius_m=100.0)
+
+
+def _probs(rng: np.random.Generator, obs: np.ndarray, one_hot: bool = False) -> np.ndarray:
+    p = rng.dirichlet(np.ones(5), size=(len(obs), K))
+    if one_hot:
+        p = np.eye(5)[p.argmax(axis=-1)]
+    return (p * hdv_mask(obs)[..., None]).astype(np.float32)
+
+
+def _ctx(append: bool, samples: int = 8) -> UCVLContext:
+    return UCVLContext.for_env(CFG, samples=samples, alpha_per_m=0.05, append_intents=append)
+
+
+def test_counterfactual_values_are_the_critic_on_f_of_the_sampled_intents():
+    rng = np.random.default_rng(0)
+    obs = _road_obs(rng)
+    probs = _probs(rng, obs)
+    actions = np.array([0, 1, 2])
+    ctx = _ctx(append=False)
+    seen = []
+
+    def critic(x):
+        seen.append(x.copy())
+        return 10.0 * x[:, 0] + x[:, 5]  # ego speed and the nearest slot's dx
+
+    cf = counterfactuals(critic, obs, actions, probs, ctx, np.random.default_rng(7))
+    mask = hdv_mask(obs)
+    assert mask.sum() >= 6  # the road gives every ego HDV neighbours
+    # eps: eq. 7 / ln 5 of the same distributions and slot distances
+    dist = slot_distances_m(obs, radius_m=100.0, lanes=3)
+    np.testing.assert_allclose(cf.eps, epsilon(probs.astype(np.float64), np.where(mask, dist, 0.0), mask, 0.05),
+                               rtol=1e-6)
+    np.testing.assert_allclose(step_epsilon(obs, probs, ctx), cf.eps, rtol=1e-6)
+    assert ((cf.eps > 0.2) & (cf.eps < 1.0)).all()
+    # the same samples, support and transition, computed by hand
+    p64 = probs.astype(np.float64)
+    p64 = np.where(mask[..., None], p64 / np.maximum(p64.sum(-1, keepdims=True), 1e-30), 0.0)
+    joint = sample_joint_intents_batch(p64, mask, 8, np.random.default_rng(7))
+    np.testing.assert_array_equal(cf.joint, joint)
+    np.testing.assert_allclose(cf.cf_probs, sampled_support_batch(p64, mask, joint), rtol=1e-12)
+    nxt = counterfactual_transition(obs, actions, joint, **ctx.transition).obs
+    np.testing.assert_allclose(cf.cf_values, 10.0 * nxt[..., 0] + nxt[..., 5], rtol=1e-6)
+    assert len(seen) == 1 and seen[0].shape == (3 * 8, obs.shape[1])
+    # nominal and robust: E_P and the exact TV-ball minimum on the support
+    nominal, robust = cf.nominal_and_robust()
+    for i in range(3):
+        on = cf.cf_probs[i] > 0
+        assert nominal[i] == pytest.approx(float((cf.cf_probs[i] * cf.cf_values[i]).sum()), rel=1e-12)
+        assert robust[i] == pytest.approx(robust_expectation(cf.cf_values[i][on], cf.cf_probs[i][on],
+                                                             float(cf.eps[i])), rel=1e-12)
+        assert robust[i] <= nominal[i] + 1e-12
+
+
+def test_counterfactual_observations_carry_the_intents_of_the_vehicle_now_in_each_slot():
+    rng = np.random.default_rng(1)
+    base = _road_obs(rng)
+    probs = _probs(rng, base)
+    aug = np.concatenate([base, probs.reshape(len(base), -1)], axis=1)
+    ctx = _ctx(append=True, samples=4)
+    seen = []
+    cf = counterfactuals(lambda x: seen.append(x.copy()) or np.zeros(len(x)), aug, np.array([3, 4, 0]), probs, ctx,
+                         np.random.default_rng(2))
+    x = seen[0].reshape(3, 4, -1)
+    d0 = F.obs_dim(K)
+    src = counterfactual_transition(base, np.array([3, 4, 0]), cf.joint, **ctx.transition).source_slot
+    carried = x[..., d0:].reshape(3, 4, K, 5)
+    for i in range(3):
+        for s in range(4):
+            for slot in range(K):
+                expected = probs[i, src[i, s, slot]] if src[i, s, slot] >= 0 else np.zeros(5)
+                np.testing.assert_allclose(carried[i, s, slot], expected, atol=1e-6)
+
+
+def test_an_ego_without_hdv_neighbours_has_no_counterfactuals_and_zero_radius():
+    obs = np.zeros((1, F.obs_dim(K)), dtype=np.float32)
+    obs[0, 0] = 0.9
+    cf = counterfactuals(lambda x: np.ones(len(x)), obs, np.array([0]), np.zeros((1, K, 5), np.float32), _ctx(False),
+                         np.random.default_rng(0))
+    assert cf.eps[0] == 0.0 and (cf.cf_probs == 0).all() and not cf.has_support[0]
+    nominal, robust = cf.nominal_and_robust()
+    assert np.isnan(nominal[0]) and np.isnan(robust[0])
+
+
+def _trajectories(rng, learner_obs_dim, one_hot, lengths=(4, 6)):
+    out = []
+    for j, T in enumerate(lengths):
+        base = np.concatenate([_road_obs(rng, n_egos=1) for _ in range(T)])
+        probs = _probs(rng, base, one_hot=one_hot)
+        obs = np.concatenate([base, probs.reshape(T, -1)], axis=1).astype(np.float32)
+        assert obs.shape[1] == learner_obs_dim
+        out.append(Trajectory(agent=f"av_{j}", obs=obs, critic_in=obs, action_mask=np.ones((T, 5), np.int8),
+                              actions=rng.integers(0, 5, T), logp=np.full(T, -1.6, np.float32),
+                              values=rng.normal(size=T).astype(np.float32),
+                              rewards=rng.normal(size=T).astype(np.float32), terminated=j == 0,
+                              final_value=0.0 if j == 0 else 0.3, actor_h=np.zeros((T, 0), np.float32),
+                              critic_h=np.zeros((T, 0), np.float32), intents=probs))
+    return out
+
+
+def _learner(method: str, **ppo) -> PPOLearner:
+    torch.manual_seed(0)
+    cfg = PPOConfig(hidden=(16, 16), chunk_len=10, **ppo)
+    return PPOLearner(VARIANTS[method], F.obs_dim(K) + 5 * K, 10, 5, cfg)
+
+
+def test_at_zero_uncertainty_the_anchored_target_is_exactly_the_standard_one():
+    rng = np.random.default_rng(4)
+    uamp, plain = _learner("uamp"), _learner("uamp-no-ucvl")
+    plain.critic.load_state_dict(uamp.critic.state_dict())
+    trs = _trajectories(rng, uamp.obs_dim, one_hot=True)
+    a = build_batch(uamp, trs, _ctx(True), np.random.default_rng(0))
+    b = build_batch(plain, trs)
+    assert a.stats["ucvl/eps_mean"] == 0.0 and a.stats["ucvl/gap_mean"] == 0.0
+    assert torch.equal(a.returns, b.returns) and torch.equal(a.advantages, b.advantages)
+    # with uncertain predictions the calibrated target is lower somewhere, never higher
+    trs = _trajectories(rng, uamp.obs_dim, one_hot=False)
+    a = build_batch(uamp, trs, _ctx(True), np.random.default_rng(0))
+    b = build_batch(plain, trs)
+    assert a.stats["ucvl/eps_mean"] > 0.1 and a.stats["ucvl/gap_mean"] > 0.0
+    valid = a.valid.bool()
+    assert bool((a.returns[valid] <= b.returns[valid] + 1e-6).all())
+    assert bool((a.returns[valid] < b.returns[valid] - 1e-6).any())
+
+
+@pytest.mark.parametrize("target", ["anchored", "literal"])
+def test_the_calibrated_targets_reach_the_returns(target):
+    rng = np.random.default_rng(5)
+    learner = _learner("uamp", gae_lambda=0.0, gamma=0.9, ucvl_target=target)
+    trs = _trajectories(rng, learner.obs_dim, one_hot=False)
+    batch = build_batch(learner, trs, _ctx(True), np.random.default_rng(11))
+    # the same counterfactuals by hand (the batch draws them for all steps at once, in trajectory order)
+    from uamp.algos.ucvl import learner_critic_value
+
+    cf = counterfactuals(learner_critic_value(learner), np.concatenate([t.obs for t in trs]),
+                         np.concatenate([t.actions for t in trs]), np.concatenate([t.intents for t in trs]),
+                         _ctx(True), np.random.default_rng(11))
+    nominal, robust = cf.nominal_and_robust()
+    start = 0
+    for j, tr in enumerate(trs):
+        T = tr.length
+        nxt = np.append(tr.values[1:], tr.final_value).astype(np.float64)
+        alive = np.ones(T)
+        if tr.terminated:
+            alive[-1] = 0.0
+        gap = (nominal - robust)[start:start + T]
+        boot = nxt - gap if target == "anchored" else robust[start:start + T]
+        expected = tr.rewards + 0.9 * alive * boot
+        # lambda = 0: each return is its TD target
+        np.testing.assert_allclose(batch.returns[:T, j].numpy(), expected, rtol=1e-5, atol=1e-5)
+        start += T
+
+
+def test_ucvl_needs_the_predictor_a_local_feed_forward_critic_and_its_context():
+    with pytest.raises(ValueError, match="UCVL needs the intent predictor"):
+        Variant("x", centralized_critic=False, recurrent=False, value_norm=False, huber_delta=None,
+                value_clip_eps=None, ucvl=True)
+    with pytest.raises(ValueError, match="decentralised and feed-forward"):
+        Variant("x", centralized_critic=True, recurrent=False, value_norm=False, huber_delta=None,
+                value_clip_eps=None, augment="intent", ucvl=True)
+    learner = _learner("uamp")
+    trs = _trajectories(np.random.default_rng(0), learner.obs_dim, one_hot=False)
+    with pytest.raises(ValueError, match="needs its UCVLContext"):
+        build_batch(learner, trs)
+    with pytest.raises(ValueError, match="has no intent distributions"):
+        build_batch(learner, [trs[0]._replace(intents=None)], _ctx(True), np.random.default_rng(0))
+    from uamp.config import ConfigError
+
+    with pytest.raises(ConfigError, match="ucvl_target='robust'.*anchored, literal"):
+        PPOConfig(ucvl_target="robust")
