@@ -171,6 +171,9 @@ def eval_cmd(
     episodes: Annotated[int, typer.Option(help="episodes per seed")] = 20,
     seed: Annotated[list[int], typer.Option(help="traffic seed(s); repeat for several")] = [0],  # noqa: B006
     checkpoint: Annotated[Optional[Path], typer.Option(help="trained policy (learning methods)")] = None,
+    trace: Annotated[Optional[Path], typer.Option(
+        help="write every decision of the learned method here (JSON lines: intents, ε, nominal and robust "
+             "values)")] = None,
     lanes: LanesOpt = None, length_m: LengthOpt = None, speed_limit_mps: SpeedOpt = None,
     density: DensityOpt = None, num_avs: AvsOpt = None, style_mix: MixOpt = None,
     json_path: JsonOpt = None,
@@ -189,13 +192,26 @@ def eval_cmd(
     if checkpoint is not None and len(learned) > 1:
         raise UsageError(f"one --checkpoint for several learning methods ({', '.join(learned)}): evaluate them "
                          f"one at a time")
+    if trace is not None and len(learned) != 1:
+        raise UsageError(f"--trace records one learned method's decisions; got {len(learned)} "
+                         f"({', '.join(learned) or 'only rule-based methods'})")
     policies = {m: make_policy(m, cfg, checkpoint if m in learned else None) for m in methods}
+    tracer = None
+    if trace is not None:
+        from uamp.experiments.trace import Tracer
+
+        tracer = Tracer(cfg)
+        policies[learned[0]].tracer = tracer
     results: dict[str, Any] = {}
     with _progress() as progress:
         for m, policy in policies.items():
             task = progress.add_task(f"{m} on {scenario}", total=episodes * len(seed))
-            by_seed = {s: run_episodes(policy, cfg, episodes=episodes, seed=s,
-                                       progress=lambda: progress.advance(task)) for s in seed}
+            by_seed = {}
+            for s in seed:
+                if tracer is not None:
+                    tracer.seed = s
+                by_seed[s] = run_episodes(policy, cfg, episodes=episodes, seed=s,
+                                          progress=lambda: progress.advance(task))
             results[m] = summarize_runs(by_seed)
     title = (f"{scenario}: {cfg.scenario.lanes} lanes, {cfg.scenario.density_vph:g} veh/h, "
              f"{cfg.scenario.num_avs} AVs — {episodes} episode(s) x {len(seed)} seed(s)")
@@ -213,6 +229,17 @@ def eval_cmd(
                        str(s["av_trips"]), f"{s['min_ttc_s']:.2f}", str(s["hard_brakes"]))
     console.print(table)
     console.print(safety)
+    if tracer is not None:
+        tracer.write(trace)
+        info = tracer.summary()
+        results[learned[0]]["trace"] = {"path": str(trace), **info}
+        line = f"trace: {info['decisions']} decisions -> {trace}"
+        if info["eps_mean"] is not None:
+            line += f"; mean ε {info['eps_mean']:.3f} (p90 {info['eps_p90']:.3f})"
+        if info["gap_mean"] is not None:
+            line += (f"; robust value below nominal in {100 * info['share_gap_positive']:.0f}% of decisions, "
+                     f"mean gap {info['gap_mean']:.3f}")
+        console.print(line)
     if json_path:
         payload = {"scenario": scenario, "config": _config_dict(cfg), "episodes_per_seed": episodes,
                    "seeds": seed, "methods": results}
@@ -231,7 +258,8 @@ def _config_dict(cfg: Any) -> dict[str, Any]:
 @_friendly_errors
 def train(
     method: Annotated[Optional[str], typer.Option(
-        "--method", "-m", help="learning method: ippo, rmappo or pdrl [default: rmappo]")] = None,
+        "--method", "-m", help="learning method: ippo, rmappo, pdrl, mappo-pis, uamp, uamp-no-intent, "
+                               "uamp-no-ucvl [default: rmappo]")] = None,
     scenario: Annotated[Optional[str], typer.Option(
         "--scenario", "-s", help="preset: 2lane, 3lane or 4lane [default: 3lane]")] = None,
     steps: Annotated[Optional[int], typer.Option(
@@ -244,6 +272,15 @@ def train(
     eval_every: Annotated[int, typer.Option(help="evaluate on held-out traffic every N iterations")] = 10,
     eval_episodes: Annotated[int, typer.Option(help="held-out episodes per evaluation")] = 4,
     lr: Annotated[float, typer.Option(help="Adam learning rate (annealed linearly to 0)")] = 5e-4,
+    ucvl_target: Annotated[str, typer.Option(
+        help="UAMP's calibrated TD target: anchored (V(o') minus the robustness gap) or literal (paper eq. 13)"
+    )] = "anchored",
+    ucvl_samples: Annotated[int, typer.Option(help="joint HDV intents sampled per step for UCVL")] = 16,
+    predictor: Annotated[Optional[Path], typer.Option(
+        help="start the intent predictor from this file (`uamp intent train`); it is trained online either way")
+    ] = None,
+    predictor_epochs: Annotated[int, typer.Option(
+        help="online predictor passes over each iteration's rollouts (0: keep it frozen)")] = 2,
     lanes: LanesOpt = None, length_m: LengthOpt = None, speed_limit_mps: SpeedOpt = None,
     density: DensityOpt = None, num_avs: AvsOpt = None, style_mix: MixOpt = None,
 ) -> None:
@@ -265,7 +302,10 @@ def train(
         cfg = TrainConfig(method=method or "rmappo", scenario=scenario or "3lane", overrides=overrides,
                           total_steps=steps or 200_000, workers=workers, seed=seed or 0,
                           episodes_per_iteration=episodes_per_iteration, eval_every=eval_every,
-                          eval_episodes=eval_episodes, ppo=dc.replace(PPOConfig(), lr=lr))
+                          eval_episodes=eval_episodes,
+                          predictor=str(predictor) if predictor is not None else None,
+                          ppo=dc.replace(PPOConfig(), lr=lr, ucvl_target=ucvl_target, ucvl_samples=ucvl_samples,
+                                         predictor_epochs=predictor_epochs))
         cfg.env_config()  # validate the scenario before anything starts
         folder = run_dir or Path("runs") / f"{cfg.method}-{cfg.scenario}-s{cfg.seed}"
         trainer = Trainer(cfg, folder)

@@ -92,10 +92,14 @@ class LearnedPolicy:
         self.deterministic = deterministic
         self._generator = torch.Generator().manual_seed(seed)
         self._h: dict[str, torch.Tensor] = {}
+        self.tracer = None
+        """an :class:`uamp.experiments.trace.Tracer` recording every decision, or None"""
 
     def reset(self) -> None:
         self._h = {}
         self.augmenter.reset()
+        if self.tracer is not None:
+            self.tracer.begin_episode()
 
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
         agents = [a for a in observations if a in infos and "action_mask" in infos[a]]
@@ -111,7 +115,7 @@ class LearnedPolicy:
         for i, a in enumerate(agents):
             self._h[a] = h_new[i]
         chosen = {a: int(x) for a, x in zip(agents, actions)}
+        if self.tracer is not None:
+            self.tracer.record(self, agents, obs, infos, chosen)
         self.augmenter.observe_actions(chosen)
-        self.last_obs = obs
-        self.last_agents = agents
         return chosen

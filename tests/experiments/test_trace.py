@@ -1,0 +1,73 @@
+"""`uamp eval --trace`: one row per decision and AV, with intents, ε, nominal and robust values."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import torch
+from typer.testing import CliRunner
+
+from uamp.algos.augment import augmented_obs_dim
+from uamp.algos.checkpoint import save_checkpoint
+from uamp.algos.ppo import PPOConfig, PPOLearner
+from uamp.algos.variants import VARIANTS
+from uamp.cli import app
+from uamp.config import build_env_config, to_dict
+from uamp.env import features as F
+from uamp.scenarios import load_preset
+
+ARGS = ["--episodes", "2", "--length-m", "300", "--num-avs", "3"]
+
+
+def _checkpoint(small, tmp_path, method):
+    cfg = build_env_config(None, {**load_preset("3lane"), **small})
+    sc = cfg.scenario
+    torch.manual_seed(0)
+    learner = PPOLearner(VARIANTS[method], augmented_obs_dim(VARIANTS[method].augment, cfg),
+                         F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPOConfig(hidden=(32, 32)))
+    return save_checkpoint(tmp_path / f"{method}.pt", learner, method=method, env_config=to_dict(cfg), iteration=0,
+                           agent_steps=0)
+
+
+def test_a_uamp_trace_has_every_decision_with_its_intents_radius_and_values(small, tmp_path):
+    ckpt = _checkpoint(small, tmp_path, "uamp")
+    trace, out = tmp_path / "trace.jsonl", tmp_path / "e.json"
+    result = CliRunner().invoke(app, ["eval", "-m", "uamp", "--checkpoint", str(ckpt), *ARGS, "--trace", str(trace),
+                                      "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    rows = [json.loads(line) for line in trace.read_text().splitlines()]
+    summary = json.loads(out.read_text())
+    assert summary["trace"]["decisions"] == len(rows) > 20
+    assert {r["episode"] for r in rows} == {0, 1} and {r["seed"] for r in rows} == {0}
+    # one row per AV and decision, each AV's steps consecutive from 0
+    for ep in (0, 1):
+        for agent in {r["agent"] for r in rows if r["episode"] == ep}:
+            steps = [r["step"] for r in rows if r["episode"] == ep and r["agent"] == agent]
+            assert steps == list(range(steps[0], steps[0] + len(steps)))
+    with_hdvs = [r for r in rows if r["hdv_intents"]]
+    assert len(with_hdvs) > 10
+    for r in with_hdvs:
+        assert 0.0 < r["eps"] <= 1.0
+        assert r["robust_value"] <= r["nominal_value"] + 1e-9
+        for nb in r["hdv_intents"]:
+            assert nb["id"].startswith("hdv_") and abs(sum(nb["probs"]) - 1.0) < 1e-3 and nb["dist_m"] <= 100.0
+    for r in rows:
+        if not r["hdv_intents"]:
+            assert r["eps"] == 0.0 and r["nominal_value"] is None and r["robust_value"] is None
+    assert "robust value below nominal in" in " ".join(result.output.split())
+
+
+def test_a_trace_of_a_method_without_predictor_has_values_but_no_intents(small, tmp_path):
+    ckpt = _checkpoint(small, tmp_path, "ippo")
+    trace = tmp_path / "t.jsonl"
+    result = CliRunner().invoke(app, ["eval", "-m", "ippo", "--checkpoint", str(ckpt), *ARGS, "--trace", str(trace)])
+    assert result.exit_code == 0, result.output
+    rows = [json.loads(line) for line in trace.read_text().splitlines()]
+    assert rows and all("eps" not in r and np.isfinite(r["value"]) for r in rows)
+
+
+def test_trace_needs_exactly_one_learned_method(small, tmp_path):
+    result = CliRunner().invoke(app, ["eval", "-m", "mvcm", *ARGS, "--trace", str(tmp_path / "t.jsonl")])
+    assert result.exit_code == 2 and "--trace records one learned method's decisions; got 0" in result.output
+    assert not (tmp_path / "t.jsonl").exists()

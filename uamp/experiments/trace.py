@@ -1,0 +1,119 @@
+"""Decision traces of a learned policy (``uamp eval --trace PATH``): where did it become cautious?
+
+One JSON line per (episode, decision, AV) with what the AV saw and thought:
+its position, speed, lane and chosen primitive; the critic's value of its
+observation; for methods with the intent predictor, the predicted
+distribution of every HDV neighbour (vehicle id, style, distance,
+probabilities) and the uncertainty radius ε; and for methods whose critic
+reads the local observation (UAMP, its ablations, IPPO-like ones) the
+nominal and the robust value of the chosen primitive over the sampled joint
+HDV intents, ``E_P[V(õ)]`` and ``min_{Q in U} E_Q[V(õ)]``, whose difference
+is the robustness gap that UCVL subtracts from the TD target. The file is
+written atomically when the evaluation ends.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+
+from uamp.algos.augment import PredictedIntents
+from uamp.algos.ucvl import UCVLContext, counterfactuals, learner_critic_value, step_epsilon
+from uamp.atomic import jsonable, write_atomic
+from uamp.config import ACTIONS, EnvConfig
+from uamp.models.intent import hdv_mask, slot_distances_m
+
+
+def _num(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else round(float(x), 6)
+
+
+class Tracer:
+    """Collects trace rows from a :class:`~uamp.algos.checkpoint.LearnedPolicy` (its ``tracer``)."""
+
+    def __init__(self, env_config: EnvConfig, *, seed: int = 0) -> None:
+        """``seed``: of the joint intents sampled for the nominal and robust values (the
+        method's own ``ucvl_samples`` and proximity decay are used)."""
+        self.env_config = env_config
+        self.rng = np.random.default_rng(seed)
+        self.rows: list[dict[str, Any]] = []
+        self.seed: int | None = None
+        """traffic seed of the episodes being traced (set by the caller)"""
+        self.episode = -1
+        self._step = 0
+
+    def begin_episode(self) -> None:
+        self.episode += 1
+        self._step = 0
+
+    def record(self, policy, agents: list[str], obs: np.ndarray, infos: Mapping[str, Mapping[str, Any]],
+               actions: Mapping[str, int]) -> None:
+        """One decision of ``agents`` with the observations ``obs`` their actor saw."""
+        learner = policy.learner
+        variant = learner.variant
+        aug = policy.augmenter
+        has_predictor = isinstance(aug, PredictedIntents)
+        act = np.array([actions[a] for a in agents], dtype=np.int64)
+        cfg = self.env_config
+        base_dim = obs.shape[1] - aug.extra_dim
+        base = obs[:, :base_dim]
+        values = np.full(len(agents), np.nan)
+        eps = np.full(len(agents), np.nan)
+        nominal = np.full(len(agents), np.nan)
+        robust = np.full(len(agents), np.nan)
+        if not variant.centralized_critic:
+            with torch.inference_mode():
+                values = learner_critic_value(learner)(obs) if not variant.recurrent else values
+        if has_predictor:
+            probs = aug.last_probs
+            ctx = UCVLContext.for_env(cfg, samples=learner.config.ucvl_samples,
+                                      alpha_per_m=learner.config.uncertainty_alpha_per_m,
+                                      append_intents=variant.augment == "intent")
+            eps = step_epsilon(base, probs, ctx)
+            if not variant.centralized_critic and not variant.recurrent:
+                cf = counterfactuals(learner_critic_value(learner), obs, act, probs, ctx, self.rng)
+                nominal, robust = cf.nominal_and_robust()
+            mask = hdv_mask(base)
+            dist = slot_distances_m(base, radius_m=cfg.perception_radius_m, lanes=cfg.scenario.lanes)
+        for i, a in enumerate(agents):
+            info = infos[a]
+            row: dict[str, Any] = {
+                "seed": self.seed, "episode": self.episode, "step": self._step, "agent": a,
+                "x_m": _num(info.get("x_m")), "lane": info.get("lane"), "speed_mps": _num(info.get("speed_mps")),
+                "ttc_s": _num(info.get("ttc_s")), "action": ACTIONS[int(act[i])], "value": _num(values[i]),
+            }
+            if has_predictor:
+                row["eps"] = _num(eps[i])
+                row["nominal_value"] = _num(nominal[i])
+                row["robust_value"] = _num(robust[i])
+                row["hdv_intents"] = [
+                    {"id": info["neighbor_ids"][s], "style": info["neighbor_styles"][s],
+                     "dist_m": _num(dist[i, s]), "probs": [round(float(p), 4) for p in probs[i, s]]}
+                    for s in np.flatnonzero(mask[i])]
+            self.rows.append(row)
+        self._step += 1
+
+    def write(self, path: Path) -> Path:
+        rows = self.rows
+        return write_atomic(Path(path), lambda tmp: tmp.write_text(
+            "".join(json.dumps(jsonable(r)) + "\n" for r in rows)))
+
+    def summary(self) -> dict[str, Any]:
+        """Mean ε, the share of decisions where the robust value fell below the nominal, and the
+        decisions with the largest robustness gap (where the method became most cautious)."""
+        gaps = [(r["nominal_value"] - r["robust_value"], r) for r in self.rows
+                if r.get("nominal_value") is not None and r.get("robust_value") is not None]
+        eps = [r["eps"] for r in self.rows if r.get("eps") is not None]
+        top = sorted(gaps, key=lambda g: -g[0])[:5]
+        return {"decisions": len(self.rows), "eps_mean": float(np.mean(eps)) if eps else None,
+                "eps_p90": float(np.quantile(eps, 0.9)) if eps else None,
+                "gap_mean": float(np.mean([g for g, _ in gaps])) if gaps else None,
+                "share_gap_positive": float(np.mean([g > 1e-9 for g, _ in gaps])) if gaps else None,
+                "most_cautious": [{"episode": r["episode"], "step": r["step"], "agent": r["agent"], "gap": round(g, 4),
+                                   "eps": r["eps"], "action": r["action"], "hdv_neighbours": len(r["hdv_intents"])}
+                                  for g, r in top]}
