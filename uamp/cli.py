@@ -494,5 +494,14 @@ def _mount_intent_commands() -> None:
 _mount_intent_commands()
 
 
+def _mount_grid_commands() -> None:
+    from uamp.cli_grid import grid_app
+
+    app.add_typer(grid_app, name="grid", help="The paper's studies as resumable grids of cells.")
+
+
+_mount_grid_commands()
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(app())
