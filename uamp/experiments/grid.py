@@ -80,8 +80,31 @@ class Cell:
             d.update(seed=0, steps=0, episodes_per_iteration=0, ppo={})
         return d
 
+    def env_config(self):
+        from uamp.config import build_env_config
+        from uamp.scenarios import load_preset
+
+        return build_env_config(None, {**load_preset(self.scenario), **self.overrides})
+
+    def ppo_config(self):
+        from uamp.algos.ppo import PPOConfig
+
+        ppo = dict(self.ppo)
+        if "hidden" in ppo:
+            ppo["hidden"] = tuple(ppo["hidden"])
+        return PPOConfig(**ppo)
+
     def key(self) -> str:
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+        """Hash of what determines the result: the resolved env config (so that an override
+        equal to the preset's value names the same cell), the method, seeds and budgets."""
+        from uamp.config import to_dict
+
+        d = self.to_dict()
+        d.pop("scenario")
+        d["overrides"] = to_dict(self.env_config())
+        if self.learned:
+            d["ppo"] = dataclasses.asdict(self.ppo_config())
+        return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def label(self) -> str:
         extra = ",".join(f"{k}={v}" for k, v in sorted(self.overrides.items()) if k in CONDITION_KEYS)
@@ -199,7 +222,6 @@ def run_cell(cell_dict: Mapping[str, Any], store: str, workers: int,
     """Train (or resume) and evaluate one cell; returns its result (also in ``result.json``).
     A plain function of plain arguments, so that the Ray backend runs it unchanged."""
     from uamp.algos.checkpoint import LearnedPolicy
-    from uamp.algos.ppo import PPOConfig
     from uamp.algos.registry import make_policy
     from uamp.experiments.evaluate import run_episodes
     from uamp.experiments.train import TrainConfig, Trainer, read_metrics, versions
@@ -220,8 +242,7 @@ def run_cell(cell_dict: Mapping[str, Any], store: str, workers: int,
             cfg = TrainConfig(method=cell.method, scenario=cell.scenario, overrides=dict(cell.overrides),
                               total_steps=cell.steps, workers=workers, seed=cell.seed,
                               episodes_per_iteration=cell.episodes_per_iteration, eval_every=10, eval_episodes=4,
-                              ppo=PPOConfig(**{**cell.ppo, **({"hidden": tuple(cell.ppo["hidden"])}
-                                                              if "hidden" in cell.ppo else {})}))
+                              ppo=cell.ppo_config())
             trainer = Trainer(cfg, run)
         trainer.run(progress=progress)
         env_config = trainer.env_config
@@ -234,10 +255,7 @@ def run_cell(cell_dict: Mapping[str, Any], store: str, workers: int,
                                   "return_per_av": r["rollout/return_per_av"]} for r in rows],
                  "flattened": flattened(curve)}
     else:
-        from uamp.config import build_env_config
-        from uamp.scenarios import load_preset
-
-        env_config = build_env_config(None, {**load_preset(cell.scenario), **cell.overrides})
+        env_config = cell.env_config()
         policy = make_policy(cell.method, env_config)
     train_s = time.perf_counter() - t0
     t1 = time.perf_counter()

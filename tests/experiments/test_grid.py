@@ -1,0 +1,128 @@
+"""Grids: idempotent cells, resume after a kill, the tidy tables, the Ray backend gives the same numbers."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+from typer.testing import CliRunner
+
+from uamp.cli import app
+from uamp.config import build_env_config
+from uamp.experiments.grid import PROFILES, STUDIES, Cell, cell_dir, load_results, read_csv, run_grid
+from uamp.scenarios import load_preset
+
+
+def _cells(small):
+    ov = dict(small)
+    return [Cell("3lane", "mvcm", 0, ov, eval_episodes=1),
+            Cell("3lane", "ippo", 0, ov, steps=200, episodes_per_iteration=1, eval_episodes=1,
+                 ppo={"hidden": [16, 16], "epochs": 1}),
+            Cell("3lane", "uamp", 1, ov, steps=200, episodes_per_iteration=1, eval_episodes=1,
+                 ppo={"hidden": [16, 16], "epochs": 1})]
+
+
+def test_every_study_and_profile_has_valid_scenarios_and_the_paper_methods():
+    for st in STUDIES.values():
+        for pr in PROFILES.values():
+            cells = st.cells(pr)
+            assert cells, st.name
+            for c in cells:
+                build_env_config(None, {**load_preset(c.scenario), **c.overrides})
+                assert st.condition_of(c) in [label for label, _, _ in st.conditions]
+    main = STUDIES["main"].cells(PROFILES["paper"])
+    assert {c.method for c in main} == {"mvcm", "rmappo", "ippo", "pdrl", "mappo-pis", "uamp"}
+    assert {c.scenario for c in main} == {"2lane", "3lane", "4lane"}
+    assert len(main) == 3 * (1 + 5 * 3)  # MVCM has no training seeds
+    # cells shared between studies have one key: the medium-density, 10-AV and balanced-style
+    # UAMP cells are the main table's 3-lane one (the preset's own values)
+    main_3lane_uamp = {c.key() for c in main if c.scenario == "3lane" and c.method == "uamp"}
+    assert len(main_3lane_uamp) == 3
+    for name, label in (("density", "Medium"), ("penetration", "10 AVs"), ("styles", "Medium")):
+        st = STUDIES[name]
+        cells = [c for c in st.cells(PROFILES["paper"]) if c.method == "uamp"]
+        assert {c.key() for c in cells if st.condition_of(c) == label} == main_3lane_uamp
+        assert len({c.key() for c in cells}) == 9
+
+
+def test_a_finished_cell_is_skipped_and_the_tables_hold_every_episode(small, tmp_path):
+    cells = _cells(small)
+    report = run_grid(cells, tmp_path, workers=1)
+    assert len(report.done) == 3 and not report.skipped
+    stamps = {c.key(): (cell_dir(tmp_path, c) / "result.json").stat().st_mtime_ns for c in cells}
+    again = run_grid(cells, tmp_path, workers=1)
+    assert not again.done and len(again.skipped) == 3
+    assert stamps == {c.key(): (cell_dir(tmp_path, c) / "result.json").stat().st_mtime_ns for c in cells}
+    rows = read_csv(tmp_path / "cells.csv")
+    assert sorted(r["method"] for r in rows) == ["ippo", "mvcm", "uamp"]
+    assert all(0.0 <= float(r["R_success"]) <= 1.0 and r["key"] and r["sumo"] == "1.28.0" for r in rows)
+    episodes = read_csv(tmp_path / "episodes.csv")
+    assert len(episodes) == 3 and {e["eval_seed"] for e in episodes} == {str(cells[0].eval_seed)}
+    learned = [r for r in load_results(tmp_path) if r["cell"]["method"] == "uamp"][0]
+    assert learned["train"]["agent_steps"] >= 200 and learned["episodes"][0]["av_trips"] == 3
+    assert (cell_dir(tmp_path, cells[2]) / "run" / "checkpoints" / "final.pt").is_file()
+
+
+SCRIPT = textwrap.dedent("""
+    import json, sys
+    from uamp.experiments.grid import Cell, run_grid
+    if __name__ == "__main__":
+        cells = [Cell(**c) for c in json.loads(sys.argv[2])]
+        r = run_grid(cells, sys.argv[1], workers=1)
+        print(json.dumps({"done": len(r.done), "skipped": len(r.skipped)}))
+""")
+
+
+def test_a_killed_grid_resumes_where_it_stopped(small, tmp_path):
+    cells = _cells(small)
+    script = tmp_path / "grid_script.py"
+    script.write_text(SCRIPT)
+    arg = json.dumps([c.to_dict() for c in cells])
+    store = tmp_path / "store"
+    proc = subprocess.Popen([sys.executable, str(script), str(store), arg], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(store.glob("cells/*/result.json")):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the whole group: the grid and its rollout workers
+    proc.wait()
+    finished = len(list(store.glob("cells/*/result.json")))
+    assert 1 <= finished < 3
+    out = subprocess.run([sys.executable, str(script), str(store), arg], capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0, out.stderr[-2000:]
+    summary = json.loads(out.stdout.strip().splitlines()[-1])
+    assert summary == {"done": 3 - finished, "skipped": finished}
+    assert len(read_csv(store / "cells.csv")) == 3
+
+
+def test_the_ray_backend_gives_the_same_numbers_as_local_processes(small, tmp_path):
+    pytest.importorskip("ray")
+    cells = _cells(small)[:2]
+    run_grid(cells, tmp_path / "local", workers=1)
+    report = run_grid(cells, tmp_path / "ray", workers=1, backend="ray")
+    assert len(report.done) == 2 and not report.failed
+    local = {r["key"]: r for r in load_results(tmp_path / "local")}
+    remote = {r["key"]: r for r in load_results(tmp_path / "ray")}
+    assert local.keys() == remote.keys() and len(local) == 2
+    for key in local:
+        assert local[key]["episodes"] == remote[key]["episodes"]
+        assert local[key]["metrics"] == remote[key]["metrics"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["grid", "run", "nosuch"], "invalid study='nosuch': one of main, ablation"),
+    (["grid", "run", "main", "--profile", "huge"], "invalid profile='huge': one of smoke, paper"),
+    (["grid", "run", "main", "--backend", "slurm"], "invalid backend='slurm': local or ray"),
+    (["grid", "run", "main", "--address", "x:1"], "only with --backend ray"),
+])
+def test_bad_grid_input_is_refused_before_anything_runs(tmp_path, args, message):
+    result = CliRunner().invoke(app, [*args, "--store", str(tmp_path / "s")])
+    assert result.exit_code == 2, result.output
+    assert message in " ".join(result.output.split())
+    assert not (tmp_path / "s").exists()

@@ -1,0 +1,63 @@
+"""Grid cells as Ray tasks: the same :func:`uamp.experiments.grid.run_cell`, scheduled by Ray.
+
+Each cell is one task that asks for ``workers`` CPUs (its rollout worker
+processes; the task itself waits while they play, then runs the update). On
+one machine Ray runs as many cells side by side as the CPUs allow; on a
+cluster (``--address``) every node takes cells. The store must be a path
+every node can read and write (a shared file system) for a stopped cell to
+resume from its checkpoint on another node; the driver also writes each
+returned result into the store, so the tables are complete either way.
+
+Results do not depend on the backend: a cell's training and evaluation are
+seeded by the cell alone, and the update uses ``workers`` threads in both.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from uamp.atomic import write_json
+
+
+def _task(cell_dict: dict[str, Any], store: str, workers: int) -> dict[str, Any]:
+    from uamp.experiments.grid import run_cell
+
+    return run_cell(cell_dict, store, workers)
+
+
+def run_cells_on_ray(cells: Iterable[Any], store: Path, *, workers: int, address: str | None,
+                     on_cell: Callable[[Any, str | None], None]) -> None:
+    """Run ``cells`` as Ray tasks; ``on_cell(cell, error or None)`` as each finishes."""
+    import ray
+
+    from uamp.experiments.grid import cell_dir
+
+    cells = list(cells)
+    started_here = not ray.is_initialized()
+    if started_here:
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+        if address is None:
+            kwargs["num_cpus"] = max(os.cpu_count() or 1, workers)
+        ray.init(address=address, **kwargs)
+    try:
+        remote = ray.remote(num_cpus=workers, max_retries=1)(_task)
+        store = Path(store).resolve()
+        pending = {remote.remote(c.to_dict(), str(store), workers): c for c in cells}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                cell = pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except Exception as exc:  # a failed cell is reported; the others go on
+                    on_cell(cell, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+                    continue
+                path = cell_dir(store, cell) / "result.json"
+                if not path.is_file():  # a node without the shared store: keep the result here
+                    write_json(path, result)
+                on_cell(cell, None)
+    finally:
+        if started_here:
+            ray.shutdown()
