@@ -495,9 +495,11 @@ _mount_intent_commands()
 
 
 def _mount_grid_commands() -> None:
-    from uamp.cli_grid import grid_app
+    from uamp.cli_grid import grid_app, render_cmd, report_cmd
 
     app.add_typer(grid_app, name="grid", help="The paper's studies as resumable grids of cells.")
+    app.command("report")(report_cmd)
+    app.command("render")(render_cmd)
 
 
 _mount_grid_commands()

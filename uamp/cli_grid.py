@@ -106,3 +106,87 @@ def grid_status(name: StudyArg, profile_name: Annotated[str, typer.Option("--pro
             table.add_row(c.label(), key, "yes" if is_done(store, c) else "no")
         console.print(table)
     _friendly_errors(show)()
+
+
+def report_cmd(
+    name: StudyArg,
+    profile_name: Annotated[str, typer.Option("--profile", help=f"budget profile: {', '.join(PROFILES)}")] = "smoke",
+    store: StoreOpt = Path("results"),
+    out: Annotated[Optional[Path], typer.Option(help="output folder (default docs/results/STUDY-PROFILE)")] = None,
+) -> None:
+    """Write the study's report (Markdown, HTML, figures) from the results store."""
+    from uamp.cli import _friendly_errors
+
+    def write() -> None:
+        from uamp.config import ConfigError
+        from uamp.report import write_report
+
+        st = study(name)
+        profile(profile_name)
+        if not (store / "cells").is_dir():
+            raise ConfigError("store", str(store), f"a results store with finished cells (run `uamp grid run {name} "
+                                                   f"--profile {profile_name} --store {store}` first)")
+        folder = out or Path("docs") / "results" / f"{name}-{profile_name}"
+        data = write_report(st, store, folder, profile=profile_name,
+                            command=f"uamp grid run {name} --profile {profile_name} --store {store}")
+        console.print(f"report: {folder / 'report.md'} and {folder / 'report.html'}"
+                      + (f" ({len(data['missing'])} entries not yet in the store)" if data["missing"] else ""))
+    _friendly_errors(write)()
+
+
+def render_cmd(
+    method: Annotated[str, typer.Option("--method", "-m", help="method (learned ones need --checkpoint)")] = "uamp",
+    checkpoint: Annotated[Optional[Path], typer.Option(help="trained policy of a learning method")] = None,
+    scenario: Annotated[str, typer.Option("--scenario", "-s", help="preset: 2lane, 3lane or 4lane")] = "3lane",
+    seed: Annotated[int, typer.Option(help="traffic seed of the episode")] = 0,
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("render"),
+    fmt: Annotated[str, typer.Option("--format", help="animation format: gif or mp4 (needs ffmpeg)")] = "gif",
+    fps: Annotated[int, typer.Option(help="animation frames (decisions) per second")] = 4,
+    gui: Annotated[bool, typer.Option(help="also watch the episode in sumo-gui (needs a display)")] = False,
+    density: Annotated[Optional[str], typer.Option(help="veh/h, or low, medium, high")] = None,
+    num_avs: Annotated[Optional[int], typer.Option("--num-avs", help="number of AVs")] = None,
+    style_mix: Annotated[Optional[str], typer.Option("--style-mix", help="balanced, aggressive, cautious")] = None,
+    length_m: Annotated[Optional[float], typer.Option("--length-m", help="road length [m]")] = None,
+) -> None:
+    """Render one episode: an animation (top view, ε per AV, collisions) and a time-space diagram."""
+    from uamp.cli import _friendly_errors
+
+    def render() -> None:
+        from uamp.algos.registry import PAPER_NAMES, check_method, make_policy
+        from uamp.cli import _env_config, _overrides
+        from uamp.config import ConfigError, build_env_config
+        from uamp.render import RenderError, record_episode, write_animation, write_time_space, write_trace
+
+        check_method(method)
+        if fmt not in ("gif", "mp4"):
+            raise ConfigError("format", fmt, "gif or mp4")
+        if fps < 1:
+            raise ConfigError("fps", fps, "at least 1")
+        if gui and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+            raise ConfigError("gui", True, "a display (DISPLAY is not set); render to files without --gui")
+        cfg = _env_config(scenario, _overrides(None, length_m, None, density, num_avs, style_mix))
+        policy = make_policy(method, cfg, checkpoint)
+        if gui:
+            cfg = build_env_config(cfg, {"backend": "traci", "gui": True})
+        if fmt == "mp4":
+            from matplotlib import animation
+
+            if not animation.writers.is_available("ffmpeg"):
+                raise RenderError("an .mp4 needs ffmpeg on the PATH; use --format gif")
+        with Progress(TextColumn("{task.description}"), console=err_console) as progress:
+            progress.add_task(f"playing {method} on {scenario}, seed {seed}", total=None)
+            trace = record_episode(policy, cfg, seed=seed, method=PAPER_NAMES.get(method, method))
+        anim = write_animation(trace, out / f"episode.{fmt}", fps=fps)
+        ts = write_time_space(trace, out / "time_space.png")
+        write_time_space(trace, out / "time_space.pdf")
+        write_trace(trace, out / "trace.json")
+        console.print(f"{len(trace.frames)} frames, {len(trace.collisions)} collision(s): {anim}, {ts}, "
+                      f"{out / 'trace.json'}")
+
+    from uamp.render import RenderError
+
+    try:
+        _friendly_errors(render)()
+    except RenderError as exc:
+        err_console.print(f"[bold red]error:[/] {exc}")
+        raise typer.Exit(2) from None

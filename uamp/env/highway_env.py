@@ -89,6 +89,18 @@ class HighwayEnv(ParallelEnv):
         """Simulated time of the latest decision point [s] (kept after the episode ended)."""
         return self._snap.time_s if self._snap is not None else 0.0
 
+    def road_view(self) -> dict[str, Any]:
+        """Every vehicle on the road at the latest decision point (for rendering and
+        inspection, not part of any observation): ``time_s`` and per vehicle ``ids``,
+        ``x_m``, ``lane``, ``speed_mps``, ``is_av`` and ``style`` ('' for AVs)."""
+        snap = self._snap
+        if snap is None:
+            return {"time_s": 0.0, "ids": [], "x_m": np.zeros(0), "lane": np.zeros(0, dtype=int),
+                    "speed_mps": np.zeros(0), "is_av": np.zeros(0, dtype=bool), "style": []}
+        return {"time_s": snap.time_s, "ids": list(snap.ids), "x_m": snap.x_m.copy(), "lane": snap.lane.copy(),
+                "speed_mps": snap.speed_mps.copy(), "is_av": snap.is_av.copy(),
+                "style": [self._style.get(v, "") for v in snap.ids]}
+
     # -- episode --------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         if seed is not None:

@@ -126,6 +126,8 @@ class Profile:
     episodes_per_iteration: int
     overrides: dict[str, Any] = field(default_factory=dict)
     """road settings applied to every cell (smoke: a short road, few AVs)"""
+    ppo: dict[str, Any] = field(default_factory=dict)
+    """PPOConfig overrides of every learned cell"""
 
 
 PROFILES: dict[str, Profile] = {
@@ -160,7 +162,7 @@ class Study:
                 for seed in seeds:
                     out.append(Cell(preset, method, seed, cell_overrides, steps=steps,
                                     episodes_per_iteration=profile.episodes_per_iteration,
-                                    eval_episodes=profile.eval_episodes))
+                                    eval_episodes=profile.eval_episodes, ppo=dict(profile.ppo)))
         return out
 
     def condition_of(self, cell: Cell) -> str:

@@ -1,0 +1,334 @@
+"""Reports of a study from the results store: tables in the paper's layout, figures, provenance.
+
+Reads only the store (``cells.csv``, ``episodes.csv`` and the cells'
+``result.json`` for learning curves), never the trainer. For each condition
+of the study and each method, every metric is the mean over training seeds of
+the per-seed value (itself pooled over the held-out episodes), with a Student-t
+95% interval over seeds; a rule-based method has one cell per condition and
+no interval. The best mean of each column is marked (bold in Markdown and
+HTML), higher is better for V_avg and R_success, lower for T_travel and J_acc.
+
+Where the paper prints numbers (main table, density and style tables) they
+are shown beside ours. Our absolute values are not the paper's: the road,
+the demand and the HDV models are the ones described in DESIGN.md, and the
+paper does not give its own; compare orderings, not values.
+
+Output (``--out``, default ``docs/results/STUDY``): ``report.md``,
+``report.html``, ``figures/*.png`` and ``*.pdf``, ``table.json``.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from uamp.atomic import write_atomic, write_json
+from uamp.experiments.grid import METRICS, Profile, Study, load_results
+from uamp.experiments.grid import profile as grid_profile
+from uamp.metrics import mean_ci95
+
+HIGHER_IS_BETTER = {"V_avg": True, "T_travel": False, "J_acc": False, "R_success": True}
+HEADERS = {"V_avg": "V_avg ↑", "T_travel": "T_travel ↓", "J_acc": "J_acc ↓", "R_success": "R_success ↑"}
+FORMATS = {"V_avg": "{:.3f}", "T_travel": "{:.2f}", "J_acc": "{:.3f}", "R_success": "{:.3f}"}
+
+# The paper's printed numbers (uamp-paper.tex): method -> condition -> metric.
+PAPER_MAIN = {
+    "mvcm": {"2-Lane": (13.236, 38.400, 0.551, 1.000), "3-Lane": (14.739, 34.700, 0.368, 1.000),
+             "4-Lane": (20.529, 25.500, 0.617, 1.000)},
+    "rmappo": {"2-Lane": (7.993, 58.900, 0.299, 0.850), "3-Lane": (15.135, 49.400, 0.658, 0.910),
+               "4-Lane": (21.443, 24.400, 0.855, 1.000)},
+    "ippo": {"2-Lane": (14.514, 41.200, 0.243, 1.000), "3-Lane": (13.373, 45.400, 0.306, 0.960),
+             "4-Lane": (22.579, 23.500, 0.869, 1.000)},
+    "pdrl": {"2-Lane": (11.894, 53.333, 0.516, 0.940), "3-Lane": (14.505, 38.200, 0.273, 0.980),
+             "4-Lane": (18.955, 24.200, 0.832, 0.980)},
+    "mappo-pis": {"2-Lane": (11.840, 62.500, 0.422, 0.910), "3-Lane": (12.301, 55.200, 0.209, 0.960),
+                  "4-Lane": (20.623, 27.800, 0.632, 1.000)},
+    "uamp": {"2-Lane": (15.242, 38.400, 0.143, 1.000), "3-Lane": (17.472, 31.600, 0.203, 1.000),
+             "4-Lane": (20.286, 21.300, 0.567, 1.000)},
+}
+PAPER_TRAVEL_JACC = {  # T_travel and J_acc of MVCM, rMAPPO, UAMP
+    "density": {"Low": {"mvcm": (18.220, 0.668), "rmappo": (15.80, 0.982), "uamp": (15.500, 0.099)},
+                "Medium": {"mvcm": (14.827, 0.885), "rmappo": (14.70, 0.787), "uamp": (14.000, 0.454)},
+                "High": {"mvcm": (22.300, 0.897), "rmappo": (21.88, 0.522), "uamp": (19.500, 0.399)}},
+    "styles": {"Cautious": {"mvcm": (14.611, 0.901), "rmappo": (12.90, 0.819), "uamp": (11.400, 0.164)},
+               "Medium": {"mvcm": (14.827, 0.885), "rmappo": (14.70, 0.787), "uamp": (14.000, 0.454)},
+               "Aggressive": {"mvcm": (19.500, 1.042), "rmappo": (18.200, 0.762), "uamp": (20.900, 0.174)}},
+}
+
+
+@dataclass
+class Entry:
+    """One (condition, method) of the table."""
+
+    mean: dict[str, float]
+    low: dict[str, float]
+    high: dict[str, float]
+    seeds: int
+    budget: int
+    flattened: list[bool | None]
+    curves: list[list[dict[str, Any]]]
+    collisions: int
+    av_trips: int
+
+
+def paper_name(method: str) -> str:
+    from uamp.algos.registry import PAPER_NAMES
+
+    return PAPER_NAMES.get(method, method)
+
+
+def collect(study: Study, store: Path, profile: Profile | str) -> dict[tuple[str, str], Entry]:
+    """The study's table from the store: (condition label, method) -> Entry, for the cells
+    of ``profile`` that are done."""
+    wanted = {c.key(): c for c in study.cells(_profile(profile))}
+    by_group: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in load_results(store):
+        cell = wanted.get(r["key"])
+        if cell is None:
+            continue
+        by_group.setdefault((study.condition_of(cell), cell.method), []).append(r)
+    table: dict[tuple[str, str], Entry] = {}
+    for group, results in by_group.items():
+        mean, low, high = {}, {}, {}
+        for m in METRICS:
+            mu, lo, hi = mean_ci95([float(r["metrics"][m]) for r in results])
+            mean[m], low[m], high[m] = mu, lo, hi
+        table[group] = Entry(mean, low, high, len(results), int(results[0]["cell"]["steps"]),
+                             [r["train"].get("flattened") for r in results],
+                             [r["train"].get("curve", []) for r in results],
+                             sum(int(r["metrics"]["collisions"]) for r in results),
+                             sum(int(r["metrics"]["av_trips"]) for r in results))
+    return table
+
+
+def _cell_text(e: Entry | None, metric: str) -> str:
+    if e is None or math.isnan(e.mean[metric]):
+        return "–"
+    fmt = FORMATS[metric]
+    text = fmt.format(e.mean[metric])
+    if e.seeds > 1 and not math.isnan(e.high[metric]):
+        text += " ± " + fmt.format((e.high[metric] - e.low[metric]) / 2)
+    return text
+
+
+def _best(table: Mapping[tuple[str, str], Entry], condition: str, methods: Sequence[str], metric: str) -> str | None:
+    vals = {m: table[(condition, m)].mean[metric] for m in methods
+            if (condition, m) in table and not math.isnan(table[(condition, m)].mean[metric])}
+    if not vals:
+        return None
+    pick = max if HIGHER_IS_BETTER[metric] else min
+    return pick(vals, key=vals.get)
+
+
+def _rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[str], list[list[tuple[str, bool]]]]:
+    """Header and rows of the main table: (text, is_best) per cell."""
+    header = ["Method"] + [f"{label}: {HEADERS[m]}" for label, _, _ in study.conditions for m in METRICS]
+    rows = []
+    for method in study.methods:
+        row = [(paper_name(method), False)]
+        for label, _, _ in study.conditions:
+            for m in METRICS:
+                row.append((_cell_text(table.get((label, method)), m),
+                            _best(table, label, study.methods, m) == method))
+        rows.append(row)
+    return header, rows
+
+
+def _paper_rows(study: Study) -> tuple[list[str], list[list[str]]] | None:
+    if study.name in ("main", "ablation"):
+        if study.name == "ablation":
+            return None
+        header = ["Method"] + [f"{label}: {HEADERS[m]}" for label, _, _ in study.conditions for m in METRICS]
+        rows = [[paper_name(method)] + [FORMATS[m].format(PAPER_MAIN[method][label][i])
+                                        for label, _, _ in study.conditions for i, m in enumerate(METRICS)]
+                for method in study.methods if method in PAPER_MAIN]
+        return header, rows
+    if study.name in PAPER_TRAVEL_JACC:
+        data = PAPER_TRAVEL_JACC[study.name]
+        methods = ("mvcm", "rmappo", "uamp")
+        header = ["Condition"] + [f"T_travel ↓ {paper_name(m)}" for m in methods] + \
+                 [f"J_acc ↓ {paper_name(m)}" for m in methods]
+        rows = [[label] + [f"{data[label][m][0]:.3f}" for m in methods] + [f"{data[label][m][1]:.3f}" for m in methods]
+                for label in data]
+        return header, rows
+    return None
+
+
+# -- figures ---------------------------------------------------------------------------------
+def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) -> list[tuple[str, str]]:
+    """Learning curves and per-condition bars; returns (caption, png name)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figs: list[tuple[str, str]] = []
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    colors = {m: plt.get_cmap("tab10")(i) for i, m in enumerate(study.methods)}
+
+    def save(fig, name: str, caption: str) -> None:
+        for ext in ("png", "pdf"):
+            write_atomic(fig_dir / f"{name}.{ext}", lambda tmp, ext=ext: fig.savefig(tmp, format=ext, dpi=130,
+                                                                                    bbox_inches="tight"))
+        plt.close(fig)
+        figs.append((caption, f"figures/{name}.png"))
+
+    # Learning curves: held-out success during training, mean over seeds, per condition.
+    learned = [m for m in study.methods if any(table.get((c, m)) and table[(c, m)].curves and
+                                               table[(c, m)].curves[0] for c, _, _ in study.conditions)]
+    if learned:
+        n = len(study.conditions)
+        fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.2), squeeze=False, sharey=True)
+        for ax, (label, _, _) in zip(axes[0], study.conditions):
+            for m in learned:
+                e = table.get((label, m))
+                if e is None or not e.curves or not e.curves[0]:
+                    continue
+                steps = sorted({p["agent_steps"] for curve in e.curves for p in curve})
+                for curve in e.curves:
+                    xs = [p["agent_steps"] for p in curve]
+                    ax.plot(xs, [p["eval_success"] for p in curve], color=colors[m], alpha=0.25, lw=0.8)
+                grid_x = np.linspace(min(steps), max(steps), 30)
+                ys = np.mean([np.interp(grid_x, [p["agent_steps"] for p in c], [p["eval_success"] for p in c])
+                              for c in e.curves if c], axis=0)
+                ax.plot(grid_x, ys, color=colors[m], lw=2, label=paper_name(m))
+            ax.set_title(label)
+            ax.set_xlabel("agent steps")
+            ax.grid(alpha=0.3)
+        axes[0][0].set_ylabel("held-out R_success (4 episodes)")
+        axes[0][-1].legend(fontsize=8, loc="lower right")
+        fig.suptitle(f"{study.title}: learning curves (thin: one seed, thick: mean)", fontsize=10)
+        save(fig, "learning_curves", "Learning curves: held-out success during training (thin lines: seeds).")
+
+    # Bars with 95% intervals per metric and condition.
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(4.0 * len(METRICS), 3.2), squeeze=False)
+    width = 0.8 / max(len(study.methods), 1)
+    xs = np.arange(len(study.conditions))
+    for ax, metric in zip(axes[0], METRICS):
+        for i, m in enumerate(study.methods):
+            means, errs = [], []
+            for label, _, _ in study.conditions:
+                e = table.get((label, m))
+                mu = e.mean[metric] if e else math.nan
+                half = (e.high[metric] - e.low[metric]) / 2 if e and e.seeds > 1 else 0.0
+                means.append(mu)
+                errs.append(0.0 if math.isnan(half) else half)
+            ax.bar(xs + (i - (len(study.methods) - 1) / 2) * width, means, width, yerr=errs, capsize=2,
+                   color=colors[m], label=paper_name(m))
+        ax.set_xticks(xs, [label for label, _, _ in study.conditions])
+        ax.set_title(HEADERS[metric])
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"{study.title} (mean and 95% interval over training seeds)", fontsize=10, y=1.04)
+    save(fig, "metrics", "The four metrics per condition: mean and 95% interval over training seeds.")
+    return figs
+
+
+# -- writing ---------------------------------------------------------------------------------
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[tuple[str, bool] | str]]) -> str:
+    def cell(c: tuple[str, bool] | str) -> str:
+        if isinstance(c, tuple):
+            return f"**{c[0]}**" if c[1] and c[0] != "–" else c[0]
+        return c
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _html_table(header: Sequence[str], rows: Sequence[Sequence[tuple[str, bool] | str]]) -> str:
+    def cell(c: tuple[str, bool] | str) -> str:
+        if isinstance(c, tuple):
+            text = html.escape(c[0])
+            return f"<td><b>{text}</b></td>" if c[1] and c[0] != "–" else f"<td>{text}</td>"
+        return f"<td>{html.escape(c)}</td>"
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(cell(c) for c in row) + "</tr>" for row in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str, command: str = "") -> dict[str, Any]:
+    """Write report.md, report.html, figures and table.json; returns the table as data."""
+    profile_name = _profile(profile).name
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = collect(study, store, profile)
+    expected = {(label, m) for label, _, _ in study.conditions for m in study.methods}
+    missing = sorted(expected - set(table))
+    header, rows = _rows(study, table)
+    figures = _figures(study, table, out) if table else []
+    results = [r for r in load_results(store) if r["key"] in {c.key() for c in study.cells(_profile(profile))}]
+    versions = results[0]["versions"] if results else {}
+    budget_rows = []
+    for (label, method), e in sorted(table.items()):
+        if e.budget:
+            flat = [f for f in e.flattened if f is not None]
+            verdict = ("yes" if all(flat) else "no" if not any(flat) else f"{sum(flat)}/{len(flat)} seeds") \
+                if flat else "too few points"
+            budget_rows.append([label, paper_name(method), f"{e.budget:,}", str(e.seeds), verdict,
+                                f"{e.collisions}/{e.av_trips}"])
+        else:
+            budget_rows.append([label, paper_name(method), "rule-based", "–", "–", f"{e.collisions}/{e.av_trips}"])
+    budget_header = ["Condition", "Method", "budget (agent steps)", "training seeds",
+                     "curve flattened (last 3 held-out points within 0.05 of the 3 before)",
+                     "collisions / AV trips"]
+    paper = _paper_rows(study)
+    cell_example = study.cells(_profile(profile))[0]
+    md = [f"# {study.title}", "",
+          f"Study `{study.name}`, profile `{profile_name}`: {len(results)} cells from the store `{store}`.",
+          "", f"Regenerate: `{command or f'uamp grid run {study.name} --profile {profile_name}'}` then "
+          f"`uamp report {study.name} --profile {profile_name}`.", "",
+          "Each figure is the mean over training seeds of the per-seed value (pooled over "
+          f"{cell_example.eval_episodes} held-out episodes of traffic seed {cell_example.eval_seed}, the same "
+          "traffic for every method), ± the half-width of the Student-t 95% interval over seeds. Rule-based "
+          "methods have one cell per condition. Best mean per column in bold.", "",
+          _md_table(header, rows), ""]
+    if missing:
+        md += [f"Not yet in the store: {', '.join(f'{paper_name(m)} / {c}' for c, m in missing)}.", ""]
+    if paper is not None:
+        md += ["## The paper's numbers", "",
+               "As printed in the paper. Our road, demand and human models are those of DESIGN.md; the "
+               "paper does not give its own, so compare orderings, not values.", "",
+               _md_table(*paper), ""]
+    md += ["## Budgets and learning curves", "", _md_table(budget_header, budget_rows), ""]
+    for caption, path in figures:
+        md += [f"![{caption}]({path})", "", f"*{caption}* (PDF beside it.)", ""]
+    md += ["## Provenance", "", "```json", json.dumps({"versions": versions, "profile": profile_name,
+                                                        "cell_settings": {k: v for k, v in cell_example.to_dict().items()
+                                                                          if k not in ("method", "seed")}},
+                                                       indent=2, default=str), "```", ""]
+    write_atomic(out / "report.md", lambda tmp: tmp.write_text("\n".join(md)))
+    style = ("body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}"
+             "table{border-collapse:collapse;margin:1em 0;font-size:0.9em}"
+             "th,td{border:1px solid #ccc;padding:4px 8px;text-align:right}th{background:#f3f3f3}"
+             "td:first-child,th:first-child{text-align:left}img{max-width:100%}pre{background:#f7f7f7;padding:1em}")
+    body = [f"<h1>{html.escape(study.title)}</h1>",
+            f"<p>Study <code>{study.name}</code>, profile <code>{profile_name}</code>: {len(results)} cells. "
+            f"Mean ± 95% interval over training seeds; best per column in bold.</p>", _html_table(header, rows)]
+    if missing:
+        body.append(f"<p>Not yet in the store: {html.escape(', '.join(f'{paper_name(m)} / {c}' for c, m in missing))}</p>")
+    if paper is not None:
+        body += ["<h2>The paper's numbers</h2><p>Compare orderings, not values.</p>", _html_table(*paper)]
+    body += ["<h2>Budgets and learning curves</h2>", _html_table(budget_header, budget_rows)]
+    body += [f"<figure><img src='{p}' alt='{html.escape(c)}'><figcaption>{html.escape(c)}</figcaption></figure>"
+             for c, p in figures]
+    body.append(f"<h2>Provenance</h2><pre>{html.escape(json.dumps(versions, indent=2))}</pre>")
+    page = f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(study.title)}</title>" \
+           f"<style>{style}</style></head><body>{''.join(body)}</body></html>"
+    write_atomic(out / "report.html", lambda tmp: tmp.write_text(page))
+    data = {"study": study.name, "profile": profile_name, "missing": [list(x) for x in missing],
+            "table": {f"{c}|{m}": {"mean": e.mean, "low": e.low, "high": e.high, "seeds": e.seeds,
+                                   "budget": e.budget, "flattened": e.flattened}
+                      for (c, m), e in table.items()}}
+    write_json(out / "table.json", data)
+    return data
+
+
+def _profile(p: Profile | str) -> Profile:
+    return p if isinstance(p, Profile) else grid_profile(p)
