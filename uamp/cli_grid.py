@@ -129,6 +129,7 @@ def report_cmd(
         folder = out or Path("docs") / "results" / f"{name}-{profile_name}"
         data = write_report(st, store, folder, profile=profile_name,
                             command=f"uamp grid run {name} --profile {profile_name} --store {store}")
+        _print_table(st, data)
         console.print(f"report: {folder / 'report.md'} and {folder / 'report.html'}"
                       + (f" ({len(data['missing'])} entries not yet in the store)" if data["missing"] else ""))
     _friendly_errors(write)()
@@ -190,3 +191,28 @@ def render_cmd(
     except RenderError as exc:
         err_console.print(f"[bold red]error:[/] {exc}")
         raise typer.Exit(2) from None
+
+
+def _print_table(st: Any, data: dict[str, Any]) -> None:
+    """The report's main table on the terminal: mean ± 95% interval over seeds."""
+    from uamp.report import FORMATS, HEADERS, paper_name
+
+    table = Table(title=st.title)
+    table.add_column("Method")
+    for label, _, _ in st.conditions:
+        for m in HEADERS:
+            table.add_column(f"{label}\n{HEADERS[m]}" if len(st.conditions) > 1 else HEADERS[m], justify="right")
+    for method in st.methods:
+        row = [paper_name(method)]
+        for label, _, _ in st.conditions:
+            e = data["table"].get(f"{label}|{method}")
+            for m in HEADERS:
+                if e is None or e["mean"][m] != e["mean"][m]:
+                    row.append("–")
+                    continue
+                text = FORMATS[m].format(e["mean"][m])
+                if e["seeds"] > 1 and e["high"][m] == e["high"][m]:
+                    text += " ± " + FORMATS[m].format((e["high"][m] - e["low"][m]) / 2)
+                row.append(text)
+        table.add_row(*row)
+    console.print(table)

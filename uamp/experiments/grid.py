@@ -135,7 +135,10 @@ PROFILES: dict[str, Profile] = {
     "smoke": Profile("smoke", steps=1_500, seeds=(0,), eval_episodes=2, episodes_per_iteration=2,
                      overrides={"length_m": 300.0, "num_avs": 3, "warmup_s": 20.0, "max_episode_s": 100.0,
                                 "av_window_s": 60.0}),
-    # The paper's setting: full road, 10 AVs, 3 training seeds, 20 held-out episodes.
+    # The README's first command: the full road, one seed, a budget of about half a minute per method.
+    "demo": Profile("demo", steps=40_000, seeds=(0,), eval_episodes=10, episodes_per_iteration=8),
+    # The paper's setting: full road, 10 AVs, 3 training seeds, 20 held-out episodes. The budget
+    # keeps the main table (45 training runs) near 2 hours on 2 cores.
     "paper": Profile("paper", steps=150_000, seeds=(0, 1, 2), eval_episodes=20, episodes_per_iteration=8),
 }
 
@@ -192,6 +195,9 @@ STUDIES: dict[str, Study] = {s.name: s for s in (
     Study("styles", "Human driving styles in the 3-Lane scenario",
           (("Cautious", "3lane", {"style_mix": "cautious"}), ("Medium", "3lane", {"style_mix": "balanced"}),
            ("Aggressive", "3lane", {"style_mix": "aggressive"})), ("mvcm", "rmappo", "uamp")),
+    # The README's first command: UAMP and rMAPPO trained briefly, beside MVCM.
+    Study("demo", "Demonstration: MVCM, rMAPPO and UAMP on 3-Lane", (("3-Lane", "3lane", {}),),
+          ("mvcm", "rmappo", "uamp")),
     # Issue-4 benchmark: does UCVL help? UAMP against its no-UCVL ablation and rMAPPO, 3 seeds, 300k steps.
     Study("ucvl", "UAMP vs UAMP w/o UCVL vs rMAPPO on 3-Lane", (("3-Lane", "3lane", {}),),
           ("uamp", "uamp-no-ucvl", "rmappo"), steps={"paper": 300_000}),
