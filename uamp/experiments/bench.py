@@ -194,19 +194,19 @@ def bench_inference(config: EnvConfig, *, episodes: int = 2, seed: int = 0, min_
 
     MVCM drives ``episodes`` episodes; the decisions with at least ``min_live`` AVs on
     the road (default: 90% of the most seen) are recorded with their observations and
-    infos, and the time of each of those ``env.step`` calls is kept. Then the intent
-    tracker (LSTM per HDV + graph attention, paper eqs. 2-4) and an actor on the
-    augmented observation (obs + K x 5 intent probabilities, the rMAPPO-sized MLP)
-    are timed on the same decisions, ``repeats`` times each, one thread.
-    Untrained weights: the cost does not depend on them.
+    infos, and the time of each of those ``env.step`` calls is kept. Then UAMP's own
+    acting path is timed on the same decisions, ``repeats`` times each, one thread:
+    its observation augmenter (the intent tracker: LSTM per HDV + graph attention,
+    paper eqs. 2-4) and its actor on the augmented observation (obs + K x 5 intent
+    probabilities). Untrained weights: the cost does not depend on them.
     """
     import torch
 
+    from uamp.algos.augment import augmented_obs_dim, make_augmenter
     from uamp.algos.ppo import PPOConfig, PPOLearner
     from uamp.algos.rule_based import MVCMPolicy
     from uamp.algos.variants import VARIANTS
     from uamp.env import features as F
-    from uamp.models.intent import IntentTracker, PredictorConfig
 
     torch.set_num_threads(1)
     env = HighwayEnv(config, seed=seed)
@@ -229,23 +229,19 @@ def bench_inference(config: EnvConfig, *, episodes: int = 2, seed: int = 0, min_
     most = max(n for n, *_ in recorded)
     threshold = int(np.ceil(0.9 * most)) if min_live is None else min_live
     chosen = [r for r in recorded if r[0] >= threshold]
-    pconfig = PredictorConfig.for_env(config)
-    tracker = IntentTracker(pconfig.build().eval(), pconfig)
-    k = config.max_neighbors
     sc = config.scenario
-    learner = PPOLearner(VARIANTS["rmappo"], F.obs_dim(k) + 5 * k, F.state_dim(sc.num_avs, sc.lanes, sc.length_m),
-                         5, PPOConfig())
+    learner = PPOLearner(VARIANTS["uamp"], augmented_obs_dim("intent", config),
+                         F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPOConfig())
+    augmenter = make_augmenter("intent", config, learner.predictor)
     predictor_s = policy_s = 0.0
     calls = 0
     for _ in range(repeats):
-        tracker.reset()
+        augmenter.reset()
         for _n, _t, step_obs, step_infos in chosen:
             agents = list(step_obs)
             t0 = time.perf_counter()
-            probs = tracker.step(step_obs, step_infos)
+            aug = augmenter(agents, np.stack([step_obs[a] for a in agents]), step_infos)
             t1 = time.perf_counter()
-            o = np.stack([step_obs[a] for a in agents])
-            aug = np.concatenate([o, np.stack([probs[a] for a in agents]).reshape(len(agents), -1)], axis=1)
             mask = np.stack([step_infos[a]["action_mask"] for a in agents])
             learner.act(aug, mask, learner.actor.initial_state(len(agents)), None, deterministic=True)
             t2 = time.perf_counter()
