@@ -117,7 +117,7 @@ def test_the_ray_backend_gives_the_same_numbers_as_local_processes(small, tmp_pa
 
 @pytest.mark.parametrize("args, message", [
     (["grid", "run", "nosuch"], "invalid study='nosuch': one of main, ablation"),
-    (["grid", "run", "main", "--profile", "huge"], "invalid profile='huge': one of smoke, paper"),
+    (["grid", "run", "main", "--profile", "huge"], "invalid profile='huge': one of smoke, demo, paper"),
     (["grid", "run", "main", "--backend", "slurm"], "invalid backend='slurm': local or ray"),
     (["grid", "run", "main", "--address", "x:1"], "only with --backend ray"),
 ])
