@@ -194,18 +194,17 @@ def render_cmd(
 
 
 def _print_table(st: Any, data: dict[str, Any]) -> None:
-    """The report's main table on the terminal: mean ± 95% interval over seeds."""
+    """The report's table on the terminal, one block per condition: mean ± 95% interval over seeds."""
     from uamp.report import FORMATS, HEADERS, paper_name
 
-    table = Table(title=st.title)
-    table.add_column("Method")
     for label, _, _ in st.conditions:
+        table = Table(title=f"{st.title}: {label}" if len(st.conditions) > 1 else st.title)
+        table.add_column("Method")
         for m in HEADERS:
-            table.add_column(f"{label}\n{HEADERS[m]}" if len(st.conditions) > 1 else HEADERS[m], justify="right")
-    for method in st.methods:
-        row = [paper_name(method)]
-        for label, _, _ in st.conditions:
+            table.add_column(HEADERS[m], justify="right")
+        for method in st.methods:
             e = data["table"].get(f"{label}|{method}")
+            row = [paper_name(method)]
             for m in HEADERS:
                 if e is None or e["mean"][m] != e["mean"][m]:
                     row.append("–")
@@ -214,5 +213,5 @@ def _print_table(st: Any, data: dict[str, Any]) -> None:
                 if e["seeds"] > 1 and e["high"][m] == e["high"][m]:
                     text += " ± " + FORMATS[m].format((e["high"][m] - e["low"][m]) / 2)
                 row.append(text)
-        table.add_row(*row)
-    console.print(table)
+            table.add_row(*row)
+        console.print(table)
