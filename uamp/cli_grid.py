@@ -204,7 +204,7 @@ def _print_table(st: Any, data: dict[str, Any]) -> None:
             table.add_column(HEADERS[m], justify="right")
         for method in st.methods:
             e = data["table"].get(f"{label}|{method}")
-            row = [paper_name(method)]
+            row = [paper_name(method, st)]
             for m in HEADERS:
                 if e is None or e["mean"][m] != e["mean"][m]:
                     row.append("–")

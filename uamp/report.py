@@ -77,22 +77,23 @@ class Entry:
     av_trips: int
 
 
-def paper_name(method: str) -> str:
+def paper_name(method: str, study: Study | None = None) -> str:
     from uamp.algos.registry import PAPER_NAMES
 
-    return PAPER_NAMES.get(method, method)
+    return study.display_name(method) if study is not None else PAPER_NAMES.get(method, method)
 
 
 def collect(study: Study, store: Path, profile: Profile | str) -> dict[tuple[str, str], Entry]:
     """The study's table from the store: (condition label, method) -> Entry, for the cells
     of ``profile`` that are done."""
-    wanted = {c.key(): c for c in study.cells(_profile(profile))}
+    prof = _profile(profile)
+    wanted = {c.key(): c for c in study.cells(prof)}
     by_group: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in load_results(store):
         cell = wanted.get(r["key"])
         if cell is None:
             continue
-        by_group.setdefault((study.condition_of(cell), cell.method), []).append(r)
+        by_group.setdefault((study.condition_of(cell), study.row_of(cell, prof)), []).append(r)
     table: dict[tuple[str, str], Entry] = {}
     for group, results in by_group.items():
         mean, low, high = {}, {}, {}
@@ -131,7 +132,7 @@ def _rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[st
     header = ["Method"] + [f"{label}: {HEADERS[m]}" for label, _, _ in study.conditions for m in METRICS]
     rows = []
     for method in study.methods:
-        row = [(paper_name(method), False)]
+        row = [(paper_name(method, study), False)]
         for label, _, _ in study.conditions:
             for m in METRICS:
                 row.append((_cell_text(table.get((label, method)), m),
@@ -145,15 +146,15 @@ def _paper_rows(study: Study) -> tuple[list[str], list[list[str]]] | None:
         if study.name == "ablation":
             return None
         header = ["Method"] + [f"{label}: {HEADERS[m]}" for label, _, _ in study.conditions for m in METRICS]
-        rows = [[paper_name(method)] + [FORMATS[m].format(PAPER_MAIN[method][label][i])
+        rows = [[paper_name(method, study)] + [FORMATS[m].format(PAPER_MAIN[method][label][i])
                                         for label, _, _ in study.conditions for i, m in enumerate(METRICS)]
                 for method in study.methods if method in PAPER_MAIN]
         return header, rows
     if study.name in PAPER_TRAVEL_JACC:
         data = PAPER_TRAVEL_JACC[study.name]
         methods = ("mvcm", "rmappo", "uamp")
-        header = ["Condition"] + [f"T_travel ↓ {paper_name(m)}" for m in methods] + \
-                 [f"J_acc ↓ {paper_name(m)}" for m in methods]
+        header = ["Condition"] + [f"T_travel ↓ {paper_name(m, study)}" for m in methods] + \
+                 [f"J_acc ↓ {paper_name(m, study)}" for m in methods]
         rows = [[label] + [f"{data[label][m][0]:.3f}" for m in methods] + [f"{data[label][m][1]:.3f}" for m in methods]
                 for label in data]
         return header, rows
@@ -198,7 +199,7 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
                 grid_x = np.linspace(min(steps), max(steps), 30)
                 ys = np.mean([np.interp(grid_x, [p["agent_steps"] for p in c], [p["eval_success"] for p in c])
                               for c in e.curves if c], axis=0)
-                ax.plot(grid_x, ys, color=colors[m], lw=2, label=paper_name(m))
+                ax.plot(grid_x, ys, color=colors[m], lw=2, label=paper_name(m, study))
             ax.set_title(label)
             ax.set_xlabel("agent steps")
             ax.grid(alpha=0.3)
@@ -221,7 +222,7 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
                 means.append(mu)
                 errs.append(0.0 if math.isnan(half) else half)
             ax.bar(xs + (i - (len(study.methods) - 1) / 2) * width, means, width, yerr=errs, capsize=2,
-                   color=colors[m], label=paper_name(m))
+                   color=colors[m], label=paper_name(m, study))
         ax.set_xticks(xs, [label for label, _, _ in study.conditions])
         ax.set_title(HEADERS[metric])
         ax.grid(axis="y", alpha=0.3)
@@ -271,10 +272,10 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
             flat = [f for f in e.flattened if f is not None]
             verdict = ("yes" if all(flat) else "no" if not any(flat) else f"{sum(flat)}/{len(flat)} seeds") \
                 if flat else "too few points"
-            budget_rows.append([label, paper_name(method), f"{e.budget:,}", str(e.seeds), verdict,
+            budget_rows.append([label, paper_name(method, study), f"{e.budget:,}", str(e.seeds), verdict,
                                 f"{e.collisions}/{e.av_trips}"])
         else:
-            budget_rows.append([label, paper_name(method), "rule-based", "–", "–", f"{e.collisions}/{e.av_trips}"])
+            budget_rows.append([label, paper_name(method, study), "rule-based", "–", "–", f"{e.collisions}/{e.av_trips}"])
     budget_header = ["Condition", "Method", "budget (agent steps)", "training seeds",
                      "curve flattened (last 3 held-out points within 0.05 of the 3 before)",
                      "collisions / AV trips"]
@@ -290,7 +291,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
           "methods have one cell per condition. Best mean per column in bold.", "",
           _md_table(header, rows), ""]
     if missing:
-        md += [f"Not yet in the store: {', '.join(f'{paper_name(m)} / {c}' for c, m in missing)}.", ""]
+        md += [f"Not yet in the store: {', '.join(f'{paper_name(m, study)} / {c}' for c, m in missing)}.", ""]
     if paper is not None:
         md += ["## The paper's numbers", "",
                "As printed in the paper. Our road, demand and human models are those of DESIGN.md; the "
@@ -312,7 +313,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
             f"<p>Study <code>{study.name}</code>, profile <code>{profile_name}</code>: {len(results)} cells. "
             f"Mean ± 95% interval over training seeds; best per column in bold.</p>", _html_table(header, rows)]
     if missing:
-        body.append(f"<p>Not yet in the store: {html.escape(', '.join(f'{paper_name(m)} / {c}' for c, m in missing))}</p>")
+        body.append(f"<p>Not yet in the store: {html.escape(', '.join(f'{paper_name(m, study)} / {c}' for c, m in missing))}</p>")
     if paper is not None:
         body += ["<h2>The paper's numbers</h2><p>Compare orderings, not values.</p>", _html_table(*paper)]
     body += ["<h2>Budgets and learning curves</h2>", _html_table(budget_header, budget_rows)]

@@ -152,21 +152,43 @@ class Study:
     conditions: tuple[tuple[str, str, dict[str, Any]], ...]
     """(label, preset, overrides) of each column group of the study's table"""
     methods: tuple[str, ...]
+    """the rows: method names, or labels of ``variants``"""
     steps: dict[str, int] = field(default_factory=dict)
     """profile name -> budget, where the study departs from the profile's"""
+    variants: dict[str, tuple[str, dict[str, Any], str]] = field(default_factory=dict)
+    """row label -> (method, PPOConfig overrides, display name) for rows that are a method with other settings"""
+
+    def spec(self, label: str) -> tuple[str, dict[str, Any]]:
+        """(method, PPOConfig overrides) of a row."""
+        method, ppo, _ = self.variants.get(label, (label, {}, ""))
+        return method, ppo
 
     def cells(self, profile: Profile) -> list[Cell]:
         out: list[Cell] = []
         steps = self.steps.get(profile.name, profile.steps)
         for _label, preset, overrides in self.conditions:
-            for method in self.methods:
+            for row in self.methods:
+                method, ppo = self.spec(row)
                 cell_overrides = {**profile.overrides, **overrides}
                 seeds = profile.seeds if _is_learned(method) else (0,)
                 for seed in seeds:
                     out.append(Cell(preset, method, seed, cell_overrides, steps=steps,
                                     episodes_per_iteration=profile.episodes_per_iteration,
-                                    eval_episodes=profile.eval_episodes, ppo=dict(profile.ppo)))
+                                    eval_episodes=profile.eval_episodes, ppo={**profile.ppo, **ppo}))
         return out
+
+    def row_of(self, cell: Cell, profile: Profile) -> str:
+        """The row label of one of this study's cells."""
+        for row in self.methods:
+            method, ppo = self.spec(row)
+            if cell.method == method and cell.ppo == {**profile.ppo, **ppo}:
+                return row
+        raise KeyError(cell.label())
+
+    def display_name(self, row: str) -> str:
+        from uamp.algos.registry import PAPER_NAMES
+
+        return self.variants[row][2] if row in self.variants else PAPER_NAMES.get(row, row)
 
     def condition_of(self, cell: Cell) -> str:
         for label, preset, overrides in self.conditions:
@@ -201,6 +223,10 @@ STUDIES: dict[str, Study] = {s.name: s for s in (
     # Issue-4 benchmark: does UCVL help? UAMP against its no-UCVL ablation and rMAPPO, 3 seeds, 300k steps.
     Study("ucvl", "UAMP vs UAMP w/o UCVL vs rMAPPO on 3-Lane", (("3-Lane", "3lane", {}),),
           ("uamp", "uamp-no-ucvl", "rmappo"), steps={"paper": 300_000}),
+    # DESIGN.md section 4: which calibrated target is better, anchored (UAMP's default) or literal?
+    Study("ucvl-target", "UCVL targets: anchored vs the paper's literal form, 3-Lane", (("3-Lane", "3lane", {}),),
+          ("uamp", "uamp-literal"), steps={"paper": 300_000},
+          variants={"uamp-literal": ("uamp", {"ucvl_target": "literal"}, "UAMP (literal target)")}),
 )}
 
 
