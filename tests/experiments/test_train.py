@@ -290,3 +290,16 @@ def test_predictor_methods_evaluate_from_their_checkpoint_through_the_cli(small,
                                       "final.pt"), "--episodes", "1", *overrides, "--json", str(out)])
     assert result.exit_code == 0, result.output
     assert json.loads(out.read_text())["av_trips"] == 3
+
+
+def test_resuming_a_finished_run_changes_nothing(small, tmp_path):
+    trainer = Trainer(_train_config(small, total_steps=1, method="ippo"), tmp_path / "run")
+    trainer.run()
+    before = (tmp_path / "run" / "metrics.jsonl").read_text()
+    weights = {k: v.clone() for k, v in trainer.learner.actor.state_dict().items()}
+    again = Trainer.resume_run(tmp_path / "run")
+    again.run()
+    assert (tmp_path / "run" / "metrics.jsonl").read_text() == before
+    assert again.iteration == trainer.iteration == 1
+    assert all(torch.equal(v, again.learner.actor.state_dict()[k]) for k, v in weights.items())
+    assert (tmp_path / "run" / "checkpoints" / "final.pt").is_file()

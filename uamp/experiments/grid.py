@@ -270,7 +270,7 @@ def run_cell(cell_dict: Mapping[str, Any], store: str, workers: int,
     t0 = time.perf_counter()
     if cell.learned:
         run = folder / "run"
-        if (run / "checkpoints" / "latest.pt").is_file():
+        if (run / "checkpoints" / "latest.pt").is_file():  # stopped while training, or while evaluating
             trainer = Trainer.resume_run(run, workers=workers)
         else:
             cfg = TrainConfig(method=cell.method, scenario=cell.scenario, overrides=dict(cell.overrides),

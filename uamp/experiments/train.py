@@ -295,7 +295,9 @@ class Trainer:
                     if progress:
                         progress(last)
                 if self.agent_steps >= cfg.total_steps:
-                    if "eval/R_success" not in last:  # the budget is spent: always end on an evaluation
+                    # The budget is spent: end on an evaluation (a run resumed after it was already
+                    # spent ran nothing now, and its last metrics line stays as it is).
+                    if ran and "eval/R_success" not in last:
                         last.update(self._evaluate(pool))
                         self._log(last, replace_last=True)
                     save_checkpoint(self.ckpt_dir / "final.pt", self.learner, method=cfg.method,
