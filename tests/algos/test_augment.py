@@ -44,7 +44,10 @@ def test_pdrl_observation_carries_the_physics_intents_of_its_neighbours(small):
         expected = predicted_intents(raw, lanes=sc.lanes, speed_limit_mps=sc.speed_limit_mps,
                                      radius_m=cfg.perception_radius_m, intent_threshold_mps2=cfg.intent_threshold_mps2)
         np.testing.assert_array_equal(tr.obs[:, base:].reshape(tr.length, k, 5), expected)
-        np.testing.assert_array_equal(tr.critic_in, tr.obs)  # decentralised critic sees the same
+        # the decentralised critic sees the same, and the progress along the road
+        np.testing.assert_array_equal(tr.critic_in[:, :-1], tr.obs)
+        progress = tr.critic_in[:, -1]
+        assert (np.diff(progress) >= 0).all() and 0.0 <= progress[0] < progress[-1] <= 1.0
         hdv_slots += int(expected.sum())
     assert hdv_slots > 20  # one-hot rows for the HDV neighbours that were there
 

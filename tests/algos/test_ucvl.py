@@ -42,6 +42,10 @@ def _probs(rng: np.random.Generator, obs: np.ndarray, one_hot: bool = False) -> 
     return (p * hdv_mask(obs)[..., None]).astype(np.float32)
 
 
+def _with_progress(obs: np.ndarray, progress: np.ndarray) -> np.ndarray:
+    return np.concatenate([obs, np.asarray(progress, dtype=np.float32).reshape(-1, 1)], axis=1)
+
+
 def _ctx(append: bool, samples: int = 8) -> UCVLContext:
     return UCVLContext.for_env(CFG, samples=samples, alpha_per_m=0.05, append_intents=append)
 
@@ -58,7 +62,8 @@ def test_counterfactual_values_are_the_critic_on_f_of_the_sampled_intents():
         seen.append(x.copy())
         return 10.0 * x[:, 0] + x[:, 5]  # ego speed and the nearest slot's dx
 
-    cf = counterfactuals(critic, obs, actions, probs, ctx, np.random.default_rng(7))
+    progress = np.array([0.1, 0.5, 0.99], dtype=np.float32)
+    cf = counterfactuals(critic, _with_progress(obs, progress), actions, probs, ctx, np.random.default_rng(7))
     mask = hdv_mask(obs)
     assert mask.sum() >= 6  # the road gives every ego HDV neighbours
     # eps: eq. 7 / ln 5 of the same distributions and slot distances
@@ -75,7 +80,17 @@ def test_counterfactual_values_are_the_critic_on_f_of_the_sampled_intents():
     np.testing.assert_allclose(cf.cf_probs, sampled_support_batch(p64, mask, joint), rtol=1e-12)
     nxt = counterfactual_transition(obs, actions, joint, **ctx.transition).obs
     np.testing.assert_allclose(cf.cf_values, 10.0 * nxt[..., 0] + nxt[..., 5], rtol=1e-6)
-    assert len(seen) == 1 and seen[0].shape == (3 * 8, obs.shape[1])
+    assert len(seen) == 1 and seen[0].shape == (3 * 8, obs.shape[1] + 1)
+    # the progress input moves on by the ego's distance under its primitive, at most to the end
+    from uamp.algos.counterfactual import ego_motion
+
+    tk = ctx.transition
+    dist, _, _ = ego_motion(obs[:, 0].astype(np.float64) * 20.0, actions, speed_limit_mps=20.0,
+                            interval_s=tk["interval_s"], accel_mps2=tk["accel_mps2"], decel_mps2=tk["decel_mps2"],
+                            step_s=tk["step_s"])
+    np.testing.assert_allclose(seen[0][:, -1].reshape(3, 8), np.minimum(progress + dist / 1000.0, 1.0)[:, None]
+                               * np.ones((1, 8)), rtol=1e-6)
+    assert seen[0][-1, -1] == 1.0
     # nominal and robust: E_P and the exact TV-ball minimum on the support
     nominal, robust = cf.nominal_and_robust()
     for i in range(3):
@@ -93,12 +108,12 @@ def test_counterfactual_observations_carry_the_intents_of_the_vehicle_now_in_eac
     aug = np.concatenate([base, probs.reshape(len(base), -1)], axis=1)
     ctx = _ctx(append=True, samples=4)
     seen = []
-    cf = counterfactuals(lambda x: seen.append(x.copy()) or np.zeros(len(x)), aug, np.array([3, 4, 0]), probs, ctx,
-                         np.random.default_rng(2))
+    cf = counterfactuals(lambda x: seen.append(x.copy()) or np.zeros(len(x)), _with_progress(aug, np.zeros(3)),
+                         np.array([3, 4, 0]), probs, ctx, np.random.default_rng(2))
     x = seen[0].reshape(3, 4, -1)
     d0 = F.obs_dim(K)
     src = counterfactual_transition(base, np.array([3, 4, 0]), cf.joint, **ctx.transition).source_slot
-    carried = x[..., d0:].reshape(3, 4, K, 5)
+    carried = x[..., d0:-1].reshape(3, 4, K, 5)
     for i in range(3):
         for s in range(4):
             for slot in range(K):
@@ -109,8 +124,8 @@ def test_counterfactual_observations_carry_the_intents_of_the_vehicle_now_in_eac
 def test_an_ego_without_hdv_neighbours_has_no_counterfactuals_and_zero_radius():
     obs = np.zeros((1, F.obs_dim(K)), dtype=np.float32)
     obs[0, 0] = 0.9
-    cf = counterfactuals(lambda x: np.ones(len(x)), obs, np.array([0]), np.zeros((1, K, 5), np.float32), _ctx(False),
-                         np.random.default_rng(0))
+    cf = counterfactuals(lambda x: np.ones(len(x)), _with_progress(obs, np.zeros(1)), np.array([0]),
+                         np.zeros((1, K, 5), np.float32), _ctx(False), np.random.default_rng(0))
     assert cf.eps[0] == 0.0 and (cf.cf_probs == 0).all() and not cf.has_support[0]
     nominal, robust = cf.nominal_and_robust()
     assert np.isnan(nominal[0]) and np.isnan(robust[0])
@@ -123,7 +138,7 @@ def _trajectories(rng, learner_obs_dim, one_hot, lengths=(4, 6)):
         probs = _probs(rng, base, one_hot=one_hot)
         obs = np.concatenate([base, probs.reshape(T, -1)], axis=1).astype(np.float32)
         assert obs.shape[1] == learner_obs_dim
-        out.append(Trajectory(agent=f"av_{j}", obs=obs, critic_in=obs, action_mask=np.ones((T, 5), np.int8),
+        out.append(Trajectory(agent=f"av_{j}", obs=obs, critic_in=_with_progress(obs, np.linspace(0.1, 0.6, T)), action_mask=np.ones((T, 5), np.int8),
                               actions=rng.integers(0, 5, T), logp=np.full(T, -1.6, np.float32),
                               values=rng.normal(size=T).astype(np.float32),
                               rewards=rng.normal(size=T).astype(np.float32), terminated=j == 0,
@@ -153,8 +168,10 @@ def test_at_zero_uncertainty_the_anchored_target_is_exactly_the_standard_one():
     b = build_batch(plain, trs)
     assert a.stats["ucvl/eps_mean"] > 0.1 and a.stats["ucvl/gap_mean"] > 0.0
     valid = a.valid.bool()
-    assert bool((a.returns[valid] <= b.returns[valid] + 1e-6).all())
-    assert bool((a.returns[valid] < b.returns[valid] - 1e-6).any())
+    # returns are normalised by each learner's own running statistics: compare them raw
+    ra, rb = uamp.value_norm.denormalize(a.returns.double()), plain.value_norm.denormalize(b.returns.double())
+    assert bool((ra[valid] <= rb[valid] + 1e-5).all())
+    assert bool((ra[valid] < rb[valid] - 1e-5).any())
 
 
 @pytest.mark.parametrize("target", ["anchored", "literal"])
@@ -162,26 +179,29 @@ def test_the_calibrated_targets_reach_the_returns(target):
     rng = np.random.default_rng(5)
     learner = _learner("uamp", gae_lambda=0.0, gamma=0.9, ucvl_target=target)
     trs = _trajectories(rng, learner.obs_dim, one_hot=False)
-    batch = build_batch(learner, trs, _ctx(True), np.random.default_rng(11))
-    # the same counterfactuals by hand (the batch draws them for all steps at once, in trajectory order)
+    # the same counterfactuals by hand, with the critic and value normaliser as the batch finds them
+    # (the batch draws them for all steps at once, in trajectory order, before it updates the normaliser)
     from uamp.algos.ucvl import learner_critic_value
 
-    cf = counterfactuals(learner_critic_value(learner), np.concatenate([t.obs for t in trs]),
+    cf = counterfactuals(learner_critic_value(learner), np.concatenate([t.critic_in for t in trs]),
                          np.concatenate([t.actions for t in trs]), np.concatenate([t.intents for t in trs]),
                          _ctx(True), np.random.default_rng(11))
+    raw = lambda v: learner.value_norm.denormalize(torch.as_tensor(np.asarray(v, np.float64))).numpy()  # noqa: E731
+    next_raw = [raw(np.append(t.values[1:], t.final_value)) for t in trs]
+    batch = build_batch(learner, trs, _ctx(True), np.random.default_rng(11))
+    returns = learner.value_norm.denormalize(batch.returns.double()).numpy()
     nominal, robust = cf.nominal_and_robust()
     start = 0
     for j, tr in enumerate(trs):
         T = tr.length
-        nxt = np.append(tr.values[1:], tr.final_value).astype(np.float64)
         alive = np.ones(T)
         if tr.terminated:
             alive[-1] = 0.0
         gap = (nominal - robust)[start:start + T]
-        boot = nxt - gap if target == "anchored" else robust[start:start + T]
+        boot = next_raw[j] - gap if target == "anchored" else robust[start:start + T]
         expected = tr.rewards + 0.9 * alive * boot
         # lambda = 0: each return is its TD target
-        np.testing.assert_allclose(batch.returns[:T, j].numpy(), expected, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(returns[:T, j], expected, rtol=1e-5, atol=1e-5)
         start += T
 
 

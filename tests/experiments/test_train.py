@@ -70,8 +70,10 @@ def test_centralised_critic_receives_state_and_decentralised_one_does_not(small,
             assert all(row[:state_dim].tobytes() in recorded for row in tr.critic_in)
             assert tr.actor_h.shape[1] == 32  # GRU state carried
         else:
-            assert tr.critic_in.shape == (tr.length, obs_dim)
-            np.testing.assert_array_equal(tr.critic_in, tr.obs)
+            assert tr.critic_in.shape == (tr.length, obs_dim + 1)
+            np.testing.assert_array_equal(tr.critic_in[:, :obs_dim], tr.obs)
+            # the last input is the AV's progress along the road: it only grows, within [0, 1]
+            assert (np.diff(tr.critic_in[:, obs_dim]) >= 0).all() and 0.0 <= tr.critic_in[-1, obs_dim] <= 1.0
             assert tr.actor_h.shape[1] == 0
     if method == "ippo":
         assert env.states == []  # the decentralised critic never asks for the global state

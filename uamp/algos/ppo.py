@@ -365,8 +365,9 @@ def _ucvl_extras(learner: PPOLearner, trajectories: list[Trajectory], ctx: UCVLC
     for tr in trajectories:
         if tr.intents is None:
             raise ValueError(f"trajectory of {tr.agent} has no intent distributions: UCVL needs the predictor's")
-    obs = np.concatenate([tr.obs for tr in trajectories])
-    cf = counterfactuals(learner_critic_value(learner), obs, np.concatenate([tr.actions for tr in trajectories]),
+    critic_in = np.concatenate([tr.critic_in for tr in trajectories])
+    cf = counterfactuals(learner_critic_value(learner), critic_in,
+                         np.concatenate([tr.actions for tr in trajectories]),
                          np.concatenate([tr.intents for tr in trajectories]), ctx, rng)
     n, s = len(trajectories), ctx.samples
     cf_values = torch.zeros(t_max, n, s, dtype=torch.float64)

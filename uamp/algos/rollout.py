@@ -150,7 +150,7 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
         base = np.stack([obs[a] for a in agents])
         o = augmenter(agents, base, infos)
         m = np.stack([infos[a]["action_mask"] for a in agents])
-        c = variant.critic_inputs(o, state) if state is not None else o
+        c = variant.critic_inputs(o, state, progress_of(agents, infos, env.config))
         ah = torch.stack([actor_h[a] for a in agents])
         ch = torch.stack([critic_h[a] for a in agents])
         actions, logp, ah_new = learner.act(o, m, ah, generator, deterministic)
@@ -186,7 +186,7 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
         if finished_truncated:
             t1 = time.perf_counter()
             fo = augmenter(finished_truncated, np.stack([obs[a] for a in finished_truncated]), infos, final=True)
-            fc = variant.critic_inputs(fo, state) if state is not None else fo
+            fc = variant.critic_inputs(fo, state, progress_of(finished_truncated, infos, env.config))
             fv, _ = learner.value(fc, torch.stack([critic_h[a] for a in finished_truncated]))
             inf_t += time.perf_counter() - t1
             final_values = dict(zip(finished_truncated, fv.tolist()))
@@ -205,6 +205,13 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
     if rows is not None and rows.cols["features"]:
         out.intent_rows, out.predicted = rows.arrays()
     return out
+
+
+def progress_of(agents: list[str], infos, config) -> np.ndarray:
+    """Each agent's position along the road as a fraction of its length ``[N]`` (critic input)."""
+    length = config.scenario.length_m
+    return np.array([min(max(float(infos[a].get("x_m", 0.0)) / length, 0.0), 1.0) for a in agents],
+                    dtype=np.float32)
 
 
 def _finish(agent: str, b: _Buffer, terminated: bool, final_value: float) -> Trajectory:

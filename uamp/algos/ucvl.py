@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from uamp.algos.counterfactual import counterfactual_transition, transition_kwargs
+from uamp.algos.counterfactual import counterfactual_transition, ego_motion, transition_kwargs
 from uamp.config import ACTIONS, EnvConfig
 from uamp.env import features as F
 from uamp.models.intent import hdv_mask, slot_distances_m
@@ -58,11 +58,13 @@ class UCVLContext:
     """spatial decay of the proximity weights [1/m]"""
     append_intents: bool
     """the observation carries the distributions (augment 'intent'), so õ gets them too"""
+    length_m: float = 1000.0
+    """road length: the critic's progress input advances by the ego's distance / length"""
 
     @classmethod
     def for_env(cls, config: EnvConfig, *, samples: int, alpha_per_m: float, append_intents: bool) -> "UCVLContext":
         return cls(transition_kwargs(config), config.perception_radius_m, config.scenario.lanes,
-                   config.max_neighbors, samples, alpha_per_m, append_intents)
+                   config.max_neighbors, samples, alpha_per_m, append_intents, config.scenario.length_m)
 
     @property
     def base_dim(self) -> int:
@@ -102,19 +104,22 @@ def step_epsilon(obs: np.ndarray, probs: np.ndarray, ctx: UCVLContext) -> np.nda
     return epsilon(p, np.where(mask, dist, 0.0), mask, ctx.alpha_per_m)
 
 
-def counterfactuals(critic_value, obs: np.ndarray, actions: np.ndarray, probs: np.ndarray, ctx: UCVLContext,
-                    rng: np.random.Generator) -> Counterfactuals:
+def counterfactuals(critic_value, critic_in: np.ndarray, actions: np.ndarray, probs: np.ndarray,
+                    ctx: UCVLContext, rng: np.random.Generator) -> Counterfactuals:
     """The UCVL quantities of ``M`` steps.
 
     Args:
-        critic_value: ``x [B, D] -> V [B]`` in value space (denormalised).
-        obs: ``[M, D]`` the observations the critic saw (the physical part first).
+        critic_value: ``x [B, C] -> V [B]`` in value space (denormalised).
+        critic_in: ``[M, C]`` the critic's inputs: the (augmented) observation, physical
+            part first, then the progress along the road (the last column; see
+            :meth:`uamp.algos.variants.Variant.critic_inputs`).
         actions: ``[M]`` the primitives taken.
         probs: ``[M, K, A]`` the predictor's distributions at each step.
         ctx: geometry and settings.
         rng: draws the joint intents.
     """
-    obs = np.asarray(obs, dtype=np.float32)
+    critic_in = np.asarray(critic_in, dtype=np.float32)
+    obs, progress = critic_in[:, :-1], critic_in[:, -1]
     m = len(obs)
     k, n_a, s = ctx.max_neighbors, len(ACTIONS), ctx.samples
     if probs.shape != (m, k, n_a):
@@ -137,7 +142,13 @@ def counterfactuals(critic_value, obs: np.ndarray, actions: np.ndarray, probs: n
         x = np.concatenate([x, carried.reshape(m, s, k * n_a)], axis=2)
     if x.shape[2] != obs.shape[1]:
         raise ValueError(f"counterfactual observations have width {x.shape[2]} but the critic's inputs have "
-                         f"{obs.shape[1]}: UCVL needs a critic on the local observation")
+                         f"{obs.shape[1]} + 1: UCVL needs a critic on the local observation and progress")
+    tk = ctx.transition
+    ego_dist, _, _ = ego_motion(base[:, 0].astype(np.float64) * tk["speed_limit_mps"], np.asarray(actions),
+                                speed_limit_mps=tk["speed_limit_mps"], interval_s=tk["interval_s"],
+                                accel_mps2=tk["accel_mps2"], decel_mps2=tk["decel_mps2"], step_s=tk["step_s"])
+    progress_next = np.minimum(progress + ego_dist / ctx.length_m, 1.0).astype(np.float32)
+    x = np.concatenate([x, np.broadcast_to(progress_next[:, None, None], (m, s, 1))], axis=2)
     flat = x.reshape(m * s, -1)
     values = np.concatenate([critic_value(flat[i:i + CRITIC_CHUNK]) for i in range(0, len(flat), CRITIC_CHUNK)]) \
         if len(flat) else np.zeros(0)

@@ -55,20 +55,32 @@ class Variant:
         return self.augment in PREDICTOR_AUGMENTATIONS
 
     def critic_dim(self, obs_dim: int, state_dim: int) -> int:
-        return obs_dim + state_dim if self.centralized_critic else obs_dim
+        return obs_dim + state_dim if self.centralized_critic else obs_dim + 1
 
-    def critic_inputs(self, obs: np.ndarray, state: np.ndarray) -> np.ndarray:
-        """Critic inputs ``[N, C]`` for ``N`` agents' observations ``[N, D]`` and the global state ``[S]``."""
+    def critic_inputs(self, obs: np.ndarray, state: np.ndarray | None, progress: np.ndarray) -> np.ndarray:
+        """Critic inputs ``[N, C]`` for ``N`` agents' observations ``[N, D]``, the global state
+        ``[S]`` (centralised critics) and each agent's progress along the road ``[N]`` in [0, 1].
+
+        A decentralised critic sees the observation and the progress: the return to go is
+        mostly the reward of the road still ahead, which the paper's observation does not
+        hold (a critic without it explained under 15% of the return variance), as in
+        time-aware value functions (Pardo et al. 2018, "Time limits in reinforcement
+        learning"). The policy never sees it. A centralised critic has every position in
+        the state already."""
         if not self.centralized_critic:
-            return obs
+            return np.concatenate([obs, np.asarray(progress, dtype=np.float32).reshape(-1, 1)], axis=1)
         return np.concatenate([np.broadcast_to(state, (obs.shape[0], state.shape[0])), obs], axis=1)
 
 
+# Every variant learns its values as MAPPO's reference implementation does (value
+# normalisation, Huber loss with delta 10, value clipping 0.2), so that methods differ
+# only in what they study. Without value normalisation the returns (about 50 per trip)
+# swamp the shared gradient clip: a first UAMP run explained 0-14% of the return variance.
 VARIANTS: dict[str, Variant] = {
     # IPPO (de Witt et al. 2020): independent PPO learners with shared parameters,
-    # decentralised critic on the local observation.
-    "ippo": Variant("ippo", centralized_critic=False, recurrent=False, value_norm=False, huber_delta=None,
-                    value_clip_eps=None, description="independent PPO, decentralised critic"),
+    # decentralised critic on the local observation (as IPPO in MAPPO's reference code).
+    "ippo": Variant("ippo", centralized_critic=False, recurrent=False, value_norm=True, huber_delta=10.0,
+                    value_clip_eps=0.2, description="independent PPO, decentralised critic"),
     # rMAPPO (Yu et al. 2022) with the reference implementation's defaults: recurrent
     # (GRU) actor and critic, centralised critic, value normalisation, Huber loss
     # (delta 10), value clipping (0.2), active masks (padding excluded from every loss).
@@ -76,8 +88,8 @@ VARIANTS: dict[str, Variant] = {
                       value_clip_eps=0.2, description="recurrent MAPPO, centralised critic"),
     # P-DRL (Shi et al. 2025): physics-informed prediction of the neighbours fed to
     # DRL; here IPPO's learner with the deterministic IDM/MOBIL intents appended.
-    "pdrl": Variant("pdrl", centralized_critic=False, recurrent=False, value_norm=False, huber_delta=None,
-                    value_clip_eps=None, augment="physics",
+    "pdrl": Variant("pdrl", centralized_critic=False, recurrent=False, value_norm=True, huber_delta=10.0,
+                    value_clip_eps=0.2, augment="physics",
                     description="IPPO with physics-based (IDM/MOBIL) neighbour intents in the observation"),
     # MAPPO-PIS (Guo et al. 2024): MAPPO (centralised critic, value normalisation, Huber
     # loss, value clipping; feed-forward as MAPPO's default) whose AVs share their intended
@@ -88,14 +100,14 @@ VARIANTS: dict[str, Variant] = {
     # UAMP (the paper): the predictor's distributions in the observation (eq. 9), PPO with
     # the uncertainty-calibrated TD target (eq. 13) on a critic V(ô_t) of the local
     # augmented observation.
-    "uamp": Variant("uamp", centralized_critic=False, recurrent=False, value_norm=False, huber_delta=None,
-                    value_clip_eps=None, augment="intent", ucvl=True,
+    "uamp": Variant("uamp", centralized_critic=False, recurrent=False, value_norm=True, huber_delta=10.0,
+                    value_clip_eps=0.2, augment="intent", ucvl=True,
                     description="intent distributions in the observation, uncertainty-calibrated values"),
     # Ablations (paper, "Ablation Study").
-    "uamp-no-intent": Variant("uamp-no-intent", centralized_critic=False, recurrent=False, value_norm=False,
-                              huber_delta=None, value_clip_eps=None, augment="intent-hidden", ucvl=True,
+    "uamp-no-intent": Variant("uamp-no-intent", centralized_critic=False, recurrent=False, value_norm=True,
+                              huber_delta=10.0, value_clip_eps=0.2, augment="intent-hidden", ucvl=True,
                               description="UAMP without intent prediction in the observation (UCVL kept)"),
-    "uamp-no-ucvl": Variant("uamp-no-ucvl", centralized_critic=False, recurrent=False, value_norm=False,
-                            huber_delta=None, value_clip_eps=None, augment="intent",
+    "uamp-no-ucvl": Variant("uamp-no-ucvl", centralized_critic=False, recurrent=False, value_norm=True,
+                            huber_delta=10.0, value_clip_eps=0.2, augment="intent",
                             description="UAMP with the standard TD target (intent distributions kept)"),
 }

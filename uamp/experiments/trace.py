@@ -2,7 +2,7 @@
 
 One JSON line per (episode, decision, AV) with what the AV saw and thought:
 its position, speed, lane and chosen primitive; the critic's value of its
-observation; for methods with the intent predictor, the predicted
+observation (and progress along the road); for methods with the intent predictor, the predicted
 distribution of every HDV neighbour (vehicle id, style, distance,
 probabilities) and the uncertainty radius ε; and for methods whose critic
 reads the local observation (UAMP, its ablations, IPPO-like ones) the
@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from uamp.algos.augment import PredictedIntents
+from uamp.algos.rollout import progress_of
 from uamp.algos.ucvl import UCVLContext, counterfactuals, learner_critic_value, step_epsilon
 from uamp.atomic import jsonable, write_atomic
 from uamp.config import ACTIONS, EnvConfig
@@ -66,9 +67,11 @@ class Tracer:
         eps = np.full(len(agents), np.nan)
         nominal = np.full(len(agents), np.nan)
         robust = np.full(len(agents), np.nan)
-        if not variant.centralized_critic:
+        critic_in = variant.critic_inputs(obs, None, progress_of(agents, infos, cfg)) \
+            if not variant.centralized_critic else None
+        if critic_in is not None and not variant.recurrent:
             with torch.inference_mode():
-                values = learner_critic_value(learner)(obs) if not variant.recurrent else values
+                values = learner_critic_value(learner)(critic_in)
         if has_predictor:
             probs = aug.last_probs
             ctx = UCVLContext.for_env(cfg, samples=learner.config.ucvl_samples,
@@ -76,7 +79,7 @@ class Tracer:
                                       append_intents=variant.augment == "intent")
             eps = step_epsilon(base, probs, ctx)
             if not variant.centralized_critic and not variant.recurrent:
-                cf = counterfactuals(learner_critic_value(learner), obs, act, probs, ctx, self.rng)
+                cf = counterfactuals(learner_critic_value(learner), critic_in, act, probs, ctx, self.rng)
                 nominal, robust = cf.nominal_and_robust()
             mask = hdv_mask(base)
             dist = slot_distances_m(base, radius_m=cfg.perception_radius_m, lanes=cfg.scenario.lanes)
