@@ -38,3 +38,21 @@ def test_a_report_shows_every_method_and_condition_with_intervals_and_figures(sm
         for ext in ("png", "pdf"):
             assert (tmp_path / "out" / "figures" / f"{name}.{ext}").stat().st_size > 1000
     assert json.loads((tmp_path / "out" / "table.json").read_text())["study"] == "tiny"
+
+
+def test_a_metric_without_data_is_a_dash_not_a_crash(tmp_path):
+    from uamp.experiments.grid import STUDIES, PROFILES, cell_dir
+    from uamp.atomic import write_json
+
+    study = STUDIES["demo"]
+    cells = study.cells(PROFILES["demo"])
+    for c in cells:
+        write_json(cell_dir(tmp_path, c) / "result.json", {
+            "format": "uamp-grid-cell", "key": c.key(), "cell": c.to_dict(), "versions": {}, "train": {},
+            "train_wall_s": 0.0, "episodes": [],
+            "metrics": {"V_avg": 10.0, "T_travel": None, "J_acc": 0.5, "R_success": 0.0, "collisions": 10,
+                        "teleports": 0, "timeouts": 0, "av_trips": 10}})
+    data = write_report(study, tmp_path, tmp_path / "out", profile="demo")
+    md = (tmp_path / "out" / "report.md").read_text()
+    # a tie is the best for every method in it
+    assert data["missing"] == [] and "| UAMP | **10.000** | – | **0.500** | **0.000** |" in md

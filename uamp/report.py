@@ -98,7 +98,9 @@ def collect(study: Study, store: Path, profile: Profile | str) -> dict[tuple[str
     for group, results in by_group.items():
         mean, low, high = {}, {}, {}
         for m in METRICS:
-            mu, lo, hi = mean_ci95([float(r["metrics"][m]) for r in results])
+            # a metric without data (T_travel when no trip arrived) is stored as null
+            mu, lo, hi = mean_ci95([math.nan if r["metrics"][m] is None else float(r["metrics"][m])
+                                    for r in results])
             mean[m], low[m], high[m] = mu, lo, hi
         table[group] = Entry(mean, low, high, len(results), int(results[0]["cell"]["steps"]),
                              [r["train"].get("flattened") for r in results],
@@ -118,13 +120,14 @@ def _cell_text(e: Entry | None, metric: str) -> str:
     return text
 
 
-def _best(table: Mapping[tuple[str, str], Entry], condition: str, methods: Sequence[str], metric: str) -> str | None:
+def _best(table: Mapping[tuple[str, str], Entry], condition: str, methods: Sequence[str], metric: str) -> set[str]:
+    """The methods with the best mean of ``metric`` under ``condition`` (all of them on a tie)."""
     vals = {m: table[(condition, m)].mean[metric] for m in methods
             if (condition, m) in table and not math.isnan(table[(condition, m)].mean[metric])}
     if not vals:
-        return None
-    pick = max if HIGHER_IS_BETTER[metric] else min
-    return pick(vals, key=vals.get)
+        return set()
+    best = max(vals.values()) if HIGHER_IS_BETTER[metric] else min(vals.values())
+    return {m for m, v in vals.items() if v == best}
 
 
 def _rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[str], list[list[tuple[str, bool]]]]:
@@ -136,7 +139,7 @@ def _rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[st
         for label, _, _ in study.conditions:
             for m in METRICS:
                 row.append((_cell_text(table.get((label, method)), m),
-                            _best(table, label, study.methods, m) == method))
+                            method in _best(table, label, study.methods, m)))
         rows.append(row)
     return header, rows
 
