@@ -489,3 +489,18 @@ def test_batched_support_refuses_a_malformed_joint():
         sampled_support_batch(probs, mask, np.zeros((2, 4), dtype=np.int64))
     with pytest.raises(ValueError, match="outside \\[0, 5\\)"):
         sampled_support_batch(probs, mask, np.full((2, 1, 3), 7))
+
+
+def test_batched_support_keeps_distinct_joint_intents_apart_for_many_slots():
+    from uamp.uncertainty import sampled_support_batch
+
+    k = 29  # 5^28 overflows a 64-bit code of the joint intent
+    probs = np.full((1, k, 5), 0.2)
+    mask = np.ones((1, k), dtype=bool)
+    a = np.zeros(k, dtype=np.int64)
+    a[28] = 1
+    wrapped = (5 ** 28) % (2 ** 64)
+    b = np.array([(wrapped // 5 ** i) % 5 for i in range(k)], dtype=np.int64)
+    b[28] = 0
+    nominal = sampled_support_batch(probs, mask, np.stack([a, b, a])[None])
+    np.testing.assert_allclose(nominal, [[0.5, 0.5, 0.0]])

@@ -39,11 +39,13 @@ def _friendly_errors(fn: Callable) -> Callable:
         from uamp.algos.checkpoint import CheckpointError
         from uamp.algos.registry import MethodError
         from uamp.experiments.intent import IntentDataError
+        from uamp.experiments.workers import WorkerError
         from uamp.models.intent import PredictorError
 
         try:
             return fn(*args, **kwargs)
-        except (ConfigError, MethodError, CheckpointError, IntentDataError, PredictorError, UsageError) as exc:
+        except (ConfigError, MethodError, CheckpointError, IntentDataError, PredictorError, UsageError,
+                WorkerError) as exc:
             err_console.print(f"[bold red]error:[/] {exc}")
             raise typer.Exit(2) from None
         except KeyboardInterrupt:

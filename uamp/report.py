@@ -1,7 +1,7 @@
 """Reports of a study from the results store: tables in the paper's layout, figures, provenance.
 
-Reads only the store (``cells.csv``, ``episodes.csv`` and the cells'
-``result.json`` for learning curves), never the trainer. For each condition
+Reads only the store (the cells' ``result.json``, from which ``cells.csv`` and
+``episodes.csv`` are made), never the trainer. For each condition
 of the study and each method, every metric is the mean over training seeds of
 the per-seed value (itself pooled over the held-out episodes), with a Student-t
 95% interval over seeds; a rule-based method has one cell per condition and
@@ -13,7 +13,7 @@ are shown beside ours. Our absolute values are not the paper's: the road,
 the demand and the HDV models are the ones described in DESIGN.md, and the
 paper does not give its own; compare orderings, not values.
 
-Output (``--out``, default ``docs/results/STUDY``): ``report.md``,
+Output (``--out``, default ``docs/results/STUDY-PROFILE``): ``report.md``,
 ``report.html``, ``figures/*.png`` and ``*.pdf``, ``table.json``.
 """
 
@@ -196,12 +196,16 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
                 if e is None or not e.curves or not e.curves[0]:
                     continue
                 steps = sorted({p["agent_steps"] for curve in e.curves for p in curve})
-                for curve in e.curves:
+                curves = [[p for p in curve if p.get("eval_success") is not None] for curve in e.curves]
+                curves = [c for c in curves if c]
+                if not curves:
+                    continue
+                for curve in curves:
                     xs = [p["agent_steps"] for p in curve]
                     ax.plot(xs, [p["eval_success"] for p in curve], color=colors[m], alpha=0.25, lw=0.8)
                 grid_x = np.linspace(min(steps), max(steps), 30)
                 ys = np.mean([np.interp(grid_x, [p["agent_steps"] for p in c], [p["eval_success"] for p in c])
-                              for c in e.curves if c], axis=0)
+                              for c in curves], axis=0)
                 ax.plot(grid_x, ys, color=colors[m], lw=2, label=paper_name(m, study))
             ax.set_title(label)
             ax.set_xlabel("agent steps")
@@ -283,7 +287,8 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                      "curve flattened (last 3 held-out points within 0.05 of the 3 before)",
                      "collisions / AV trips"]
     paper = _paper_rows(study)
-    cell_example = study.cells(_profile(profile))[0]
+    all_cells = study.cells(_profile(profile))
+    cell_example = next((c for c in all_cells if c.learned), all_cells[0])  # its budget, not a rule-based 0
     md = [f"# {study.title}", "",
           f"Study `{study.name}`, profile `{profile_name}`: {len(results)} cells from the store `{store}`.",
           "", f"Regenerate: `{command or f'uamp grid run {study.name} --profile {profile_name}'}` then "

@@ -380,13 +380,17 @@ def sampled_support_batch(probs: np.ndarray, mask: np.ndarray, joint: np.ndarray
         raise ValueError(f"joint has an intent outside [0, {a}): one per action of probs")
     factors = np.take_along_axis(p[:, None, :, :], j[..., None], axis=-1)[..., 0]  # [N, S, K]
     product = np.where(valid[:, None, :], factors, 1.0).prod(axis=-1)  # [N, S]
-    codes = (j * (a ** np.arange(k, dtype=np.int64))).sum(axis=-1)  # [N, S], one integer per joint intent
-    order = np.argsort(codes, axis=1, kind="stable")
-    sorted_codes = np.take_along_axis(codes, order, axis=1)
-    repeat_sorted = np.zeros_like(sorted_codes, dtype=bool)
-    repeat_sorted[:, 1:] = sorted_codes[:, 1:] == sorted_codes[:, :-1]
-    repeat = np.empty_like(repeat_sorted)
-    np.put_along_axis(repeat, order, repeat_sorted, axis=1)
+    # Repeats: sort each ego's samples lexicographically (stable, so the first occurrence
+    # leads its group) and compare neighbours; no integer encoding, so any K works.
+    s = j.shape[1]
+    flat = j.reshape(n * s, k)
+    ego = np.repeat(np.arange(n), s)
+    order = np.lexsort([flat[:, c] for c in range(k - 1, -1, -1)] + [ego])  # last key sorts first
+    same = np.zeros(n * s, dtype=bool)
+    same[1:] = (ego[order][1:] == ego[order][:-1]) & (flat[order][1:] == flat[order][:-1]).all(axis=1)
+    repeat = np.empty(n * s, dtype=bool)
+    repeat[order] = same
+    repeat = repeat.reshape(n, s)
     nominal = np.where(repeat, 0.0, product)
     nominal = np.where(valid.any(axis=1)[:, None], nominal, 0.0)
     total = nominal.sum(axis=1, keepdims=True)

@@ -126,3 +126,27 @@ def test_bad_grid_input_is_refused_before_anything_runs(tmp_path, args, message)
     assert result.exit_code == 2, result.output
     assert message in " ".join(result.output.split())
     assert not (tmp_path / "s").exists()
+
+
+def test_a_failing_cell_is_reported_and_the_others_run(small, tmp_path):
+    bad = Cell("3lane", "idm", 0, dict(small), eval_episodes=0)  # fails when it evaluates
+    good = _cells(small)[0]
+    report = run_grid([bad, good], tmp_path, workers=1)
+    assert [c.key() for c in report.done] == [good.key()]
+    assert len(report.failed) == 1 and "invalid episodes=0" in report.failed[0][1]
+    assert not (cell_dir(tmp_path, bad) / "result.json").exists() and not (cell_dir(tmp_path, bad) / "lock").exists()
+    assert len(read_csv(tmp_path / "cells.csv")) == 1
+
+
+def test_a_cell_held_by_a_live_grid_is_not_run_twice_and_a_stale_lock_is_taken_over(small, tmp_path):
+    cell = _cells(small)[0]
+    lock = cell_dir(tmp_path, cell) / "lock"
+    lock.parent.mkdir(parents=True)
+    lock.write_text(str(os.getppid()))  # a live process
+    report = run_grid([cell], tmp_path, workers=1)
+    assert not report.done and "is being run by process" in report.failed[0][1]
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    lock.write_text(str(dead.pid))  # its grid was killed
+    report = run_grid([cell], tmp_path, workers=1)
+    assert len(report.done) == 1 and not lock.exists()

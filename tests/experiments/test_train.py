@@ -305,3 +305,18 @@ def test_resuming_a_finished_run_changes_nothing(small, tmp_path):
     assert again.iteration == trainer.iteration == 1
     assert all(torch.equal(v, again.learner.actor.state_dict()[k]) for k, v in weights.items())
     assert (tmp_path / "run" / "checkpoints" / "final.pt").is_file()
+
+
+def test_a_run_stopped_during_its_final_evaluation_evaluates_on_resume(small, tmp_path):
+    trainer = Trainer(_train_config(small, total_steps=1, method="ippo"), tmp_path / "run")
+    trainer.run()
+    path = tmp_path / "run" / "metrics.jsonl"
+    full = path.read_text()
+    row = json.loads(full.splitlines()[-1])
+    stripped = {k: v for k, v in row.items() if not k.startswith("eval/")}
+    path.write_text("".join(line + "\n" for line in full.splitlines()[:-1]) + json.dumps(stripped) + "\n")
+    Trainer.resume_run(tmp_path / "run").run()
+    rows = read_metrics(tmp_path / "run")
+    assert len(rows) == 1 and rows[0]["iteration"] == 1
+    assert {k: v for k, v in rows[0].items() if k.startswith("eval/")} == \
+        {k: v for k, v in row.items() if k.startswith("eval/")}

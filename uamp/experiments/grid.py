@@ -28,14 +28,16 @@ tasks (:mod:`uamp.experiments.ray_backend`).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import hashlib
 import json
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Iterable, Iterator, Mapping
 
 from uamp.atomic import write_atomic, write_json
 from uamp.config import ConfigError
@@ -96,7 +98,10 @@ class Cell:
 
     def key(self) -> str:
         """Hash of what determines the result: the resolved env config (so that an override
-        equal to the preset's value names the same cell), the method, seeds and budgets."""
+        equal to the preset's value names the same cell), the method, seeds, budgets and the
+        whole resolved PPOConfig. New or changed PPO defaults therefore re-key every learned
+        cell (it runs again rather than pass off a result of other settings); the code
+        version is not part of the key, but every result records it."""
         from uamp.config import to_dict
 
         d = self.to_dict()
@@ -254,14 +259,22 @@ def is_done(store: Path, cell: Cell) -> bool:
 def run_cell(cell_dict: Mapping[str, Any], store: str, workers: int,
              progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Train (or resume) and evaluate one cell; returns its result (also in ``result.json``).
-    A plain function of plain arguments, so that the Ray backend runs it unchanged."""
+    A plain function of plain arguments, so that the Ray backend runs it unchanged. Holds the
+    cell's lock while it runs (:class:`CellBusy` if another live process holds it)."""
+
+    cell = Cell(**dict(cell_dict))
+    with cell_lock(Path(store), cell):
+        return _run_cell(cell, Path(store), workers, progress)
+
+
+def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[str, Any]], None] | None
+              ) -> dict[str, Any]:
     from uamp.algos.checkpoint import LearnedPolicy
     from uamp.algos.registry import make_policy
     from uamp.experiments.evaluate import run_episodes
     from uamp.experiments.train import TrainConfig, Trainer, read_metrics, versions
 
-    cell = Cell(**dict(cell_dict))
-    folder = cell_dir(Path(store), cell)
+    folder = cell_dir(store, cell)
     result_path = folder / "result.json"
     if result_path.is_file():
         return json.loads(result_path.read_text())
@@ -319,6 +332,42 @@ def flattened(curve: list[dict[str, Any]], window: int = 3, tolerance: float = 0
     return abs(last - before) <= tolerance
 
 
+class CellBusy(RuntimeError):
+    """Another live process is running this cell."""
+
+
+@contextlib.contextmanager
+def cell_lock(store: Path, cell: Cell) -> Iterator[None]:
+    """Hold ``cells/<key>/lock`` (created exclusively, holding our pid) while a cell runs, so
+    that two grids sharing a store never run one cell at once. A lock whose process is gone
+    (a killed grid) is taken over."""
+    import psutil
+
+    folder = cell_dir(store, cell)
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = folder / "lock"
+    for _attempt in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                pid = int(lock.read_text().strip() or 0)
+            except (OSError, ValueError):
+                pid = 0
+            if pid and pid != os.getpid() and psutil.pid_exists(pid):
+                raise CellBusy(f"cell {cell.label()} is being run by process {pid}") from None
+            lock.unlink(missing_ok=True)  # stale: its grid was killed
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(str(os.getpid()))
+        try:
+            yield
+        finally:
+            lock.unlink(missing_ok=True)
+        return
+    raise CellBusy(f"cell {cell.label()}: could not take {lock}")
+
+
 # -- the grid ------------------------------------------------------------------------------
 @dataclass
 class GridReport:
@@ -348,12 +397,21 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = 2, backend: s
         for c in todo:
             if on_start:
                 on_start(c)
-            run_cell(c.to_dict(), str(store), workers,
-                     progress=(lambda row, c=c: on_iteration(c, row)) if on_iteration else None)
-            report.done.append(c)
+            try:
+                run_cell(c.to_dict(), str(store), workers,
+                         progress=(lambda row, c=c: on_iteration(c, row)) if on_iteration else None)
+            except CellBusy as exc:
+                report.failed.append((c, str(exc)))
+                status = f"skipped: {exc}"
+            except Exception as exc:  # one failing cell is reported; the others go on
+                report.failed.append((c, f"{type(exc).__name__}: {exc}"))
+                status = f"failed: {type(exc).__name__}: {exc}"
+            else:
+                report.done.append(c)
+                status = "done"
             write_tables(store)
             if on_cell:
-                on_cell(c, "done")
+                on_cell(c, status)
     elif backend == "ray":
         from uamp.experiments.ray_backend import run_cells_on_ray
 

@@ -52,7 +52,8 @@ def run_cells_on_ray(cells: Iterable[Any], store: Path, *, workers: int, address
                 try:
                     result = ray.get(ref)
                 except Exception as exc:  # a failed cell is reported; the others go on
-                    on_cell(cell, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+                    cause = getattr(exc, "cause", None) or exc  # a RayTaskError wraps the task's exception
+                    on_cell(cell, f"{type(cause).__name__}: {str(cause).splitlines()[0] if str(cause) else ''}")
                     continue
                 path = cell_dir(store, cell) / "result.json"
                 if not path.is_file():  # a node without the shared store: keep the result here

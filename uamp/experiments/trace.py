@@ -4,9 +4,9 @@ One JSON line per (episode, decision, AV) with what the AV saw and thought:
 its position, speed, lane and chosen primitive; the critic's value of its
 observation (and progress along the road); for methods with the intent predictor, the predicted
 distribution of every HDV neighbour (vehicle id, style, distance,
-probabilities) and the uncertainty radius ε; and for methods whose critic
-reads the local observation (UAMP, its ablations, IPPO-like ones) the
-nominal and the robust value of the chosen primitive over the sampled joint
+probabilities) and the uncertainty radius ε; and for those of them whose
+critic reads the local observation (UAMP and its ablations) the nominal and
+the robust value of the chosen primitive over the sampled joint
 HDV intents, ``E_P[V(õ)]`` and ``min_{Q in U} E_Q[V(õ)]``, whose difference
 is the robustness gap that UCVL subtracts from the TD target. The file is
 written atomically when the evaluation ends.

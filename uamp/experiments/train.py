@@ -295,9 +295,12 @@ class Trainer:
                     if progress:
                         progress(last)
                 if self.agent_steps >= cfg.total_steps:
-                    # The budget is spent: end on an evaluation (a run resumed after it was already
-                    # spent ran nothing now, and its last metrics line stays as it is).
-                    if ran and "eval/R_success" not in last:
+                    # The budget is spent: end on an evaluation, merged into the last metrics line.
+                    # A run resumed with its budget already spent ran nothing now: its last line
+                    # stays as it is, unless it was stopped before that evaluation was logged.
+                    if not ran:
+                        last = dict((read_metrics(self.run_dir) or [{}])[-1])
+                    if "iteration" in last and "eval/R_success" not in last:
                         last.update(self._evaluate(pool))
                         self._log(last, replace_last=True)
                     save_checkpoint(self.ckpt_dir / "final.pt", self.learner, method=cfg.method,
