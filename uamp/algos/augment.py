@@ -120,7 +120,7 @@ class PredictedIntents:
                  else np.zeros((0, k, n_a), dtype=np.float32))
         if not final:
             self.last_probs = probs
-            self.last_inputs = self.predictor_config.graph_inputs(obs)
+            self.last_inputs = self.tracker.last_inputs if agents else None
         if self.kind == "intent-hidden":
             return obs
         if self.kind == "intent":

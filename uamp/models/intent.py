@@ -236,6 +236,8 @@ class IntentTracker:
         self.config = config
         self.states: dict[tuple[str, str], Tensor] = {}
         """(agent, vehicle id) -> [2H] LSTM state after the latest step"""
+        self.last_inputs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        """(features, hdv mask, adjacency) of the latest step's observations"""
 
     def reset(self) -> None:
         """Forget every state (call at the start of each episode)."""
@@ -254,6 +256,7 @@ class IntentTracker:
             return {}
         obs = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])
         feats, mask, adj = self.config.graph_inputs(obs)
+        self.last_inputs = (feats, mask, adj)
         k = feats.shape[1]
         hc = self.predictor.initial_state(len(agents), k)
         ids_of: list[tuple[str, ...]] = []
