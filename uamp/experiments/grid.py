@@ -140,8 +140,9 @@ PROFILES: dict[str, Profile] = {
     "smoke": Profile("smoke", steps=1_500, seeds=(0,), eval_episodes=2, episodes_per_iteration=2,
                      overrides={"length_m": 300.0, "num_avs": 3, "warmup_s": 20.0, "max_episode_s": 100.0,
                                 "av_window_s": 60.0}),
-    # The README's first command: the full road, one seed, a budget of about half a minute per method.
-    "demo": Profile("demo", steps=40_000, seeds=(0,), eval_episodes=10, episodes_per_iteration=8),
+    # The README's first command: the full road, one seed, about a minute of training per method
+    # (at 40k steps both rMAPPO and UAMP were still "keep the lane at the limit", identical).
+    "demo": Profile("demo", steps=100_000, seeds=(0,), eval_episodes=10, episodes_per_iteration=8),
     # The paper's setting: full road, 10 AVs, 3 training seeds, 20 held-out episodes. The budget
     # keeps the main table (45 training runs) near 2 hours on 2 cores.
     "paper": Profile("paper", steps=150_000, seeds=(0, 1, 2), eval_episodes=20, episodes_per_iteration=8),
