@@ -189,7 +189,7 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
                                                table[(c, m)].curves[0] for c, _, _ in study.conditions)]
     if learned:
         n = len(study.conditions)
-        fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.2), squeeze=False, sharey=True)
+        fig, axes = plt.subplots(1, n, figsize=(max(4.2 * n, 7.0), 3.4), squeeze=False, sharey=True)
         for ax, (label, _, _) in zip(axes[0], study.conditions):
             for m in learned:
                 e = table.get((label, m))
@@ -212,7 +212,7 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
             ax.grid(alpha=0.3)
         axes[0][0].set_ylabel("held-out R_success (4 episodes)")
         axes[0][-1].legend(fontsize=8, loc="lower right")
-        fig.suptitle(f"{study.title}: learning curves (thin: one seed, thick: mean)", fontsize=10)
+        fig.suptitle(f"{study.title}: learning curves (thin: one seed, thick: mean)", fontsize=10, y=1.04)
         save(fig, "learning_curves", "Learning curves: held-out success during training (thin lines: seeds).")
 
     # Bars with 95% intervals per metric and condition.
@@ -291,8 +291,9 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     cell_example = next((c for c in all_cells if c.learned), all_cells[0])  # its budget, not a rule-based 0
     md = [f"# {study.title}", "",
           f"Study `{study.name}`, profile `{profile_name}`: {len(results)} cells from the store `{store}`.",
-          "", f"Regenerate: `{command or f'uamp grid run {study.name} --profile {profile_name}'}` then "
-          f"`uamp report {study.name} --profile {profile_name}`.", "",
+          "", f"Regenerate: `{command or f'uamp grid run {study.name} --profile {profile_name} --store {store}'}` "
+          f"then `uamp report {study.name} --profile {profile_name} --store {store}` (finished cells are "
+          "reused, so with this store the report is rebuilt without training).", "",
           "Each figure is the mean over training seeds of the per-seed value (pooled over "
           f"{cell_example.eval_episodes} held-out episodes of traffic seed {cell_example.eval_seed}, the same "
           "traffic for every method), ± the half-width of the Student-t 95% interval over seeds. Rule-based "
