@@ -8,6 +8,9 @@ every node can read and write (a shared file system) for a stopped cell to
 resume from its checkpoint on another node; the driver also writes each
 returned result into the store, so the tables are complete either way.
 
+On a cluster of your own (``--address``), start the nodes with Ray's system
+setting ``worker_niceness`` at 0 for the same reason (Ray's default is 15).
+
 Results do not depend on the backend: a cell's training and evaluation are
 seeded by the cell alone, and the update uses ``workers`` threads in both.
 """
@@ -40,6 +43,10 @@ def run_cells_on_ray(cells: Iterable[Any], store: Path, *, workers: int, address
         kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
         if address is None:
             kwargs["num_cpus"] = max(os.cpu_count() or 1, workers)
+            # Ray runs its workers at nice 15: beside any other work on the machine a cell then
+            # got a fraction of its cores (a smoke cell took 90-250 s instead of 6-9 s). The
+            # cells are the work here, so they run at the driver's priority.
+            kwargs["_system_config"] = {"worker_niceness": 0}
         ray.init(address=address, **kwargs)
     try:
         remote = ray.remote(num_cpus=workers, max_retries=1)(_task)
