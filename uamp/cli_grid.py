@@ -9,6 +9,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -62,7 +63,7 @@ def _grid_run(name: str, profile_name: str, store: Path, workers: int, backend: 
         cell_task = progress.add_task("", total=1, visible=False)
 
         def start(c: Any) -> None:
-            progress.update(cell_task, description=f"  {c.label()}", total=max(c.steps, 1), completed=0,
+            progress.update(cell_task, description=f"  {escape(c.label())}", total=max(c.steps, 1), completed=0,
                             visible=c.learned)
 
         def iteration(c: Any, row: dict[str, Any]) -> None:
@@ -71,14 +72,14 @@ def _grid_run(name: str, profile_name: str, store: Path, workers: int, backend: 
         def finished(c: Any, status: str) -> None:
             if status != "skipped":
                 progress.advance(grid_task)
-                progress.console.print(f"{c.label()}: {status}")
+                progress.console.print(f"{escape(c.label())}: {escape(status)}")
 
         report = run_grid(cells, store, workers=workers, backend=backend, address=address, on_cell=finished,
                           on_start=start, on_iteration=iteration)
     console.print(f"{len(report.done)} cells run, {len(report.skipped)} skipped (done before), "
                   f"{len(report.failed)} failed; tables: {store / 'cells.csv'}, {store / 'episodes.csv'}")
     for c, error in report.failed:
-        err_console.print(f"[red]failed[/] {c.label()}: {error}")
+        err_console.print(f"[red]failed[/] {escape(c.label())}: {escape(error)}")
     if report.failed:
         raise typer.Exit(1)
 
@@ -103,7 +104,7 @@ def grid_status(name: StudyArg, profile_name: Annotated[str, typer.Option("--pro
             table.add_column(col)
         cells = {c.key(): c for c in st.cells(pr)}
         for key, c in cells.items():
-            table.add_row(c.label(), key, "yes" if is_done(store, c) else "no")
+            table.add_row(escape(c.label()), key, "yes" if is_done(store, c) else "no")
         console.print(table)
     _friendly_errors(show)()
 

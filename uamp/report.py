@@ -145,9 +145,7 @@ def _rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[st
 
 
 def _paper_rows(study: Study) -> tuple[list[str], list[list[str]]] | None:
-    if study.name in ("main", "ablation"):
-        if study.name == "ablation":
-            return None
+    if study.name == "main":
         header = ["Method"] + [f"{label}: {HEADERS[m]}" for label, _, _ in study.conditions for m in METRICS]
         rows = [[paper_name(method, study)] + [FORMATS[m].format(PAPER_MAIN[method][label][i])
                                         for label, _, _ in study.conditions for i, m in enumerate(METRICS)]

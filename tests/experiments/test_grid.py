@@ -150,3 +150,13 @@ def test_a_cell_held_by_a_live_grid_is_not_run_twice_and_a_stale_lock_is_taken_o
     lock.write_text(str(dead.pid))  # its grid was killed
     report = run_grid([cell], tmp_path, workers=1)
     assert len(report.done) == 1 and not lock.exists()
+
+
+def test_status_lists_every_cell_and_report_needs_a_store(tmp_path):
+    result = CliRunner().invoke(app, ["grid", "status", "ablation", "--store", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    # smoke: one seed per row; the labels keep their conditions (not eaten as markup)
+    assert result.output.count("3lane[num_avs=3]/") == 3 and " no " in result.output
+    result = CliRunner().invoke(app, ["report", "main", "--store", str(tmp_path / "none")])
+    assert result.exit_code == 2 and "a results store with finished cells" in " ".join(result.output.split())
+    assert not (tmp_path / "none").exists()
