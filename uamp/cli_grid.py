@@ -190,7 +190,7 @@ def render_cmd(
     try:
         _friendly_errors(render)()
     except RenderError as exc:
-        err_console.print(f"[bold red]error:[/] {exc}")
+        err_console.print(f"[bold red]error:[/] {escape(str(exc))}")
         raise typer.Exit(2) from None
 
 
