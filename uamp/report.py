@@ -209,7 +209,9 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
             ax.set_xlabel("agent steps")
             ax.grid(alpha=0.3)
         axes[0][0].set_ylabel("held-out R_success (4 episodes)")
-        axes[0][-1].legend(fontsize=8, loc="lower right")
+        labelled = [ax for ax in axes[0] if ax.get_legend_handles_labels()[1]]
+        if labelled:  # conditions still without learned cells draw no line
+            labelled[-1].legend(fontsize=8, loc="lower right")
         fig.suptitle(f"{study.title}: learning curves (thin: one seed, thick: mean)", fontsize=10, y=1.04)
         save(fig, "learning_curves", "Learning curves: held-out success during training (thin lines: seeds).")
 
