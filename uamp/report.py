@@ -29,7 +29,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from uamp.atomic import write_atomic, write_json
-from uamp.experiments.grid import METRICS, Profile, Study, load_results
+from uamp.experiments.grid import METRICS, Profile, Study, flattened, load_results
 from uamp.experiments.grid import profile as grid_profile
 from uamp.metrics import mean_ci95
 
@@ -103,7 +103,8 @@ def collect(study: Study, store: Path, profile: Profile | str) -> dict[tuple[str
                                     for r in results])
             mean[m], low[m], high[m] = mu, lo, hi
         table[group] = Entry(mean, low, high, len(results), int(results[0]["cell"]["steps"]),
-                             [r["train"].get("flattened") for r in results],
+                             [flattened(r["train"]["curve"]) if r["train"].get("curve") else None
+                              for r in results],
                              [r["train"].get("curve", []) for r in results],
                              sum(int(r["metrics"]["collisions"]) for r in results),
                              sum(int(r["metrics"]["av_trips"]) for r in results))
@@ -284,7 +285,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
         else:
             budget_rows.append([label, paper_name(method, study), "rule-based", "–", "–", f"{e.collisions}/{e.av_trips}"])
     budget_header = ["Condition", "Method", "budget (agent steps)", "training seeds",
-                     "curve flattened (last 3 held-out points within 0.05 of the 3 before)",
+                     "curve flattened (mean of the last k held-out points within 0.05 of the k before; k = 3, 2 for short curves)",
                      "collisions / AV trips"]
     paper = _paper_rows(study)
     all_cells = study.cells(_profile(profile))

@@ -160,3 +160,14 @@ def test_status_lists_every_cell_and_report_needs_a_store(tmp_path):
     result = CliRunner().invoke(app, ["report", "main", "--store", str(tmp_path / "none")])
     assert result.exit_code == 2 and "a results store with finished cells" in " ".join(result.output.split())
     assert not (tmp_path / "none").exists()
+
+
+def test_a_curve_has_flattened_when_its_last_points_match_the_ones_before():
+    from uamp.experiments.grid import flattened
+
+    pts = lambda ys: [{"agent_steps": i, "eval_success": y} for i, y in enumerate(ys)]  # noqa: E731
+    assert flattened(pts([0.5, 0.9, 0.92, 0.9, 0.91, 0.93, 0.92])) is True  # 0.920 vs 0.907
+    assert flattened(pts([0.5, 0.9, 0.92, 0.9, 0.91, 0.93])) is False  # 0.913 vs 0.773
+    assert flattened(pts([0.5, 0.6, 0.7, 0.8, 0.9, 1.0])) is False
+    assert flattened(pts([0.8, 0.8, 0.82, 0.8])) is True  # a short curve compares 2 with 2
+    assert flattened(pts([0.8, 0.9, None, 0.9])) is None  # 3 real points

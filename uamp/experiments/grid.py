@@ -324,10 +324,12 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
 
 
 def flattened(curve: list[dict[str, Any]], window: int = 3, tolerance: float = 0.05) -> bool | None:
-    """Had the held-out success curve flattened? The mean of its last ``window`` points is
-    within ``tolerance`` of the mean of the ``window`` before them (None: too few points)."""
+    """Had the held-out success curve flattened? The mean of its last ``k`` points is within
+    ``tolerance`` of the mean of the ``k`` before them, ``k = window`` or, for a short curve,
+    as many as fit (at least 2; None: fewer than 4 points)."""
     ys = [p["eval_success"] for p in curve if p.get("eval_success") is not None]
-    if len(ys) < 2 * window:
+    window = min(window, len(ys) // 2)
+    if window < 2:
         return None
     last, before = sum(ys[-window:]) / window, sum(ys[-2 * window:-window]) / window
     return abs(last - before) <= tolerance
