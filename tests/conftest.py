@@ -1,6 +1,6 @@
 """Shared fixtures: a per-session scenario cache, SUMO-leak guards, short scenarios and an episode runner.
 
-libsumo is one simulation per process (DESIGN.md section 1), so every test
+libsumo is one simulation per process (docs/design.md, "One simulation per process"), so every test
 closes its envs; ``no_leaked_sumo`` fails the test that leaves one open
 (and closes it, so that the next test can start its own).
 """

@@ -1,4 +1,4 @@
-"""Tests of uamp.metrics against hand-computed trajectories (paper section 5, DESIGN.md section 6)."""
+"""Tests of uamp.metrics against hand-computed trajectories (docs/design.md, "Metrics")."""
 
 from __future__ import annotations
 

@@ -113,7 +113,7 @@ def test_uamp_frames_carry_each_avs_epsilon_and_the_cli_writes_the_files(small, 
 
 def test_render_refuses_bad_requests_without_writing(tmp_path):
     result = CliRunner().invoke(app, ["render", "-m", "mvcm", "--format", "avi", "--out", str(tmp_path / "r")])
-    assert result.exit_code == 2 and "invalid format='avi': gif or mp4" in " ".join(result.output.split())
+    assert result.exit_code == 2 and "invalid --format='avi': gif or mp4" in " ".join(result.output.split())
     result = CliRunner().invoke(app, ["render", "-m", "uamp", "--out", str(tmp_path / "r")])
     assert result.exit_code == 2 and "give a trained --checkpoint" in " ".join(result.output.split())
     assert not (tmp_path / "r").exists()

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import json
 
-from uamp.experiments.grid import Profile, Study, load_results, run_grid
+from uamp.experiments.grid import load_results, run_grid
+from uamp.experiments.studies import Profile, Study
 from uamp.metrics import mean_ci95
 from uamp.report import write_report
 
@@ -41,14 +42,15 @@ def test_a_report_shows_every_method_and_condition_with_intervals_and_figures(sm
 
 
 def test_a_metric_without_data_is_a_dash_not_a_crash(tmp_path):
-    from uamp.experiments.grid import STUDIES, PROFILES, cell_dir
+    from uamp.experiments.grid import cell_dir
+    from uamp.experiments.studies import PROFILES, STUDIES
     from uamp.atomic import write_json
 
     study = STUDIES["demo"]
     cells = study.cells(PROFILES["demo"])
     for c in cells:
         write_json(cell_dir(tmp_path, c) / "result.json", {
-            "format": "uamp-grid-cell", "key": c.key(), "cell": c.to_dict(), "versions": {}, "train": {},
+            "format": "uamp-grid-cell", "key": c.key(), "cell": c.record(), "versions": {}, "train": {},
             "train_wall_s": 0.0, "episodes": [],
             "metrics": {"V_avg": 10.0, "T_travel": None, "J_acc": 0.5, "R_success": 0.0, "collisions": 10,
                         "teleports": 0, "timeouts": 0, "av_trips": 10}})

@@ -15,12 +15,11 @@ def make_env(scenario: str = "3lane", seed: int | None = None, **overrides: Any)
     ``reward.<term>`` weights; bad values raise :class:`uamp.config.ConfigError`
     naming the field, before any SUMO is started.
     """
-    from uamp.config import build_env_config
+    # Imported here, not at the top: `import uamp` stays light (no SUMO, no torch) until an env is made.
     from uamp.env import HighwayEnv
-    from uamp.scenarios import load_preset
+    from uamp.scenarios import env_config_for
 
-    config = build_env_config(None, {**load_preset(scenario), **overrides})
-    return HighwayEnv(config, seed=seed)
+    return HighwayEnv(env_config_for(scenario, overrides), seed=seed)
 
 
 __all__ = ["__version__", "make_env"]

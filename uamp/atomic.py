@@ -82,7 +82,7 @@ def read_torch_payload(path: Path, *, file_format: str, version: int, what: str,
     """Load a dict saved with ``torch.save`` that carries ``format`` and ``version``
     headers, with ``weights_only=True`` (no code runs on load). A missing, truncated,
     foreign or other-version file raises ``error`` with a message saying which."""
-    import torch
+    import torch  # heavy: JSON and CSV writers of this module never need it
 
     path = Path(path)
     if not path.is_file():

@@ -8,10 +8,18 @@ properties; validation happens in ``__post_init__`` and raises
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import functools
+import inspect
 import math
+import textwrap
+import types
+import typing
 from dataclasses import dataclass, field, fields
-from typing import Any, Mapping
+from typing import Any, Mapping, TypeVar
+
+from uamp.primitives import ACTIONS  # noqa: F401  (re-exported: the primitives' names)
 
 STYLES: tuple[str, ...] = ("aggressive", "normal", "cautious")
 """HDV driving styles, in the order used by every style mix."""
@@ -27,8 +35,6 @@ STYLE_MIXES: dict[str, tuple[float, float, float]] = {
 DENSITIES_VPH: dict[str, float] = {"low": 800.0, "medium": 1200.0, "high": 1600.0}
 """Named traffic densities of the paper's appendix [veh/h]."""
 
-ACTIONS: tuple[str, ...] = ("keep", "accelerate", "decelerate", "left", "right")
-"""The five motion primitives, in the paper's order (DESIGN.md section 8)."""
 
 
 class ConfigError(ValueError):
@@ -53,9 +59,16 @@ def _is_number(value: Any) -> bool:
 def resolve_style_mix(value: Any) -> tuple[float, float, float]:
     """A style mix from a name (``balanced``, ``aggressive``, ``cautious``) or three shares."""
     if isinstance(value, str):
-        if value not in STYLE_MIXES:
+        if "," in value:  # the command line's "a,n,c"
+            try:
+                value = [float(x) for x in value.split(",")]
+            except ValueError:
+                raise ConfigError("style_mix", value,
+                                  "a name or three comma-separated shares, e.g. 0.2,0.6,0.2") from None
+        elif value not in STYLE_MIXES:
             raise ConfigError("style_mix", value, f"one of {sorted(STYLE_MIXES)} or three shares summing to 1")
-        return STYLE_MIXES[value]
+        else:
+            return STYLE_MIXES[value]
     try:
         shares = tuple(float(x) for x in value)
     except (TypeError, ValueError):
@@ -87,12 +100,12 @@ class ScenarioConfig:
     """road length from the entry to the AVs' goal [m]"""
     speed_limit_mps: float = 20.0
     """speed limit of every lane [m/s]"""
-    density_vph: float = 1200.0
-    """total vehicle generation rate, AVs included [veh/h] (paper: 800/1200/1600)"""
+    density_vph: float = field(default=1200.0, metadata={"cli": "--density", "cli_type": str})
+    """total vehicle generation rate, AVs included [veh/h] (paper: 800/1200/1600); or low, medium, high"""
     num_avs: int = 10
     """number of AVs; they replace part of the flow, total demand unchanged (paper: 5/10/20)"""
-    style_mix: tuple[float, float, float] = STYLE_MIXES["balanced"]
-    """shares of aggressive, normal and cautious HDVs; a name of STYLE_MIXES is accepted"""
+    style_mix: tuple[float, float, float] = field(default=STYLE_MIXES["balanced"], metadata={"cli_type": str})
+    """shares of aggressive, normal and cautious HDVs: balanced, aggressive, cautious, or 'a,n,c' summing to 1"""
     warmup_s: float = 60.0
     """HDV-only traffic before the first AV may depart, so the road is populated [s]"""
     av_window_s: float = 90.0
@@ -163,7 +176,7 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """The multi-agent environment over SUMO (DESIGN.md section 3)."""
+    """The multi-agent environment over SUMO (docs/design.md, "Environment")."""
 
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
     """the traffic scenario"""
@@ -266,13 +279,80 @@ def build_env_config(base: EnvConfig | None = None, overrides: Mapping[str, Any]
 
 
 def to_dict(config: Any) -> dict[str, Any]:
-    """A JSON-ready dict of a (nested) config dataclass."""
+    """A JSON-ready dict of a (nested) config dataclass; :func:`from_dict` is its inverse."""
     return dataclasses.asdict(config)
 
 
-def env_config_from_dict(data: Mapping[str, Any]) -> EnvConfig:
-    """Inverse of :func:`to_dict` for an :class:`EnvConfig`."""
-    data = dict(data)
-    scenario = ScenarioConfig(**data.pop("scenario", {}))
-    reward = RewardConfig(**data.pop("reward", {}))
-    return EnvConfig(scenario=scenario, reward=reward, **data)
+C = TypeVar("C")
+
+
+def from_dict(cls: type[C], data: Mapping[str, Any], *, prefix: str = "") -> C:
+    """The config dataclass ``cls`` from a plain dict (JSON, YAML, a worker's arguments).
+
+    The inverse of :func:`to_dict`: nested dataclasses are rebuilt from their dicts and
+    lists become the tuples the field types name. Missing fields take their defaults;
+    an unknown name is refused with the allowed ones (``prefix`` names the enclosing
+    field in the message, e.g. ``ppo.``)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(prefix.rstrip(".") or cls.__name__, data, f"a mapping of {cls.__name__} fields")
+    hints = _type_hints(cls)
+    names = [f.name for f in fields(cls)]
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in hints or key not in names:
+            raise ConfigError(f"{prefix}{key}", value, f"not a setting; allowed: {', '.join(names)}")
+        kwargs[key] = _coerce(hints[key], value, f"{prefix}{key}.")
+    return cls(**kwargs)
+
+
+def _coerce(hint: Any, value: Any, prefix: str) -> Any:
+    """``value`` as field type ``hint`` expects it: a nested dataclass from a dict, a tuple from a list."""
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        for arm in typing.get_args(hint):
+            if arm is not type(None) and (dataclasses.is_dataclass(arm) or typing.get_origin(arm) is tuple):
+                return value if value is None else _coerce(arm, value, prefix)
+        return value
+    if dataclasses.is_dataclass(hint) and isinstance(value, Mapping):
+        return from_dict(hint, value, prefix=prefix)
+    if origin is tuple and isinstance(value, list):
+        return tuple(value)
+    return value
+
+
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+@functools.cache
+def field_docs(cls: type) -> dict[str, str]:
+    """Each field's docstring (the string literal under it in the class body), by field name.
+
+    The command line takes its help texts from here, so a setting is described once,
+    where it is defined (as CleanRL's tyro does)."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        body = tree.body[0].body  # type: ignore[attr-defined]
+        for node, nxt in zip(body, body[1:]):
+            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                    and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                    and isinstance(nxt.value.value, str)):
+                docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def field_default(cls: type, name: str) -> Any:
+    """The default of field ``name`` of dataclass ``cls`` (calling its factory if it has one)."""
+    for f in fields(cls):
+        if f.name == name:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
+            raise ConfigError(name, None, f"a value: {cls.__name__}.{name} has no default")
+    raise ConfigError(name, None, f"a field of {cls.__name__}")
+

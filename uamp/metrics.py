@@ -1,7 +1,7 @@
 """Evaluation metrics: pure functions from per-AV trip records to the paper's figures.
 
 This module owns the definitions of the four metrics of the paper's section 5
-("Evaluation Metrics") and DESIGN.md section 6 -- ``V_avg``, ``T_travel``,
+("Evaluation Metrics") and docs/design.md, "Metrics" -- ``V_avg``, ``T_travel``,
 ``J_acc``, ``R_success`` -- plus the extras the report shows beside them (exit
 counts, hard brakes, minimum time-to-collision), and the Student-t 95%
 confidence interval used to report every figure over training seeds.
@@ -9,7 +9,7 @@ confidence interval used to report every figure over training seeds.
 Everything here is a pure function of :class:`Trip` records (numpy only, no
 SUMO): the env and the evaluation loop fill the records, the report formats the
 numbers. A trip is one AV in one episode; episode-level metrics average over
-AV trips, as DESIGN.md section 6 fixes ("share of AV trips that arrive without
+AV trips, as docs/design.md, "Definitions", fixes ("share of AV trips that arrive without
 collision").
 """
 
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 EXITS: tuple[str, ...] = ("arrived", "collided", "teleported", "timeout")
-"""How an AV's trip can end (DESIGN.md section 8, ``infos[agent]["exit"]``)."""
+"""How an AV's trip can end (docs/design.md, "Exits"; ``infos[agent]["exit"]``)."""
 
 HARD_BRAKE_MPS2: float = -4.0
 """Default hard-braking threshold [m/s^2]: SUMO's default passenger-car ``decel``
@@ -126,7 +126,7 @@ def j_acc(trips: Iterable[Trip]) -> float:
 def r_success(trips: Iterable[Trip]) -> float:
     """Success rate R_success in [0, 1]: share of AV trips that arrive without collision.
 
-    Paper section 5, "Success Rate", counted per AV trip (DESIGN.md section 6);
+    Paper section 5, "Success Rate", counted per AV trip (docs/design.md, "Definitions");
     nan if there are no trips.
     """
     outcomes = [t.success for t in trips]
@@ -228,7 +228,7 @@ def student_t_critical(df: int, confidence: float = 0.95) -> float:
 def mean_ci95(values: Iterable[float]) -> tuple[float, float, float]:
     """Mean and Student-t 95% confidence interval of the mean: ``(mean, low, high)``.
 
-    DESIGN.md section 6 reports every figure as mean and 95% CI over training
+    docs/design.md ("Confidence intervals and seeds") reports every figure as mean and 95% CI over training
     seeds: half-width = t_{0.975, n-1} * s / sqrt(n) with s the sample standard
     deviation (ddof=1). nan values (e.g. a seed with no successful trip, whose
     T_travel is nan) are ignored; with one value low = high = mean; with none,

@@ -21,8 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from uamp.algos.augment import PredictedIntents
+from uamp.algos.ucvl import UCVLContext, step_epsilon
 from uamp.atomic import jsonable, write_atomic
 from uamp.config import EnvConfig, build_env_config
+from uamp.env import HighwayEnv
 
 STYLE_COLORS = {"aggressive": "#d62728", "normal": "#7f7f7f", "cautious": "#2ca02c"}
 AV_COLOR = "#1f77b4"
@@ -57,9 +60,6 @@ class _EpsilonProbe:
         self.eps = {}
 
     def record(self, policy, agents, obs, infos, actions) -> None:
-        from uamp.algos.augment import PredictedIntents
-        from uamp.algos.ucvl import UCVLContext, step_epsilon
-
         aug = policy.augmenter
         if not isinstance(aug, PredictedIntents):
             return
@@ -71,8 +71,6 @@ class _EpsilonProbe:
 
 def record_episode(policy, env_config: EnvConfig, *, seed: int, method: str = "") -> EpisodeTrace:
     """Play one episode of traffic seed ``seed`` and keep every decision point."""
-    from uamp.env import HighwayEnv
-
     config = build_env_config(env_config, dict(getattr(policy, "env_overrides", {})))
     probe = None
     if hasattr(policy, "tracer"):

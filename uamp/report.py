@@ -10,7 +10,7 @@ HTML), higher is better for V_avg and R_success, lower for T_travel and J_acc.
 
 Where the paper prints numbers (main table, density and style tables) they
 are shown beside ours. Our absolute values are not the paper's: the road,
-the demand and the HDV models are the ones described in DESIGN.md, and the
+the demand and the HDV models are the ones described in docs/design.md, and the
 paper does not give its own; compare orderings, not values.
 
 Output (``--out``, default ``docs/results/STUDY-PROFILE``): ``report.md``,
@@ -29,8 +29,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from uamp.atomic import write_atomic, write_json
-from uamp.experiments.grid import METRICS, Profile, Study, flattened, load_results
-from uamp.experiments.grid import profile as grid_profile
+from uamp.experiments.grid import METRICS, flattened, load_results
+from uamp.algos.registry import PAPER_NAMES
+from uamp.experiments.studies import Profile, Study
 from uamp.metrics import mean_ci95
 
 HIGHER_IS_BETTER = {"V_avg": True, "T_travel": False, "J_acc": False, "R_success": True}
@@ -78,15 +79,13 @@ class Entry:
 
 
 def paper_name(method: str, study: Study | None = None) -> str:
-    from uamp.algos.registry import PAPER_NAMES
-
     return study.display_name(method) if study is not None else PAPER_NAMES.get(method, method)
 
 
 def collect(study: Study, store: Path, profile: Profile | str) -> dict[tuple[str, str], Entry]:
     """The study's table from the store: (condition label, method) -> Entry, for the cells
     of ``profile`` that are done."""
-    prof = _profile(profile)
+    prof = _profile(study, profile)
     wanted = {c.key(): c for c in study.cells(prof)}
     by_group: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in load_results(store):
@@ -264,7 +263,7 @@ def _html_table(header: Sequence[str], rows: Sequence[Sequence[tuple[str, bool] 
 
 def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str, command: str = "") -> dict[str, Any]:
     """Write report.md, report.html, figures and table.json; returns the table as data."""
-    profile_name = _profile(profile).name
+    profile_name = _profile(study, profile).name
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     table = collect(study, store, profile)
@@ -272,7 +271,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     missing = sorted(expected - set(table))
     header, rows = _rows(study, table)
     figures = _figures(study, table, out) if table else []
-    results = [r for r in load_results(store) if r["key"] in {c.key() for c in study.cells(_profile(profile))}]
+    results = [r for r in load_results(store) if r["key"] in {c.key() for c in study.cells(_profile(study, profile))}]
     versions = results[0]["versions"] if results else {}
     budget_rows = []
     for (label, method), e in sorted(table.items()):
@@ -288,7 +287,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                      "curve flattened (mean of the last k held-out points within 0.05 of the k before; k = 3, 2 for short curves)",
                      "collisions / AV trips"]
     paper = _paper_rows(study)
-    all_cells = study.cells(_profile(profile))
+    all_cells = study.cells(_profile(study, profile))
     cell_example = next((c for c in all_cells if c.learned), all_cells[0])  # its budget, not a rule-based 0
     md = [f"# {study.title}", "",
           f"Study `{study.name}`, profile `{profile_name}`: {len(results)} cells from the store `{store}`.",
@@ -304,14 +303,14 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
         md += [f"Not yet in the store: {', '.join(f'{paper_name(m, study)} / {c}' for c, m in missing)}.", ""]
     if paper is not None:
         md += ["## The paper's numbers", "",
-               "As printed in the paper. Our road, demand and human models are those of DESIGN.md; the "
+               "As printed in the paper. Our road, demand and human models are those of docs/design.md ('Scenario'); the "
                "paper does not give its own, so compare orderings, not values.", "",
                _md_table(*paper), ""]
     md += ["## Budgets and learning curves", "", _md_table(budget_header, budget_rows), ""]
     for caption, path in figures:
         md += [f"![{caption}]({path})", "", f"*{caption}* (PDF beside it.)", ""]
     md += ["## Provenance", "", "```json", json.dumps({"versions": versions, "profile": profile_name,
-                                                        "cell_settings": {k: v for k, v in cell_example.to_dict().items()
+                                                        "cell_settings": {k: v for k, v in cell_example.record().items()
                                                                           if k not in ("method", "seed")}},
                                                        indent=2, default=str), "```", ""]
     write_atomic(out / "report.md", lambda tmp: tmp.write_text("\n".join(md)))
@@ -341,5 +340,5 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     return data
 
 
-def _profile(p: Profile | str) -> Profile:
-    return p if isinstance(p, Profile) else grid_profile(p)
+def _profile(study: Study, p: Profile | str) -> Profile:
+    return p if isinstance(p, Profile) else study.profile(p)

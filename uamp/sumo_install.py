@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import os
 import shutil
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 
@@ -16,7 +17,7 @@ class SumoNotFound(RuntimeError):
 def sumo_home() -> Path:
     """SUMO_HOME of the installed ``eclipse-sumo`` wheel (or of $SUMO_HOME if that has a sumo)."""
     try:
-        import sumo  # the eclipse-sumo wheel
+        import sumo  # the eclipse-sumo wheel, optional: $SUMO_HOME may name another SUMO
 
         home = Path(sumo.SUMO_HOME)
     except ImportError:
@@ -49,8 +50,6 @@ def sumo_environ() -> dict[str, str]:
 
 def sumo_version() -> str:
     """Version of the installed SUMO wheel."""
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("eclipse-sumo")
     except PackageNotFoundError:

@@ -26,7 +26,7 @@ distribution, (9) the TV uncertainty set, (11)-(12) the value bias and its
 bound ``2 eps (V_max - V_min)``, (13) the calibrated TD target, (14) the
 expectation over joint intents, (15) the transition model f.
 
-Design choices the paper leaves open (DESIGN.md section 4)
+Design choices the paper leaves open (docs/design.md, "What the paper leaves open")
 ----------------------------------------------------------
 * **epsilon is normalised by ln|A|.** Entropy (5) is in nats, in
   ``[0, ln|A|]`` (``ln 5 = 1.609`` for the five primitives), but (9) uses
@@ -218,7 +218,7 @@ def epsilon(probs: np.ndarray, dist_m: np.ndarray, mask: np.ndarray,
     """The proximity-aware uncertainty radius ``eps = sum_v w_v H_v / ln|A|`` in [0, 1] (eqs. 5-7).
 
     The paper's (7) is ``sum_v w_v H_v`` in nats; dividing by ``ln|A|`` makes it a
-    valid total-variation radius (module docstring, DESIGN.md section 4).
+    valid total-variation radius (module docstring; docs/design.md, "Uncertainty radius").
 
     Args:
         probs: ``[..., K, A]`` predicted intent distribution of each of K neighbours over
@@ -619,8 +619,8 @@ def ucvl_target_anchored(rewards: Tensor, next_values: Tensor, terminated: Tenso
     counterfactuals: the gap is >= 0, at most ``eps (max V(o~) - min V(o~))``,
     non-decreasing in eps and exactly 0 at ``eps = 0``, where this is the
     standard target ``r + gamma (1 - d) V(o_{t+1})`` bit for bit -- the
-    paper's "recovers the standard Bellman backup as eps -> 0" (DESIGN.md
-    section 4). A step without counterfactuals has gap 0.
+    paper's "recovers the standard Bellman backup as eps -> 0" (docs/design.md,
+    "Calibrated targets"). A step without counterfactuals has gap 0.
 
     Args and returns as :func:`ucvl_target_literal`; ``next_values`` is V of the
     observed next observation.

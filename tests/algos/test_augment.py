@@ -75,7 +75,7 @@ def test_a_pdrl_checkpoint_evaluates_through_the_cli(small, tmp_path):
 def _predictor_learner(method, cfg):
     sc = cfg.scenario
     torch.manual_seed(0)
-    return PPOLearner(VARIANTS[method], augmented_obs_dim(VARIANTS[method].augment, cfg),
+    return PPOLearner(VARIANTS[method], VARIANTS[method].obs_dim(cfg),
                       F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPO)
 
 

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 import uamp
-from uamp.algos.counterfactual import (ACCELERATE, DECELERATE, HDV_ACCEL_MPS2, HDV_DECEL_MPS2, KEEP, LEFT, RIGHT,
-                                       counterfactual_next_obs, counterfactual_transition, ego_motion,
-                                       transition_kwargs)
+from uamp.algos.counterfactual import (HDV_ACCEL_MPS2, HDV_DECEL_MPS2, counterfactual_next_obs,
+                                       counterfactual_transition, ego_motion, transition_kwargs)
 from uamp.algos.rule_based import MVCMPolicy, primitive_motion
 from uamp.config import EnvConfig
 from uamp.env import features as F
+from uamp.primitives import N_PRIMITIVES, Primitive
 
 CFG = EnvConfig()  # 3 lanes, 20 m/s, R = 100 m, K = 8, +2 / -3 m/s^2, 1 s decisions, 0.1 s steps
 KW = transition_kwargs(CFG)
@@ -20,9 +20,8 @@ K = CFG.max_neighbors
 LANES = CFG.scenario.lanes
 V_LIM = CFG.scenario.speed_limit_mps
 R = CFG.perception_radius_m
-NB = len(F.NEIGHBOR_FEATURES)
+COL = F.NEIGHBOR_COLUMN
 NE = len(F.EGO_FEATURES)
-COL = {name: i for i, name in enumerate(F.NEIGHBOR_FEATURES)}
 
 
 def observe(vehicles: list[tuple[float, int, float, float, bool]]) -> np.ndarray:
@@ -36,8 +35,8 @@ def observe(vehicles: list[tuple[float, int, float, float, bool]]) -> np.ndarray
 
 
 def blocks(obs: np.ndarray) -> np.ndarray:
-    """Neighbour blocks [..., K, NB] of observations [..., D]."""
-    return obs[..., NE:].reshape(*obs.shape[:-1], K, NB)
+    """Neighbour blocks [..., K, 7] of observations [..., D]."""
+    return F.neighbor_blocks(obs, K)
 
 
 def intents(*per_slot: int, samples: int = 1) -> np.ndarray:
@@ -49,7 +48,7 @@ def intents(*per_slot: int, samples: int = 1) -> np.ndarray:
 
 def test_ego_keep_and_hdv_ahead_decelerating_closes_the_gap_by_the_exact_amount() -> None:
     obs = observe([(500.0, 1, 15.0, 0.0, True), (530.0, 1, 15.0, 0.0, False)])
-    cf = counterfactual_transition(obs, np.array([KEEP]), intents(DECELERATE), **KW)
+    cf = counterfactual_transition(obs, np.array([Primitive.KEEP]), intents(Primitive.DECELERATE), **KW)
     nb = blocks(cf.obs)[0, 0, 0]
     # HDV: 15 m/s at -1.2 m/s^2 for 1 s with Euler steps of 0.1 s: 15 - 1.2 * 1 * 1.1 / 2 = 14.34 m; ego 15 m.
     assert nb[COL["dx"]] * R == pytest.approx(30.0 - 0.66, abs=1e-4)
@@ -60,14 +59,15 @@ def test_ego_keep_and_hdv_ahead_decelerating_closes_the_gap_by_the_exact_amount(
     ego = cf.obs[0, 0, :NE]
     np.testing.assert_allclose(ego, [15.0 / V_LIM, 0.0, 0.5, obs[0, 3]], atol=1e-6)
     # Continuous kinematics (step_s = 0): 15 - 1.2 / 2 = 14.4 m.
-    cont = counterfactual_next_obs(obs, np.array([KEEP]), intents(DECELERATE), **{**KW, "step_s": 0.0})
+    cont = counterfactual_next_obs(obs, np.array([Primitive.KEEP]), intents(Primitive.DECELERATE),
+                                   **{**KW, "step_s": 0.0})
     assert blocks(cont)[0, 0, 0, COL["dx"]] * R == pytest.approx(29.4, abs=1e-4)
 
 
 def test_ego_left_moves_every_neighbour_by_minus_one_lane() -> None:
     obs = observe([(500.0, 1, 18.0, 0.0, True), (520.0, 0, 18.0, 0.0, False), (470.0, 1, 18.0, 0.0, False),
                    (540.0, 2, 18.0, 0.0, True)])
-    cf = counterfactual_transition(obs, np.array([LEFT]), intents(), **KW)
+    cf = counterfactual_transition(obs, np.array([Primitive.LEFT]), intents(), **KW)
     before, after = blocks(obs)[0], blocks(cf.obs)[0, 0]
     src = cf.source_slot[0, 0]
     assert sorted(src[:3].tolist()) == [0, 1, 2] and (src[3:] == -1).all()
@@ -77,7 +77,7 @@ def test_ego_left_moves_every_neighbour_by_minus_one_lane() -> None:
     assert cf.obs[0, 0, 2] == pytest.approx(1.0)  # ego now on lane 2 of 0..2
     # A left on the top lane is a no-op, as in the env.
     top = observe([(500.0, 2, 18.0, 0.0, True), (520.0, 2, 18.0, 0.0, False)])
-    out = counterfactual_next_obs(top, np.array([LEFT]), intents(), **KW)
+    out = counterfactual_next_obs(top, np.array([Primitive.LEFT]), intents(), **KW)
     assert out[0, 0, 2] == pytest.approx(1.0) and blocks(out)[0, 0, 0, COL["dlane"]] == 0.0
 
 
@@ -85,7 +85,8 @@ def test_hdv_lane_changes_are_clipped_to_the_road() -> None:
     obs = observe([(500.0, 1, 20.0, 0.0, True), (510.0, 0, 20.0, 0.0, False), (480.0, 2, 20.0, 0.0, False),
                    (540.0, 0, 20.0, 0.0, False)])
     # Slots by distance: (510, lane 0), (480, lane 2), (540, lane 0).
-    cf = counterfactual_transition(obs, np.array([KEEP]), intents(RIGHT, LEFT, LEFT), **KW)
+    cf = counterfactual_transition(obs, np.array([Primitive.KEEP]),
+                                   intents(Primitive.RIGHT, Primitive.LEFT, Primitive.LEFT), **KW)
     after = blocks(cf.obs)[0, 0]
     lane_of = {int(s): after[j, COL["lane"]] * (LANES - 1) for j, s in enumerate(cf.source_slot[0, 0]) if s >= 0}
     assert lane_of == {0: pytest.approx(0.0), 1: pytest.approx(2.0), 2: pytest.approx(1.0)}
@@ -100,7 +101,8 @@ def test_neighbour_leaving_the_radius_becomes_padding() -> None:
                    (512.0, 1, 20.0, 0.0, False)])
     before = blocks(obs)[0]
     assert before[:3, COL["dx"]] * R == pytest.approx([12.0, 30.0, -98.0], abs=1e-4)  # C, B, A
-    cf = counterfactual_transition(obs, np.array([KEEP]), intents(ACCELERATE, DECELERATE, KEEP), **KW)
+    cf = counterfactual_transition(obs, np.array([Primitive.KEEP]),
+                                   intents(Primitive.ACCELERATE, Primitive.DECELERATE, Primitive.KEEP), **KW)
     after = blocks(cf.obs)[0, 0]
     # C: 12 + 0.9 * 1.1 / 2 = 12.495 m; B: 30 - 1.2 * 1.1 / 2 = 29.34 m; A: padding.
     assert cf.source_slot[0, 0].tolist() == [0, 1] + [-1] * (K - 2)
@@ -108,7 +110,8 @@ def test_neighbour_leaving_the_radius_becomes_padding() -> None:
     assert (after[2:] == 0.0).all()
     # Braking harder than the speed allows stops at the end of the interval (no reversing):
     # C's -30 m/s^2 becomes -20, Euler distance 20 - 20 * 0.55 = 9 m, so 12 + 9 - 20 = 1 m ahead.
-    stop = counterfactual_transition(obs, np.array([KEEP]), intents(DECELERATE, KEEP, KEEP),
+    stop = counterfactual_transition(obs, np.array([Primitive.KEEP]),
+                                     intents(Primitive.DECELERATE, Primitive.KEEP, Primitive.KEEP),
                                      **{**KW, "hdv_decel_mps2": 30.0})
     assert blocks(stop.obs)[0, 0, 0, COL["dx"]] * R == pytest.approx(1.0, abs=1e-4)
     assert blocks(stop.obs)[0, 0, 0, COL["dspeed"]] * V_LIM == pytest.approx(-20.0, abs=1e-4)
@@ -119,7 +122,7 @@ def test_resorting_puts_the_new_nearest_first() -> None:
     # A 20 m ahead in lane 1 at 25 m/s, B 22 m ahead in lane 0 at 15 m/s; ego 20 m/s keeps.
     obs = observe([(500.0, 1, 20.0, 0.0, True), (520.0, 1, 25.0, 0.0, False), (522.0, 0, 15.0, 0.0, False)])
     assert blocks(obs)[0, :2, COL["dx"]] * R == pytest.approx([20.0, 22.0], abs=1e-4)
-    cf = counterfactual_transition(obs, np.array([KEEP]), intents(KEEP, KEEP), **KW)
+    cf = counterfactual_transition(obs, np.array([Primitive.KEEP]), intents(Primitive.KEEP, Primitive.KEEP), **KW)
     # A: 25 m ahead; B: 17 m ahead, 3.2 m to the side (17.30 m) -> B first.
     assert cf.source_slot[0, 0, :2].tolist() == [1, 0]
     assert blocks(cf.obs)[0, 0, :2, COL["dx"]] * R == pytest.approx([17.0, 25.0], abs=1e-4)
@@ -131,7 +134,7 @@ def test_all_keep_with_zero_accelerations_leaves_dspeed_and_daccel_unchanged() -
         (500.0 + rng.uniform(-60, 60), int(rng.integers(0, LANES)), rng.uniform(10, 22), 0.0, bool(rng.random() < .3))
         for _ in range(10)]
     obs = observe(vehicles)
-    cf = counterfactual_transition(obs, np.array([KEEP]), intents(*[KEEP] * K), **KW)
+    cf = counterfactual_transition(obs, np.array([Primitive.KEEP]), intents(*[Primitive.KEEP] * K), **KW)
     before, after = blocks(obs)[0], blocks(cf.obs)[0, 0]
     kept = cf.source_slot[0, 0] >= 0
     src = cf.source_slot[0, 0, kept]
@@ -147,7 +150,7 @@ def test_all_keep_with_zero_accelerations_leaves_dspeed_and_daccel_unchanged() -
 def test_av_neighbour_keeps_its_acceleration_and_its_intent_slot_is_ignored() -> None:
     obs = observe([(500.0, 1, 15.0, -1.0, True), (520.0, 1, 12.0, 2.0, True)])
     assert blocks(obs)[0, 0, COL["daccel"]] == pytest.approx(1.0)  # (2 - (-1)) / 3
-    cf = counterfactual_transition(obs, np.array([KEEP]), intents(RIGHT), **KW)
+    cf = counterfactual_transition(obs, np.array([Primitive.KEEP]), intents(Primitive.RIGHT), **KW)
     nb = blocks(cf.obs)[0, 0, 0]
     # AV: 12 + 2 * 1.1 / 2 = 13.1 m, ends at 14 m/s, same lane; ego holds 15 m/s (accel feature 0).
     assert nb[COL["dx"]] * R == pytest.approx(20.0 + 13.1 - 15.0, abs=1e-4)
@@ -156,14 +159,15 @@ def test_av_neighbour_keeps_its_acceleration_and_its_intent_slot_is_ignored() ->
     assert nb[COL["dlane"]] == 0.0 and nb[COL["is_av"]] == 1.0
     # An AV cannot pass the speed limit: 19.5 m/s at +2 ends at 20 (rate 0.5).
     fast = observe([(500.0, 1, 15.0, 0.0, True), (520.0, 1, 19.5, 2.0, True)])
-    nb = blocks(counterfactual_next_obs(fast, np.array([KEEP]), intents(KEEP), **KW))[0, 0, 0]
+    nb = blocks(counterfactual_next_obs(fast, np.array([Primitive.KEEP]), intents(Primitive.KEEP), **KW))[0, 0, 0]
     assert nb[COL["dspeed"]] * V_LIM == pytest.approx(5.0, abs=1e-5)
     assert nb[COL["dx"]] * R == pytest.approx(20.0 + 19.5 + 0.5 * 0.55 - 15.0, abs=1e-4)
 
 
 def test_ego_motion_is_the_envs_primitive_motion() -> None:
     speeds = np.array([0.0, 0.5, 1.0, 2.9, 10.0, 19.2, 19.9, 20.0])
-    for action, accel in ((KEEP, 0.0), (ACCELERATE, CFG.accel_mps2), (DECELERATE, -CFG.decel_mps2)):
+    for action, accel in ((Primitive.KEEP, 0.0), (Primitive.ACCELERATE, CFG.accel_mps2),
+                          (Primitive.DECELERATE, -CFG.decel_mps2)):
         dist, end, rate = ego_motion(speeds, np.full(len(speeds), action), speed_limit_mps=V_LIM,
                                      interval_s=1.0, accel_mps2=CFG.accel_mps2, decel_mps2=CFG.decel_mps2,
                                      step_s=0.1)
@@ -174,7 +178,7 @@ def test_ego_motion_is_the_envs_primitive_motion() -> None:
         np.testing.assert_allclose(rate, end - speeds, atol=1e-12)
     # Through the observation: decelerating from 1 m/s ends at 0, accel feature -1 / 3.
     obs = observe([(500.0, 0, 1.0, 0.0, True)])
-    out = counterfactual_next_obs(obs, np.array([DECELERATE]), intents(), **KW)
+    out = counterfactual_next_obs(obs, np.array([Primitive.DECELERATE]), intents(), **KW)
     assert out[0, 0, :3] == pytest.approx([0.0, -1 / 3, 0.0], abs=1e-6)
 
 
@@ -185,8 +189,8 @@ def test_batch_shapes_sorted_padding_and_no_nans() -> None:
                                   + [(500.0 + rng.uniform(-120, 120), int(rng.integers(0, LANES)), rng.uniform(0, 24),
                                       rng.uniform(-4, 2.6), bool(rng.random() < .3))
                                      for _ in range(int(rng.integers(0, 14)))]) for _ in range(n)])
-    hdv = rng.integers(0, 5, size=(n, s, K))
-    actions = rng.integers(0, 5, size=n)
+    hdv = rng.integers(0, N_PRIMITIVES, size=(n, s, K))
+    actions = rng.integers(0, N_PRIMITIVES, size=n)
     cf = counterfactual_transition(obs, actions, hdv, **KW)
     assert cf.obs.shape == (n, s, obs.shape[1]) and cf.obs.dtype == np.float32
     assert cf.source_slot.shape == (n, s, K)
@@ -215,13 +219,13 @@ def test_batch_shapes_sorted_padding_and_no_nans() -> None:
 
 def test_bad_inputs_are_refused_and_padding_intents_ignored() -> None:
     obs = observe([(500.0, 1, 15.0, 0.0, True), (520.0, 1, 15.0, 0.0, False), (530.0, 2, 15.0, 0.0, True)])
-    pad = intents(KEEP, -1, 99, -1, -1, -1, -1, -1)  # slot 1 is an AV, slots 2.. are padding
-    out = counterfactual_next_obs(obs, np.array([KEEP]), pad, **KW)
+    pad = intents(Primitive.KEEP, -1, 99, -1, -1, -1, -1, -1)  # slot 1 is an AV, slots 2.. are padding
+    out = counterfactual_next_obs(obs, np.array([Primitive.KEEP]), pad, **KW)
     assert blocks(out)[0, 0, 1, COL["dx"]] * R == pytest.approx(30.0, abs=1e-4)
     with pytest.raises(ValueError, match="hdv_intents of present HDV slots must be primitives 0..4, got \\[7\\]"):
-        counterfactual_next_obs(obs, np.array([KEEP]), intents(7), **KW)
+        counterfactual_next_obs(obs, np.array([Primitive.KEEP]), intents(7), **KW)
     with pytest.raises(ValueError, match=r"hdv_intents has shape \(1, 1, 3\)"):
-        counterfactual_next_obs(obs, np.array([KEEP]), np.zeros((1, 1, 3), dtype=np.int64), **KW)
+        counterfactual_next_obs(obs, np.array([Primitive.KEEP]), np.zeros((1, 1, 3), dtype=np.int64), **KW)
     with pytest.raises(ValueError, match="ego_actions must be primitives"):
         counterfactual_next_obs(obs, np.array([5]), intents(), **KW)
     with pytest.raises(ValueError, match=r"obs has shape \(1, 10\)"):
@@ -250,13 +254,14 @@ def test_predicted_dx_matches_sumo_for_the_hdvs_actual_intents() -> None:
             prev_obs, prev_infos = obs, infos
             obs, _, _, _, infos = env.step(actions)
             for agent, action in actions.items():
-                if action != KEEP or "exit" in infos[agent]:
+                if action != Primitive.KEEP or "exit" in infos[agent]:
                     continue
                 labels = np.array(infos[agent]["intent_labels"])
                 prev_ids, next_ids = prev_infos[agent]["neighbor_ids"], infos[agent]["neighbor_ids"]
                 real = blocks(obs[agent])
                 for name, joint in (("labelled", np.maximum(labels, 0)), ("constant_speed", np.zeros(K, int))):
-                    cf = counterfactual_transition(prev_obs[agent][None], np.array([KEEP]), joint[None, None], **kw)
+                    cf = counterfactual_transition(prev_obs[agent][None], np.array([Primitive.KEEP]),
+                                                   joint[None, None], **kw)
                     pred = blocks(cf.obs)[0, 0]
                     for slot, src in enumerate(cf.source_slot[0, 0]):
                         if src >= 0 and labels[src] >= 0 and prev_ids[src] in next_ids:

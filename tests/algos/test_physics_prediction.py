@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 import uamp
-from uamp.algos.physics_prediction import (ACCELERATE, DECELERATE, KEEP, LEFT, RIGHT, PhysicsParams,
-                                           idm_acceleration, predicted_accels, predicted_intents,
+from uamp.algos.physics_prediction import (PhysicsParams, idm_acceleration, predicted_accels, predicted_intents,
                                            predicted_labels)
 from uamp.algos.rule_based import MVCMPolicy
 from uamp.config import EnvConfig
 from uamp.env import features as F
+from uamp.primitives import Primitive
 
 CFG = EnvConfig()  # 3 lanes, 20 m/s, R = 100 m, K = 8, intent threshold 0.5 m/s^2
 K = CFG.max_neighbors
@@ -66,7 +66,7 @@ def test_hdv_closing_fast_on_a_slow_leader_decelerates() -> None:
     obs = observe([(500.0, 1, 10.0, True), (450.0, 1, 20.0, False), (450.0, 0, 20.0, False), (450.0, 2, 20.0, False)])
     labels, accels = predict(obs)
     # Slots by distance: H (50 m), then the two beside it (50.10 m each, lane 0 first).
-    assert labels[:3] == [DECELERATE, KEEP, KEEP] and labels[3:] == [-1] * (K - 3)
+    assert labels[:3] == [Primitive.DECELERATE, Primitive.KEEP, Primitive.KEEP] and labels[3:] == [-1] * (K - 3)
     assert accels[0] == pytest.approx(idm(20.0, 45.0, 10.0), abs=1e-4) == pytest.approx(-3.37043, abs=1e-4)
     assert accels[1] == pytest.approx(0.0, abs=1e-6) and accels[2] == pytest.approx(0.0, abs=1e-6)  # free at v0
 
@@ -74,21 +74,21 @@ def test_hdv_closing_fast_on_a_slow_leader_decelerates() -> None:
 def test_free_hdv_below_the_limit_accelerates() -> None:
     obs = observe([(500.0, 2, 20.0, True), (480.0, 0, 15.0, False)])
     labels, accels = predict(obs)
-    assert labels[0] == ACCELERATE
+    assert labels[0] == Primitive.ACCELERATE
     assert accels[0] == pytest.approx(2.6 * (1 - 0.75 ** 4), abs=1e-4) == pytest.approx(1.77734, abs=1e-4)
     # At the limit it keeps; above it IDM brakes towards v0 = limit (1.2 m/s^2 at 22 m/s).
-    assert predict(observe([(500.0, 2, 20.0, True), (480.0, 0, 20.0, False)]))[0][0] == KEEP
+    assert predict(observe([(500.0, 2, 20.0, True), (480.0, 0, 20.0, False)]))[0][0] == Primitive.KEEP
     labels, accels = predict(observe([(500.0, 2, 20.0, True), (480.0, 0, 22.0, False)]))
-    assert labels[0] == DECELERATE and accels[0] == pytest.approx(-1.20666, abs=1e-4)
+    assert labels[0] == Primitive.DECELERATE and accels[0] == pytest.approx(-1.20666, abs=1e-4)
 
 
 def test_blocked_hdv_changes_to_the_free_adjacent_lane() -> None:
     # H at 20 m/s 25 m behind the ego at 10 m/s (IDM -9); the adjacent lane is empty (free IDM 0): gain 9.
     left = observe([(500.0, 0, 10.0, True), (470.0, 0, 20.0, False)])
-    assert predict(left)[0][0] == LEFT
-    assert predict(observe([(500.0, 2, 10.0, True), (470.0, 2, 20.0, False)]))[0][0] == RIGHT
+    assert predict(left)[0][0] == Primitive.LEFT
+    assert predict(observe([(500.0, 2, 10.0, True), (470.0, 2, 20.0, False)]))[0][0] == Primitive.RIGHT
     # Both adjacent lanes equally good: the right one (the first examined) wins.
-    assert predict(observe([(500.0, 1, 10.0, True), (470.0, 1, 20.0, False)]))[0][0] == RIGHT
+    assert predict(observe([(500.0, 1, 10.0, True), (470.0, 1, 20.0, False)]))[0][0] == Primitive.RIGHT
     # Its IDM acceleration is still that of its current lane.
     assert predict(left)[1][0] == pytest.approx(-9.0)
 
@@ -97,16 +97,16 @@ def test_lane_change_refused_when_the_new_follower_would_brake_too_hard() -> Non
     # As above, but an AV at 25 m/s in lane 1 just behind H: the new gap is 0 m, its IDM -9 < -b_safe.
     obs = observe([(500.0, 0, 10.0, True), (470.0, 0, 20.0, False), (465.0, 1, 25.0, True)])
     labels, accels = predict(obs)
-    assert labels == [DECELERATE, -1] + [-1] * (K - 2)
+    assert labels == [Primitive.DECELERATE, -1] + [-1] * (K - 2)
     assert accels == pytest.approx([-9.0, 0.0] + [0.0] * (K - 2))
     # An AV at 20 m/s 50 m behind H (new gap 45 m) would brake at 2.6 (0 - (22/45)^2) = -0.62: safe.
     assert idm(20.0, 45.0, 20.0) == pytest.approx(-0.62143, abs=1e-4)
     safe = observe([(500.0, 0, 10.0, True), (470.0, 0, 20.0, False), (420.0, 1, 20.0, True)])
-    assert predict(safe)[0][0] == LEFT
+    assert predict(safe)[0][0] == Primitive.LEFT
     # At 25 m/s it would brake at 2.6 (1 - 1.25^4 - (45.27/45)^2) = -6.38 < -4: refused.
     assert idm(25.0, 45.0, 20.0) == pytest.approx(-6.3793, abs=1e-3)
     fast = observe([(500.0, 0, 10.0, True), (470.0, 0, 20.0, False), (420.0, 1, 25.0, True)])
-    assert predict(fast)[0][0] == DECELERATE
+    assert predict(fast)[0][0] == Primitive.DECELERATE
 
 
 def test_politeness_makes_a_free_hdv_leave_room_for_its_follower() -> None:
@@ -115,17 +115,17 @@ def test_politeness_makes_a_free_hdv_leave_room_for_its_follower() -> None:
     # p 1.20224: 0.601 > 0.1 with p = 0.5 (a lane change), 0 with p = 0 (H accelerates).
     obs = observe([(500.0, 1, 15.0, True), (530.0, 1, 15.0, False)])
     assert idm(15.0) - idm(15.0, 25.0, 15.0) == pytest.approx(1.20224, abs=1e-4)
-    assert predict(obs)[0][0] == RIGHT
-    assert predict(obs, params=PhysicsParams(politeness=0.0))[0][0] == ACCELERATE
-    assert predict(obs, params=PhysicsParams(change_threshold_mps2=0.61))[0][0] == ACCELERATE
+    assert predict(obs)[0][0] == Primitive.RIGHT
+    assert predict(obs, params=PhysicsParams(politeness=0.0))[0][0] == Primitive.ACCELERATE
+    assert predict(obs, params=PhysicsParams(change_threshold_mps2=0.61))[0][0] == Primitive.ACCELERATE
 
 
 def test_a_stopped_hdv_cannot_decelerate_and_one_lane_roads_work() -> None:
     # One lane: H stopped 1 m behind the stopped ego; IDM says -7.8 but the speed cannot go below 0.
     labels, accels = predict(observe([(500.0, 0, 0.0, True), (494.0, 0, 0.0, False)], lanes=1), lanes=1)
-    assert labels[0] == KEEP and accels[0] == pytest.approx(0.0)
+    assert labels[0] == Primitive.KEEP and accels[0] == pytest.approx(0.0)
     labels, _ = predict(observe([(500.0, 0, 0.0, True), (492.0, 0, 0.0, False)], lanes=1), lanes=1)
-    assert labels[0] == ACCELERATE  # gap 3 m: 2.6 (1 - (2/3)^2) = 1.44
+    assert labels[0] == Primitive.ACCELERATE  # gap 3 m: 2.6 (1 - (2/3)^2) = 1.44
 
 
 def test_one_hot_is_zero_for_padding_and_av_slots() -> None:
@@ -174,9 +174,9 @@ def test_accuracy_against_sumo_hdvs_and_the_always_keep_prior() -> None:
     assert valid.sum() >= 500
     assert (pred[valid] >= 0).all()  # every labelled HDV slot got a prediction
     accuracy = float((pred[valid] == y[valid]).mean())
-    keep_prior = float((y[valid] == KEEP).mean())
+    keep_prior = float((y[valid] == Primitive.KEEP).mean())
     assert 0.1 <= accuracy <= 0.4  # measured 0.217
     assert keep_prior >= 0.8  # measured 0.884
     assert accuracy < keep_prior
-    mean_accel = [float(accel[y == c].mean()) for c in (DECELERATE, KEEP, ACCELERATE)]
+    mean_accel = [float(accel[y == c].mean()) for c in (Primitive.DECELERATE, Primitive.KEEP, Primitive.ACCELERATE)]
     assert mean_accel[0] < mean_accel[1] < mean_accel[2]

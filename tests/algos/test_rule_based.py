@@ -9,12 +9,13 @@ import pytest
 
 import uamp
 from uamp.algos.policy import Policy
-from uamp.algos.rule_based import (ACCELERATE, DECELERATE, KEEP, RULE_BASED, IDMPolicy, MVCMParams, MVCMPolicy,
-                                   min_gap_while_braking, mvcm_acceleration, optimal_velocity, primitive_is_safe,
-                                   primitive_motion, sight_distance_m)
+from uamp.algos.rule_based import (RULE_BASED, IDMPolicy, MVCMParams, MVCMPolicy, min_gap_while_braking,
+                                   mvcm_acceleration, optimal_velocity, primitive_is_safe, primitive_motion,
+                                   sight_distance_m)
 from uamp.config import EnvConfig
 from uamp.env import EXITS
 from uamp.env import features as F
+from uamp.primitives import Primitive
 
 CFG = EnvConfig()  # 3 lanes, 20 m/s, R = 100 m, K = 8, +2 / -3 m/s^2, 1 s decisions
 V_LIM = CFG.scenario.speed_limit_mps
@@ -23,18 +24,17 @@ T25 = math.tanh(2.5)  # tanh(s_c / w) with s_c = 25 m, w = 10 m
 
 
 def make_obs(speed_mps: float, neighbors: list[tuple[float, int, float]] = (), lane: int = 1) -> np.ndarray:
-    """An observation in the env's layout; neighbours are (dx [m], lane offset, speed [m/s])."""
-    nb = len(F.NEIGHBOR_FEATURES)
-    lanes = CFG.scenario.lanes
-    obs = np.zeros(F.obs_dim(CFG.max_neighbors), dtype=np.float32)
-    obs[0] = speed_mps / V_LIM
-    obs[2] = lane / (lanes - 1)
+    """An observation in the env's layout (HDVs, no accelerations); neighbours are
+    (dx [m], lane offset, speed [m/s])."""
+    k = CFG.max_neighbors
     ordered = sorted(neighbors, key=lambda n: math.hypot(n[0], n[1] * 3.2))
-    for k, (dx, dlane, v) in enumerate(ordered):
-        base = len(F.EGO_FEATURES) + k * nb
-        obs[base:base + nb] = [1.0, dx / R, dlane / (lanes - 1), (v - speed_mps) / V_LIM, 0.0,
-                               (lane + dlane) / (lanes - 1), 0.0]
-    return obs
+    slot = np.array([[0.0], [0.0], [speed_mps]]).repeat(k, axis=1)  # dx, dlane, speed per slot
+    slot[:, :len(ordered)] = np.array(ordered, dtype=float).reshape(-1, 3).T
+    zeros = np.zeros(k)
+    return F.ObservationLayout.for_env(CFG).encode(
+        ego_speed_mps=speed_mps, ego_accel_mps2=0.0, ego_lane=lane, density=0.0, present=np.arange(k) < len(ordered),
+        dx_m=slot[0], dlane=slot[1], dspeed_mps=slot[2] - speed_mps, daccel_mps2=zeros, lane=lane + slot[1],
+        is_av=zeros)
 
 
 def test_policies_satisfy_the_protocol_and_registry() -> None:
@@ -99,11 +99,11 @@ def test_safety_rule_thresholds() -> None:
 def test_decelerates_when_closing_fast_and_accelerates_on_empty_road() -> None:
     policy = MVCMPolicy(CFG)
     closing = policy.act({"av_0": make_obs(20.0, [(40.0, 0, 5.0)])}, {})
-    assert closing == {"av_0": DECELERATE}
+    assert closing == {"av_0": Primitive.DECELERATE}
     empty = policy.act({"av_1": make_obs(10.0)}, {})
-    assert empty == {"av_1": ACCELERATE}
+    assert empty == {"av_1": Primitive.ACCELERATE}
     cruising = policy.act({"av_2": make_obs(20.0, [(60.0, 0, 20.0), (10.0, 1, 3.0)])}, {})
-    assert cruising == {"av_2": KEEP}  # free road ahead in its lane; a slow car in the next lane is ignored
+    assert cruising == {"av_2": Primitive.KEEP}  # free road ahead in its lane; a slow car in the next lane is ignored
 
 
 def test_safety_rule_overrides_the_model() -> None:
@@ -114,25 +114,25 @@ def test_safety_rule_overrides_the_model() -> None:
     # assume a stopped car at the K-th distance, not at the radius, and brake.
     crowd = [(dx, dl, 20.0) for dx in (5.0, 12.0, 19.0, 26.0) for dl in (-1, 1)]
     obs = make_obs(20.0, crowd)
-    assert sight_distance_m(obs, radius_m=R, lanes=3) == pytest.approx(math.hypot(26.0, 3.2), abs=1e-4)
+    assert sight_distance_m(obs, F.ObservationLayout.for_env(CFG)) == pytest.approx(math.hypot(26.0, 3.2), abs=1e-4)
     assert policy.desired_acceleration("a", obs, None) == pytest.approx(0.0, abs=1e-9)  # MVCM sees a free road
-    assert policy.act({"a": obs}, {}) == {"a": DECELERATE}
+    assert policy.act({"a": obs}, {}) == {"a": Primitive.DECELERATE}
 
 
 def test_never_changes_lane() -> None:
     rng = np.random.default_rng(0)
     policy = MVCMPolicy(CFG)
-    nb = len(F.NEIGHBOR_FEATURES)
+    col = F.NEIGHBOR_COLUMN
     seen = set()
     for step in range(200):
         obs = rng.uniform(-1.0, 1.0, F.obs_dim(CFG.max_neighbors)).astype(np.float32)
-        obs[0] = rng.uniform(0.0, 1.0)
-        blocks = obs[len(F.EGO_FEATURES):].reshape(-1, nb)
-        blocks[:, 0] = rng.integers(0, 2, len(blocks))
-        blocks[:, 2] = rng.choice([-0.5, 0.0, 0.5], len(blocks))
+        obs[F.EGO_COLUMN["speed"]] = rng.uniform(0.0, 1.0)
+        blocks = F.neighbor_blocks(obs)  # a view: writing it writes obs
+        blocks[:, col["present"]] = rng.integers(0, 2, len(blocks))
+        blocks[:, col["dlane"]] = rng.choice([-0.5, 0.0, 0.5], len(blocks))
         actions = policy.act({f"av_{step % 3}": obs}, {})
         seen.update(actions.values())
-    assert seen <= {KEEP, ACCELERATE, DECELERATE}
+    assert seen <= {Primitive.KEEP, Primitive.ACCELERATE, Primitive.DECELERATE}
     assert len(seen) == 3
 
 
@@ -171,7 +171,8 @@ def _run_episode(policy: MVCMPolicy | IDMPolicy, env) -> tuple[dict[str, str], s
                 exits[agent] = info["exit"]
             elif agent in before and cfg.av_control == "agent":
                 x0, v0 = before[agent]
-                rate = {KEEP: 0.0, ACCELERATE: cfg.accel_mps2, DECELERATE: -cfg.decel_mps2}[actions[agent]]
+                rate = {Primitive.KEEP: 0.0, Primitive.ACCELERATE: cfg.accel_mps2,
+                        Primitive.DECELERATE: -cfg.decel_mps2}[actions[agent]]
                 d, _ = primitive_motion(v0, rate, interval_s=cfg.decision_interval_s, step_s=cfg.step_length_s,
                                         speed_limit_mps=cfg.scenario.speed_limit_mps)
                 motion_err = max(motion_err, abs(info["x_m"] - x0 - d))
@@ -188,7 +189,7 @@ def test_mvcm_episode_has_no_collision() -> None:
     assert set(exits.values()) <= set(EXITS)
     assert "collided" not in exits.values()
     assert exits and sum(e == "arrived" for e in exits.values()) >= len(exits) // 2
-    assert used <= {KEEP, ACCELERATE, DECELERATE}
+    assert used <= {Primitive.KEEP, Primitive.ACCELERATE, Primitive.DECELERATE}
     assert motion_err < 1e-6  # the safety rule's model of the primitives is SUMO's motion
 
 
@@ -201,7 +202,7 @@ def test_idm_episode_has_no_collision() -> None:
     assert sorted(exits) == sorted(env.possible_agents)
     assert "collided" not in exits.values()
     assert sum(e == "arrived" for e in exits.values()) == len(exits)
-    assert used == {KEEP}
+    assert used == {Primitive.KEEP}
 
 
 def test_random_policy_is_seeded_and_respects_the_mask() -> None:

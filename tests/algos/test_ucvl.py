@@ -9,7 +9,8 @@ import torch
 from uamp.algos.counterfactual import counterfactual_transition
 from uamp.algos.ppo import PPOConfig, PPOLearner, Trajectory, build_batch
 from uamp.algos.ucvl import UCVLContext, counterfactuals, step_epsilon
-from uamp.algos.variants import VARIANTS, Variant
+from uamp.algos.augment import AUGMENTATIONS
+from uamp.algos.variants import VARIANTS, CentralCritic, LocalCritic, UCVLTarget, Variant
 from uamp.config import build_env_config
 from uamp.env import features as F
 from uamp.models.intent import hdv_mask, slot_distances_m
@@ -207,11 +208,11 @@ def test_the_calibrated_targets_reach_the_returns(target):
 
 def test_ucvl_needs_the_predictor_a_local_feed_forward_critic_and_its_context():
     with pytest.raises(ValueError, match="UCVL needs the intent predictor"):
-        Variant("x", centralized_critic=False, recurrent=False, value_norm=False, huber_delta=None,
-                value_clip_eps=None, ucvl=True)
+        Variant("x", LocalCritic(), recurrent=False, target=UCVLTarget())
     with pytest.raises(ValueError, match="decentralised and feed-forward"):
-        Variant("x", centralized_critic=True, recurrent=False, value_norm=False, huber_delta=None,
-                value_clip_eps=None, augment="intent", ucvl=True)
+        Variant("x", CentralCritic(), recurrent=False, augmentation=AUGMENTATIONS["intent"], target=UCVLTarget())
+    with pytest.raises(ValueError, match="decentralised and feed-forward"):
+        Variant("x", LocalCritic(), recurrent=True, augmentation=AUGMENTATIONS["intent"], target=UCVLTarget())
     learner = _learner("uamp")
     trs = _trajectories(np.random.default_rng(0), learner.obs_dim, one_hot=False)
     with pytest.raises(ValueError, match="needs its UCVLContext"):

@@ -1,4 +1,4 @@
-"""PettingZoo conformance and seeding of the highway env (DESIGN.md section 3, STYLE.md 'PettingZoo').
+"""PettingZoo conformance and seeding of the highway env (docs/design.md, "Contract").
 
 PettingZoo's own ``parallel_api_test`` and ``parallel_seed_test`` are the peer's
 test suite; the seed test needs two envs alive at once, which libsumo cannot

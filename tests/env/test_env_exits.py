@@ -1,5 +1,5 @@
 """Every AV exit is classified exactly once, and crashes and jam teleports are never
-successes (DESIGN.md sections 1, 3 and 8)."""
+successes (docs/design.md, 'Exits' and 'Options set explicitly')."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 
 import uamp
 from uamp.env import EXITS
+from uamp.primitives import Primitive
 
-ACCELERATE, DECELERATE, KEEP = 1, 2, 0
 
 
 def _leader_of(api, veh_id: str, within_m: float) -> str | None:
@@ -57,7 +57,7 @@ def test_av_driven_into_a_stopped_leader_collides_and_never_arrives(small, episo
             state["leader_still_on_road"] = env._sim is not None and state["leader"] in env._sim.api.vehicle.getIDList()
 
     try:
-        ep = episode_runner(env, lambda a, info, t: ACCELERATE if a == "av_0" else KEEP,
+        ep = episode_runner(env, lambda a, info, t: Primitive.ACCELERATE if a == "av_0" else Primitive.KEEP,
                             before_step=stop_leader, after_step=after)
     finally:
         env.close()
@@ -80,7 +80,7 @@ def test_jam_teleport_is_classified_teleported_never_a_success(small, episode_ru
     time_to_teleport_s; its trip is over, never counted as arrived."""
     env = uamp.make_env("3lane", seed=0, time_to_teleport_s=3.0, **small)
     try:
-        ep = episode_runner(env, lambda a, info, t: DECELERATE)
+        ep = episode_runner(env, lambda a, info, t: Primitive.DECELERATE)
     finally:
         env.close()
     _assert_each_exit_once(env, ep)
@@ -92,12 +92,13 @@ def test_jam_teleport_is_classified_teleported_never_a_success(small, episode_ru
 
 
 def test_without_jam_teleports_stopped_avs_time_out(small, episode_runner):
-    """The same stopped AVs with time_to_teleport_s=-1 (the default, DESIGN.md section 1)
-    stay on the road: no teleport, no arrival; they are truncated at the horizon."""
+    """The same stopped AVs with time_to_teleport_s=-1 (the default, docs/design.md,
+    'Options set explicitly') stay on the road: no teleport, no arrival; they are
+    truncated at the horizon."""
     env = uamp.make_env("3lane", seed=2, **small)
     assert env.config.time_to_teleport_s == -1
     try:
-        ep = episode_runner(env, lambda a, info, t: DECELERATE)
+        ep = episode_runner(env, lambda a, info, t: Primitive.DECELERATE)
         horizon_s = env.config.scenario.horizon_s
         assert env.sim_time_s >= horizon_s
     finally:
@@ -115,7 +116,7 @@ def test_always_accelerating_at_high_density_crashes(seed, episode_runner):
     env = uamp.make_env("3lane", seed=seed, density_vph=1600, length_m=1000.0, num_avs=10,
                         warmup_s=20.0, av_window_s=60.0, max_episode_s=120.0)
     try:
-        ep = episode_runner(env, lambda a, info, t: ACCELERATE)
+        ep = episode_runner(env, lambda a, info, t: Primitive.ACCELERATE)
     finally:
         env.close()
     _assert_each_exit_once(env, ep)

@@ -1,4 +1,5 @@
-"""Observations, global state, infos and reward terms (DESIGN.md section 3; paper section 2)."""
+"""Observations, global state, infos and reward terms (docs/design.md, 'Environment';
+paper section 2)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 
 import uamp
-from uamp.env.features import EGO_FEATURES, NEIGHBOR_FEATURES, intent_labels
+from uamp.env.features import EGO_COLUMN, EGO_FEATURES, NEIGHBOR_FEATURES, intent_labels
 from uamp.env.rewards import REWARD_TERMS
 
 N_EGO, N_NBR = len(EGO_FEATURES), len(NEIGHBOR_FEATURES)
@@ -42,9 +43,9 @@ def _check_obs_and_infos(env, obs: dict, infos: dict) -> None:
         assert all(isinstance(v, int) and -1 <= v <= 4 for v in labels)
         assert len(labels) == k  # all -1 on the agent's first observation
         # Ego block: speed / v_lim and lane / (lanes - 1).
-        assert o[0] == pytest.approx(info["speed_mps"] / cfg.scenario.speed_limit_mps, abs=1e-6)
-        assert o[2] == pytest.approx(info["lane"] / max(lanes - 1, 1), abs=1e-6)
-        assert 0.0 <= o[3] <= 1.0
+        assert o[EGO_COLUMN["speed"]] == pytest.approx(info["speed_mps"] / cfg.scenario.speed_limit_mps, abs=1e-6)
+        assert o[EGO_COLUMN["lane"]] == pytest.approx(info["lane"] / max(lanes - 1, 1), abs=1e-6)
+        assert 0.0 <= o[EGO_COLUMN["density"]] <= 1.0
         # Neighbour blocks: 'present' and 'is_av' agree with the ids; padding is all zeros.
         block = o[N_EGO:].reshape(k, N_NBR)
         present = np.array([bool(i) for i in ids])

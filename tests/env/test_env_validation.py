@@ -1,5 +1,5 @@
 """Bad settings are refused before SUMO starts, with a ConfigError naming the field;
-and no SUMO process outlives its env (DESIGN.md section 8, STYLE.md 'Config')."""
+and no SUMO process outlives its env (docs/design.md, "Contract")."""
 
 from __future__ import annotations
 

@@ -14,17 +14,18 @@ import pytest
 from typer.testing import CliRunner
 
 from uamp.cli import app
-from uamp.config import build_env_config
-from uamp.experiments.grid import PROFILES, STUDIES, Cell, cell_dir, load_results, read_csv, run_grid
+from uamp.config import build_env_config, to_dict
+from uamp.experiments.grid import Cell, cell_dir, load_results, read_csv, run_grid
+from uamp.experiments.studies import PROFILES, STUDIES
 from uamp.scenarios import load_preset
 
 
 def _cells(small):
     ov = dict(small)
-    return [Cell("3lane", "mvcm", 0, ov, eval_episodes=1),
-            Cell("3lane", "ippo", 0, ov, steps=200, episodes_per_iteration=1, eval_episodes=1,
+    return [Cell.of("3lane", "mvcm", 0, ov, eval_episodes=1),
+            Cell.of("3lane", "ippo", 0, ov, steps=200, episodes_per_iteration=1, eval_episodes=1,
                  ppo={"hidden": [16, 16], "epochs": 1}),
-            Cell("3lane", "uamp", 1, ov, steps=200, episodes_per_iteration=1, eval_episodes=1,
+            Cell.of("3lane", "uamp", 1, ov, steps=200, episodes_per_iteration=1, eval_episodes=1,
                  ppo={"hidden": [16, 16], "epochs": 1})]
 
 
@@ -71,9 +72,10 @@ def test_a_finished_cell_is_skipped_and_the_tables_hold_every_episode(small, tmp
 
 SCRIPT = textwrap.dedent("""
     import json, sys
+    from uamp.config import from_dict
     from uamp.experiments.grid import Cell, run_grid
     if __name__ == "__main__":
-        cells = [Cell(**c) for c in json.loads(sys.argv[2])]
+        cells = [from_dict(Cell, c) for c in json.loads(sys.argv[2])]
         r = run_grid(cells, sys.argv[1], workers=1)
         print(json.dumps({"done": len(r.done), "skipped": len(r.skipped)}))
 """)
@@ -83,7 +85,7 @@ def test_a_killed_grid_resumes_where_it_stopped(small, tmp_path):
     cells = _cells(small)
     script = tmp_path / "grid_script.py"
     script.write_text(SCRIPT)
-    arg = json.dumps([c.to_dict() for c in cells])
+    arg = json.dumps([to_dict(c) for c in cells])
     store = tmp_path / "store"
     proc = subprocess.Popen([sys.executable, str(script), str(store), arg], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -117,8 +119,8 @@ def test_the_ray_backend_gives_the_same_numbers_as_local_processes(small, tmp_pa
 
 @pytest.mark.parametrize("args, message", [
     (["grid", "run", "nosuch"], "invalid study='nosuch': one of main, ablation"),
-    (["grid", "run", "main", "--profile", "huge"], "invalid profile='huge': one of smoke, demo, paper"),
-    (["grid", "run", "main", "--backend", "slurm"], "invalid backend='slurm': local or ray"),
+    (["grid", "run", "main", "--profile", "huge"], "invalid --profile='huge': one of smoke, demo, paper"),
+    (["grid", "run", "main", "--backend", "slurm"], "invalid --backend='slurm': local or ray"),
     (["grid", "run", "main", "--address", "x:1"], "only with --backend ray"),
 ])
 def test_bad_grid_input_is_refused_before_anything_runs(tmp_path, args, message):
@@ -129,7 +131,7 @@ def test_bad_grid_input_is_refused_before_anything_runs(tmp_path, args, message)
 
 
 def test_a_failing_cell_is_reported_and_the_others_run(small, tmp_path):
-    bad = Cell("3lane", "idm", 0, dict(small), eval_episodes=0)  # fails when it evaluates
+    bad = Cell.of("3lane", "idm", 0, dict(small), eval_episodes=0)  # fails when it evaluates
     good = _cells(small)[0]
     report = run_grid([bad, good], tmp_path, workers=1)
     assert [c.key() for c in report.done] == [good.key()]
@@ -171,3 +173,31 @@ def test_a_curve_has_flattened_when_its_last_points_match_the_ones_before():
     assert flattened(pts([0.5, 0.6, 0.7, 0.8, 0.9, 1.0])) is False
     assert flattened(pts([0.8, 0.8, 0.82, 0.8])) is True  # a short curve compares 2 with 2
     assert flattened(pts([0.8, 0.9, None, 0.9])) is None  # 3 real points
+
+
+def test_compare_tells_identical_stores_from_ones_whose_numbers_differ(small, tmp_path):
+    import shutil
+
+    cells = [Cell.of("3lane", "mvcm", 0, dict(small), eval_episodes=2),
+             Cell.of("3lane", "idm", 0, dict(small), eval_episodes=1)]
+    run_grid(cells, tmp_path / "a", workers=1)
+    run_grid(cells, tmp_path / "b", workers=1)  # a second run of the same cells: deterministic
+    runner = CliRunner()
+    result = runner.invoke(app, ["grid", "compare", str(tmp_path / "a"), str(tmp_path / "b"),
+                                 "--json", str(tmp_path / "cmp.json")])
+    assert result.exit_code == 0, result.output
+    assert json.loads((tmp_path / "cmp.json").read_text())["identical"] is True
+    assert "2 identical, 0 different" in " ".join(result.output.split())
+    # one episode's speed changed in the last digit, one cell missing: both are found
+    shutil.copytree(tmp_path / "b", tmp_path / "c")
+    path = cell_dir(tmp_path / "c", cells[0]) / "result.json"
+    data = json.loads(path.read_text())
+    data["episodes"][1]["V_avg"] += 1e-12
+    path.write_text(json.dumps(data))
+    shutil.rmtree(cell_dir(tmp_path / "c", cells[1]))
+    result = runner.invoke(app, ["grid", "compare", str(tmp_path / "a"), str(tmp_path / "c"),
+                                 "--json", str(tmp_path / "cmp.json")])
+    assert result.exit_code == 1
+    out = json.loads((tmp_path / "cmp.json").read_text())
+    assert out["different"] == [{"cell": cells[0].label(), "parts": ["episodes"]}]
+    assert out["only_a"] == [cells[1].label()] and out["same"] == [] and out["identical"] is False

@@ -13,11 +13,17 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-import uamp.cli_intent as C
+import uamp.cli.intent as C
+from uamp.algos.augment import augmented_obs_dim
+from uamp.algos.ppo import PPOConfig, PPOLearner
+from uamp.algos.rollout import run_episode
 from uamp.algos.rule_based import MVCMPolicy
+from uamp.algos.variants import VARIANTS
 from uamp.config import build_env_config
 from uamp.env import HighwayEnv
+from uamp.env import features as F
 from uamp.experiments import intent as I
+from uamp.models import intent_rows as rows_module
 from uamp.models.intent import IntentTracker, PredictorConfig
 from uamp.scenarios import load_preset
 
@@ -40,7 +46,7 @@ def test_metrics_on_four_hand_computed_predictions():
     # one sample per bin: |1 - 0.7|, |0 - 0.4|, |1 - 0.8|, |0 - 0.3|
     assert I.expected_calibration_error(PROBS, LABELS) == pytest.approx((0.3 + 0.4 + 0.2 + 0.3) / 4)
     assert I.majority_class(LABELS) == 1 and I.constant_accuracy(LABELS, 1) == 0.5
-    assert I.constant_accuracy(LABELS, I.KEEP) == 0.25
+    assert I.constant_accuracy(LABELS, 0) == 0.25  # keep is action 0
     m = I.classification_metrics(PROBS, LABELS)
     assert m["majority_class"] == "accelerate" and m["majority_accuracy"] == 0.5 and m["keep_accuracy"] == 0.25
     assert m["label_shares"] == [0.25, 0.5, 0.0, 0.0, 0.25] and m["samples"] == 4
@@ -158,6 +164,53 @@ def test_recorded_rows_are_consistent(recordings):
     assert ds.labelled.sum() > 500 and 0.5 < shares[0] < 0.95  # keep dominates, but not everything
 
 
+def test_the_rollout_records_the_rows_the_offline_recording_of_its_actions_gives(monkeypatch):
+    """run_episode (UAMP, the predictor's own graph inputs) and record_episodes replaying its
+    actions (inputs recomputed from the observations) write the same rows, bit for bit."""
+    cfg = small_config()
+    sc = cfg.scenario
+    torch.manual_seed(0)
+    learner = PPOLearner(VARIANTS["uamp"], augmented_obs_dim("intent", cfg),
+                         F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPOConfig(hidden=(32, 32)))
+    env = HighwayEnv(cfg)
+    played: list[dict[str, int]] = []
+    step = env.step
+    env.step = lambda actions: played.append(dict(actions)) or step(actions)
+    try:
+        rollout = run_episode(env, learner, seed=4, generator=torch.Generator().manual_seed(0))
+    finally:
+        env.close()
+
+    class Replay:
+        def __init__(self, config) -> None:
+            self.t = 0
+
+        def reset(self) -> None:
+            self.t = 0
+
+        def act(self, observations, infos) -> dict[str, int]:
+            actions = played[self.t]
+            assert set(actions) == set(observations), self.t  # the same AVs decide at the same step
+            self.t += 1
+            return actions
+
+    monkeypatch.setitem(I.RULE_BASED, "replay", Replay)
+    offline = I.record_episodes(cfg, 1, 4, policy="replay")
+    online = rollout.intent_rows
+    assert offline.rows == rollout.agent_steps == len(online["episode"]) > 50
+    for name, (dtype, _) in I.ARRAYS.items():
+        assert online[name].dtype == dtype and np.array_equal(getattr(offline, name), online[name]), name
+    # the online pairs are those labelled slots, in row order, with the predictor's distributions
+    probs, labels = rollout.predicted
+    assert labels.tolist() == offline.labels[offline.labelled].tolist() and len(labels) > 50
+    np.testing.assert_allclose(probs.sum(axis=1), 1.0, atol=1e-5)
+
+
+def test_the_dataset_layout_is_the_recorders():
+    assert I.IntentDataset is rows_module.IntentDataset and I.ARRAYS is rows_module.ARRAYS
+    assert I.STYLE_CODE is rows_module.STYLE_CODE and I.DATA_FORMAT == "uamp-intent-data"
+
+
 def test_tracker_online_matches_the_training_unroll(recordings):
     """The tracker on a replayed episode gives the probabilities the training unroll gives."""
     cfg = small_config()
@@ -254,7 +307,7 @@ def test_intent_commands_record_train_eval(recordings, tmp_path):
     (["eval", "missing.pt", "--data", "{test}"], "intent predictor missing.pt does not exist"),
     (["eval", "{bad}", "--data", "{test}"], "corrupted or not a uamp intent predictor"),
     (["record", "--out", "x.npz", "--episodes", "0"], "invalid --episodes=0"),
-    (["record", "--out", "x.npz", "--style-mix", "calm"], "style_mix='calm'"),
+    (["record", "--out", "x.npz", "--style-mix", "calm"], "--style-mix='calm'"),
     (["record", "--out", "x.npz", "--policy", "ppo"], "invalid policy='ppo'"),
 ])
 def test_bad_input_is_one_line_naming_the_argument(recordings, tmp_path, monkeypatch, args, message, sumo_children):

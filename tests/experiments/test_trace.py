@@ -8,7 +8,6 @@ import numpy as np
 import torch
 from typer.testing import CliRunner
 
-from uamp.algos.augment import augmented_obs_dim
 from uamp.algos.checkpoint import save_checkpoint
 from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.algos.variants import VARIANTS
@@ -24,7 +23,7 @@ def _checkpoint(small, tmp_path, method):
     cfg = build_env_config(None, {**load_preset("3lane"), **small})
     sc = cfg.scenario
     torch.manual_seed(0)
-    learner = PPOLearner(VARIANTS[method], augmented_obs_dim(VARIANTS[method].augment, cfg),
+    learner = PPOLearner(VARIANTS[method], VARIANTS[method].obs_dim(cfg),
                          F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPOConfig(hidden=(32, 32)))
     return save_checkpoint(tmp_path / f"{method}.pt", learner, method=method, env_config=to_dict(cfg), iteration=0,
                            agent_steps=0)

@@ -1,5 +1,5 @@
 """Scenario files cached by content, networks with the requested lanes, and a demand
-that is a pure function of (config, seed) (DESIGN.md section 2)."""
+that is a pure function of (config, seed) (docs/design.md, "Scenario")."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The HDV driving styles really differ in SUMO (DESIGN.md section 1: IDM and EIDM
+"""The HDV driving styles really differ in SUMO (docs/design.md, "Driver imperfection: sigma": IDM and EIDM
 ignore ``sigma``, so uamp.scenarios.styles realises it through EIDM's driver errors)."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The SUMO side: options that keep crashes visible, one libsumo simulation per process,
-every step watched for events, and exact AV speed control (DESIGN.md section 1)."""
+every step watched for events, and exact AV speed control (docs/design.md, "Controlling an AV")."""
 
 from __future__ import annotations
 

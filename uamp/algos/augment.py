@@ -26,14 +26,16 @@ UCVL, online predictor training and traces.
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Protocol
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np
 
 from uamp.algos.physics_prediction import predicted_intents
-from uamp.config import ACTIONS, EnvConfig
+from uamp.config import EnvConfig
 from uamp.env import features as F
 from uamp.models.intent import IntentPredictor, IntentTracker, PredictorConfig
+from uamp.primitives import N_PRIMITIVES
 
 
 class ObservationAugmenter(Protocol):
@@ -73,7 +75,7 @@ class PhysicsIntents:
 
     def __init__(self, config: EnvConfig) -> None:
         self.config = config
-        self.extra_dim = config.max_neighbors * len(ACTIONS)
+        self.extra_dim = config.max_neighbors * N_PRIMITIVES
 
     def reset(self) -> None:
         pass
@@ -90,20 +92,53 @@ class PhysicsIntents:
         return np.concatenate([obs, onehot.reshape(len(obs), -1)], axis=1).astype(np.float32)
 
 
-class PredictedIntents:
-    """The learned intent predictor in the loop (kinds ``intent``, ``intent-hidden``, ``pis``)."""
+BlockFn = Callable[[np.ndarray, list[str], Mapping[str, Mapping[str, Any]], Mapping[str, int]], "np.ndarray | None"]
+"""What a predictor-driven augmentation appends: from the distributions ``[N, K, A]``, the
+agents, their infos and the primitives the AVs chose at the previous decision, the block
+``[N, K, A]`` (or None: nothing appended)."""
 
-    def __init__(self, kind: str, config: EnvConfig, predictor: IntentPredictor) -> None:
-        self.kind = kind
+
+def distributions_block(probs: np.ndarray, agents: list[str], infos: Mapping[str, Mapping[str, Any]],
+                        shared: Mapping[str, int]) -> np.ndarray:
+    """UAMP (eq. 9): the predictor's distribution of each HDV neighbour."""
+    return probs
+
+
+def nothing_appended(probs: np.ndarray, agents: list[str], infos: Mapping[str, Mapping[str, Any]],
+                     shared: Mapping[str, int]) -> None:
+    """UAMP without intent prediction: the predictor runs for UCVL, the observation stays o."""
+    return None
+
+
+def shared_intents_block(probs: np.ndarray, agents: list[str], infos: Mapping[str, Mapping[str, Any]],
+                         shared: Mapping[str, int]) -> np.ndarray:
+    """MAPPO-PIS: one-hot of each HDV's most probable intent, and of the primitive each AV
+    neighbour chose at the previous decision (the intention it broadcast)."""
+    block = np.zeros_like(probs)
+    hdv = probs.sum(axis=-1) > 0.5
+    rows, slots = np.nonzero(hdv)
+    block[rows, slots, probs[rows, slots].argmax(axis=-1)] = 1.0
+    for i, a in enumerate(agents):
+        for slot, vid in enumerate(infos[a]["neighbor_ids"]):
+            if vid in shared:
+                block[i, slot, shared[vid]] = 1.0
+    return block
+
+
+class PredictedIntents:
+    """The learned intent predictor in the loop; ``block`` says what reaches the observation."""
+
+    def __init__(self, config: EnvConfig, predictor: IntentPredictor, block: BlockFn) -> None:
         self.config = config
+        self.block = block
         self.predictor_config = PredictorConfig.for_env(config, hidden=predictor.hidden)
         self.tracker = IntentTracker(predictor, self.predictor_config)
-        self.extra_dim = extra_dim(kind, config)
-        self.last_probs = np.zeros((0, config.max_neighbors, len(ACTIONS)), dtype=np.float32)
+        self.last_probs = np.zeros((0, config.max_neighbors, N_PRIMITIVES), dtype=np.float32)
         """[N, K, A] distributions of the latest non-final call (zeros outside HDV slots)"""
         self.last_inputs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         """(features, hdv mask, adjacency) of the latest non-final call"""
         self._shared: dict[str, int] = {}
+        self.extra_dim = 0 if block(self.last_probs, [], {}, {}) is None else config.max_neighbors * N_PRIMITIVES
 
     def reset(self) -> None:
         self.tracker.reset()
@@ -114,51 +149,73 @@ class PredictedIntents:
 
     def __call__(self, agents: list[str], obs: np.ndarray, infos: Mapping[str, Mapping[str, Any]],
                  final: bool = False) -> np.ndarray:
-        k, n_a = self.config.max_neighbors, len(ACTIONS)
+        k = self.config.max_neighbors
         per_agent = self.tracker.step(dict(zip(agents, obs)), infos, commit=not final)
         probs = (np.stack([per_agent[a] for a in agents]) if agents
-                 else np.zeros((0, k, n_a), dtype=np.float32))
+                 else np.zeros((0, k, N_PRIMITIVES), dtype=np.float32))
         if not final:
             self.last_probs = probs
             self.last_inputs = self.tracker.last_inputs if agents else None
-        if self.kind == "intent-hidden":
+        block = self.block(probs, agents, infos, self._shared)
+        if block is None:
             return obs
-        if self.kind == "intent":
-            block = probs
-        else:  # pis: one-hot of the HDV's most probable intent, the AV's shared primitive
-            block = np.zeros_like(probs)
-            hdv = probs.sum(axis=-1) > 0.5
-            rows, slots = np.nonzero(hdv)
-            block[rows, slots, probs[rows, slots].argmax(axis=-1)] = 1.0
-            for i, a in enumerate(agents):
-                for slot, vid in enumerate(infos[a]["neighbor_ids"]):
-                    if vid in self._shared:
-                        block[i, slot, self._shared[vid]] = 1.0
-        return np.concatenate([obs, block.reshape(len(obs), k * n_a)], axis=1).astype(np.float32)
+        return np.concatenate([obs, block.reshape(len(obs), k * N_PRIMITIVES)], axis=1).astype(np.float32)
 
 
-AUGMENTATIONS = ("none", "physics", "intent", "intent-hidden", "pis")
-PREDICTOR_AUGMENTATIONS = ("intent", "intent-hidden", "pis")
-"""kinds that run the learned intent predictor"""
+@dataclass(frozen=True)
+class Augmentation:
+    """The observation part of a method: what it appends, and whether it runs the intent predictor."""
+
+    name: str
+    uses_predictor: bool
+    """the rollouts run (and train) the learned intent predictor"""
+    appends: bool
+    """a ``[K, A]`` block is appended to the observation"""
+    carries_distributions: bool
+    """the appended block is the predictor's distributions (UCVL's counterfactual observations
+    then carry them too)"""
+    build: Callable[[EnvConfig, "IntentPredictor | None"], ObservationAugmenter]
+    """the augmenter of one env (and the predictor, when ``uses_predictor``)"""
+
+    def extra_dim(self, config: EnvConfig) -> int:
+        """Width appended to the observation."""
+        return config.max_neighbors * N_PRIMITIVES if self.appends else 0
+
+    def obs_dim(self, config: EnvConfig) -> int:
+        """Width of the method's observation: the shared base plus :meth:`extra_dim`."""
+        return F.obs_dim(config.max_neighbors) + self.extra_dim(config)
+
+    def make(self, config: EnvConfig, predictor: IntentPredictor | None = None) -> ObservationAugmenter:
+        if self.uses_predictor and predictor is None:
+            raise ValueError(f"augmentation {self.name!r} needs the intent predictor")
+        return self.build(config, predictor)
 
 
-def extra_dim(kind: str, config: EnvConfig) -> int:
-    """Width appended to the observation by augmentation ``kind``."""
-    if kind not in AUGMENTATIONS:
-        raise ValueError(f"unknown augmentation {kind!r}: one of {', '.join(AUGMENTATIONS)}")
-    return 0 if kind in ("none", "intent-hidden") else config.max_neighbors * len(ACTIONS)
+AUGMENTATIONS: dict[str, Augmentation] = {a.name: a for a in (
+    Augmentation("none", uses_predictor=False, appends=False, carries_distributions=False,
+                 build=lambda config, predictor: NoAugmentation()),
+    Augmentation("physics", uses_predictor=False, appends=True, carries_distributions=False,
+                 build=lambda config, predictor: PhysicsIntents(config)),
+    Augmentation("intent", uses_predictor=True, appends=True, carries_distributions=True,
+                 build=lambda config, predictor: PredictedIntents(config, predictor, distributions_block)),
+    Augmentation("intent-hidden", uses_predictor=True, appends=False, carries_distributions=False,
+                 build=lambda config, predictor: PredictedIntents(config, predictor, nothing_appended)),
+    Augmentation("pis", uses_predictor=True, appends=True, carries_distributions=False,
+                 build=lambda config, predictor: PredictedIntents(config, predictor, shared_intents_block)),
+)}
+"""The augmentations by name (module docstring)."""
 
 
-def make_augmenter(kind: str, config: EnvConfig, predictor: IntentPredictor | None = None) -> ObservationAugmenter:
-    extra_dim(kind, config)  # validates the kind
-    if kind == "none":
-        return NoAugmentation()
-    if kind == "physics":
-        return PhysicsIntents(config)
-    if predictor is None:
-        raise ValueError(f"augmentation {kind!r} needs the intent predictor")
-    return PredictedIntents(kind, config, predictor)
+def augmentation(name: str) -> Augmentation:
+    if name not in AUGMENTATIONS:
+        raise ValueError(f"unknown augmentation {name!r}: one of {', '.join(AUGMENTATIONS)}")
+    return AUGMENTATIONS[name]
 
 
-def augmented_obs_dim(kind: str, config: EnvConfig) -> int:
-    return F.obs_dim(config.max_neighbors) + extra_dim(kind, config)
+def make_augmenter(name: str, config: EnvConfig, predictor: IntentPredictor | None = None) -> ObservationAugmenter:
+    """The augmenter of augmentation ``name`` (a lookup; methods hold their :class:`Augmentation`)."""
+    return augmentation(name).make(config, predictor)
+
+
+def augmented_obs_dim(name: str, config: EnvConfig) -> int:
+    return augmentation(name).obs_dim(config)

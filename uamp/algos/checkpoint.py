@@ -16,11 +16,10 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
-from uamp.algos.augment import make_augmenter
 from uamp.algos.ppo import PPOConfig, PPOLearner
-from uamp.atomic import plain, read_torch_payload, write_atomic
-from uamp.config import EnvConfig
 from uamp.algos.variants import VARIANTS
+from uamp.atomic import plain, read_torch_payload, write_atomic
+from uamp.config import EnvConfig, from_dict
 
 FORMAT = "uamp-checkpoint"
 VERSION = 1
@@ -65,10 +64,8 @@ def learner_from_checkpoint(payload: Mapping[str, Any], *, method: str | None = 
     if state_dim is not None and VARIANTS[payload["variant"]].centralized_critic and payload["state_dim"] != state_dim:
         raise CheckpointError(f"checkpoint expects a global state of size {payload['state_dim']}, but this "
                               f"scenario gives {state_dim} (lanes, length or AV count differ?)")
-    ppo = dict(payload["ppo"])
-    ppo["hidden"] = tuple(ppo["hidden"])
     learner = PPOLearner(VARIANTS[payload["variant"]], payload["obs_dim"], payload["state_dim"],
-                         payload["n_actions"], PPOConfig(**ppo))
+                         payload["n_actions"], from_dict(PPOConfig, payload["ppo"]))
     try:
         learner.load_state_dict(payload["learner"])
     except (RuntimeError, KeyError) as exc:
@@ -87,7 +84,7 @@ class LearnedPolicy:
                  seed: int = 0) -> None:
         self.learner = learner
         self.name = name
-        self.augmenter = make_augmenter(learner.variant.augment, env_config, learner.predictor)
+        self.augmenter = learner.variant.augmentation.make(env_config, learner.predictor)
         torch.set_num_threads(1)  # tiny per-step batches: threads only add spin-wait overhead
         self.deterministic = deterministic
         self._generator = torch.Generator().manual_seed(seed)

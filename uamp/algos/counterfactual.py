@@ -1,10 +1,11 @@
 """The transition model f of the uncertainty-calibrated TD target (paper eq. 14):
 counterfactual next observations õ(t+1) = f(o_t, a_auto, a_hdv) for each sampled
-joint HDV intent (DESIGN.md section 4; the paper does not give f).
+joint HDV intent (docs/design.md, 'Counterfactual transition model'; the paper
+does not give f).
 
 f is a constant-acceleration kinematic prediction over one decision interval,
-made in the ego frame from the observation alone (layout in
-:mod:`uamp.env.features`). It returns the *physical* observation; the intent
+made in the ego frame from the observation alone, decoded and re-encoded by
+the env's codec (:class:`uamp.env.features.ObservationLayout`). It returns the *physical* observation; the intent
 part of the augmented observation ô(t+1) (paper eq. 9) is whatever the
 predictor makes of õ(t+1), and :class:`Counterfactual.source_slot` tells the
 caller which input neighbour ended up in which slot.
@@ -40,9 +41,10 @@ Assumptions (this is the model the paper left open):
    of eq. 14; collisions are for the reward, not for f.
 6. **Observation rebuilt.** dx, dlane, dspeed, daccel, the neighbour lane and
    the ego features are recomputed from the predicted states. A neighbour
-   whose new Euclidean distance (lateral = lane difference x 3.2 m) exceeds the
-   perception radius becomes padding; the remaining ones are re-sorted by the
-   new distance (stable, so ties keep their old order) and padded at the end.
+   whose new Euclidean distance (:func:`uamp.env.features.slot_distance_m`:
+   lateral = lane difference x 3.2 m) exceeds the perception radius becomes
+   padding; the remaining ones are re-sorted by the new distance (stable, so
+   ties keep their old order) and padded at the end.
 7. **Nothing is invented.** Vehicles outside the observation (beyond the radius
    or crowded out of the K nearest) stay unknown, so no vehicle enters;
    leaving the road at its end cannot be seen from the observation either.
@@ -58,10 +60,7 @@ import numpy as np
 
 from uamp.config import EnvConfig
 from uamp.env import features as F
-from uamp.scenarios.build import LANE_WIDTH_M
-
-KEEP, ACCELERATE, DECELERATE, LEFT, RIGHT = range(5)
-N_PRIMITIVES = 5
+from uamp.primitives import N_PRIMITIVES, Primitive
 
 HDV_ACCEL_MPS2 = 0.9
 """default HDV rate under 'accelerate' [m/s^2]: mean speed change per 1 s interval of the
@@ -69,11 +68,6 @@ HDV intervals labelled accelerate (0.89, 771 intervals; 3lane preset, seeds 1-5,
 HDV_DECEL_MPS2 = 1.2
 """default HDV rate under 'decelerate' [m/s^2]: the same for intervals labelled decelerate
 (-1.23, 576 intervals, same runs)"""
-
-_NB = {name: i for i, name in enumerate(F.NEIGHBOR_FEATURES)}
-_EGO = {name: i for i, name in enumerate(F.EGO_FEATURES)}
-_N_EGO = len(F.EGO_FEATURES)
-_N_NB = len(F.NEIGHBOR_FEATURES)
 
 
 class Counterfactual(NamedTuple):
@@ -114,8 +108,8 @@ def ego_motion(speed_mps: np.ndarray, actions: np.ndarray, *, speed_limit_mps: f
                accel_mps2: float, decel_mps2: float, step_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Distance [m], end speed [m/s] and rate [m/s^2] of each ego under its primitive,
     as the env applies it (vectorised :func:`uamp.algos.rule_based.primitive_motion`)."""
-    accelerating = (actions == ACCELERATE) & (speed_mps < speed_limit_mps)
-    braking = (actions == DECELERATE) & (speed_mps > 0.0)
+    accelerating = (actions == Primitive.ACCELERATE) & (speed_mps < speed_limit_mps)
+    braking = (actions == Primitive.DECELERATE) & (speed_mps > 0.0)
     rate = np.where(accelerating, np.minimum(accel_mps2, (speed_limit_mps - speed_mps) / interval_s), 0.0)
     rate = np.where(braking, -np.minimum(decel_mps2, speed_mps / interval_s), rate)
     held = np.minimum(speed_mps, speed_limit_mps)  # keep (and a clipped primitive) holds min(v, limit)
@@ -133,13 +127,10 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     """Next observations [N, S, D] and where each neighbour went, for each of the S joint
     intents ``hdv_intents`` [N, S, K] (primitive per neighbour slot; ignored for padding
     and AV slots) and the egos' primitives ``ego_actions`` [N]. Module docstring."""
-    obs = np.asarray(obs, dtype=np.float64)
+    layout = F.ObservationLayout.for_obs(obs, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m)
     ego_actions = np.asarray(ego_actions)
     hdv_intents = np.asarray(hdv_intents)
-    if obs.ndim != 2 or (obs.shape[1] - _N_EGO) % _N_NB or obs.shape[1] < _N_EGO:
-        raise ValueError(f"obs has shape {obs.shape}: expected [N, {_N_EGO} + K * {_N_NB}]")
-    n, d = obs.shape
-    k = (d - _N_EGO) // _N_NB
+    n, k = len(obs), layout.max_neighbors
     if ego_actions.shape != (n,) or not np.issubdtype(ego_actions.dtype, np.integer):
         raise ValueError(f"ego_actions has shape {ego_actions.shape} and dtype {ego_actions.dtype}: "
                          f"expected integers of shape ({n},)")
@@ -150,66 +141,50 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
         raise ValueError(f"hdv_intents has shape {hdv_intents.shape} and dtype {hdv_intents.dtype}: "
                          f"expected integers of shape ({n}, S, {k})")
     s = hdv_intents.shape[1]
-    lane_scale = max(lanes - 1, 1)
     top_lane = lanes - 1
 
     # Current states, ego frame (x = 0 at the ego).
-    ego_v = obs[:, _EGO["speed"]] * speed_limit_mps  # [N]
-    ego_lane = np.rint(obs[:, _EGO["lane"]] * lane_scale).astype(np.int64)  # [N]
-    blocks = obs[:, _N_EGO:].reshape(n, k, _N_NB)
-    present = blocks[..., _NB["present"]] > 0.5  # [N, K]
-    is_av = present & (blocks[..., _NB["is_av"]] > 0.5)
-    is_hdv = present & ~is_av
-    x_m = blocks[..., _NB["dx"]] * radius_m
-    lane = np.rint(blocks[..., _NB["lane"]] * lane_scale).astype(np.int64)
-    v = ego_v[:, None] + blocks[..., _NB["dspeed"]] * speed_limit_mps
-    a = (obs[:, _EGO["accel"], None] + blocks[..., _NB["daccel"]]) * F.ACCEL_SCALE_MPS2
+    now = layout.decode(obs)
+    present, is_av, is_hdv = now.present, now.is_av, now.hdv  # [N, K]
+    x_m, lane, v = now.dx_m, now.lane, now.speed_mps
     bad = is_hdv[:, None, :] & ((hdv_intents < 0) | (hdv_intents >= N_PRIMITIVES))
     if bad.any():
         raise ValueError(f"hdv_intents of present HDV slots must be primitives 0..{N_PRIMITIVES - 1}, "
                          f"got {np.unique(hdv_intents[bad])}")
 
     # Ego (assumption 1).
-    ego_dist, ego_v_next, ego_rate = ego_motion(ego_v, ego_actions, speed_limit_mps=speed_limit_mps,
+    ego_dist, ego_v_next, ego_rate = ego_motion(now.ego_speed_mps, ego_actions, speed_limit_mps=speed_limit_mps,
                                                 interval_s=interval_s, accel_mps2=accel_mps2,
                                                 decel_mps2=decel_mps2, step_s=step_s)
-    ego_lane_next = np.clip(ego_lane + (ego_actions == LEFT) - (ego_actions == RIGHT), 0, top_lane)
+    ego_lane_next = np.clip(now.ego_lane + (ego_actions == Primitive.LEFT) - (ego_actions == Primitive.RIGHT),
+                            0, top_lane)
 
     # Neighbours [N, S, K]: HDVs by their sampled intent (2), AVs by their current acceleration (3).
-    hdv_rate = np.select([hdv_intents == ACCELERATE, hdv_intents == DECELERATE],
+    hdv_rate = np.select([hdv_intents == Primitive.ACCELERATE, hdv_intents == Primitive.DECELERATE],
                          [hdv_accel_mps2, -hdv_decel_mps2], 0.0)
     v3 = np.broadcast_to(v[:, None, :], (n, s, k))
     hdv_rate = clip_rate(v3, hdv_rate, interval_s=interval_s, speed_limit_mps=None)
-    av_rate = clip_rate(v, a, interval_s=interval_s, speed_limit_mps=speed_limit_mps)[:, None, :]
+    av_rate = clip_rate(v, now.accel_mps2, interval_s=interval_s, speed_limit_mps=speed_limit_mps)[:, None, :]
     rate = np.where(is_av[:, None, :], av_rate, np.where(is_hdv[:, None, :], hdv_rate, 0.0))
     x_next = x_m[:, None, :] + euler_distance_m(v3, rate, interval_s=interval_s, step_s=step_s) \
         - ego_dist[:, None, None]
     v_next = v3 + rate * interval_s
-    shift = np.where(is_hdv[:, None, :], (hdv_intents == LEFT).astype(np.int64) - (hdv_intents == RIGHT), 0)
+    shift = np.where(is_hdv[:, None, :], (hdv_intents == Primitive.LEFT).astype(np.int64)
+                     - (hdv_intents == Primitive.RIGHT), 0)
     lane_next = np.clip(lane[:, None, :] + shift, 0, top_lane)
 
     # Rebuild the observation (assumptions 6-8).
     dlane_next = lane_next - ego_lane_next[:, None, None]
-    dist = np.hypot(x_next, dlane_next * LANE_WIDTH_M)
+    dist = F.slot_distance_m(x_next, dlane_next)
     seen = present[:, None, :] & (dist <= radius_m)
     order = np.argsort(np.where(seen, dist, np.inf), axis=2, kind="stable")  # [N, S, K]
     take = lambda arr: np.take_along_axis(arr, order, axis=2)  # noqa: E731
     seen_sorted = take(seen)
-    new_blocks = np.stack([
-        np.ones((n, s, k)),
-        take(x_next) / radius_m,
-        take(dlane_next) / lane_scale,
-        (take(v_next) - ego_v_next[:, None, None]) / speed_limit_mps,
-        (take(rate) - ego_rate[:, None, None]) / F.ACCEL_SCALE_MPS2,
-        take(lane_next) / lane_scale,
-        take(np.broadcast_to(is_av[:, None, :], (n, s, k))).astype(np.float64),
-    ], axis=-1) * seen_sorted[..., None]
-    out = np.empty((n, s, d), dtype=np.float32)
-    out[..., _EGO["speed"]] = (ego_v_next / speed_limit_mps)[:, None]
-    out[..., _EGO["accel"]] = (ego_rate / F.ACCEL_SCALE_MPS2)[:, None]
-    out[..., _EGO["lane"]] = (ego_lane_next / lane_scale)[:, None]
-    out[..., _EGO["density"]] = obs[:, None, _EGO["density"]]
-    out[..., _N_EGO:] = new_blocks.reshape(n, s, k * _N_NB)
+    out = layout.encode(
+        ego_speed_mps=ego_v_next[:, None], ego_accel_mps2=ego_rate[:, None], ego_lane=ego_lane_next[:, None],
+        density=now.density[:, None], present=seen_sorted, dx_m=take(x_next), dlane=take(dlane_next),
+        dspeed_mps=take(v_next) - ego_v_next[:, None, None], daccel_mps2=take(rate) - ego_rate[:, None, None],
+        lane=take(lane_next), is_av=take(np.broadcast_to(is_av[:, None, :], (n, s, k))))
     return Counterfactual(out, np.where(seen_sorted, order, -1))
 
 

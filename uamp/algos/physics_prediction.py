@@ -67,17 +67,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from uamp.env import features as F
+from uamp.primitives import N_PRIMITIVES, Primitive
 
-KEEP, ACCELERATE, DECELERATE, LEFT, RIGHT = range(5)
-N_PRIMITIVES = 5
 EMERGENCY_DECEL_MPS2 = 9.0
 """hardest braking a prediction may ask for [m/s^2] (SUMO passenger emergencyDecel)"""
-
-_NB = {name: i for i, name in enumerate(F.NEIGHBOR_FEATURES)}
-_EGO = {name: i for i, name in enumerate(F.EGO_FEATURES)}
-_N_EGO = len(F.EGO_FEATURES)
-_N_NB = len(F.NEIGHBOR_FEATURES)
-
 
 @dataclass(frozen=True)
 class PhysicsParams:
@@ -136,23 +129,16 @@ def _predict(obs: np.ndarray, *, lanes: int, speed_limit_mps: float, radius_m: f
              intent_threshold_mps2: float, interval_s: float,
              params: PhysicsParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Predicted primitive [N, K] (-1 off HDV slots), IDM acceleration [N, K] and HDV mask [N, K]."""
-    obs = np.asarray(obs, dtype=np.float64)
-    if obs.ndim != 2 or obs.shape[1] < _N_EGO or (obs.shape[1] - _N_EGO) % _N_NB:
-        raise ValueError(f"obs has shape {obs.shape}: expected [N, {_N_EGO} + K * {_N_NB}]")
-    n = obs.shape[0]
-    k = (obs.shape[1] - _N_EGO) // _N_NB
+    layout = F.ObservationLayout.for_obs(obs, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m)
+    seen = layout.decode(obs)
+    n, k = seen.present.shape
     m = k + 1  # vehicle 0 is the ego, 1..K the neighbour slots
     p = params
-    lane_scale = max(lanes - 1, 1)
-    blocks = obs[:, _N_EGO:].reshape(n, k, _N_NB)
-    ego_v = obs[:, _EGO["speed"]] * speed_limit_mps
-    nb_present = blocks[..., _NB["present"]] > 0.5
-    present = np.concatenate([np.ones((n, 1), dtype=bool), nb_present], axis=1)  # [N, M]
-    is_hdv = nb_present & (blocks[..., _NB["is_av"]] <= 0.5)  # [N, K]
-    x = np.concatenate([np.zeros((n, 1)), blocks[..., _NB["dx"]] * radius_m], axis=1)
-    lane = np.rint(np.concatenate([obs[:, _EGO["lane"], None], blocks[..., _NB["lane"]]], axis=1)
-                   * lane_scale).astype(np.int64)
-    v = np.concatenate([ego_v[:, None], ego_v[:, None] + blocks[..., _NB["dspeed"]] * speed_limit_mps], axis=1)
+    present = np.concatenate([np.ones((n, 1), dtype=bool), seen.present], axis=1)  # [N, M]
+    is_hdv = seen.hdv  # [N, K]
+    x = np.concatenate([np.zeros((n, 1)), seen.dx_m], axis=1)
+    lane = np.concatenate([seen.ego_lane[:, None], seen.lane], axis=1)
+    v = np.concatenate([seen.ego_speed_mps[:, None], seen.speed_mps], axis=1)
 
     # Leader and follower of every vehicle i in lane(i) + offset, offsets (-1, 0, +1): [N, M, 3].
     dx = x[:, None, :] - x[:, :, None]  # [N, i, j] = x_j - x_i
@@ -182,7 +168,7 @@ def _predict(obs: np.ndarray, *, lanes: int, speed_limit_mps: float, radius_m: f
     gain_old = np.where(has_old, idm(oi, leader[..., 1]) - _gather(a_now, oi), 0.0)
     best_gain = np.full((n, m), -np.inf)
     best_move = np.zeros((n, m), dtype=np.int64)
-    for col, move in ((0, RIGHT), (2, LEFT)):
+    for col, move in ((0, Primitive.RIGHT), (2, Primitive.LEFT)):
         target = lane + offsets[col]
         new_follower = follower[..., col]
         has_new = new_follower >= 0
@@ -199,8 +185,8 @@ def _predict(obs: np.ndarray, *, lanes: int, speed_limit_mps: float, radius_m: f
 
     # Interval-mean acceleration cannot stop a vehicle below 0 m/s.
     accel = np.maximum(a_now, -np.maximum(v, 0.0) / interval_s)[:, 1:]
-    labels = np.where(accel > intent_threshold_mps2, ACCELERATE,
-                      np.where(accel < -intent_threshold_mps2, DECELERATE, KEEP))
+    labels = np.where(accel > intent_threshold_mps2, Primitive.ACCELERATE,
+                      np.where(accel < -intent_threshold_mps2, Primitive.DECELERATE, Primitive.KEEP))
     labels = np.where(np.isfinite(best_gain[:, 1:]), best_move[:, 1:], labels)
     return np.where(is_hdv, labels, -1), np.where(is_hdv, accel, 0.0), is_hdv
 
@@ -217,8 +203,8 @@ def predicted_labels(obs: np.ndarray, *, lanes: int, speed_limit_mps: float, rad
 def predicted_intents(obs: np.ndarray, *, lanes: int, speed_limit_mps: float, radius_m: float,
                       intent_threshold_mps2: float, interval_s: float = 1.0,
                       params: PhysicsParams | None = None) -> np.ndarray:
-    """One-hot deterministic intents [N, K, 5] float32 (primitive order of ``ACTIONS``),
-    all zeros for padding and AV slots."""
+    """One-hot deterministic intents [N, K, N_PRIMITIVES] float32 (in
+    :class:`~uamp.primitives.Primitive` order), all zeros for padding and AV slots."""
     labels = predicted_labels(obs, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m,
                               intent_threshold_mps2=intent_threshold_mps2, interval_s=interval_s, params=params)
     return (labels[..., None] == np.arange(N_PRIMITIVES)).astype(np.float32)

@@ -11,7 +11,6 @@ trajectories into chunked tensors with GAE over the variant's TD target;
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -21,74 +20,11 @@ from torch.distributions import Categorical
 
 from uamp.algos.ppo_core import (TDTarget, ValueNorm, compute_advantages_and_returns, normalize_advantages,
                                  ppo_losses)
-from uamp.algos.ucvl import UCVLContext, counterfactuals, learner_critic_value
+from uamp.algos.ppo_config import PPOConfig
+from uamp.algos.ucvl import UCVLContext
 from uamp.algos.variants import Variant
 from uamp.models.intent import IntentPredictor
 from uamp.models.networks import SequenceNet, masked_logits
-from uamp.uncertainty import ucvl_target_anchored, ucvl_target_literal
-
-UCVL_TARGETS: dict[str, TDTarget] = {"anchored": ucvl_target_anchored, "literal": ucvl_target_literal}
-
-
-@dataclass(frozen=True)
-class PPOConfig:
-    """PPO hyper-parameters (defaults after MAPPO's and CleanRL's)."""
-
-    lr: float = 5e-4
-    """Adam learning rate, annealed linearly to 0 over the run when lr_anneal"""
-    lr_anneal: bool = True
-    """decay the learning rate linearly to 0 over total_steps"""
-    gamma: float = 0.99
-    """discount factor per decision (1 s)"""
-    gae_lambda: float = 0.95
-    """GAE lambda"""
-    clip_eps: float = 0.2
-    """PPO ratio clipping"""
-    epochs: int = 5
-    """passes over each batch"""
-    minibatches: int = 4
-    """minibatches per epoch"""
-    entropy_coef: float = 0.01
-    """weight of the entropy bonus"""
-    value_coef: float = 0.5
-    """weight of the value loss"""
-    max_grad_norm: float = 0.5
-    """gradient clipping (global norm)"""
-    chunk_len: int = 10
-    """length of the sequence chunks trained on (recurrent variants backpropagate through them)"""
-    hidden: tuple[int, ...] = (128, 128)
-    """hidden layer widths of actor and critic (MAPPO's reference uses 64; 64 peaked as high on
-    3lane but then fell from 1.0 to 0.8 held-out success by 600k steps, 128 stayed at 0.975)"""
-    # -- the paper's method (variants with a learned predictor / UCVL) --
-    ucvl_target: str = "anchored"
-    """UCVL TD target: 'anchored' (V(o_t+1) minus the robustness gap) or 'literal' (paper eq. 13)"""
-    ucvl_samples: int = 16
-    """joint HDV intents sampled per step for the calibrated target"""
-    uncertainty_alpha_per_m: float = 0.05
-    """spatial decay alpha of the proximity weights of epsilon [1/m]"""
-    predictor_hidden: int = 32
-    """intent predictor LSTM / attention width"""
-    predictor_lr: float = 3e-3
-    """Adam learning rate of the online intent predictor training"""
-    predictor_epochs: int = 2
-    """passes over each iteration's labelled rollouts to train the predictor online (0: frozen)"""
-
-    def __post_init__(self) -> None:
-        checks = {"lr": self.lr > 0, "gamma": 0 <= self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
-                  "clip_eps": self.clip_eps > 0, "epochs": self.epochs >= 1, "minibatches": self.minibatches >= 1,
-                  "chunk_len": self.chunk_len >= 1,
-                  "max_grad_norm": self.max_grad_norm > 0,
-                  "ucvl_target": self.ucvl_target in UCVL_TARGETS, "ucvl_samples": self.ucvl_samples >= 1,
-                  "uncertainty_alpha_per_m": self.uncertainty_alpha_per_m > 0,
-                  "predictor_hidden": self.predictor_hidden >= 1, "predictor_lr": self.predictor_lr > 0,
-                  "predictor_epochs": self.predictor_epochs >= 0}
-        for name, ok in checks.items():
-            if not ok:
-                from uamp.config import ConfigError
-
-                allowed = f"one of {', '.join(UCVL_TARGETS)}" if name == "ucvl_target" else \
-                    "see uamp.algos.ppo.PPOConfig"
-                raise ConfigError(f"ppo.{name}", getattr(self, name), allowed)
 
 
 class Trajectory(NamedTuple):
@@ -137,12 +73,12 @@ class PPOLearner:
         self.variant = variant
         self.config = config
         self.obs_dim, self.state_dim, self.n_actions = obs_dim, state_dim, n_actions
-        self.critic_dim = variant.critic_dim(obs_dim, state_dim)
+        self.critic_dim = variant.critic.dim(obs_dim, state_dim)
         self.actor = SequenceNet(obs_dim, n_actions, config.hidden, variant.recurrent, head_gain=0.01)
         self.critic = SequenceNet(self.critic_dim, 1, config.hidden, variant.recurrent, head_gain=1.0)
         self.optimizer = torch.optim.Adam([*self.actor.parameters(), *self.critic.parameters()], lr=config.lr,
                                           eps=1e-5)
-        self.value_norm = ValueNorm() if variant.value_norm else None
+        self.value_norm = ValueNorm() if variant.values.value_norm else None
         self.predictor: IntentPredictor | None = None
         self.predictor_optimizer: torch.optim.Optimizer | None = None
         if variant.uses_predictor:
@@ -151,8 +87,8 @@ class PPOLearner:
 
     @property
     def td_target(self) -> TDTarget:
-        """The TD target feeding GAE: the variant's, or the configured UCVL target."""
-        return UCVL_TARGETS[self.config.ucvl_target] if self.variant.ucvl else self.variant.td_target
+        """The TD target feeding GAE: the method's (UCVL's is chosen by ``config.ucvl_target``)."""
+        return self.variant.target.function(self.config)
 
     # -- acting (rollouts and evaluation) --------------------------------------
     @torch.inference_mode()
@@ -215,7 +151,7 @@ class PPOLearner:
         values, _ = self.critic(b.critic_in[:, idx], b.critic_h0[idx], starts)
         losses = ppo_losses(new_logp, b.old_logp[:, idx], b.advantages[:, idx], entropy, values[..., 0],
                             b.old_values[:, idx], b.returns[:, idx], b.valid[:, idx], clip_eps=cfg.clip_eps,
-                            value_clip_eps=variant.value_clip_eps, huber_delta=variant.huber_delta)
+                            value_clip_eps=variant.values.value_clip_eps, huber_delta=variant.values.huber_delta)
         loss = losses["policy_loss"] + cfg.value_coef * losses["value_loss"] - cfg.entropy_coef * losses["entropy"]
         self.optimizer.zero_grad()
         loss.backward()
@@ -272,8 +208,6 @@ def build_batch(learner: PPOLearner, trajectories: list[Trajectory], ucvl: UCVLC
     if not trajectories:
         raise ValueError("no trajectories to learn from")
     cfg, variant = learner.config, learner.variant
-    if variant.ucvl and (ucvl is None or rng is None):
-        raise ValueError(f"{variant.name} learns with UCVL: build_batch needs its UCVLContext and an rng")
     n = len(trajectories)
     t_max = max(tr.length for tr in trajectories)
     rewards = torch.zeros(t_max, n, dtype=torch.float64)
@@ -298,10 +232,7 @@ def build_batch(learner: PPOLearner, trajectories: list[Trajectory], ucvl: UCVLC
         terminated[T - 1, j] = 1.0 if tr.terminated else 0.0
         episode_end[:T - 1, j] = 0.0
         valid[:T, j] = 1.0
-    extras: dict[str, Tensor] = {}
-    ucvl_stats: dict[str, float] = {}
-    if variant.ucvl:
-        extras, ucvl_stats = _ucvl_extras(learner, trajectories, ucvl, rng, t_max, next_values, terminated)
+    extras, target_stats = variant.target.extras(learner, trajectories, ucvl, rng, t_max, next_values, terminated)
     advantages, returns = compute_advantages_and_returns(learner.td_target, rewards, values, next_values,
                                                          terminated, episode_end, cfg.gamma, cfg.gae_lambda,
                                                          extras)
@@ -345,7 +276,7 @@ def build_batch(learner: PPOLearner, trajectories: list[Trajectory], ucvl: UCVLC
         critic_h0[c] = tr.critic_h[s]
     steps = int(valid.sum())
     stats = {"agent_steps": float(steps), "trajectories": float(n),
-             "explained_variance": explained_variance(values, raw_returns, valid), **ucvl_stats}
+             "explained_variance": explained_variance(values, raw_returns, valid), **target_stats}
     t = torch.as_tensor
     return Batch(t(obs), t(critic_in), t(mask), t(actions), t(old_logp), t(old_values), t(adv), t(ret), t(val),
                  t(actor_h0), t(critic_h0), stats)
@@ -357,37 +288,3 @@ def explained_variance(values: Tensor, returns: Tensor, mask: Tensor) -> float:
     r, v = returns[w], values[w]
     var = float(r.var(unbiased=False)) if r.numel() > 1 else 0.0
     return math.nan if var == 0.0 else 1.0 - float((r - v).var(unbiased=False)) / var
-
-
-def _ucvl_extras(learner: PPOLearner, trajectories: list[Trajectory], ctx: UCVLContext, rng: np.random.Generator,
-                 t_max: int, next_values: Tensor, terminated: Tensor) -> tuple[dict[str, Tensor], dict[str, float]]:
-    """``cf_values``, ``cf_probs`` ``[T_max, N, S]`` and ``eps`` ``[T_max, N]`` of every real step."""
-    for tr in trajectories:
-        if tr.intents is None:
-            raise ValueError(f"trajectory of {tr.agent} has no intent distributions: UCVL needs the predictor's")
-    critic_in = np.concatenate([tr.critic_in for tr in trajectories])
-    cf = counterfactuals(learner_critic_value(learner), critic_in,
-                         np.concatenate([tr.actions for tr in trajectories]),
-                         np.concatenate([tr.intents for tr in trajectories]), ctx, rng)
-    n, s = len(trajectories), ctx.samples
-    cf_values = torch.zeros(t_max, n, s, dtype=torch.float64)
-    cf_probs = torch.zeros(t_max, n, s, dtype=torch.float64)
-    eps = torch.zeros(t_max, n, dtype=torch.float64)
-    start = 0
-    for j, tr in enumerate(trajectories):
-        T = tr.length
-        cf_values[:T, j] = torch.from_numpy(cf.cf_values[start:start + T])
-        cf_probs[:T, j] = torch.from_numpy(cf.cf_probs[start:start + T])
-        eps[:T, j] = torch.from_numpy(cf.eps[start:start + T])
-        start += T
-    nominal, robust = cf.nominal_and_robust()
-    has = cf.has_support
-    # The observed next value of every step, in step order (for how far the counterfactuals sit from it).
-    observed = torch.cat([next_values[:tr.length, j] for j, tr in enumerate(trajectories)]).numpy()
-    live = torch.cat([1.0 - terminated[:tr.length, j] for j, tr in enumerate(trajectories)]).numpy() > 0.5
-    sel = has & live
-    stats = {"ucvl/eps_mean": float(cf.eps.mean()), "ucvl/eps_p90": float(np.quantile(cf.eps, 0.9)),
-             "ucvl/support_mean": float((cf.cf_probs > 0).sum(axis=1)[has].mean()) if has.any() else 0.0,
-             "ucvl/gap_mean": float((nominal - robust)[sel].mean()) if sel.any() else 0.0,
-             "ucvl/cf_minus_observed": float((nominal - observed)[sel].mean()) if sel.any() else 0.0}
-    return {"cf_values": cf_values, "cf_probs": cf_probs, "eps": eps}, stats

@@ -20,12 +20,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from uamp.algos.augment import ObservationAugmenter, PredictedIntents, make_augmenter
+from uamp.algos.augment import ObservationAugmenter, PredictedIntents
 from uamp.algos.ppo import PPOLearner, Trajectory
 from uamp.env import HighwayEnv
-from uamp.config import STYLES
 from uamp.env.trips import TripRecorder
-from uamp.models.intent import slot_distances_m
+from uamp.models.intent_rows import IntentRowRecorder
 from uamp.metrics import Trip
 
 
@@ -47,7 +46,7 @@ class EpisodeRollout:
     inference_time_s: float = 0.0
     """wall time spent in the policy, critic and predictor forward passes"""
     intent_rows: dict[str, np.ndarray] | None = None
-    """labelled predictor rows in the layout of uamp.experiments.intent (variants with a predictor)"""
+    """labelled predictor rows in the layout of uamp.models.intent_rows (variants with a predictor)"""
     predicted: tuple[np.ndarray, np.ndarray] | None = None
     """(probs [M, A], labels [M]) of every labelled HDV slot as predicted online, before training on it"""
 
@@ -66,65 +65,14 @@ class _Buffer:
         self.intents: list[np.ndarray] = []
 
 
-STYLE_CODE = {s: i for i, s in enumerate(STYLES)}
-
-
-class _IntentRows:
-    """The predictor's labelled rows of one episode (uamp.experiments.intent layout)."""
-
-    def __init__(self, radius_m: float, lanes: int) -> None:
-        self.radius_m, self.lanes = radius_m, lanes
-        self.cols: dict[str, list[np.ndarray]] = {k: [] for k in (
-            "features", "adjacency", "hdv_mask", "track_ids", "labels", "styles", "dist_m", "episode", "ego", "step")}
-        self.probs: list[np.ndarray] = []
-        self.track_of: dict[str, int] = {}
-        self.decisions: dict[str, int] = {}
-        self.pending: tuple[list[str], np.ndarray, np.ndarray] | None = None
-
-    def record(self, agents: list[str], obs: np.ndarray, infos, aug: PredictedIntents) -> None:
-        """One decision: ``obs`` [N, D] the env's (physical) observations of ``agents``."""
-        feats, mask, adj = aug.last_inputs
-        c = self.cols
-        c["features"].append(feats)
-        c["adjacency"].append(adj)
-        c["hdv_mask"].append(mask)
-        c["dist_m"].append(slot_distances_m(obs, radius_m=self.radius_m, lanes=self.lanes))
-        c["track_ids"].append(np.array([[self.track_of.setdefault(v, len(self.track_of)) if v else -1
-                                         for v in infos[a]["neighbor_ids"]] for a in agents], dtype=np.int32))
-        c["styles"].append(np.array([[STYLE_CODE.get(x, -1) for x in infos[a]["neighbor_styles"]] for a in agents],
-                                    dtype=np.int8))
-        c["episode"].append(np.zeros(len(agents), dtype=np.int32))
-        c["ego"].append(np.array([int(a.rsplit("_", 1)[1]) for a in agents], dtype=np.int32))
-        c["step"].append(np.array([self.decisions.get(a, 0) for a in agents], dtype=np.int32))
-        for a in agents:
-            self.decisions[a] = self.decisions.get(a, 0) + 1
-        self.pending = (agents, mask, aug.last_probs)
-
-    def labels(self, infos) -> None:
-        """The intents performed over the interval just simulated (the next step's infos)."""
-        agents, mask, probs = self.pending
-        labels = np.array([infos[a]["intent_labels"] for a in agents], dtype=np.int8)
-        labels = np.where(mask, labels, -1).astype(np.int8)
-        self.cols["labels"].append(labels)
-        sel = labels >= 0
-        self.probs.append(np.concatenate([probs[sel], labels[sel][:, None].astype(np.float32)], axis=1))
-        self.pending = None
-
-    def arrays(self) -> tuple[dict[str, np.ndarray], tuple[np.ndarray, np.ndarray]]:
-        rows = {k: np.concatenate(v) for k, v in self.cols.items()}
-        pl = np.concatenate(self.probs) if self.probs else np.zeros((0, 6), dtype=np.float32)
-        return rows, (pl[:, :-1], pl[:, -1].astype(np.int64))
-
-
 def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torch.Generator | None,
                 deterministic: bool = False, augmenter: ObservationAugmenter | None = None) -> EpisodeRollout:
     """One training episode of traffic seed ``seed``; ``augmenter`` builds the method's
     observation from the env's (default: the variant's own)."""
     variant = learner.variant
-    augmenter = augmenter or make_augmenter(variant.augment, env.config, learner.predictor)
+    augmenter = augmenter or variant.augmentation.make(env.config, learner.predictor)
     augmenter.reset()
-    rows = (_IntentRows(env.config.perception_radius_m, env.config.scenario.lanes)
-            if isinstance(augmenter, PredictedIntents) else None)
+    rows = IntentRowRecorder(env.config) if isinstance(augmenter, PredictedIntents) else None
     t0 = time.perf_counter()
     obs, infos = env.reset(seed=seed)
     sim_t = time.perf_counter() - t0
@@ -158,7 +106,7 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
         augmenter.observe_actions(dict(zip(agents, actions.tolist())))
         inf_t += time.perf_counter() - t1
         if rows is not None:
-            rows.record(agents, base, infos, augmenter)
+            rows.record(agents, base, infos, inputs=augmenter.last_inputs, probs=augmenter.last_probs)
         for i, a in enumerate(agents):
             b = buffers[a]
             b.obs.append(o[i])
@@ -179,7 +127,7 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
         agent_steps += len(agents)
         recorder.step(agents, infos)
         if rows is not None:
-            rows.labels(infos)
+            rows.label(infos)
         state = env.state() if variant.centralized_critic else None
         finished_truncated = [a for a in agents if truncations.get(a, False) and not terminations.get(a, False)]
         final_values: dict[str, float] = {}
@@ -202,8 +150,8 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
     trajectories.sort(key=lambda tr: int(tr.agent.rsplit("_", 1)[1]))
     out = EpisodeRollout(seed, trajectories, recorder.trips(env.early_exits), episode_return, terms_total,
                          env_steps, agent_steps, sim_t, inf_t)
-    if rows is not None and rows.cols["features"]:
-        out.intent_rows, out.predicted = rows.arrays()
+    if rows is not None and rows.rows:
+        out.intent_rows, out.predicted = rows.arrays(), rows.predicted()
     return out
 
 

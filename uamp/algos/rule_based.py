@@ -91,13 +91,11 @@ import numpy as np
 
 from uamp.config import EnvConfig
 from uamp.env import features as F
+from uamp.primitives import N_PRIMITIVES, Primitive
 from uamp.scenarios.build import LANE_WIDTH_M
 
-KEEP, ACCELERATE, DECELERATE = 0, 1, 2
-"""the only primitives a car-following model uses (3 left and 4 right never)"""
-
-_NB = {name: i for i, name in enumerate(F.NEIGHBOR_FEATURES)}
-_EGO = {name: i for i, name in enumerate(F.EGO_FEATURES)}
+FOLLOWING: tuple[Primitive, ...] = (Primitive.KEEP, Primitive.ACCELERATE, Primitive.DECELERATE)
+"""the only primitives a car-following model uses (never a lane change)"""
 
 
 @dataclass(frozen=True)
@@ -233,11 +231,11 @@ def nearest_primitive(desired_accel_mps2: float, speed_mps: float, *, interval_s
     """The primitive whose speed after one interval is closest to v + a * dt (ties: keep)."""
     target = min(max(speed_mps + desired_accel_mps2 * interval_s, 0.0), speed_limit_mps)
     end_speed = {
-        KEEP: speed_mps,
-        ACCELERATE: min(speed_mps + accel_mps2 * interval_s, speed_limit_mps),
-        DECELERATE: max(speed_mps - decel_mps2 * interval_s, 0.0),
+        Primitive.KEEP: speed_mps,
+        Primitive.ACCELERATE: min(speed_mps + accel_mps2 * interval_s, speed_limit_mps),
+        Primitive.DECELERATE: max(speed_mps - decel_mps2 * interval_s, 0.0),
     }
-    return min((KEEP, ACCELERATE, DECELERATE), key=lambda p: (abs(end_speed[p] - target), p != KEEP))
+    return int(min(FOLLOWING, key=lambda p: (abs(end_speed[p] - target), p != Primitive.KEEP)))
 
 
 @dataclass(frozen=True)
@@ -251,19 +249,15 @@ class Leader:
     speed_mps: float
 
 
-def leaders_in_lane(observation: np.ndarray, *, radius_m: float, speed_limit_mps: float) -> list[Leader]:
-    """Vehicles ahead in the ego's lane (present, dlane == 0, dx > 0), nearest first."""
-    n_ego = len(F.EGO_FEATURES)
-    blocks = np.asarray(observation[n_ego:], dtype=np.float64).reshape(-1, len(F.NEIGHBOR_FEATURES))
-    ego_speed = float(observation[_EGO["speed"]]) * speed_limit_mps
-    ahead = (blocks[:, _NB["present"]] > 0.5) & (np.abs(blocks[:, _NB["dlane"]]) < 1e-6) & (blocks[:, _NB["dx"]] > 0)
-    slots = np.flatnonzero(ahead)
-    slots = slots[np.argsort(blocks[slots, _NB["dx"]], kind="stable")]
-    return [Leader(int(k), float(blocks[k, _NB["dx"]]) * radius_m,
-                   ego_speed + float(blocks[k, _NB["dspeed"]]) * speed_limit_mps) for k in slots]
+def leaders_in_lane(seen: F.DecodedObs) -> list[Leader]:
+    """Vehicles ahead in the ego's lane (present, dlane == 0, dx > 0), nearest first, in
+    one decoded observation (``ObservationLayout.decode`` of a single ``[D]`` vector)."""
+    slots = np.flatnonzero(seen.present & (seen.dlane == 0) & (seen.dx_m > 0))
+    slots = slots[np.argsort(seen.dx_m[slots], kind="stable")]
+    return [Leader(int(k), float(seen.dx_m[k]), float(seen.speed_mps[k])) for k in slots]
 
 
-def sight_distance_m(observation: np.ndarray, *, radius_m: float, lanes: int) -> float:
+def sight_distance_m(observation: np.ndarray, layout: F.ObservationLayout) -> float:
     """How far ahead in its own lane the AV can be sure the road is empty when it sees no leader [m].
 
     The observation holds the nearest K vehicles within the radius. When all K
@@ -271,14 +265,16 @@ def sight_distance_m(observation: np.ndarray, *, radius_m: float, lanes: int) ->
     as the K-th neighbour's (Euclidean) distance, not only at the radius:
     in dense adjacent lanes the leader is crowded out of the observation.
     """
-    n_ego = len(F.EGO_FEATURES)
-    blocks = np.asarray(observation[n_ego:], dtype=np.float64).reshape(-1, len(F.NEIGHBOR_FEATURES))
-    present = blocks[:, _NB["present"]] > 0.5
-    if not present.all():
-        return radius_m
-    dx_m = blocks[:, _NB["dx"]] * radius_m
-    dy_m = blocks[:, _NB["dlane"]] * max(lanes - 1, 1) * LANE_WIDTH_M
-    return float(min(np.hypot(dx_m, dy_m).max(), radius_m))
+    seen = layout.decode(observation)
+    if not seen.present.all():
+        return layout.radius_m
+    # The lateral offset is the stored dlane times the lane scale, not the rounded lane
+    # difference of seen.distance_m: the same on 2, 3 and 5 lanes, but on 4 and 6 lanes
+    # 1/3 and 1/5 are inexact in float32 and the two differ in the last bits. Kept as
+    # MVCM has always computed it.
+    stored_dlane = F.neighbor_blocks(np.asarray(observation, dtype=np.float64))[:, F.NEIGHBOR_COLUMN["dlane"]]
+    lateral_m = stored_dlane * layout.lane_scale * LANE_WIDTH_M
+    return float(min(np.hypot(seen.dx_m, lateral_m).max(), layout.radius_m))
 
 
 def headways(leaders: Sequence[Leader], ids: Sequence[str] | None, m: int,
@@ -302,11 +298,13 @@ class MVCMPolicy:
     """MVCM car following with the safety rule (module docstring); never changes lane."""
 
     name = "mvcm"
+    paper_name = "MVCM"
     env_overrides: Mapping[str, Any] = MappingProxyType({})
 
     def __init__(self, env_config: EnvConfig, params: MVCMParams | None = None) -> None:
         self.env_config = env_config
         self.params = params or MVCMParams()
+        self.layout = F.ObservationLayout.for_env(env_config)
         steps = self.params.memory_s / env_config.decision_interval_s
         if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
             raise ValueError(f"invalid memory_s={self.params.memory_s!r}: a positive multiple of "
@@ -322,39 +320,38 @@ class MVCMPolicy:
                              ids: Sequence[str] | None) -> float:
         """MVCM acceleration of ``agent`` now, using its memory (does not update it)."""
         cfg, p = self.env_config, self.params
-        kw = dict(radius_m=cfg.perception_radius_m, speed_limit_mps=cfg.scenario.speed_limit_mps)
         m = len(p.weights)
-        now = headways(leaders_in_lane(observation, **kw), ids, m, p.vehicle_length_m)
+        seen = self.layout.decode(observation)
+        now = headways(leaders_in_lane(seen), ids, m, p.vehicle_length_m)
         past: dict[tuple[str, str], float] = {}
         hist = self.history.get(agent)
         if hist is not None and len(hist) == self.memory_steps:
             old_obs, old_ids = hist[0]
-            past = headways(leaders_in_lane(old_obs, **kw), old_ids, m, p.vehicle_length_m)
-        speed = float(observation[_EGO["speed"]]) * cfg.scenario.speed_limit_mps
-        return mvcm_acceleration(speed, list(now.values()), [past.get(pair, math.nan) for pair in now], p,
-                                 cfg.scenario.speed_limit_mps)
+            past = headways(leaders_in_lane(self.layout.decode(old_obs)), old_ids, m, p.vehicle_length_m)
+        return mvcm_acceleration(float(seen.ego_speed_mps), list(now.values()),
+                                 [past.get(pair, math.nan) for pair in now], p, cfg.scenario.speed_limit_mps)
 
     def choose(self, agent: str, observation: np.ndarray, ids: Sequence[str] | None) -> int:
         """MVCM's primitive, downgraded by the safety rule."""
         cfg, p = self.env_config, self.params
         v_lim = cfg.scenario.speed_limit_mps
-        speed = float(observation[_EGO["speed"]]) * v_lim
+        seen = self.layout.decode(observation)
+        speed = float(seen.ego_speed_mps)
         a_des = self.desired_acceleration(agent, observation, ids)
         action = nearest_primitive(a_des, speed, interval_s=cfg.decision_interval_s, speed_limit_mps=v_lim,
                                    accel_mps2=cfg.accel_mps2, decel_mps2=cfg.decel_mps2)
-        leaders = leaders_in_lane(observation, radius_m=cfg.perception_radius_m, speed_limit_mps=v_lim)
+        leaders = leaders_in_lane(seen)
         if leaders:
             gap, v_leader = leaders[0].dx_m - p.vehicle_length_m, leaders[0].speed_mps
         else:  # drive within sight: a stopped vehicle may be just beyond what the AV sees
-            gap = sight_distance_m(observation, radius_m=cfg.perception_radius_m,
-                                   lanes=cfg.scenario.lanes) - p.vehicle_length_m
+            gap = sight_distance_m(observation, self.layout) - p.vehicle_length_m
             v_leader = 0.0
-        accel_of = {ACCELERATE: cfg.accel_mps2, KEEP: 0.0}
-        while action != DECELERATE and not primitive_is_safe(
+        accel_of = {Primitive.ACCELERATE: cfg.accel_mps2, Primitive.KEEP: 0.0}
+        while action != Primitive.DECELERATE and not primitive_is_safe(
                 accel_of[action], gap, speed, v_leader, interval_s=cfg.decision_interval_s,
                 step_s=cfg.step_length_s, speed_limit_mps=v_lim, ego_brake_mps2=cfg.decel_mps2, params=p):
-            action = KEEP if action == ACCELERATE else DECELERATE
-        return action
+            action = Primitive.KEEP if action == Primitive.ACCELERATE else Primitive.DECELERATE
+        return int(action)
 
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
         actions: dict[str, int] = {}
@@ -374,6 +371,7 @@ class IDMPolicy:
     (``av_control='sumo'``, the env ignores actions); ``act`` returns keep."""
 
     name = "idm"
+    paper_name = "IDM (SUMO)"
     env_overrides: Mapping[str, Any] = MappingProxyType({"av_control": "sumo"})
 
     def __init__(self, env_config: EnvConfig | None = None) -> None:
@@ -383,7 +381,7 @@ class IDMPolicy:
         pass
 
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
-        return {agent: KEEP for agent in observations}
+        return {agent: int(Primitive.KEEP) for agent in observations}
 
 
 class RandomPolicy:
@@ -391,6 +389,7 @@ class RandomPolicy:
     from its own generator (seeded, reset with the policy)."""
 
     name = "random"
+    paper_name = "Random"
     env_overrides: Mapping[str, Any] = MappingProxyType({})
 
     def __init__(self, env_config: EnvConfig | None = None, seed: int = 0) -> None:
@@ -403,11 +402,11 @@ class RandomPolicy:
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
         actions = {}
         for agent in observations:
-            mask = np.asarray(infos.get(agent, {}).get("action_mask", np.ones(5)), dtype=bool)
+            mask = np.asarray(infos.get(agent, {}).get("action_mask", np.ones(N_PRIMITIVES)), dtype=bool)
             actions[agent] = int(self._rng.choice(np.flatnonzero(mask)))
         return actions
 
 
 RULE_BASED: dict[str, Callable[[EnvConfig], MVCMPolicy | IDMPolicy | RandomPolicy]] = {
-    "mvcm": MVCMPolicy, "idm": IDMPolicy, "random": RandomPolicy}
+    cls.name: cls for cls in (MVCMPolicy, IDMPolicy, RandomPolicy)}
 """Rule-based methods by name; each is built as ``cls(env_config)``."""

@@ -34,10 +34,16 @@ import numpy as np
 import torch
 
 from uamp.algos.counterfactual import counterfactual_transition, ego_motion, transition_kwargs
-from uamp.config import ACTIONS, EnvConfig
+from uamp.algos.ppo_core import TDTarget
+from uamp.config import EnvConfig
 from uamp.env import features as F
 from uamp.models.intent import hdv_mask, slot_distances_m
-from uamp.uncertainty import epsilon, robust_expectation_batch, sample_joint_intents_batch, sampled_support_batch
+from uamp.primitives import N_PRIMITIVES
+from uamp.uncertainty import (epsilon, robust_expectation_batch, sample_joint_intents_batch, sampled_support_batch,
+                              ucvl_target_anchored, ucvl_target_literal)
+
+UCVL_TARGETS: dict[str, TDTarget] = {"anchored": ucvl_target_anchored, "literal": ucvl_target_literal}
+"""the calibrated TD targets by name: V(o') minus the robustness gap, or the paper's eq. 13 as printed"""
 
 CRITIC_CHUNK = 32768
 """counterfactual observations per critic forward pass (bounds memory)"""
@@ -121,7 +127,7 @@ def counterfactuals(critic_value, critic_in: np.ndarray, actions: np.ndarray, pr
     critic_in = np.asarray(critic_in, dtype=np.float32)
     obs, progress = critic_in[:, :-1], critic_in[:, -1]
     m = len(obs)
-    k, n_a, s = ctx.max_neighbors, len(ACTIONS), ctx.samples
+    k, n_a, s = ctx.max_neighbors, N_PRIMITIVES, ctx.samples
     if probs.shape != (m, k, n_a):
         raise ValueError(f"probs has shape {probs.shape}: expected ({m}, {k}, {n_a})")
     base = obs[:, :ctx.base_dim]
@@ -144,7 +150,8 @@ def counterfactuals(critic_value, critic_in: np.ndarray, actions: np.ndarray, pr
         raise ValueError(f"counterfactual observations have width {x.shape[2]} but the critic's inputs have "
                          f"{obs.shape[1]} + 1: UCVL needs a critic on the local observation and progress")
     tk = ctx.transition
-    ego_dist, _, _ = ego_motion(base[:, 0].astype(np.float64) * tk["speed_limit_mps"], np.asarray(actions),
+    layout = F.ObservationLayout(ctx.max_neighbors, ctx.lanes, tk["speed_limit_mps"], ctx.radius_m)
+    ego_dist, _, _ = ego_motion(layout.decode(base).ego_speed_mps, np.asarray(actions),
                                 speed_limit_mps=tk["speed_limit_mps"], interval_s=tk["interval_s"],
                                 accel_mps2=tk["accel_mps2"], decel_mps2=tk["decel_mps2"], step_s=tk["step_s"])
     progress_next = np.minimum(progress + ego_dist / ctx.length_m, 1.0).astype(np.float32)
@@ -164,3 +171,40 @@ def learner_critic_value(learner) -> Any:
             t = learner.value_norm.denormalize(t)
         return t.numpy()
     return value
+
+
+def ucvl_extras(learner: Any, trajectories: list[Any], ctx: UCVLContext, rng: np.random.Generator,
+                t_max: int, next_values: torch.Tensor, terminated: torch.Tensor
+                ) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
+    """The UCVL target's extras for :func:`uamp.algos.ppo.build_batch`: ``cf_values``, ``cf_probs``
+    ``[T_max, N, S]`` and ``eps`` ``[T_max, N]`` of every real step of ``trajectories``, and
+    the diagnostics (``ucvl/...``)."""
+    for tr in trajectories:
+        if tr.intents is None:
+            raise ValueError(f"trajectory of {tr.agent} has no intent distributions: UCVL needs the predictor's")
+    critic_in = np.concatenate([tr.critic_in for tr in trajectories])
+    cf = counterfactuals(learner_critic_value(learner), critic_in,
+                         np.concatenate([tr.actions for tr in trajectories]),
+                         np.concatenate([tr.intents for tr in trajectories]), ctx, rng)
+    n, s = len(trajectories), ctx.samples
+    cf_values = torch.zeros(t_max, n, s, dtype=torch.float64)
+    cf_probs = torch.zeros(t_max, n, s, dtype=torch.float64)
+    eps = torch.zeros(t_max, n, dtype=torch.float64)
+    start = 0
+    for j, tr in enumerate(trajectories):
+        T = tr.length
+        cf_values[:T, j] = torch.from_numpy(cf.cf_values[start:start + T])
+        cf_probs[:T, j] = torch.from_numpy(cf.cf_probs[start:start + T])
+        eps[:T, j] = torch.from_numpy(cf.eps[start:start + T])
+        start += T
+    nominal, robust = cf.nominal_and_robust()
+    has = cf.has_support
+    # The observed next value of every step, in step order (for how far the counterfactuals sit from it).
+    observed = torch.cat([next_values[:tr.length, j] for j, tr in enumerate(trajectories)]).numpy()
+    live = torch.cat([1.0 - terminated[:tr.length, j] for j, tr in enumerate(trajectories)]).numpy() > 0.5
+    sel = has & live
+    stats = {"ucvl/eps_mean": float(cf.eps.mean()), "ucvl/eps_p90": float(np.quantile(cf.eps, 0.9)),
+             "ucvl/support_mean": float((cf.cf_probs > 0).sum(axis=1)[has].mean()) if has.any() else 0.0,
+             "ucvl/gap_mean": float((nominal - robust)[sel].mean()) if sel.any() else 0.0,
+             "ucvl/cf_minus_observed": float((nominal - observed)[sel].mean()) if sel.any() else 0.0}
+    return {"cf_values": cf_values, "cf_probs": cf_probs, "eps": eps}, stats

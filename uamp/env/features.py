@@ -2,27 +2,41 @@
 agent sees: observations, neighbour selection, global state, time to
 collision and HDV intent labels. No SUMO calls here.
 
-Observation layout (paper section 2), float32, every feature scaled to about
-[-1, 1]:
+This module owns the observation codec: :class:`ObservationLayout` encodes
+physical quantities into an observation and decodes one back
+(:class:`DecodedObs`), with the same column names and scales both ways. Every
+module that reads an observation decodes it here.
+
+Observation layout (paper section 2; docs/design.md, 'Observation'), float32,
+every feature scaled to about [-1, 1]:
 
     ego (4):        speed / v_lim, accel / 3 m/s^2, lane / (lanes-1), local density
     per neighbour:  present, dx / R, dlane / (lanes-1) ... see NEIGHBOR_FEATURES
 
 ``R`` is the perception radius, ``v_lim`` the speed limit. Neighbours are the
 nearest ``K`` vehicles within ``R`` (Euclidean, lateral offset = lane
-difference x lane width), sorted by distance, padded with zeros (present = 0).
+difference x lane width, :func:`slot_distance_m`), sorted by distance, padded
+with zeros (present = 0).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Mapping, NamedTuple
 
 import numpy as np
 
+from uamp.config import EnvConfig
+from uamp.primitives import Primitive
 from uamp.scenarios.build import LANE_WIDTH_M
 
 EGO_FEATURES: tuple[str, ...] = ("speed", "accel", "lane", "density")
 NEIGHBOR_FEATURES: tuple[str, ...] = ("present", "dx", "dlane", "dspeed", "daccel", "lane", "is_av")
+EGO_COLUMN: Mapping[str, int] = MappingProxyType({name: i for i, name in enumerate(EGO_FEATURES)})
+"""index of each ego feature in the observation"""
+NEIGHBOR_COLUMN: Mapping[str, int] = MappingProxyType({name: i for i, name in enumerate(NEIGHBOR_FEATURES)})
+"""index of each neighbour feature in a neighbour block"""
 ACCEL_SCALE_MPS2 = 3.0
 """acceleration that maps to 1.0 in observations and reward terms [m/s^2]"""
 JAM_SPACING_M = 7.5
@@ -30,11 +44,183 @@ JAM_SPACING_M = 7.5
 STATE_CELL_M = 50.0
 """length of one cell of the global state's HDV occupancy grid [m]"""
 
-INTENT_KEEP, INTENT_ACCEL, INTENT_DECEL, INTENT_LEFT, INTENT_RIGHT = range(5)
+_N_EGO = len(EGO_FEATURES)
+_N_NB = len(NEIGHBOR_FEATURES)
 
 
 def obs_dim(max_neighbors: int) -> int:
-    return len(EGO_FEATURES) + max_neighbors * len(NEIGHBOR_FEATURES)
+    return _N_EGO + max_neighbors * _N_NB
+
+
+def slot_distance_m(dx_m: np.ndarray, dlane: np.ndarray) -> np.ndarray:
+    """Euclidean distance [m] of a vehicle ``dx_m`` ahead and ``dlane`` lanes over
+    (lateral offset = lane difference x lane width): the distance neighbours are
+    selected and sorted by."""
+    return np.hypot(dx_m, dlane * LANE_WIDTH_M)
+
+
+def neighbor_blocks(obs: np.ndarray, max_neighbors: int | None = None) -> np.ndarray:
+    """The neighbour blocks ``[..., K, len(NEIGHBOR_FEATURES)]`` of observations
+    ``[..., D]``, as they are stored (scaled, same dtype); K from the width, or
+    checked against ``max_neighbors``."""
+    obs = np.asarray(obs)
+    k, rest = divmod((obs.shape[-1] if obs.ndim else 0) - _N_EGO, _N_NB)
+    if obs.ndim < 1 or rest or k < 0 or (max_neighbors is not None and k != max_neighbors):
+        raise ValueError(f"obs has shape {obs.shape}: expected [..., {_N_EGO} + K * {_N_NB}]"
+                         + (f" with K = max_neighbors = {max_neighbors}" if max_neighbors is not None else ""))
+    return obs[..., _N_EGO:].reshape(*obs.shape[:-1], k, _N_NB)
+
+
+class DecodedObs(NamedTuple):
+    """Observations ``[..., D]`` in physical units, float64 (lane indices int64).
+
+    Slot fields are ``[..., K]``. They are decoded for padding slots too (from
+    the zeros stored there: dx 0, the ego's speed): read them where ``present``.
+    """
+
+    ego_speed_mps: np.ndarray
+    """[...] ego speed [m/s]"""
+    ego_accel_mps2: np.ndarray
+    """[...] ego longitudinal acceleration (SUMO's last step) [m/s^2]"""
+    ego_lane: np.ndarray
+    """[...] int64 ego lane index, 0 = rightmost"""
+    density: np.ndarray
+    """[...] local density, share of jam density (unscaled in the observation)"""
+    present: np.ndarray
+    """[..., K] bool: the slot holds a vehicle"""
+    dx_m: np.ndarray
+    """[..., K] x_v - x_ego, front to front along the road [m]"""
+    dlane: np.ndarray
+    """[..., K] int64 lane_v - lane_ego (positive = to the left)"""
+    dspeed_mps: np.ndarray
+    """[..., K] v_v - v_ego [m/s]"""
+    daccel_mps2: np.ndarray
+    """[..., K] a_v - a_ego [m/s^2]"""
+    lane: np.ndarray
+    """[..., K] int64 lane index of the vehicle"""
+    is_av: np.ndarray
+    """[..., K] bool: the slot holds an AV (False for padding)"""
+    speed_mps: np.ndarray
+    """[..., K] the vehicle's speed, ego_speed_mps + dspeed_mps [m/s]"""
+    accel_mps2: np.ndarray
+    """[..., K] the vehicle's acceleration [m/s^2]: ego and relative acceleration added in
+    observation units, then scaled, so it can differ from ego_accel_mps2 + daccel_mps2 in
+    the last bit (the transition model of ``uamp.algos.counterfactual`` reads it so)"""
+    distance_m: np.ndarray
+    """[..., K] Euclidean distance from the ego (:func:`slot_distance_m`) [m], inf for padding"""
+
+    @property
+    def hdv(self) -> np.ndarray:
+        """[..., K] bool: the slot holds an HDV."""
+        return self.present & ~self.is_av
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """The observation codec: where each feature sits and how it is scaled (module docstring).
+
+    :meth:`encode` and :meth:`decode` are inverses up to float32 rounding; lane
+    indices and flags come back exactly.
+    """
+
+    max_neighbors: int
+    """K, the neighbour slots"""
+    lanes: int
+    """lane count of the road; lane features are scaled by max(lanes - 1, 1)"""
+    speed_limit_mps: float
+    """v_lim, the scale of speeds [m/s]"""
+    radius_m: float
+    """R, the perception radius and the scale of dx [m]"""
+
+    def __post_init__(self) -> None:
+        checks = (("max_neighbors", _is_int(self.max_neighbors) and self.max_neighbors >= 0, "an integer >= 0"),
+                  ("lanes", _is_int(self.lanes) and self.lanes >= 1, "an integer >= 1"),
+                  ("speed_limit_mps", self.speed_limit_mps > 0, "a positive speed in m/s"),
+                  ("radius_m", self.radius_m > 0, "a positive distance in m"))
+        for name, ok, allowed in checks:
+            if not ok:
+                raise ValueError(f"invalid {name}={getattr(self, name)!r}: {allowed}")
+
+    @classmethod
+    def for_env(cls, config: EnvConfig) -> ObservationLayout:
+        """The layout of the env's observations."""
+        sc = config.scenario
+        return cls(config.max_neighbors, sc.lanes, sc.speed_limit_mps, config.perception_radius_m)
+
+    @classmethod
+    def for_obs(cls, obs: np.ndarray, *, lanes: int, speed_limit_mps: float, radius_m: float) -> ObservationLayout:
+        """The layout of an observation batch ``[N, D]``, K from its width."""
+        shape = np.shape(obs)
+        if len(shape) != 2 or shape[1] < _N_EGO or (shape[1] - _N_EGO) % _N_NB:
+            raise ValueError(f"obs has shape {shape}: expected [N, {_N_EGO} + K * {_N_NB}]")
+        return cls((shape[1] - _N_EGO) // _N_NB, lanes, speed_limit_mps, radius_m)
+
+    @property
+    def dim(self) -> int:
+        """D, the width of one observation."""
+        return obs_dim(self.max_neighbors)
+
+    @property
+    def lane_scale(self) -> int:
+        """What lane indices and offsets are divided by: max(lanes - 1, 1)."""
+        return max(self.lanes - 1, 1)
+
+    def encode(self, *, ego_speed_mps: np.ndarray, ego_accel_mps2: np.ndarray, ego_lane: np.ndarray,
+               density: np.ndarray, present: np.ndarray, dx_m: np.ndarray, dlane: np.ndarray,
+               dspeed_mps: np.ndarray, daccel_mps2: np.ndarray, lane: np.ndarray,
+               is_av: np.ndarray) -> np.ndarray:
+        """Observations ``[..., D]`` float32 from the fields of :class:`DecodedObs`: the slot
+        fields ``[..., K]``, the ego fields broadcast against their leading shape ``[...]``.
+        Slots that are not ``present`` are stored as zeros."""
+        present = np.asarray(present, dtype=bool)
+        if present.shape[-1:] != (self.max_neighbors,):
+            raise ValueError(f"present has shape {present.shape}: expected [..., {self.max_neighbors}]")
+        lead = present.shape[:-1]
+        obs = np.zeros((*lead, self.dim), dtype=np.float32)
+        ego = {"speed": ego_speed_mps / self.speed_limit_mps, "accel": ego_accel_mps2 / ACCEL_SCALE_MPS2,
+               "lane": ego_lane / self.lane_scale, "density": density}
+        for name, value in ego.items():
+            obs[..., EGO_COLUMN[name]] = value
+        slot = {"present": present.astype(np.float64), "dx": dx_m / self.radius_m, "dlane": dlane / self.lane_scale,
+                "dspeed": dspeed_mps / self.speed_limit_mps, "daccel": daccel_mps2 / ACCEL_SCALE_MPS2,
+                "lane": lane / self.lane_scale, "is_av": np.asarray(is_av).astype(np.float64)}
+        block = np.stack([np.broadcast_to(slot[name], present.shape) for name in NEIGHBOR_FEATURES],
+                         axis=-1) * present[..., None]
+        obs[..., _N_EGO:] = block.reshape(*lead, -1)
+        return obs
+
+    def decode(self, obs: np.ndarray) -> DecodedObs:
+        """The physical fields of observations ``[..., D]`` (computed in float64)."""
+        obs = np.asarray(obs, dtype=np.float64)
+        nb = neighbor_blocks(obs, self.max_neighbors)
+        ego = {name: obs[..., i] for name, i in EGO_COLUMN.items()}
+        slot = {name: nb[..., i] for name, i in NEIGHBOR_COLUMN.items()}
+        v_lim, scale = self.speed_limit_mps, self.lane_scale
+        ego_speed = ego["speed"] * v_lim
+        present = slot["present"] > 0.5
+        dx_m = slot["dx"] * self.radius_m
+        dlane = np.rint(slot["dlane"] * scale).astype(np.int64)
+        dspeed = slot["dspeed"] * v_lim
+        return DecodedObs(
+            ego_speed_mps=ego_speed,
+            ego_accel_mps2=ego["accel"] * ACCEL_SCALE_MPS2,
+            ego_lane=np.rint(ego["lane"] * scale).astype(np.int64),
+            density=ego["density"],
+            present=present,
+            dx_m=dx_m,
+            dlane=dlane,
+            dspeed_mps=dspeed,
+            daccel_mps2=slot["daccel"] * ACCEL_SCALE_MPS2,
+            lane=np.rint(slot["lane"] * scale).astype(np.int64),
+            is_av=present & (slot["is_av"] > 0.5),
+            speed_mps=ego_speed[..., None] + dspeed,
+            accel_mps2=(ego["accel"][..., None] + slot["daccel"]) * ACCEL_SCALE_MPS2,
+            distance_m=np.where(present, slot_distance_m(dx_m, dlane), np.inf),
+        )
 
 
 @dataclass(frozen=True)
@@ -59,7 +245,7 @@ def neighborhood(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, ego_r
     ar = np.arange(a)
     dx = x_m[None, :] - x_m[ego_rows][:, None]
     dlane = lane[None, :] - lane[ego_rows][:, None]
-    dist = np.hypot(dx, dlane * LANE_WIDTH_M)
+    dist = slot_distance_m(dx, dlane)
     dist[ar, ego_rows] = np.inf
     in_range = dist <= radius_m
     density = ((np.abs(dx) <= radius_m).sum(axis=1) - 1) / (lanes * 2.0 * radius_m / JAM_SPACING_M)
@@ -85,40 +271,28 @@ def observations(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, accel
                  is_av: np.ndarray, ego_rows: np.ndarray, neighbor_rows: np.ndarray, density: np.ndarray, *,
                  lanes: int, speed_limit_mps: float, radius_m: float) -> np.ndarray:
     """Observation vectors [A, obs_dim] for the ego rows (module docstring)."""
-    a, k = neighbor_rows.shape
-    lane_scale = max(lanes - 1, 1)
-    obs = np.zeros((a, len(EGO_FEATURES) + k * len(NEIGHBOR_FEATURES)), dtype=np.float32)
-    obs[:, 0] = speed_mps[ego_rows] / speed_limit_mps
-    obs[:, 1] = accel_mps2[ego_rows] / ACCEL_SCALE_MPS2
-    obs[:, 2] = lane[ego_rows] / lane_scale
-    obs[:, 3] = density
+    layout = ObservationLayout(neighbor_rows.shape[1], lanes, speed_limit_mps, radius_m)
     present = neighbor_rows >= 0
     rows = np.where(present, neighbor_rows, 0)
     ego = ego_rows[:, None]
-    block = np.stack([
-        present.astype(np.float64),
-        (x_m[rows] - x_m[ego]) / radius_m,
-        (lane[rows] - lane[ego]) / lane_scale,
-        (speed_mps[rows] - speed_mps[ego]) / speed_limit_mps,
-        (accel_mps2[rows] - accel_mps2[ego]) / ACCEL_SCALE_MPS2,
-        lane[rows] / lane_scale,
-        is_av[rows].astype(np.float64),
-    ], axis=-1) * present[..., None]
-    obs[:, len(EGO_FEATURES):] = block.reshape(a, -1)
-    return obs
+    return layout.encode(ego_speed_mps=speed_mps[ego_rows], ego_accel_mps2=accel_mps2[ego_rows],
+                         ego_lane=lane[ego_rows], density=density, present=present, dx_m=x_m[rows] - x_m[ego],
+                         dlane=lane[rows] - lane[ego], dspeed_mps=speed_mps[rows] - speed_mps[ego],
+                         daccel_mps2=accel_mps2[rows] - accel_mps2[ego], lane=lane[rows], is_av=is_av[rows])
 
 
 def intent_labels(lane_before: np.ndarray, lane_after: np.ndarray, speed_before_mps: np.ndarray,
                   speed_after_mps: np.ndarray, interval_s: float, threshold_mps2: float) -> np.ndarray:
-    """The primitive each vehicle performed over one interval (DESIGN.md section 3):
-    a lane change if its lane index changed (up = left), else accelerate or
-    decelerate if its mean acceleration exceeds ``threshold_mps2``, else keep."""
+    """The :class:`~uamp.primitives.Primitive` each vehicle performed over one interval
+    (docs/design.md, 'HDV intent labels'): a lane change if its lane index changed
+    (up = left), else accelerate or decelerate if its mean acceleration exceeds
+    ``threshold_mps2``, else keep."""
     mean_accel = (speed_after_mps - speed_before_mps) / interval_s
-    labels = np.full(len(lane_before), INTENT_KEEP, dtype=np.int64)
-    labels[mean_accel > threshold_mps2] = INTENT_ACCEL
-    labels[mean_accel < -threshold_mps2] = INTENT_DECEL
-    labels[lane_after > lane_before] = INTENT_LEFT
-    labels[lane_after < lane_before] = INTENT_RIGHT
+    labels = np.full(len(lane_before), Primitive.KEEP, dtype=np.int64)
+    labels[mean_accel > threshold_mps2] = Primitive.ACCELERATE
+    labels[mean_accel < -threshold_mps2] = Primitive.DECELERATE
+    labels[lane_after > lane_before] = Primitive.LEFT
+    labels[lane_after < lane_before] = Primitive.RIGHT
     return labels
 
 

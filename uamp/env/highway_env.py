@@ -1,13 +1,14 @@
 """The multi-agent highway environment: a PettingZoo ``ParallelEnv`` over SUMO.
 
-Contract (DESIGN.md section 3):
+Contract (docs/design.md, 'Contract'):
 
 * ``possible_agents`` are the AVs ``av_0 .. av_{n-1}``; an AV becomes an agent
   when it enters the road and leaves on arrival, collision, teleport or time-out,
   never to return. Between its departure and its first action SUMO drives it.
-* Actions are the five primitives ``0 keep, 1 accelerate, 2 decelerate, 3 left,
-  4 right`` applied for one decision interval. "Left" is SUMO lane index + 1
-  (lane 0 is the rightmost). A lane change with no lane to go to is a no-op
+* Actions are the five primitives of :class:`uamp.primitives.Primitive`
+  (``0 keep, 1 accelerate, 2 decelerate, 3 left, 4 right``) applied for one
+  decision interval. "Left" is SUMO lane index + 1 (lane 0 is the rightmost).
+  A lane change with no lane to go to is a no-op
   (``infos[a]["lane_change"] == "noop"``) and masked in ``infos[a]["action_mask"]``.
 * Every exit is classified exactly once in ``infos[a]["exit"]``: ``collided``
   beats ``teleported`` beats ``arrived`` (SUMO lists a crashed or teleported
@@ -30,14 +31,14 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from uamp.config import ACTIONS, EnvConfig
+from uamp.config import EnvConfig
 from uamp.env import features as F
 from uamp.env.rewards import reward_terms
+from uamp.primitives import ACTIONS, N_PRIMITIVES, Primitive
 from uamp.scenarios.build import BuiltScenario, Departure, build_scenario, generate_demand
 from uamp.sim.highway import HighwaySim, Snapshot
 
 EXITS: tuple[str, ...] = ("arrived", "collided", "teleported", "timeout")
-KEEP, ACCELERATE, DECELERATE, LEFT, RIGHT = range(5)
 
 
 class HighwayEnv(ParallelEnv):
@@ -53,9 +54,10 @@ class HighwayEnv(ParallelEnv):
         self.render_mode = None
         self._slot = {a: k for k, a in enumerate(self.possible_agents)}
         self._av_ids = set(self.possible_agents)
-        self._mask_template = np.ones(len(ACTIONS), dtype=np.int8)
-        self._obs_space = spaces.Box(-10.0, 10.0, shape=(F.obs_dim(self.config.max_neighbors),), dtype=np.float32)
-        self._action_space = spaces.Discrete(len(ACTIONS))
+        self._mask_template = np.ones(N_PRIMITIVES, dtype=np.int8)
+        self._obs_space = spaces.Box(-10.0, 10.0, shape=(F.ObservationLayout.for_env(self.config).dim,),
+                                     dtype=np.float32)
+        self._action_space = spaces.Discrete(N_PRIMITIVES)
         self._state_space = spaces.Box(-10.0, 10.0, shape=(F.state_dim(sc.num_avs, sc.lanes, sc.length_m),),
                                        dtype=np.float32)
         # Seeding: a fixed default (never a random seed); reset(seed=s) restarts the
@@ -158,9 +160,9 @@ class HighwayEnv(ParallelEnv):
         limit = cfg.scenario.speed_limit_mps
         interval = cfg.decision_interval_s
         for agent in acting:
-            action = actions.get(agent, KEEP)
-            if not (isinstance(action, (int, np.integer)) and 0 <= int(action) < len(ACTIONS)):
-                raise ValueError(f"action for {agent} is {action!r}: an integer 0..{len(ACTIONS) - 1} "
+            action = actions.get(agent, Primitive.KEEP)
+            if not (isinstance(action, (int, np.integer)) and 0 <= int(action) < N_PRIMITIVES):
+                raise ValueError(f"action for {agent} is {action!r}: an integer 0..{N_PRIMITIVES - 1} "
                                  f"({', '.join(f'{i} {n}' for i, n in enumerate(ACTIONS))})")
             action = int(action)
             lane_change[agent] = None
@@ -171,8 +173,8 @@ class HighwayEnv(ParallelEnv):
                 self._controlled.add(agent)
             row = snap.row_of[agent]
             v0 = float(snap.speed_mps[row])
-            if action in (LEFT, RIGHT):
-                target = int(snap.lane[row]) + (1 if action == LEFT else -1)
+            if action in (Primitive.LEFT, Primitive.RIGHT):
+                target = int(snap.lane[row]) + (1 if action == Primitive.LEFT else -1)
                 if 0 <= target < lanes:
                     self._sim.change_lane(agent, target)
                     lane_change[agent] = "ok"
@@ -180,9 +182,9 @@ class HighwayEnv(ParallelEnv):
                     lane_change[agent] = "noop"
             # Accelerate / decelerate at the primitive's rate, clipped so that the
             # speed ends the interval within [0, speed limit]; keep holds v0 exactly.
-            if action == ACCELERATE and v0 < limit:
+            if action == Primitive.ACCELERATE and v0 < limit:
                 self._sim.accelerate(agent, min(cfg.accel_mps2, (limit - v0) / interval), interval)
-            elif action == DECELERATE and v0 > 0.0:
+            elif action == Primitive.DECELERATE and v0 > 0.0:
                 self._sim.accelerate(agent, -min(cfg.decel_mps2, v0 / interval), interval)
             else:
                 self._sim.hold_speed(agent, min(v0, limit))
@@ -349,8 +351,8 @@ class HighwayEnv(ParallelEnv):
             obs[agent] = obs_arr[i]
             self._last_obs[agent] = obs_arr[i]
             mask = self._mask_template.copy()
-            mask[LEFT] = lane < sc.lanes - 1
-            mask[RIGHT] = lane > 0
+            mask[Primitive.LEFT] = lane < sc.lanes - 1
+            mask[Primitive.RIGHT] = lane > 0
             out[agent] = {
                 "action_mask": mask,
                 "neighbor_ids": ids,

@@ -7,19 +7,104 @@ interval) with no queries at all.
 
 from __future__ import annotations
 
+import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+import torch
 
+from uamp.algos.checkpoint import LearnedPolicy
+from uamp.algos.ppo import PPOConfig, PPOLearner
+from uamp.algos.rule_based import MVCMPolicy, RandomPolicy
+from uamp.algos.variants import VARIANTS
 from uamp.config import EnvConfig
+from uamp.env import features as F
+from uamp.experiments.evaluate import run_episodes, summarize_runs
+from uamp.experiments.train import TrainConfig, Trainer, read_metrics
+from uamp.primitives import N_PRIMITIVES
+from uamp.scenarios import DEFAULT_PRESET
 from uamp.env import HighwayEnv
 from uamp.scenarios.build import build_scenario, generate_demand
 from uamp.sim.highway import HighwaySim
 
 
-def bench_env(config: EnvConfig, *, episodes: int = 3, seed: int = 0, repeats: int = 3,
+@dataclass(frozen=True)
+class EnvBench:
+    """``uamp bench env``: the env beside bare libsumo."""
+
+    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
+    """scenario preset: 2lane, 3lane or 4lane"""
+    num_avs: int = 10
+    """AVs in the scenario"""
+    density_vph: str = field(default="medium", metadata={"cli": "--density"})
+    """veh/h, or low (800), medium (1200), high (1600)"""
+    episodes: int = 3
+    """episodes per repeat"""
+    repeats: int = 3
+    """alternating repeats; the best of each side is reported"""
+    seed: int = 0
+    """traffic seed of the first episode"""
+
+
+@dataclass(frozen=True)
+class TrainBench:
+    """``uamp bench train``: training speed with 1 and 2 rollout workers."""
+
+    method: str = field(default="rmappo", metadata={"cli_short": "-m"})
+    """learning method"""
+    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
+    """scenario preset: 2lane, 3lane or 4lane"""
+    iterations: int = 4
+    """timed PPO iterations per worker count"""
+    episodes_per_iteration: int = 8
+    """episodes per iteration"""
+    seed: int = 0
+    """root seed of the timed runs"""
+
+
+@dataclass(frozen=True)
+class InferBench:
+    """``uamp bench infer``: UAMP's inference per decision beside simulating it."""
+
+    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
+    """scenario preset: 2lane, 3lane or 4lane"""
+    num_avs: int = 20
+    """AVs in the scenario"""
+    length_m: float = 2000.0
+    """road length [m]; 2000 puts all 20 AVs on the road at once"""
+    episodes: int = 2
+    """episodes to record decisions from"""
+    seed: int = 0
+    """traffic seed of the recorded episodes"""
+    repeats: int = 20
+    """timed repeats of each recorded decision"""
+
+
+@dataclass(frozen=True)
+class LearnBench:
+    """``uamp bench learn``: held-out success after a fixed training budget."""
+
+    method: str = field(default="rmappo", metadata={"cli_short": "-m"})
+    """learning method"""
+    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
+    """scenario preset: 2lane, 3lane or 4lane"""
+    steps: int = 600_000
+    """training budget in agent decisions"""
+    workers: int = 2
+    """rollout workers"""
+    seed: int = 0
+    """root seed of the training run"""
+    eval_episodes: int = 20
+    """held-out episodes for the final evaluation"""
+    eval_every: int = 10
+    """held-out evaluation every this many iterations (the learning curve)"""
+
+
+def bench_env(config: EnvConfig, *, episodes: int = EnvBench.episodes, seed: int = EnvBench.seed,
+              repeats: int = EnvBench.repeats,
               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Time env episodes (reset + steps; the policy's own time excluded) and bare
     SUMO over the same episodes, alternating, ``repeats`` times; report the
@@ -28,8 +113,6 @@ def bench_env(config: EnvConfig, *, episodes: int = 3, seed: int = 0, repeats: i
     The env is driven by the MVCM baseline, so AVs make whole trips as under a
     real policy; the policy's own time is not counted.
     """
-    from uamp.algos.rule_based import MVCMPolicy
-
     if config.backend != "libsumo":
         raise ValueError("bench env measures libsumo; use backend='libsumo'")
     built = build_scenario(config.scenario)
@@ -100,8 +183,10 @@ def bench_env(config: EnvConfig, *, episodes: int = 3, seed: int = 0, repeats: i
     }
 
 
-def bench_train(method: str = "rmappo", scenario: str = "3lane", *, iterations: int = 4,
-                episodes_per_iteration: int = 8, seed: int = 0, overrides: dict[str, Any] | None = None,
+def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scenario, *,
+                iterations: int = TrainBench.iterations,
+                episodes_per_iteration: int = TrainBench.episodes_per_iteration, seed: int = TrainBench.seed,
+                overrides: dict[str, Any] | None = None,
                 progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Agent-steps per second of training with 1 and with 2 rollout workers.
 
@@ -111,9 +196,6 @@ def bench_train(method: str = "rmappo", scenario: str = "3lane", *, iterations: 
     Shares of time are of the busy time: SUMO (env reset/step, summed over
     workers), policy and critic inference (summed over workers), and the update.
     """
-    import tempfile
-
-    from uamp.experiments.train import TrainConfig, Trainer, read_metrics
 
     out: dict[str, Any] = {"method": method, "scenario": scenario, "iterations_timed": iterations,
                            "episodes_per_iteration": episodes_per_iteration}
@@ -147,20 +229,15 @@ LEARN_EVAL_SEED = 2**31 + 1_000_000
 """first traffic seed of the learning benchmark's held-out evaluation (training seeds are < 2**31)"""
 
 
-def bench_learn(method: str = "rmappo", scenario: str = "3lane", *, steps: int = 600_000, workers: int = 2,
-                seed: int = 0, eval_episodes: int = 20, eval_every: int = 10, run_dir: Path | None = None,
+def bench_learn(method: str = LearnBench.method, scenario: str = LearnBench.scenario, *,
+                steps: int = LearnBench.steps, workers: int = LearnBench.workers, seed: int = LearnBench.seed,
+                eval_episodes: int = LearnBench.eval_episodes, eval_every: int = LearnBench.eval_every, run_dir: Path | None = None,
                 overrides: dict[str, Any] | None = None,
                 progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Train ``method`` for ``steps`` agent decisions, then evaluate the final policy
     and a uniformly random policy on the same held-out traffic; returns the
     budget, the wall time, the learning curve (held-out success during training)
     and the final figures of both."""
-    import tempfile
-
-    from uamp.algos.checkpoint import LearnedPolicy
-    from uamp.algos.rule_based import RandomPolicy
-    from uamp.experiments.evaluate import run_episodes, summarize_runs
-    from uamp.experiments.train import TrainConfig, Trainer, read_metrics
 
     cfg = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), total_steps=steps,
                       workers=workers, seed=seed, eval_every=eval_every, eval_episodes=4)
@@ -187,8 +264,8 @@ def bench_learn(method: str = "rmappo", scenario: str = "3lane", *, steps: int =
     }
 
 
-def bench_inference(config: EnvConfig, *, episodes: int = 2, seed: int = 0, min_live: int | None = None,
-                    repeats: int = 20) -> dict[str, Any]:
+def bench_inference(config: EnvConfig, *, episodes: int = InferBench.episodes, seed: int = InferBench.seed,
+                    min_live: int | None = None, repeats: int = InferBench.repeats) -> dict[str, Any]:
     """Per-decision cost of UAMP's inference (intent predictor + policy) beside the cost
     of simulating that decision.
 
@@ -200,13 +277,6 @@ def bench_inference(config: EnvConfig, *, episodes: int = 2, seed: int = 0, min_
     paper eqs. 2-4) and its actor on the augmented observation (obs + K x 5 intent
     probabilities). Untrained weights: the cost does not depend on them.
     """
-    import torch
-
-    from uamp.algos.augment import augmented_obs_dim, make_augmenter
-    from uamp.algos.ppo import PPOConfig, PPOLearner
-    from uamp.algos.rule_based import MVCMPolicy
-    from uamp.algos.variants import VARIANTS
-    from uamp.env import features as F
 
     torch.set_num_threads(1)
     env = HighwayEnv(config, seed=seed)
@@ -230,9 +300,9 @@ def bench_inference(config: EnvConfig, *, episodes: int = 2, seed: int = 0, min_
     threshold = int(np.ceil(0.9 * most)) if min_live is None else min_live
     chosen = [r for r in recorded if r[0] >= threshold]
     sc = config.scenario
-    learner = PPOLearner(VARIANTS["uamp"], augmented_obs_dim("intent", config),
-                         F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPOConfig())
-    augmenter = make_augmenter("intent", config, learner.predictor)
+    learner = PPOLearner(VARIANTS["uamp"], VARIANTS["uamp"].obs_dim(config),
+                         F.state_dim(sc.num_avs, sc.lanes, sc.length_m), N_PRIMITIVES, PPOConfig())
+    augmenter = VARIANTS["uamp"].augmentation.make(config, learner.predictor)
     predictor_s = policy_s = 0.0
     calls = 0
     for _ in range(repeats):

@@ -1,4 +1,4 @@
-"""The paper's studies as grids of cells: scenario x method x training seed, resumable.
+"""Grids of cells: scenario x method x training seed, resumable.
 
 A :class:`Cell` is one training run (skipped for rule-based methods) followed by
 a deterministic evaluation of its final policy on held-out traffic: the same
@@ -7,7 +7,7 @@ method and seed of a scenario, so that methods are compared on identical
 traffic. A cell is identified by the hash of everything that determines its
 result (:meth:`Cell.key`); studies that share a cell (the 3-lane UAMP run of
 the main table is also the medium-density one of the density study) run it
-once.
+once. The studies, and the cells they make, are in :mod:`uamp.experiments.studies`.
 
 The results store (``--store``, default ``results/``)::
 
@@ -35,16 +35,27 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping
 
+import psutil
+
+from uamp import metrics
+from uamp.algos.checkpoint import LearnedPolicy
+from uamp.algos.ppo import PPOConfig
+from uamp.algos.registry import RULE_BASED_METHODS, make_policy
 from uamp.atomic import write_atomic, write_json
-from uamp.config import ConfigError
+from uamp.config import ConfigError, EnvConfig, from_dict, to_dict
+from uamp.experiments.evaluate import run_episodes
+from uamp.experiments.train import TrainConfig, Trainer, read_metrics
+from uamp.provenance import versions
 
 GRID_EVAL_SEED = 2**31 + 2_000_000
 """traffic seed of every cell's held-out evaluation (training seeds are below 2**31)"""
 RESULT_VERSION = 1
+EVAL_EPISODES = 20
+"""held-out episodes of a cell's final evaluation, unless its profile says otherwise"""
 
 METRICS = ("V_avg", "T_travel", "J_acc", "R_success")
 EPISODE_COLUMNS = ("V_avg", "T_travel", "J_acc", "R_success", "av_trips", "collisions", "teleports", "timeouts",
@@ -53,62 +64,94 @@ EPISODE_COLUMNS = ("V_avg", "T_travel", "J_acc", "R_success", "av_trips", "colli
 
 @dataclass(frozen=True)
 class Cell:
-    """One scenario x method x training seed, with its budget and its evaluation."""
+    """One scenario x method x training seed: its training run and its evaluation.
 
-    scenario: str
-    """preset (2lane, 3lane, 4lane)"""
-    method: str
-    seed: int
-    """training seed (ignored by rule-based methods, which have one cell per scenario)"""
-    overrides: dict[str, Any] = field(default_factory=dict)
-    """scenario / env overrides on top of the preset"""
-    steps: int = 150_000
-    """training budget in agent decisions"""
-    episodes_per_iteration: int = 8
-    eval_episodes: int = 20
+    A rule-based method has one cell per scenario: its ``train`` holds only the
+    method and the scenario (nothing of it is trained)."""
+
+    train: TrainConfig
+    """the training run: method, scenario and overrides, seed, budget, PPO settings"""
+    eval_episodes: int = EVAL_EPISODES
+    """held-out episodes of the final evaluation"""
     eval_seed: int = GRID_EVAL_SEED
-    ppo: dict[str, Any] = field(default_factory=dict)
-    """PPOConfig overrides"""
+    """traffic seed of the final evaluation (the same for every cell of a scenario)"""
+
+    @classmethod
+    def of(cls, scenario: str, method: str, seed: int, overrides: Mapping[str, Any] | None = None, *,
+           steps: int = TrainConfig.total_steps, episodes_per_iteration: int = TrainConfig.episodes_per_iteration,
+           eval_episodes: int = EVAL_EPISODES, eval_seed: int = GRID_EVAL_SEED, ppo: Mapping[str, Any] | None = None
+           ) -> "Cell":
+        """A cell from a study's terms: PPO settings as overrides of :class:`PPOConfig`'s defaults."""
+        train = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), seed=seed,
+                            total_steps=steps, episodes_per_iteration=episodes_per_iteration,
+                            ppo=from_dict(PPOConfig, dict(ppo or {}), prefix="ppo."))
+        return cls(train, eval_episodes=eval_episodes, eval_seed=eval_seed)
+
+    # what a study, the report and the tables read of a cell
+    @property
+    def scenario(self) -> str:
+        return self.train.scenario
+
+    @property
+    def method(self) -> str:
+        return self.train.method
+
+    @property
+    def seed(self) -> int:
+        return self.train.seed
+
+    @property
+    def overrides(self) -> dict[str, Any]:
+        return self.train.overrides
+
+    @property
+    def steps(self) -> int:
+        return self.train.total_steps
+
+    @property
+    def episodes_per_iteration(self) -> int:
+        return self.train.episodes_per_iteration
+
+    @property
+    def ppo(self) -> dict[str, Any]:
+        """The PPO settings that differ from PPOConfig's defaults."""
+        default = to_dict(PPOConfig())
+        return {k: v for k, v in to_dict(self.train.ppo).items() if v != default[k]}
 
     @property
     def learned(self) -> bool:
-        from uamp.algos.registry import RULE_BASED_METHODS
-
         return self.method not in RULE_BASED_METHODS
 
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
+    def env_config(self) -> EnvConfig:
+        return self.train.env_config()
+
+    def record(self) -> dict[str, Any]:
+        """The cell as ``result.json`` and the tables describe it (store format 1): scenario, method,
+        seed, overrides, steps, episodes_per_iteration, eval_episodes, eval_seed and the PPO
+        settings that differ from the defaults; a rule-based cell has no training (zeros)."""
+        d = {"scenario": self.scenario, "method": self.method, "seed": self.seed, "overrides": dict(self.overrides),
+             "steps": self.steps, "episodes_per_iteration": self.episodes_per_iteration,
+             "eval_episodes": self.eval_episodes, "eval_seed": self.eval_seed, "ppo": self.ppo}
         if not self.learned:  # a rule-based cell has no training: its key must not depend on it
             d.update(seed=0, steps=0, episodes_per_iteration=0, ppo={})
         return d
-
-    def env_config(self):
-        from uamp.config import build_env_config
-        from uamp.scenarios import load_preset
-
-        return build_env_config(None, {**load_preset(self.scenario), **self.overrides})
-
-    def ppo_config(self):
-        from uamp.algos.ppo import PPOConfig
-
-        ppo = dict(self.ppo)
-        if "hidden" in ppo:
-            ppo["hidden"] = tuple(ppo["hidden"])
-        return PPOConfig(**ppo)
 
     def key(self) -> str:
         """Hash of what determines the result: the resolved env config (so that an override
         equal to the preset's value names the same cell), the method, seeds, budgets and the
         whole resolved PPOConfig. New or changed PPO defaults therefore re-key every learned
         cell (it runs again rather than pass off a result of other settings); the code
-        version is not part of the key, but every result records it."""
-        from uamp.config import to_dict
+        version is not part of the key, but every result records it.
 
-        d = self.to_dict()
+        The layout is that of store format 1, so stores written before cells wrapped a
+        TrainConfig keep their keys; training settings that format did not vary enter the
+        key only when they differ from the values it used (:data:`FORMAT1_TRAINING`)."""
+        d = self.record()
         d.pop("scenario")
         d["overrides"] = to_dict(self.env_config())
         if self.learned:
-            d["ppo"] = dataclasses.asdict(self.ppo_config())
+            d["ppo"] = to_dict(self.train.ppo)
+            d.update({k: getattr(self.train, k) for k, v in FORMAT1_TRAINING.items() if getattr(self.train, k) != v})
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def label(self) -> str:
@@ -116,136 +159,14 @@ class Cell:
         return f"{self.scenario}{'[' + extra + ']' if extra else ''}/{self.method}/s{self.seed}"
 
 
+FORMAT1_TRAINING: dict[str, Any] = {"eval_every": 10, "eval_episodes": 4, "predictor": None}
+"""training settings every cell of store format 1 ran with; a cell that changes one is another cell"""
+RUN_ONLY = ("workers", "hang_timeout_s")
+"""training settings that do not change a cell's result (the grid sets them when it runs)"""
+
+
 CONDITION_KEYS = ("density_vph", "num_avs", "style_mix")
 """overrides that define a study's conditions (the rest is the profile's road setting)"""
-
-
-@dataclass(frozen=True)
-class Profile:
-    """Budgets of one grid size."""
-
-    name: str
-    steps: int
-    seeds: tuple[int, ...]
-    eval_episodes: int
-    episodes_per_iteration: int
-    overrides: dict[str, Any] = field(default_factory=dict)
-    """road settings applied to every cell (smoke: a short road, few AVs)"""
-    ppo: dict[str, Any] = field(default_factory=dict)
-    """PPOConfig overrides of every learned cell"""
-
-
-PROFILES: dict[str, Profile] = {
-    # Minutes on 2 cores: a 300 m road, 3 AVs, tiny budgets. Checks the machinery, not the methods.
-    "smoke": Profile("smoke", steps=1_500, seeds=(0,), eval_episodes=2, episodes_per_iteration=2,
-                     overrides={"length_m": 300.0, "num_avs": 3, "warmup_s": 20.0, "max_episode_s": 100.0,
-                                "av_window_s": 60.0}),
-    # The README's first command: the full road, one seed, about a minute of training per method
-    # (at 40k steps both rMAPPO and UAMP were still "keep the lane at the limit", identical).
-    "demo": Profile("demo", steps=100_000, seeds=(0,), eval_episodes=10, episodes_per_iteration=8),
-    # The paper's setting: full road, 10 AVs, 3 training seeds, 20 held-out episodes. The budget
-    # keeps the main table (45 training runs) near 2 hours on 2 cores.
-    "paper": Profile("paper", steps=150_000, seeds=(0, 1, 2), eval_episodes=20, episodes_per_iteration=8),
-}
-
-
-@dataclass(frozen=True)
-class Study:
-    """A named grid: conditions (scenario + overrides) x methods x the profile's seeds."""
-
-    name: str
-    title: str
-    conditions: tuple[tuple[str, str, dict[str, Any]], ...]
-    """(label, preset, overrides) of each column group of the study's table"""
-    methods: tuple[str, ...]
-    """the rows: method names, or labels of ``variants``"""
-    steps: dict[str, int] = field(default_factory=dict)
-    """profile name -> budget, where the study departs from the profile's"""
-    variants: dict[str, tuple[str, dict[str, Any], str]] = field(default_factory=dict)
-    """row label -> (method, PPOConfig overrides, display name) for rows that are a method with other settings"""
-
-    def spec(self, label: str) -> tuple[str, dict[str, Any]]:
-        """(method, PPOConfig overrides) of a row."""
-        method, ppo, _ = self.variants.get(label, (label, {}, ""))
-        return method, ppo
-
-    def cells(self, profile: Profile) -> list[Cell]:
-        out: list[Cell] = []
-        steps = self.steps.get(profile.name, profile.steps)
-        for _label, preset, overrides in self.conditions:
-            for row in self.methods:
-                method, ppo = self.spec(row)
-                cell_overrides = {**profile.overrides, **overrides}
-                seeds = profile.seeds if _is_learned(method) else (0,)
-                for seed in seeds:
-                    out.append(Cell(preset, method, seed, cell_overrides, steps=steps,
-                                    episodes_per_iteration=profile.episodes_per_iteration,
-                                    eval_episodes=profile.eval_episodes, ppo={**profile.ppo, **ppo}))
-        return out
-
-    def row_of(self, cell: Cell, profile: Profile) -> str:
-        """The row label of one of this study's cells."""
-        for row in self.methods:
-            method, ppo = self.spec(row)
-            if cell.method == method and cell.ppo == {**profile.ppo, **ppo}:
-                return row
-        raise KeyError(cell.label())
-
-    def display_name(self, row: str) -> str:
-        from uamp.algos.registry import PAPER_NAMES
-
-        return self.variants[row][2] if row in self.variants else PAPER_NAMES.get(row, row)
-
-    def condition_of(self, cell: Cell) -> str:
-        for label, preset, overrides in self.conditions:
-            if cell.scenario == preset and all(cell.overrides.get(k) == v for k, v in overrides.items()):
-                return label
-        raise KeyError(cell.label())
-
-
-def _is_learned(method: str) -> bool:
-    from uamp.algos.registry import RULE_BASED_METHODS
-
-    return method not in RULE_BASED_METHODS
-
-
-LANES = (("2-Lane", "2lane", {}), ("3-Lane", "3lane", {}), ("4-Lane", "4lane", {}))
-STUDIES: dict[str, Study] = {s.name: s for s in (
-    Study("main", "Performance comparison of different methods under varying traffic scenarios", LANES,
-          ("mvcm", "rmappo", "ippo", "pdrl", "mappo-pis", "uamp")),
-    Study("ablation", "Ablation: UAMP and its two variants", LANES, ("uamp", "uamp-no-intent", "uamp-no-ucvl")),
-    Study("density", "Traffic density in the 3-Lane scenario",
-          (("Low", "3lane", {"density_vph": 800.0}), ("Medium", "3lane", {"density_vph": 1200.0}),
-           ("High", "3lane", {"density_vph": 1600.0})), ("mvcm", "rmappo", "uamp")),
-    Study("penetration", "AV penetration in the 3-Lane scenario",
-          (("5 AVs", "3lane", {"num_avs": 5}), ("10 AVs", "3lane", {"num_avs": 10}),
-           ("20 AVs", "3lane", {"num_avs": 20})), ("mvcm", "rmappo", "uamp")),
-    Study("styles", "Human driving styles in the 3-Lane scenario",
-          (("Cautious", "3lane", {"style_mix": "cautious"}), ("Medium", "3lane", {"style_mix": "balanced"}),
-           ("Aggressive", "3lane", {"style_mix": "aggressive"})), ("mvcm", "rmappo", "uamp")),
-    # The README's first command: UAMP and rMAPPO trained briefly, beside MVCM.
-    Study("demo", "Demonstration: MVCM, rMAPPO and UAMP on 3-Lane", (("3-Lane", "3lane", {}),),
-          ("mvcm", "rmappo", "uamp")),
-    # Issue-4 benchmark: does UCVL help? UAMP against its no-UCVL ablation and rMAPPO, 3 seeds, 300k steps.
-    Study("ucvl", "UAMP vs UAMP w/o UCVL vs rMAPPO on 3-Lane", (("3-Lane", "3lane", {}),),
-          ("uamp", "uamp-no-ucvl", "rmappo"), steps={"paper": 300_000}),
-    # DESIGN.md section 4: which calibrated target is better, anchored (UAMP's default) or literal?
-    Study("ucvl-target", "UCVL targets: anchored vs the paper's literal form, 3-Lane", (("3-Lane", "3lane", {}),),
-          ("uamp", "uamp-literal"), steps={"paper": 300_000},
-          variants={"uamp-literal": ("uamp", {"ucvl_target": "literal"}, "UAMP (literal target)")}),
-)}
-
-
-def study(name: str) -> Study:
-    if name not in STUDIES:
-        raise ConfigError("study", name, f"one of {', '.join(STUDIES)}")
-    return STUDIES[name]
-
-
-def profile(name: str) -> Profile:
-    if name not in PROFILES:
-        raise ConfigError("profile", name, f"one of {', '.join(PROFILES)}")
-    return PROFILES[name]
 
 
 # -- one cell -----------------------------------------------------------------------------
@@ -263,18 +184,13 @@ def run_cell(cell_dict: Mapping[str, Any], store: str, workers: int,
     A plain function of plain arguments, so that the Ray backend runs it unchanged. Holds the
     cell's lock while it runs (:class:`CellBusy` if another live process holds it)."""
 
-    cell = Cell(**dict(cell_dict))
+    cell = from_dict(Cell, cell_dict)
     with cell_lock(Path(store), cell):
         return _run_cell(cell, Path(store), workers, progress)
 
 
 def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[str, Any]], None] | None
               ) -> dict[str, Any]:
-    from uamp.algos.checkpoint import LearnedPolicy
-    from uamp.algos.registry import make_policy
-    from uamp.experiments.evaluate import run_episodes
-    from uamp.experiments.train import TrainConfig, Trainer, read_metrics, versions
-
     folder = cell_dir(store, cell)
     result_path = folder / "result.json"
     if result_path.is_file():
@@ -287,11 +203,7 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
         if (run / "checkpoints" / "latest.pt").is_file():  # stopped while training, or while evaluating
             trainer = Trainer.resume_run(run, workers=workers)
         else:
-            cfg = TrainConfig(method=cell.method, scenario=cell.scenario, overrides=dict(cell.overrides),
-                              total_steps=cell.steps, workers=workers, seed=cell.seed,
-                              episodes_per_iteration=cell.episodes_per_iteration, eval_every=10, eval_episodes=4,
-                              ppo=cell.ppo_config())
-            trainer = Trainer(cfg, run)
+            trainer = Trainer(dataclasses.replace(cell.train, workers=workers), run)
         trainer.run(progress=progress)
         env_config = trainer.env_config
         policy = LearnedPolicy(trainer.learner, cell.method, env_config)
@@ -308,11 +220,9 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
     train_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     episodes = run_episodes(policy, env_config, episodes=cell.eval_episodes, seed=cell.eval_seed)
-    from uamp import metrics
-
     pooled = metrics.summarize([t for ep in episodes for t in ep.trips])
     result = {
-        "format": "uamp-grid-cell", "version": RESULT_VERSION, "key": cell.key(), "cell": cell.to_dict(),
+        "format": "uamp-grid-cell", "version": RESULT_VERSION, "key": cell.key(), "cell": cell.record(),
         "label": cell.label(), "versions": versions(), "train": train, "train_wall_s": train_s,
         "eval_wall_s": time.perf_counter() - t1,
         "metrics": {k: pooled[k] for k in (*METRICS, "collisions", "teleports", "timeouts", "av_trips")},
@@ -344,8 +254,6 @@ def cell_lock(store: Path, cell: Cell) -> Iterator[None]:
     """Hold ``cells/<key>/lock`` (created exclusively, holding our pid) while a cell runs, so
     that two grids sharing a store never run one cell at once. A lock whose process is gone
     (a killed grid) is taken over."""
-    import psutil
-
     folder = cell_dir(store, cell)
     folder.mkdir(parents=True, exist_ok=True)
     lock = folder / "lock"
@@ -401,7 +309,7 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = 2, backend: s
             if on_start:
                 on_start(c)
             try:
-                run_cell(c.to_dict(), str(store), workers,
+                run_cell(to_dict(c), str(store), workers,
                          progress=(lambda row, c=c: on_iteration(c, row)) if on_iteration else None)
             except CellBusy as exc:
                 report.failed.append((c, str(exc)))
@@ -416,7 +324,7 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = 2, backend: s
             if on_cell:
                 on_cell(c, status)
     elif backend == "ray":
-        from uamp.experiments.ray_backend import run_cells_on_ray
+        from uamp.experiments.ray_backend import run_cells_on_ray  # Ray is optional and heavy: only when asked for
 
         def finished(c: Cell, error: str | None) -> None:
             if error is None:
@@ -427,7 +335,7 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = 2, backend: s
             if on_cell:
                 on_cell(c, "done" if error is None else f"failed: {error}")
 
-        run_cells_on_ray(todo, store, workers=workers, address=address, on_cell=finished)
+        run_cells_on_ray(todo, store, run_cell, cell_dir, workers=workers, address=address, on_cell=finished)
     else:
         raise ConfigError("backend", backend, "local or ray")
     write_tables(store)
@@ -443,6 +351,41 @@ def load_results(store: Path) -> list[dict[str, Any]]:
         if data.get("format") == "uamp-grid-cell":
             out.append(data)
     return out
+
+
+@dataclass(frozen=True)
+class StoreComparison:
+    """Two stores' results, cell by cell: which cells both hold and whether their numbers agree."""
+
+    same: list[str]
+    """labels of the cells whose metrics and every evaluated episode are identical"""
+    different: list[tuple[str, list[str]]]
+    """(label, what differs) of the cells both stores hold with other numbers"""
+    only_a: list[str]
+    only_b: list[str]
+
+    @property
+    def identical(self) -> bool:
+        return not self.different and not self.only_a and not self.only_b
+
+
+def compare_stores(a: Path, b: Path) -> StoreComparison:
+    """Compare every finished cell of store ``a`` with the cell of the same key in ``b``: its
+    metrics, its episode rows, its training budget and learning curve, exactly. Timings and
+    versions are not compared (they are the machine's, not the result's)."""
+    results_a = {r["key"]: r for r in load_results(a)}
+    results_b = {r["key"]: r for r in load_results(b)}
+    same: list[str] = []
+    different: list[tuple[str, list[str]]] = []
+    for key in sorted(results_a.keys() & results_b.keys()):
+        ra, rb = results_a[key], results_b[key]
+        diffs = [part for part in ("cell", "metrics", "episodes") if ra[part] != rb[part]]
+        for part in ("agent_steps", "iterations", "curve", "train_curve"):
+            if ra["train"].get(part) != rb["train"].get(part):
+                diffs.append(f"train.{part}")
+        (different.append((ra["label"], diffs)) if diffs else same.append(ra["label"]))
+    return StoreComparison(same, different, sorted(results_a[k]["label"] for k in results_a.keys() - results_b.keys()),
+                           sorted(results_b[k]["label"] for k in results_b.keys() - results_a.keys()))
 
 
 def _cell_columns(r: Mapping[str, Any]) -> dict[str, Any]:

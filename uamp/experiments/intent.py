@@ -1,19 +1,11 @@
 """Intent predictor experiments: record labelled data from env episodes, train by
 truncated BPTT, measure accuracy and calibration (``uamp intent record|train|eval``).
 
-Dataset (one ``.npz``, written atomically, read with ``allow_pickle=False``): one
-row per (episode, ego AV, decision step), ``K`` neighbour slots per row::
-
-    features   [N, K, F] float32  INTENT_FEATURES of each slot (uamp.models.intent)
-    adjacency  [N, K, K] bool     interaction graph (present HDVs only)
-    hdv_mask   [N, K]    bool     slot holds a present HDV
-    track_ids  [N, K]    int32    the slot's vehicle as a per-episode integer id, -1 padding
-    labels     [N, K]    int8     primitive the slot's HDV performed over the next
-                                  interval (the next step's intent_labels), -1 none
-    styles     [N, K]    int8     0 aggressive, 1 normal, 2 cautious, -1 AV / padding
-    dist_m     [N, K]    float32  ego-to-slot Euclidean distance [m], inf padding
-    episode, ego, step  [N] int32 episode index, AV index (av_3 -> 3), decision index
-    meta_json  str                format, version, env config, seeds, policy, versions
+Dataset (one ``.npz``, written atomically, read with ``allow_pickle=False``): the
+rows of :mod:`uamp.models.intent_rows` (one per episode, ego AV and decision step;
+its docstring has the layout), one array per column, plus ``meta_json`` (format,
+version, env config, seeds, policy, versions). Rows are recorded by
+:class:`~uamp.models.intent_rows.IntentRowRecorder`, the recorder RL rollouts use too.
 
 Training carries each HDV's LSTM state along an ego's sequence by track id with
 exactly the rule of :class:`~uamp.models.intent.IntentTracker` (new when the
@@ -24,7 +16,7 @@ Metrics are pure numpy functions of ``probs [M, A]`` and ``labels [M]``:
 accuracy, negative log-likelihood (nats), multi-class Brier score (sum over
 classes, in [0, 2]), expected calibration error over 10 equal-width bins of the
 top-label confidence (bin b holds confidences in [b/10, (b+1)/10), the last bin
-includes 1), and the normalised entropy H / ln|A| in [0, 1] that DESIGN.md
+includes 1), and the normalised entropy H / ln|A| in [0, 1] that docs/design.md
 section 4 uses as the scale of ε.
 """
 
@@ -43,61 +35,26 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 import numpy as np
 import torch
 
-from uamp.config import ACTIONS, STYLES, EnvConfig, build_env_config, env_config_from_dict, to_dict
+from uamp.algos.ppo_config import PPOConfig
+from uamp.algos.rule_based import RULE_BASED
 from uamp.atomic import atomic_path
-from uamp.models.intent import (INTENT_FEATURES, IntentPredictor, PredictorConfig, intent_probs, slot_distances_m)
+from uamp.config import EnvConfig, build_env_config, from_dict
+from uamp.primitives import ACTIONS, N_PRIMITIVES, Primitive
+from uamp.uncertainty import epsilon
+from uamp.env import HighwayEnv
+from uamp.models.intent import HIDDEN, INTENT_FEATURES, IntentPredictor, PredictorConfig, intent_probs
+# The row layout and its container live with the recorder; they stay importable from here.
+from uamp.models.intent_rows import (ARRAYS, DATA_FORMAT, DATA_VERSION, STYLE_CODE, IntentDataset,
+                                     IntentRowRecorder)
+from uamp.provenance import versions
 
-DATA_FORMAT = "uamp-intent-data"
-DATA_VERSION = 1
-KEEP = ACTIONS.index("keep")
-STYLE_CODE: dict[str, int] = {s: i for i, s in enumerate(STYLES)}
-"""driving style -> code in ``styles`` (anything else, AVs and padding, is -1)"""
-ARRAYS: dict[str, tuple[type, int]] = {
-    "features": (np.float32, 3), "adjacency": (np.bool_, 3), "hdv_mask": (np.bool_, 2), "track_ids": (np.int32, 2),
-    "labels": (np.int8, 2), "styles": (np.int8, 2), "dist_m": (np.float32, 2),
-    "episode": (np.int32, 1), "ego": (np.int32, 1), "step": (np.int32, 1),
-}
-"""array name -> (dtype, number of dimensions) of the dataset file"""
 
 
 class IntentDataError(ValueError):
     """A dataset or an experiment setting that cannot be used, and why."""
 
 
-# == dataset ==========================================================================
-@dataclass(frozen=True)
-class IntentDataset:
-    """Recorded rows (module docstring); arrays are read-only views of one recording."""
-
-    features: np.ndarray
-    adjacency: np.ndarray
-    hdv_mask: np.ndarray
-    track_ids: np.ndarray
-    labels: np.ndarray
-    styles: np.ndarray
-    dist_m: np.ndarray
-    episode: np.ndarray
-    ego: np.ndarray
-    step: np.ndarray
-    meta: dict[str, Any]
-
-    @property
-    def rows(self) -> int:
-        return len(self.episode)
-
-    @property
-    def max_neighbors(self) -> int:
-        return self.features.shape[1]
-
-    @property
-    def labelled(self) -> np.ndarray:
-        """[N, K] bool: HDV slots with a ground-truth intent."""
-        return self.hdv_mask & (self.labels >= 0)
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {name: getattr(self, name) for name in ARRAYS}
-
-
+# == dataset files ====================================================================
 def save_dataset(dataset: IntentDataset, path: Path) -> Path:
     """Write ``dataset`` as a compressed npz atomically (temporary file, then rename)."""
     arrays = {name: np.asarray(a, dtype=ARRAYS[name][0]) for name, a in dataset.arrays().items()}
@@ -144,8 +101,8 @@ def load_dataset(path: Path) -> IntentDataset:
         raise IntentDataError(f"dataset {path} has {stored['features'].shape[2]} features per slot, this uamp uses "
                               f"{len(INTENT_FEATURES)} ({', '.join(INTENT_FEATURES)})")
     labels = stored["labels"]
-    if labels.size and (labels.min() < -1 or labels.max() >= len(ACTIONS)):
-        raise IntentDataError(f"dataset {path}: labels outside -1..{len(ACTIONS) - 1}")
+    if labels.size and (labels.min() < -1 or labels.max() >= N_PRIMITIVES):
+        raise IntentDataError(f"dataset {path}: labels outside -1..{N_PRIMITIVES - 1}")
     for a in stored.values():
         a.setflags(write=False)
     return IntentDataset(**stored, meta=meta)
@@ -187,18 +144,13 @@ def record_episodes(env_config: EnvConfig, episodes: int, seed: int, *, policy: 
     """Play ``episodes`` episodes of traffic seed sequence ``seed`` (``reset(seed)``,
     then ``reset()``, as :func:`uamp.experiments.evaluate.run_episodes`) with the
     rule-based ``policy`` driving the AVs, and collect one row per ego and step."""
-    from uamp.algos.rule_based import RULE_BASED
-    from uamp.env import HighwayEnv
-    from uamp.experiments.train import versions
-
     if not isinstance(episodes, int) or episodes < 1:
         raise IntentDataError(f"invalid episodes={episodes!r}: at least 1")
     if policy not in RULE_BASED:
         raise IntentDataError(f"invalid policy={policy!r}: one of {', '.join(sorted(RULE_BASED))}")
     config = build_env_config(env_config, dict(getattr(RULE_BASED[policy], "env_overrides", {})))
     driver = RULE_BASED[policy](config)
-    pcfg = PredictorConfig.for_env(config)
-    cols: dict[str, list[np.ndarray]] = {name: [] for name in ARRAYS}
+    recorder = IntentRowRecorder(config)
     episode_seeds: list[int] = []
     env = HighwayEnv(config, seed=seed)
     try:
@@ -206,45 +158,19 @@ def record_episodes(env_config: EnvConfig, episodes: int, seed: int, *, policy: 
             obs, infos = env.reset(seed=seed) if ep == 0 else env.reset()
             episode_seeds.append(int(env.episode_seed))
             driver.reset()
-            track_of: dict[str, int] = {}
-            decisions: dict[str, int] = {}
+            recorder.start_episode(ep)
             while env.agents:
                 agents = list(env.agents)
-                o = np.stack([obs[a] for a in agents])
-                feats, mask, adj = pcfg.graph_inputs(o)
-                ids = [tuple(infos[a]["neighbor_ids"]) for a in agents]
-                cols["features"].append(feats)
-                cols["adjacency"].append(adj)
-                cols["hdv_mask"].append(mask)
-                cols["dist_m"].append(slot_distances_m(o, radius_m=pcfg.radius_m, lanes=pcfg.lanes))
-                cols["track_ids"].append(np.array([[track_of.setdefault(v, len(track_of)) if v else -1 for v in row]
-                                                   for row in ids], dtype=np.int32))
-                cols["styles"].append(np.array([[STYLE_CODE.get(s, -1) for s in infos[a]["neighbor_styles"]]
-                                                for a in agents], dtype=np.int8))
-                cols["episode"].append(np.full(len(agents), ep, dtype=np.int32))
-                cols["ego"].append(np.array([int(a.rsplit("_", 1)[1]) for a in agents], dtype=np.int32))
-                cols["step"].append(np.array([decisions.get(a, 0) for a in agents], dtype=np.int32))
-                for a in agents:
-                    decisions[a] = decisions.get(a, 0) + 1
-                actions = driver.act({a: obs[a] for a in agents}, {a: infos[a] for a in agents})
-                obs, _, _, _, infos = env.step(actions)
-                # The intents performed over this interval arrive with the next step's
-                # infos, aligned with this step's neighbor_ids (also for an AV that left).
-                step_labels = np.array([infos[a]["intent_labels"] for a in agents], dtype=np.int8)
-                cols["labels"].append(np.where(mask, step_labels, -1).astype(np.int8))
+                recorder.record(agents, np.stack([obs[a] for a in agents]), infos)
+                obs, _, _, _, infos = env.step(driver.act({a: obs[a] for a in agents}, {a: infos[a] for a in agents}))
+                recorder.label(infos)
             if progress:
                 progress()
     finally:
         env.close()
-    k = config.max_neighbors
-    empty = {"features": (0, k, len(INTENT_FEATURES)), "adjacency": (0, k, k)}
-    arrays = {name: (np.concatenate(parts).astype(ARRAYS[name][0]) if parts
-                     else np.zeros(empty.get(name, (0, k) if ARRAYS[name][1] == 2 else (0,)), ARRAYS[name][0]))
-              for name, parts in cols.items()}
-    meta = {"format": DATA_FORMAT, "version": DATA_VERSION, "env_config": to_dict(config), "seed": int(seed),
-            "episodes": episodes, "episode_seeds": episode_seeds, "policy": policy,
-            "features": list(INTENT_FEATURES), "style_mix": list(config.scenario.style_mix), "versions": versions()}
-    return IntentDataset(**arrays, meta=meta)
+    return recorder.dataset(seed=int(seed), episodes=episodes, episode_seeds=episode_seeds, policy=policy,
+                            features=list(INTENT_FEATURES), style_mix=list(config.scenario.style_mix),
+                            versions=versions())
 
 
 def record_dataset(env_config: EnvConfig, episodes: int, seed: int, out: Path, *, policy: str = "mvcm",
@@ -327,10 +253,10 @@ class IntentTrainConfig:
     """passes over the dataset's ego sequences"""
     seed: int = 0
     """root seed: network initialisation (seed, 1) and sequence order (seed, 2, epoch)"""
-    hidden: int = 32
+    hidden: int = HIDDEN
     """LSTM and attention width H"""
-    lr: float = 3e-3
-    """Adam learning rate"""
+    lr: float = PPOConfig.predictor_lr
+    """Adam learning rate (the one the online training of UAMP uses too)"""
     chunk_steps: int = 20
     """truncated BPTT: gradient through at most this many decisions; the state is carried on, detached"""
     batch_sequences: int = 32
@@ -425,15 +351,13 @@ def train_predictor(dataset: IntentDataset, config: IntentTrainConfig | None = N
 
 def _train(dataset: IntentDataset, cfg: IntentTrainConfig, progress: Callable[[int, float], None] | None
            ) -> tuple[IntentPredictor, PredictorConfig, dict[str, Any]]:
-    from uamp.experiments.train import versions
-
     seqs = ego_sequences(dataset)
     n_labels = int(dataset.labelled.sum())
     if n_labels == 0:
         raise IntentDataError("the dataset has no labelled HDV slot to train on (record more episodes)")
     if "env_config" not in dataset.meta:
         raise IntentDataError("the dataset's metadata has no env_config (record it with 'uamp intent record')")
-    pcfg = PredictorConfig.for_env(env_config_from_dict(dataset.meta["env_config"]), hidden=cfg.hidden)
+    pcfg = PredictorConfig.for_env(from_dict(EnvConfig, dataset.meta["env_config"]), hidden=cfg.hidden)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(_seed(cfg.seed, 1))
         model = pcfg.build()
@@ -441,7 +365,7 @@ def _train(dataset: IntentDataset, cfg: IntentTrainConfig, progress: Callable[[i
     started = time.perf_counter()
     losses = fit_epochs(model, optimiser, dataset, cfg, seed_tags=(cfg.seed, 2), sequences=seqs, progress=progress)
     model.eval()
-    prior = np.bincount(dataset.labels[dataset.labelled].astype(np.int64), minlength=len(ACTIONS)) / n_labels
+    prior = np.bincount(dataset.labels[dataset.labelled].astype(np.int64), minlength=N_PRIMITIVES) / n_labels
     summary = {"train": dataclasses.asdict(cfg), "loss_per_epoch": losses, "train_labels": n_labels,
                "train_rows": dataset.rows, "train_sequences": len(seqs), "label_prior": prior.tolist(),
                "train_wall_s": time.perf_counter() - started, "dataset_meta": _meta_summary(dataset.meta),
@@ -533,7 +457,7 @@ def constant_accuracy(labels: np.ndarray, cls: int) -> float:
     return float(np.mean(labels == cls)) if len(labels) else math.nan
 
 
-def majority_class(labels: np.ndarray, n_classes: int = len(ACTIONS)) -> int:
+def majority_class(labels: np.ndarray, n_classes: int = N_PRIMITIVES) -> int:
     return int(np.bincount(np.asarray(labels, dtype=np.int64), minlength=n_classes).argmax())
 
 
@@ -552,7 +476,7 @@ def classification_metrics(probs: np.ndarray, labels: np.ndarray, bins: int = 10
     out: dict[str, Any] = {"samples": int(len(labels)), "accuracy": accuracy(probs, labels),
                            "nll": negative_log_likelihood(probs, labels), "brier": brier_score(probs, labels),
                            "ece": expected_calibration_error(probs, labels, bins),
-                           "keep_accuracy": constant_accuracy(labels, KEEP)}
+                           "keep_accuracy": constant_accuracy(labels, int(Primitive.KEEP))}
     if len(labels):
         cls = majority_class(labels, probs.shape[1])
         out.update(majority_class=ACTIONS[cls], majority_accuracy=constant_accuracy(labels, cls),
@@ -564,11 +488,7 @@ def classification_metrics(probs: np.ndarray, labels: np.ndarray, bins: int = 10
 
 # == evaluation ================================================================================
 def _epsilon_fn() -> Callable[..., Any] | None:
-    """``uamp.uncertainty.epsilon`` if that module exists (it is written separately)."""
-    try:
-        from uamp.uncertainty import epsilon
-    except ImportError:
-        return None
+    """:func:`uamp.uncertainty.epsilon`, the proximity-weighted radius of each ego's decision."""
     return epsilon
 
 

@@ -22,20 +22,19 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from uamp.atomic import write_json
+from uamp.config import to_dict
 
 
-def _task(cell_dict: dict[str, Any], store: str, workers: int) -> dict[str, Any]:
-    from uamp.experiments.grid import run_cell
-
-    return run_cell(cell_dict, store, workers)
+RunCell = Callable[[dict[str, Any], str, int], dict[str, Any]]
+"""a cell's work: (the cell as a plain dict, the store, rollout workers) -> its result"""
 
 
-def run_cells_on_ray(cells: Iterable[Any], store: Path, *, workers: int, address: str | None,
-                     on_cell: Callable[[Any, str | None], None]) -> None:
-    """Run ``cells`` as Ray tasks; ``on_cell(cell, error or None)`` as each finishes."""
-    import ray
-
-    from uamp.experiments.grid import cell_dir
+def run_cells_on_ray(cells: Iterable[Any], store: Path, run_cell: RunCell, cell_dir: Callable[[Path, Any], Path], *,
+                     workers: int, address: str | None, on_cell: Callable[[Any, str | None], None]) -> None:
+    """Run ``run_cell`` of each of ``cells`` as a Ray task; ``on_cell(cell, error or None)`` as each
+    finishes; ``cell_dir(store, cell)`` is where a cell's result goes. The grid passes its own
+    functions, so this module imports nothing of it."""
+    import ray  # optional dependency: imported only when the Ray backend runs
 
     cells = list(cells)
     started_here = not ray.is_initialized()
@@ -49,9 +48,9 @@ def run_cells_on_ray(cells: Iterable[Any], store: Path, *, workers: int, address
             kwargs["_system_config"] = {"worker_niceness": 0}
         ray.init(address=address, **kwargs)
     try:
-        remote = ray.remote(num_cpus=workers, max_retries=1)(_task)
+        remote = ray.remote(num_cpus=workers, max_retries=1)(run_cell)
         store = Path(store).resolve()
-        pending = {remote.remote(c.to_dict(), str(store), workers): c for c in cells}
+        pending = {remote.remote(to_dict(c), str(store), workers): c for c in cells}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:

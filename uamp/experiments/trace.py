@@ -26,8 +26,9 @@ from uamp.algos.augment import PredictedIntents
 from uamp.algos.rollout import progress_of
 from uamp.algos.ucvl import UCVLContext, counterfactuals, learner_critic_value, step_epsilon
 from uamp.atomic import jsonable, write_atomic
-from uamp.config import ACTIONS, EnvConfig
+from uamp.config import EnvConfig
 from uamp.models.intent import hdv_mask, slot_distances_m
+from uamp.primitives import ACTIONS
 
 
 def _num(x: float) -> float | None:
@@ -76,7 +77,7 @@ class Tracer:
             probs = aug.last_probs
             ctx = UCVLContext.for_env(cfg, samples=learner.config.ucvl_samples,
                                       alpha_per_m=learner.config.uncertainty_alpha_per_m,
-                                      append_intents=variant.augment == "intent")
+                                      append_intents=variant.augmentation.carries_distributions)
             eps = step_epsilon(base, probs, ctx)
             if not variant.centralized_critic and not variant.recurrent:
                 cf = counterfactuals(learner_critic_value(learner), critic_in, act, probs, ctx, self.rng)

@@ -8,7 +8,7 @@ atomic checkpoint. A worker that dies or hangs is restarted by
 :class:`~uamp.experiments.workers.WorkerPool`: the episode it was playing is
 dropped and counted, and replacement episodes get new traffic seeds.
 
-Seeding (STYLE.md): every random choice derives from the run's root seed
+Seeding (docs/design.md, "Seeding"): every random choice derives from the run's root seed
 through ``numpy.random.SeedSequence`` with a tag per use: training traffic
 ``(seed, 1, iteration, episode index, attempt, 0)`` below 2**31, action sampling
 in the worker from the same traffic seed, minibatch order ``(seed, 2,
@@ -30,8 +30,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import platform
-import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,19 +40,24 @@ import torch
 
 from uamp import metrics
 from uamp.atomic import jsonable, write_atomic, write_json
-from uamp.algos.augment import augmented_obs_dim
 from uamp.algos.checkpoint import (CheckpointError, LearnedPolicy, learner_from_checkpoint, load_checkpoint,
                                    save_checkpoint)
 from uamp.algos.ppo import PPOConfig, PPOLearner, build_batch
-from uamp.algos.registry import MethodError
+from uamp.algos.registry import MethodError, check_method
 from uamp.algos.rollout import EpisodeRollout, run_episode
-from uamp.algos.ucvl import UCVLContext
 from uamp.algos.variants import VARIANTS
-from uamp.config import ConfigError, EnvConfig, build_env_config, env_config_from_dict, to_dict
+from uamp.config import ConfigError, EnvConfig, from_dict, to_dict
 from uamp.env import HighwayEnv
 from uamp.env import features as F
+from uamp.experiments.evaluate import run_episodes
+from uamp.experiments.intent import (IntentTrainConfig, accuracy, concat_datasets, fit_epochs,
+                                     negative_log_likelihood)
 from uamp.experiments.workers import Task, WorkerPool
-from uamp.scenarios import load_preset
+from uamp.models.intent import PredictorConfig, load_predictor
+from uamp.models.intent_rows import rows_dataset
+from uamp.primitives import N_PRIMITIVES
+from uamp.provenance import versions
+from uamp.scenarios import DEFAULT_PRESET, env_config_for
 
 EVAL_SEED_BASE = 2**31
 """evaluation traffic seeds are EVAL_SEED_BASE + k; training seeds are below it"""
@@ -64,14 +67,14 @@ EVAL_SEED_BASE = 2**31
 class TrainConfig:
     """One training run."""
 
-    method: str = "rmappo"
-    """learning method (a VARIANTS entry)"""
-    scenario: str = "3lane"
-    """scenario preset"""
+    method: str = field(default="rmappo", metadata={"cli_short": "-m"})
+    """learning method: ippo, rmappo, pdrl, mappo-pis, uamp, uamp-no-intent, uamp-no-ucvl"""
+    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
+    """scenario preset: 2lane, 3lane or 4lane"""
     overrides: dict[str, Any] = field(default_factory=dict)
     """scenario / env overrides on top of the preset"""
-    total_steps: int = 200_000
-    """training budget in agent decisions (one AV, one decision)"""
+    total_steps: int = field(default=200_000, metadata={"cli": "--steps"})
+    """training budget in agent decisions (one AV, one decision); with --resume, the run's own unless given"""
     episodes_per_iteration: int = 8
     """episodes collected per PPO iteration, split over the workers"""
     workers: int = 1
@@ -91,56 +94,29 @@ class TrainConfig:
     """PPO hyper-parameters"""
 
     def __post_init__(self) -> None:
-        if self.method not in VARIANTS:
-            raise MethodError(f"method {self.method!r} cannot be trained: one of {', '.join(VARIANTS)}")
+        check_method(self.method)
         checks = {"total_steps": self.total_steps >= 1, "episodes_per_iteration": self.episodes_per_iteration >= 1,
                   "workers": 1 <= self.workers <= 64, "eval_every": self.eval_every >= 0,
                   "eval_episodes": self.eval_episodes >= 1, "hang_timeout_s": self.hang_timeout_s > 0}
         for name, ok in checks.items():
             if not ok:
                 raise ConfigError(name, getattr(self, name), "see `uamp train --help`")
-        if self.predictor is not None and not VARIANTS[self.method].uses_predictor:
+        if self.predictor is not None and not (self.learned and VARIANTS[self.method].uses_predictor):
             raise ConfigError("predictor", self.predictor,
                               f"only for methods with an intent predictor "
                               f"({', '.join(m for m, v in VARIANTS.items() if v.uses_predictor)})")
 
+    @property
+    def learned(self) -> bool:
+        """the method learns (a rule-based one only names the scenario of a grid cell)"""
+        return self.method in VARIANTS
+
     def env_config(self) -> EnvConfig:
-        return build_env_config(None, {**load_preset(self.scenario), **self.overrides})
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["ppo"]["hidden"] = list(d["ppo"]["hidden"])
-        return d
-
-    @staticmethod
-    def from_dict(d: Mapping[str, Any]) -> "TrainConfig":
-        d = dict(d)
-        ppo = dict(d.pop("ppo", {}))
-        if "hidden" in ppo:
-            ppo["hidden"] = tuple(ppo["hidden"])
-        return TrainConfig(**d, ppo=PPOConfig(**ppo))
+        return env_config_for(self.scenario, self.overrides)
 
 
 def train_seed(root: int, iteration: int, worker: int, attempt: int, episode: int) -> int:
     return int(np.random.SeedSequence([root, 1, iteration, worker, attempt, episode]).generate_state(1)[0]) & 0x7FFFFFFF
-
-
-def versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version()}
-    for pkg in ("uamp", "eclipse-sumo", "libsumo", "torch", "pettingzoo", "numpy"):
-        try:
-            out[pkg] = version(pkg)
-        except PackageNotFoundError:
-            out[pkg] = "unknown"
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).resolve().parent)
-        out["git"] = rev.stdout.strip() if rev.returncode == 0 else "unknown"
-    except (OSError, subprocess.TimeoutExpired):
-        out["git"] = "unknown"
-    return out
 
 
 # -- worker side -------------------------------------------------------------------
@@ -154,13 +130,11 @@ def _worker_env_and_learner(args: Mapping[str, Any]) -> tuple[HighwayEnv, PPOLea
     if _CACHE.get("env_key") != env_key:
         if "env" in _CACHE:
             _CACHE["env"].close()
-        _CACHE["env"] = HighwayEnv(env_config_from_dict(args["env"]))
+        _CACHE["env"] = HighwayEnv(from_dict(EnvConfig, args["env"]))
         _CACHE["env_key"] = env_key
     learner_key = json.dumps([args["variant"], args["dims"], args["ppo"]], sort_keys=True)
     if _CACHE.get("learner_key") != learner_key:
-        ppo = dict(args["ppo"])
-        ppo["hidden"] = tuple(ppo["hidden"])
-        _CACHE["learner"] = PPOLearner(VARIANTS[args["variant"]], *args["dims"], PPOConfig(**ppo))
+        _CACHE["learner"] = PPOLearner(VARIANTS[args["variant"]], *args["dims"], from_dict(PPOConfig, args["ppo"]))
         _CACHE["learner_key"] = learner_key
     learner: PPOLearner = _CACHE["learner"]
     weights = dict(args["weights"])
@@ -184,13 +158,11 @@ def rollout_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[Ep
 
 def eval_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[list[metrics.Trip]]:
     """Worker task: deterministic episodes on held-out traffic, through the evaluation path."""
-    from uamp.experiments.evaluate import run_episodes
-
     env, learner = _worker_env_and_learner(args)
     env.close()  # run_episodes opens its own env (one libsumo simulation per process)
     _CACHE.pop("env_key", None)
     _CACHE.pop("env", None)
-    cfg = env_config_from_dict(args["env"])
+    cfg = from_dict(EnvConfig, args["env"])
     policy = LearnedPolicy(learner, args["method"], cfg)
     for k in range(skip, args["episodes"]):
         yield run_episodes(policy, cfg, episodes=1, seed=EVAL_SEED_BASE + args["first"] + k)[0].trips
@@ -213,18 +185,20 @@ class Trainer:
         # there are workers (the cores the run was given): 0.44 s instead of 0.57 s per
         # update with 2. Not more: with a core busy elsewhere every parallel region
         # waits for a descheduled thread (measured 6.3 s with 2 threads, 0.5 s with 1).
+        if not config.learned:
+            raise MethodError(f"method {config.method!r} cannot be trained: one of {', '.join(VARIANTS)}")
         torch.set_num_threads(max(1, min(config.workers, os.cpu_count() or 1)))
         self.run_dir = Path(run_dir)
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.env_config = config.env_config()
         sc = self.env_config.scenario
-        self.dims = (augmented_obs_dim(VARIANTS[config.method].augment, self.env_config),
-                     F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5)
+        self.dims = (VARIANTS[config.method].obs_dim(self.env_config),
+                     F.state_dim(sc.num_avs, sc.lanes, sc.length_m), N_PRIMITIVES)
         self.iteration = 0
         self.agent_steps = 0
         if resume:
             payload = load_checkpoint(self.ckpt_dir / "latest.pt")
-            stored = TrainConfig.from_dict(payload["extra"]["train_config"])
+            stored = from_dict(TrainConfig, payload["extra"]["train_config"])
             if stored.method != config.method or stored.seed != config.seed or stored.scenario != config.scenario:
                 raise CheckpointError(f"run {self.run_dir} was started as {stored.method}/{stored.scenario}/seed "
                                       f"{stored.seed}; resume it with the same settings")
@@ -246,7 +220,7 @@ class Trainer:
                 _warm_start_predictor(self.learner, Path(config.predictor), self.env_config)
             self.run_dir.mkdir(parents=True, exist_ok=True)
             write_json(self.run_dir / "config.json", {
-                "train": self.config.to_dict(), "env": to_dict(self.env_config), "versions": versions(),
+                "train": to_dict(self.config), "env": to_dict(self.env_config), "versions": versions(),
                 "command": os.environ.get("UAMP_COMMAND", "")})
         self.metrics_path = self.run_dir / "metrics.jsonl"
         self._writer = None
@@ -267,7 +241,7 @@ class Trainer:
         """Continue the run in ``run_dir`` with its stored settings; ``expect`` (e.g. a
         method or seed the user named) must agree with them."""
         payload = load_checkpoint(Path(run_dir) / "checkpoints" / "latest.pt")
-        stored = TrainConfig.from_dict(payload["extra"]["train_config"])
+        stored = from_dict(TrainConfig, payload["extra"]["train_config"])
         for key, value in (expect or {}).items():
             if value is not None and getattr(stored, key) != value:
                 raise CheckpointError(f"run {run_dir} has {key}={getattr(stored, key)!r}, not {value!r}")
@@ -305,7 +279,7 @@ class Trainer:
                         self._log(last, replace_last=True)
                     save_checkpoint(self.ckpt_dir / "final.pt", self.learner, method=cfg.method,
                                     env_config=to_dict(self.env_config), iteration=self.iteration,
-                                    agent_steps=self.agent_steps, extra={"train_config": cfg.to_dict()})
+                                    agent_steps=self.agent_steps, extra={"train_config": to_dict(cfg)})
             except KeyboardInterrupt:
                 self.interrupted = True
                 self.saved_iteration = self._checkpointed_iteration
@@ -338,13 +312,9 @@ class Trainer:
         t1 = time.perf_counter()
         trajectories = [tr for ep in episodes for tr in ep.trajectories]
         variant = self.learner.variant
-        ucvl = None
-        if variant.ucvl:
-            ucvl = UCVLContext.for_env(self.env_config, samples=cfg.ppo.ucvl_samples,
-                                       alpha_per_m=cfg.ppo.uncertainty_alpha_per_m,
-                                       append_intents=variant.augment == "intent")
+        target_context = variant.target.context(self.env_config, cfg.ppo, variant.augmentation)
         rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 5, it]))
-        batch = build_batch(self.learner, trajectories, ucvl, rng)
+        batch = build_batch(self.learner, trajectories, target_context, rng)
         lr = self.learner.set_progress(min(self.agent_steps / cfg.total_steps, 1.0))
         gen = torch.Generator().manual_seed(int(np.random.SeedSequence([cfg.seed, 2, it]).generate_state(1)[0]))
         train_stats = self.learner.update(batch, gen)
@@ -383,16 +353,13 @@ class Trainer:
         self._log(row)
         save_checkpoint(self.ckpt_dir / "latest.pt", self.learner, method=cfg.method,
                         env_config=to_dict(self.env_config), iteration=self.iteration, agent_steps=self.agent_steps,
-                        extra={"train_config": cfg.to_dict()})
+                        extra={"train_config": to_dict(cfg)})
         self._checkpointed_iteration = self.iteration
         return row
 
     def _train_predictor(self, episodes: list[EpisodeRollout], it: int) -> dict[str, float]:
         """Score the predictor on this iteration's rollouts as it predicted them online (before
         seeing their labels), then fit it on them: ``ppo.predictor_epochs`` passes."""
-        from uamp.experiments.intent import (IntentTrainConfig, accuracy, concat_datasets, fit_epochs,
-                                             negative_log_likelihood)
-
         learner, cfg = self.learner, self.config
         parts = [ep for ep in episodes if ep.intent_rows is not None]
         if not parts:
@@ -406,7 +373,7 @@ class Trainer:
             stats["intent/keep_rate"] = float(np.mean(labels == 0))
         if cfg.ppo.predictor_epochs == 0 or not len(labels):
             return stats
-        data = concat_datasets([_rows_dataset(ep.intent_rows, i, self.env_config) for i, ep in enumerate(parts)])
+        data = concat_datasets([rows_dataset(ep.intent_rows, self.env_config, episode=i) for i, ep in enumerate(parts)])
         icfg = IntentTrainConfig(hidden=cfg.ppo.predictor_hidden, lr=cfg.ppo.predictor_lr)
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # tiny per-step ops: one thread (experiments.intent)
@@ -448,7 +415,7 @@ class Trainer:
 
     def _tensorboard(self):
         if self._writer is None:
-            from torch.utils.tensorboard import SummaryWriter
+            from torch.utils.tensorboard import SummaryWriter  # heavy (tensorboard): only once a run logs
 
             # purge_step drops events of iterations after the checkpoint a resume started from.
             self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.agent_steps or None)
@@ -463,20 +430,8 @@ class Trainer:
         write_atomic(path, lambda tmp: tmp.write_text("".join(line + "\n" for line in kept)))
 
 
-def _rows_dataset(rows: Mapping[str, np.ndarray], episode: int, env_config: EnvConfig):
-    """One rollout's predictor rows as an :class:`~uamp.experiments.intent.IntentDataset` (episode ``episode``)."""
-    from uamp.experiments.intent import DATA_FORMAT, DATA_VERSION, IntentDataset
-
-    arrays = dict(rows)
-    arrays["episode"] = np.full_like(arrays["episode"], episode)
-    return IntentDataset(**arrays, meta={"format": DATA_FORMAT, "version": DATA_VERSION,
-                                         "env_config": to_dict(env_config)})
-
-
 def _warm_start_predictor(learner: PPOLearner, path: Path, env_config: EnvConfig) -> None:
     """Load a predictor trained by `uamp intent train` into the learner, after checking it fits."""
-    from uamp.models.intent import PredictorConfig, load_predictor
-
     predictor, pcfg, _ = load_predictor(path)
     want = PredictorConfig.for_env(env_config, hidden=learner.config.predictor_hidden)
     if pcfg != want:

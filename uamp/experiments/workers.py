@@ -1,6 +1,6 @@
 """A crash-proof pool of worker processes that run generator tasks, one simulation per process.
 
-libsumo runs one simulation per process (DESIGN.md section 1), so parallel
+libsumo runs one simulation per process (docs/design.md, "One simulation per process"), so parallel
 rollouts need one worker *process* per simulation. This module owns those
 processes: it hands tasks to free workers, and when a worker's process dies
 (SUMO crashed and took it down) or stops answering (SUMO hung), it kills it,
@@ -140,7 +140,7 @@ def _die_with_parent(parent_pid: int | None) -> None:
     # started us ends, so the pool asks for it only when started from the main thread.
     if parent_pid is not None and sys.platform.startswith("linux"):
         try:
-            import ctypes
+            import ctypes  # Linux only: prctl
 
             ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
         except (OSError, AttributeError):

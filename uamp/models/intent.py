@@ -3,9 +3,9 @@
 This module owns what the predictor sees and how it thinks:
 
 * :func:`neighbor_features`, :func:`hdv_mask`, :func:`interaction_graph` and
-  :func:`slot_distances_m` -- pure functions of an observation batch (layout of
-  :mod:`uamp.env.features`); nothing else is read, so the predictor runs on what
-  an AV really observes.
+  :func:`slot_distances_m` -- pure functions of an observation batch, read
+  through the env's codec (:class:`uamp.env.features.ObservationLayout`);
+  nothing else is read, so the predictor runs on what an AV really observes.
 * :class:`IntentPredictor` -- one decision step of the network: a per-HDV
   ``LSTMCell`` with shared weights (eq. 2), one graph-attention layer over the
   ego-centric interaction graph (eq. 3) and an MLP decoder to the logits of the
@@ -35,8 +35,9 @@ import torch
 from torch import Tensor, nn
 
 from uamp.atomic import atomic_path, plain, read_torch_payload
-from uamp.config import ACTIONS, EnvConfig
-from uamp.env.features import EGO_FEATURES, NEIGHBOR_FEATURES
+from uamp.config import EnvConfig
+from uamp.env.features import EGO_COLUMN, NEIGHBOR_COLUMN, DecodedObs, ObservationLayout, neighbor_blocks
+from uamp.primitives import N_PRIMITIVES
 from uamp.scenarios.build import LANE_WIDTH_M
 
 INTENT_FEATURES: tuple[str, ...] = ("dx", "dlane", "dspeed", "daccel", "lane", "speed", "accel")
@@ -44,50 +45,52 @@ INTENT_FEATURES: tuple[str, ...] = ("dx", "dlane", "dspeed", "daccel", "lane", "
 vehicle's own speed (ego speed + dspeed, / v_lim) and own acceleration (ego
 accel + daccel, / 3 m/s^2) -- both already in the observation's units."""
 FEATURE_DIM = len(INTENT_FEATURES)
-N_INTENTS = len(ACTIONS)
+N_INTENTS = N_PRIMITIVES
+HIDDEN = 32
+"""width of the LSTM state and the attention, unless a config says otherwise (the one place it is set)"""
+"""the decoder's outputs: one logit per primitive"""
 PROXIMITY_M = 40.0
 """longitudinal distance within which two HDVs are linked in the interaction graph [m]"""
 LANE_REACH = 1
 """largest lane difference of two linked HDVs [lanes]"""
 
-_EGO = {name: i for i, name in enumerate(EGO_FEATURES)}
-_NB = {name: i for i, name in enumerate(NEIGHBOR_FEATURES)}
-_NB_DIM = len(NEIGHBOR_FEATURES)
-
 
 # -- observation -> graph inputs (pure) ------------------------------------------
 def _blocks(obs: np.ndarray, max_neighbors: int | None = None) -> np.ndarray:
-    """The neighbour blocks ``[N, K, len(NEIGHBOR_FEATURES)]`` of an observation batch ``[N, D]``."""
-    obs = np.asarray(obs, dtype=np.float32)
+    """The neighbour blocks ``[N, K, len(NEIGHBOR_FEATURES)]`` of a float32 observation batch ``[N, D]``."""
     if obs.ndim != 2:
         raise ValueError(f"observations must be [N, D], got shape {obs.shape}")
-    k, rest = divmod(obs.shape[1] - len(EGO_FEATURES), _NB_DIM)
-    if rest or k < 1 or (max_neighbors is not None and k != max_neighbors):
-        raise ValueError(f"observation width {obs.shape[1]} is not {len(EGO_FEATURES)} + K x {_NB_DIM}"
-                         + (f" with K = max_neighbors = {max_neighbors}" if max_neighbors is not None else ""))
-    return obs[:, len(EGO_FEATURES):].reshape(len(obs), k, _NB_DIM)
+    nb = neighbor_blocks(obs, max_neighbors)
+    if nb.shape[1] < 1:
+        raise ValueError(f"obs has shape {obs.shape}: expected at least one neighbour slot")
+    return nb
+
+
+def _decode(obs: np.ndarray, *, radius_m: float = 1.0, lanes: int = 1) -> DecodedObs:
+    """A float32 observation batch ``[N, D]`` decoded by the env's codec. No function
+    here reads a speed, so speeds stay in units of the limit (speed_limit_mps = 1);
+    ``hdv_mask`` reads no scale at all."""
+    obs = np.asarray(obs, dtype=np.float32)
+    k = _blocks(obs).shape[1]
+    return ObservationLayout(k, lanes, speed_limit_mps=1.0, radius_m=radius_m).decode(obs)
 
 
 def neighbor_features(obs: np.ndarray, max_neighbors: int) -> np.ndarray:
-    """Per neighbour slot the :data:`INTENT_FEATURES` ``[N, K, F]``, float32; zeros for padding."""
+    """Per neighbour slot the :data:`INTENT_FEATURES` ``[N, K, F]``, float32; zeros for padding.
+    In the observation's own (scaled) units: these are the network's inputs."""
     obs = np.asarray(obs, dtype=np.float32)
     nb = _blocks(obs, max_neighbors)
-    present = nb[..., _NB["present"]:_NB["present"] + 1]
-    own_speed = obs[:, None, _EGO["speed"]] + nb[..., _NB["dspeed"]]
-    own_accel = obs[:, None, _EGO["accel"]] + nb[..., _NB["daccel"]]
-    out = np.concatenate([nb[..., [_NB[n] for n in INTENT_FEATURES[:5]]], own_speed[..., None], own_accel[..., None]],
-                         axis=-1)
+    present = nb[..., NEIGHBOR_COLUMN["present"]:NEIGHBOR_COLUMN["present"] + 1]
+    own_speed = obs[:, None, EGO_COLUMN["speed"]] + nb[..., NEIGHBOR_COLUMN["dspeed"]]
+    own_accel = obs[:, None, EGO_COLUMN["accel"]] + nb[..., NEIGHBOR_COLUMN["daccel"]]
+    out = np.concatenate([nb[..., [NEIGHBOR_COLUMN[n] for n in INTENT_FEATURES[:5]]], own_speed[..., None],
+                          own_accel[..., None]], axis=-1)
     return (out * present).astype(np.float32)
 
 
 def hdv_mask(obs: np.ndarray) -> np.ndarray:
     """``[N, K]`` bool: slots holding a present HDV (the graph's nodes)."""
-    nb = _blocks(obs)
-    return (nb[..., _NB["present"]] > 0.5) & (nb[..., _NB["is_av"]] < 0.5)
-
-
-def _lane_index(nb: np.ndarray, lanes: int) -> np.ndarray:
-    return np.rint(nb[..., _NB["lane"]] * max(lanes - 1, 1)).astype(np.int64)
+    return _decode(obs).hdv
 
 
 def interaction_graph(obs: np.ndarray, *, radius_m: float, lanes: int, proximity_m: float = PROXIMITY_M,
@@ -98,24 +101,23 @@ def interaction_graph(obs: np.ndarray, *, radius_m: float, lanes: int, proximity
 
     ``radius_m`` and ``lanes`` undo the observation's scaling (dx / R, lane / (lanes-1)).
     """
-    nb = _blocks(obs)
-    node = hdv_mask(obs)
-    x_m = nb[..., _NB["dx"]].astype(np.float64) * radius_m
-    lane = _lane_index(nb, lanes)
+    seen = _decode(obs, radius_m=radius_m, lanes=lanes)
+    node, x_m, lane = seen.hdv, seen.dx_m, seen.lane
     near = np.abs(x_m[:, :, None] - x_m[:, None, :]) <= proximity_m + 1e-6  # float32 obs: 40 m stays 40 m
     relevant = np.abs(lane[:, :, None] - lane[:, None, :]) <= lane_reach
-    k = nb.shape[1]
+    k = node.shape[1]
     return near & relevant & node[:, :, None] & node[:, None, :] & ~np.eye(k, dtype=bool)[None]
 
 
 def slot_distances_m(obs: np.ndarray, *, radius_m: float, lanes: int) -> np.ndarray:
-    """Euclidean ego-to-slot distance ``[N, K]`` [m] as the env measures it (lateral =
-    lane difference x lane width); inf for padding. The input of the proximity weights of ε."""
-    nb = _blocks(obs)
-    dx_m = nb[..., _NB["dx"]].astype(np.float64) * radius_m
-    dlane = np.rint(nb[..., _NB["dlane"]] * max(lanes - 1, 1))
-    dist = np.hypot(dx_m, dlane * LANE_WIDTH_M)
-    return np.where(nb[..., _NB["present"]] > 0.5, dist, np.inf).astype(np.float32)
+    """Euclidean ego-to-slot distance ``[N, K]`` [m] float32 (lateral = lane difference x
+    lane width); inf for padding. The input of the proximity weights of ε."""
+    seen = _decode(obs, radius_m=radius_m, lanes=lanes)
+    # The lateral offset is taken in float32 (the lane difference times a float32 3.2 m),
+    # where seen.distance_m, the env's own distance, takes it in float64: the two can
+    # differ by one float32 step. Kept so that ε stays as it has always been computed.
+    lateral_m = seen.dlane.astype(np.float32) * np.float32(LANE_WIDTH_M)
+    return np.where(seen.present, np.hypot(seen.dx_m, lateral_m), np.inf).astype(np.float32)
 
 
 # -- the network (eqs. 2-4) ----------------------------------------------------------
@@ -149,7 +151,7 @@ class IntentPredictor(nn.Module):
     outside ``hdv_mask`` get a zero state and zero logits.
     """
 
-    def __init__(self, feature_dim: int = FEATURE_DIM, hidden: int = 32, n_intents: int = N_INTENTS) -> None:
+    def __init__(self, feature_dim: int = FEATURE_DIM, hidden: int = HIDDEN, n_intents: int = N_INTENTS) -> None:
         super().__init__()
         self.feature_dim = feature_dim
         self.hidden = hidden
@@ -189,7 +191,7 @@ class PredictorConfig:
 
     feature_dim: int = FEATURE_DIM
     """width of u_t^v (eq. 2)"""
-    hidden: int = 32
+    hidden: int = HIDDEN
     """LSTM and attention width H"""
     n_intents: int = N_INTENTS
     """number of primitives (decoder outputs)"""
@@ -205,7 +207,7 @@ class PredictorConfig:
     """graph edge: lane difference [lanes]"""
 
     @classmethod
-    def for_env(cls, env_config: EnvConfig, hidden: int = 32) -> "PredictorConfig":
+    def for_env(cls, env_config: EnvConfig, hidden: int = HIDDEN) -> "PredictorConfig":
         return cls(hidden=hidden, max_neighbors=env_config.max_neighbors, radius_m=env_config.perception_radius_m,
                    lanes=env_config.scenario.lanes)
 

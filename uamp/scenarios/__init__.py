@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 from importlib import resources
-from typing import Any
+from typing import Any, Mapping
 
 import yaml
 
-from uamp.config import ConfigError
+from uamp.config import ConfigError, EnvConfig, build_env_config
 
 PRESETS: tuple[str, ...] = ("2lane", "3lane", "4lane")
 """Scenario presets of the paper's main table."""
+DEFAULT_PRESET = "3lane"
+"""the preset a command uses when none is named"""
 
 
 def load_preset(name: str) -> dict[str, Any]:
@@ -23,6 +25,12 @@ def load_preset(name: str) -> dict[str, Any]:
     flat.update(data.get("env", {}))
     flat.update({f"reward.{k}": v for k, v in data.get("reward", {}).items()})
     return flat
+
+
+def env_config_for(preset: str, overrides: Mapping[str, Any] | None = None) -> EnvConfig:
+    """The env config of scenario ``preset`` with flat ``overrides`` on top (scenario or env
+    fields, ``reward.<term>``): the one place where a preset and overrides become a config."""
+    return build_env_config(None, {**load_preset(preset), **dict(overrides or {})})
 
 
 def preset_description(name: str) -> str:

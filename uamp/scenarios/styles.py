@@ -3,7 +3,7 @@
 The paper (appendix A, table 4) gives each style a driver imperfection
 ``sigma`` and a ``minGap``. SUMO's ``IDM`` and ``EIDM`` car-following models
 ignore ``sigma`` (measured on SUMO 1.28: identical acceleration spread for
-sigma 0 and 0.8, DESIGN.md section 1), so the styles would not differ. We
+sigma 0 and 0.8, docs/design.md, "Driver imperfection: sigma"), so the styles would not differ. We
 realise the paper's sigma through two of EIDM's driver-error parameters, the
 errors in estimating the gap and the leader's speed:
 

@@ -18,7 +18,7 @@ from uamp.sim.session import SumoSession
 
 SPEED_MODE_ALL_CHECKS_OFF = 32
 """SUMO speed mode with every safety check off: ``setSpeed`` is applied exactly,
-so an AV that acts unsafely can crash (DESIGN.md section 1)."""
+so an AV that acts unsafely can crash (docs/design.md, "Controlling an AV")."""
 LANE_CHANGE_MODE_TRACI_ONLY = 0
 """No autonomous lane changes and TraCI requests executed without regard for
 others, so SUMO's LC2013 can neither override nor undo an agent's choice."""
@@ -127,7 +127,7 @@ class HighwaySim:
         """Constant acceleration for ``duration_s``: SUMO's ``setAcceleration`` changes
         the speed by exactly accel x step per step (measured), one call per decision
         instead of a ``setSpeed`` every step; ``slowDown`` would brake harder than asked
-        even in speed mode 32 (DESIGN.md section 1)."""
+        even in speed mode 32 (docs/design.md, "Controlling an AV")."""
         self.api.vehicle.setAcceleration(veh_id, float(accel_mps2), float(duration_s))
 
     def advance(self, n_steps: int, watch: set[str] | None = None) -> IntervalEvents:

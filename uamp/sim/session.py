@@ -1,7 +1,7 @@
 """One running SUMO simulation over libsumo (in-process) or TraCI (socket).
 
 libsumo is one simulation per process: a second ``start`` silently replaces
-the first (DESIGN.md section 1). This module refuses that with a clear error
+the first (docs/design.md, "One simulation per process"). This module refuses that with a clear error
 instead, so parallel rollouts must use one process per simulation. TraCI runs
 SUMO as a child process; every live TraCI session is closed at interpreter
 exit (``atexit``), after an exception or Ctrl-C included, so no SUMO process
@@ -45,7 +45,7 @@ class SumoSession:
                     "close the other env first, or use backend='traci' (slower), "
                     "or run each simulation in its own process")
             os.environ.setdefault("SUMO_HOME", sumo_environ()["SUMO_HOME"])
-            import libsumo
+            import libsumo  # loads the simulator into this process: only for a libsumo session
 
             try:
                 libsumo.start([binary, *args])
@@ -70,7 +70,7 @@ class SumoSession:
         retried every 20 ms and the child is killed if connecting fails for any
         reason, KeyboardInterrupt included.
         """
-        from sumolib.miscutils import getFreeSocketPort
+        from sumolib.miscutils import getFreeSocketPort  # TraCI sessions only (sumo-gui, several per process)
         from traci.connection import Connection
 
         port = getFreeSocketPort()

@@ -1,0 +1,565 @@
+"""Studies as data: the built-in files give the cells the hard-coded studies gave, a user's file runs,
+a malformed one is refused in one line naming the field."""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from uamp.algos.registry import METHODS
+from uamp.cli import app
+from uamp.experiments.grid import GRID_EVAL_SEED, Cell, load_results
+from uamp.experiments.studies import (BUILTIN_STUDIES, PROFILES, STUDIES, Profile, Study, StudyError, check_study,
+                                      load_study, study)
+
+SMOKE_ROAD = {"length_m": 300.0, "num_avs": 3, "warmup_s": 20.0, "max_episode_s": 100.0, "av_window_s": 60.0}
+
+
+def test_the_shared_profiles_are_the_papers_budgets():
+    assert PROFILES == {
+        "smoke": Profile("smoke", steps=1_500, seeds=(0,), eval_episodes=2, episodes_per_iteration=2,
+                         overrides=SMOKE_ROAD),
+        "demo": Profile("demo", steps=100_000, seeds=(0,), eval_episodes=10, episodes_per_iteration=8),
+        "paper": Profile("paper", steps=150_000, seeds=(0, 1, 2), eval_episodes=20, episodes_per_iteration=8)}
+
+
+def test_a_built_in_study_gives_the_cells_written_out_by_hand():
+    # density at smoke: each condition's overrides over the smoke road; MVCM has one cell (seed 0)
+    expected = []
+    for density in (800.0, 1200.0, 1600.0):
+        road = {**SMOKE_ROAD, "density_vph": density}
+        expected += [Cell.of("3lane", "mvcm", 0, road, steps=1_500, episodes_per_iteration=2, eval_episodes=2),
+                     Cell.of("3lane", "rmappo", 0, road, steps=1_500, episodes_per_iteration=2, eval_episodes=2),
+                     Cell.of("3lane", "uamp", 0, road, steps=1_500, episodes_per_iteration=2, eval_episodes=2)]
+    cells = STUDIES["density"].cells(PROFILES["smoke"])
+    assert cells == expected
+    assert [c.key() for c in cells] == [c.key() for c in expected]
+    assert [c.label() for c in cells][:2] == ["3lane[density_vph=800.0,num_avs=3]/mvcm/s0",
+                                              "3lane[density_vph=800.0,num_avs=3]/rmappo/s0"]
+    # ucvl-target at paper: the study's own budget (300k) and a row that is uamp with the literal target
+    st = STUDIES["ucvl-target"]
+    expected = [Cell.of("3lane", "uamp", s, {}, steps=300_000, episodes_per_iteration=8, eval_episodes=20,
+                     eval_seed=GRID_EVAL_SEED, ppo=ppo)
+                for ppo in ({}, {"ucvl_target": "literal"}) for s in (0, 1, 2)]
+    cells = st.cells(PROFILES["paper"])
+    assert cells == expected
+    assert len({c.key() for c in cells}) == 6
+    assert [st.row_of(c, PROFILES["paper"]) for c in cells] == ["uamp"] * 3 + ["uamp-literal"] * 3
+    assert [st.display_name(r) for r in st.methods] == ["UAMP", "UAMP (literal target)"]
+    assert {st.condition_of(c) for c in cells} == {"3-Lane"}
+    assert st.spec("uamp-literal") == ("uamp", {"ucvl_target": "literal"}) and st.spec("uamp") == ("uamp", {})
+
+
+def test_every_built_in_study_gives_the_cells_of_the_hard_coded_studies():
+    # FROZEN_CELLS: key and label of every cell, in order, computed from the hard-coded studies
+    # of uamp/experiments/grid.py before they became files
+    assert list(STUDIES) == list(BUILTIN_STUDIES)
+    assert sorted(FROZEN_CELLS) == sorted(f"{s}/{p}" for s in BUILTIN_STUDIES for p in PROFILES)
+    for name, frozen in FROZEN_CELLS.items():
+        study_name, profile_name = name.split("/")
+        st = STUDIES[study_name]
+        pr = st.profile(profile_name)
+        check_study(st, pr)
+        cells = st.cells(pr)
+        assert tuple(f"{c.key()} {c.label()}" for c in cells) == frozen, name
+        # every cell is found again in its row and its condition, as the report looks them up
+        for c in cells:
+            assert st.row_of(c, pr) in st.methods and st.condition_of(c) in [label for label, _, _ in st.conditions]
+
+
+def test_the_studies_folder_holds_the_built_in_studies_and_the_profiles():
+    folder = resources.files("uamp.experiments").joinpath("studies")
+    files = sorted(p.name for p in folder.iterdir() if p.name.endswith(".yaml"))
+    assert files == sorted([*(f"{n}.yaml" for n in BUILTIN_STUDIES), "profiles.yaml"])
+    for name in BUILTIN_STUDIES:
+        text = folder.joinpath(f"{name}.yaml").read_text()
+        assert yaml.safe_load(text)["name"] == name and text.startswith("# ")  # each says why it is as it is
+        assert STUDIES[name].source == f"{name}.yaml"
+    assert study("ucvl").steps == {"paper": 300_000} and study("main") is STUDIES["main"]
+
+
+TINY = """\
+name: tiny-user-study
+title: MVCM on a short 3-lane road
+conditions:
+  - {label: short, preset: 3lane, overrides: {max_episode_s: 60.0, av_window_s: 30.0}}
+methods: [mvcm]
+profiles:
+  quick: {steps: 200, seeds: [0, 1], eval_episodes: 1, episodes_per_iteration: 1}
+"""
+
+
+def test_a_user_study_file_runs_and_its_store_holds_the_cell(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "my.yaml").write_text(TINY)
+    st = load_study("my.yaml")
+    assert st.profile_names == ("smoke", "demo", "paper", "quick")
+    assert st.profile("quick") == Profile("quick", steps=200, seeds=(0, 1), eval_episodes=1, episodes_per_iteration=1)
+    expected = Cell.of("3lane", "mvcm", 0, {**SMOKE_ROAD, "max_episode_s": 60.0, "av_window_s": 30.0}, steps=1_500,
+                    episodes_per_iteration=2, eval_episodes=2)
+    assert st.cells(st.profile("smoke")) == [expected]
+    runner = CliRunner()
+    result = runner.invoke(app, ["grid", "run", "my.yaml", "--profile", "smoke", "--store", "store", "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    said = " ".join(result.output.split())
+    assert "study tiny-user-study (MVCM on a short 3-lane road), profile smoke: 1 cells" in said
+    results = load_results(tmp_path / "store")
+    assert [r["key"] for r in results] == [expected.key()]
+    assert results[0]["cell"] == expected.record() and len(results[0]["episodes"]) == 2
+    assert results[0]["metrics"]["av_trips"] == 2 * 3
+    status = runner.invoke(app, ["grid", "status", "my.yaml", "--profile", "smoke", "--store", "store"])
+    assert status.exit_code == 0 and expected.key() in status.output and "yes" in status.output
+    report = runner.invoke(app, ["report", "my.yaml", "--profile", "smoke", "--store", "store", "--out", "out"])
+    assert report.exit_code == 0, report.output
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert md.startswith("# MVCM on a short 3-lane road") and "`uamp grid run my.yaml --profile smoke" in md
+    assert "| MVCM |" in md
+
+
+def _study(**changes: object) -> str:
+    data: dict[str, object] = {"name": "my-study", "title": "t", "conditions": [{"label": "A", "preset": "3lane"}],
+                               "methods": ["mvcm"]}
+    data.update(changes)
+    return yaml.safe_dump({k: v for k, v in data.items() if v is not None}, sort_keys=False)
+
+
+VARIANT = {"lit": {"method": "uamp", "ppo": {"ucvl_target": "literl"}}}
+MALFORMED = [
+    (_study(conditions=[{"label": "A", "preset": "3lane"}, {"label": "B", "preset": "3lane",
+                                                            "overrides": {"num_avs": 0}}]),
+     "my-study.yaml: conditions[1].overrides.num_avs: invalid num_avs=0: an integer >= 1"),
+    (_study(methods=["mvcm", "uamp", "ppo"]),
+     f"my-study.yaml: methods[2]: unknown method 'ppo': one of {', '.join(METHODS)}"),
+    (_study(methods=None), "my-study.yaml: missing field 'methods'"),
+    (_study(conditions=None, condition=[{"label": "A", "preset": "3lane"}]),
+     "my-study.yaml: unknown key 'condition' (allowed: name, title, conditions, methods, steps, variants, profiles)"),
+    ("name: my-study\ntitle: t\nmethods: [mvcm\n",
+     "my-study.yaml: line 4, column 1: not valid YAML: expected ',' or ']', but got '<stream end>' "
+     "(while parsing a flow sequence at line 3, column 10)"),
+    ("name: my-study\ntitle: a: b\n",
+     "my-study.yaml: line 2, column 9: not valid YAML: mapping values are not allowed here"),
+    ("", "my-study.yaml: a study is a mapping of name, title, conditions, methods, steps, variants, profiles, "
+         "not an empty file"),
+    (_study(conditions=[{"label": "A", "preset": "5lane"}]),
+     "my-study.yaml: conditions[0].preset: invalid scenario='5lane': one of 2lane, 3lane, 4lane"),
+    (_study(conditions=[{"label": "A", "preset": "3lane", "overide": {}}]),
+     "my-study.yaml: conditions[0]: unknown key 'overide' (allowed: label, preset, overrides)"),
+    (_study(conditions=[{"label": False, "preset": "3lane"}]),
+     "my-study.yaml: invalid conditions[0].label=False: a non-empty string (quote it if YAML reads it as a number or "
+     "a yes/no)"),
+    (_study(steps={"paper": 0}), "my-study.yaml: invalid steps.paper=0: an integer >= 1"),
+    (_study(steps={"papr": 300000}), "my-study.yaml: steps.papr: unknown profile 'papr': one of smoke, demo, paper"),
+    (_study(profiles={"quick": {"steps": 10, "seeds": [0], "eval_episodes": 1}}),
+     "my-study.yaml: profiles.quick: missing field 'episodes_per_iteration'"),
+    (_study(profiles={"smoke": {"steps": 10, "seeds": [0], "eval_episodes": 1, "episodes_per_iteration": 1}}),
+     "my-study.yaml: profiles.smoke: 'smoke' is a shared profile (smoke, demo, paper): change its budget with "
+     "steps: {smoke: N}, or name yours otherwise"),
+    (_study(methods=["mvcm", "lit"], variants={"lit": {"method": "mvcm"}}),
+     "my-study.yaml: invalid variants.lit.method='mvcm': a learned method (a rule-based one has no PPO settings)"),
+    # refused at the profile (check_study), before anything runs
+    (_study(methods=["mvcm", "lit"], variants=VARIANT),
+     "my-study.yaml: variants.lit.ppo.ucvl_target: invalid ppo.ucvl_target='literl': one of anchored, literal"),
+    (_study(conditions=[{"label": "A", "preset": "3lane"},
+                        {"label": "B", "preset": "3lane", "overrides": {"density_vph": 800.0}}]),
+     "my-study.yaml: conditions[1]: its cells would be reported as condition 'A' (they have all its overrides): give "
+     "'A' the setting in which the two differ"),
+    (_study(methods=["uamp", "lit"], variants={"lit": {"method": "uamp"}}),
+     "my-study.yaml: variants.lit: the same method and PPO settings as row 'uamp' at profile smoke"),
+]
+
+
+@pytest.mark.parametrize("text, message", MALFORMED)
+def test_a_malformed_study_file_is_one_line_naming_the_field(tmp_path, monkeypatch, text, message):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "my-study.yaml").write_text(text)
+    with pytest.raises(StudyError) as err:
+        st = load_study("my-study.yaml")
+        check_study(st, st.profile("smoke"))
+    assert str(err.value) == message and "\n" not in str(err.value)
+    for command in (["grid", "run"], ["grid", "status"], ["report"]):
+        result = CliRunner().invoke(app, [*command, "my-study.yaml", "--store", "s"])
+        assert result.exit_code == 2, result.output
+        assert " ".join(result.output.split()) == f"error: {message}"  # the CLI's one line, wrapped at 80 columns
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_condition_valid_alone_is_refused_at_a_profile_it_cannot_run_at(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    # 25 AVs fit the full road's 90 s AV window (30 vehicles), not the smoke road's 60 s one (20)
+    (tmp_path / "s.yaml").write_text(_study(conditions=[{"label": "A", "preset": "3lane",
+                                                         "overrides": {"num_avs": 25}}]))
+    st = load_study("s.yaml")
+    check_study(st, st.profile("paper"))
+    result = CliRunner().invoke(app, ["grid", "run", "s.yaml", "--profile", "smoke", "--store", "store"])
+    assert result.exit_code == 2
+    line = " ".join(result.output.split())
+    assert line.startswith("error: s.yaml: conditions[0].overrides.num_avs: invalid num_avs=25: at most 20")
+    assert line.endswith("(at profile smoke)") and not (tmp_path / "store").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["grid", "run", "nosuch.yaml"], "error: nosuch.yaml: no such file"),
+    (["grid", "status", "studies/nosuch"], "error: studies/nosuch: no such file"),
+    (["report", "nosuch"], "error: invalid study='nosuch': one of main, ablation, density, penetration, styles, demo, "
+                           "ucvl, ucvl-target, or the path of a study's YAML file"),
+])
+def test_a_study_that_is_neither_built_in_nor_a_file_is_refused(tmp_path, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(app, [*args, "--store", "s"])
+    assert result.exit_code == 2 and " ".join(result.output.split()) == message
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_user_profile_is_offered_with_the_shared_ones(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "my.yaml").write_text(TINY)
+    result = CliRunner().invoke(app, ["grid", "status", "my.yaml", "--profile", "huge", "--store", "s"])
+    assert result.exit_code == 2
+    assert " ".join(result.output.split()) == "error: invalid --profile='huge': one of smoke, demo, paper, quick"
+    result = CliRunner().invoke(app, ["grid", "status", "my.yaml", "--profile", "quick", "--store", "s"])
+    assert result.exit_code == 0 and result.output.count("3lane/mvcm/s0") == 1  # rule-based: one cell, seed 0
+
+
+def test_a_study_made_in_code_names_itself_in_its_errors():
+    st = Study("mine", "Mine", (("A", "3lane", {"num_avs": 25}),), ("mvcm",))
+    with pytest.raises(StudyError, match=r"^study mine: conditions\[0\]\.overrides\.num_avs: invalid num_avs=25"):
+        check_study(st, PROFILES["smoke"])
+
+
+FROZEN_CELLS: dict[str, tuple[str, ...]] = {
+    "main/smoke": (
+        "fcbb99aabb131ce8 2lane[num_avs=3]/mvcm/s0",
+        "eba56c53c9f393cb 2lane[num_avs=3]/rmappo/s0",
+        "a5bd20891cdf2f36 2lane[num_avs=3]/ippo/s0",
+        "21d1fddaaf2e4970 2lane[num_avs=3]/pdrl/s0",
+        "6b1e21a7d447d6a2 2lane[num_avs=3]/mappo-pis/s0",
+        "002d86dad012ef49 2lane[num_avs=3]/uamp/s0",
+        "5ff6b818a5302e19 3lane[num_avs=3]/mvcm/s0",
+        "15e4af9310e41f10 3lane[num_avs=3]/rmappo/s0",
+        "0b87e984e7baa6eb 3lane[num_avs=3]/ippo/s0",
+        "4a50a8fd459cc60e 3lane[num_avs=3]/pdrl/s0",
+        "e0e24bbf9853f7e9 3lane[num_avs=3]/mappo-pis/s0",
+        "10dfe49a002c2d99 3lane[num_avs=3]/uamp/s0",
+        "0804de82c2981e75 4lane[num_avs=3]/mvcm/s0",
+        "5750698978f37fa9 4lane[num_avs=3]/rmappo/s0",
+        "a389c2832da0a763 4lane[num_avs=3]/ippo/s0",
+        "c216deaaf6eda805 4lane[num_avs=3]/pdrl/s0",
+        "0fd9b7c4be00a017 4lane[num_avs=3]/mappo-pis/s0",
+        "701841b49d8477e2 4lane[num_avs=3]/uamp/s0",
+    ),
+    "main/demo": (
+        "da0c18aa43be8b2c 2lane/mvcm/s0",
+        "02c77f80bd4247c9 2lane/rmappo/s0",
+        "8f4296e88877c5fd 2lane/ippo/s0",
+        "56224d6335f8d64a 2lane/pdrl/s0",
+        "c7f908983a94f57d 2lane/mappo-pis/s0",
+        "2fda298b41829d79 2lane/uamp/s0",
+        "24b4b20cc0954889 3lane/mvcm/s0",
+        "c4da24db4adc9543 3lane/rmappo/s0",
+        "97c4837f111b7d57 3lane/ippo/s0",
+        "b3df6802eeed3b0d 3lane/pdrl/s0",
+        "bd9a048356f9d447 3lane/mappo-pis/s0",
+        "481f51f8357a4bbc 3lane/uamp/s0",
+        "b0b65b6fbe4a158a 4lane/mvcm/s0",
+        "7a951402fd7edc8e 4lane/rmappo/s0",
+        "4130654a76d6048a 4lane/ippo/s0",
+        "741e12c6a04df961 4lane/pdrl/s0",
+        "4da8b9f8c068716c 4lane/mappo-pis/s0",
+        "7dd25044a2f3eef1 4lane/uamp/s0",
+    ),
+    "main/paper": (
+        "67d792762b8258df 2lane/mvcm/s0",
+        "6987cea3c047e141 2lane/rmappo/s0",
+        "97425145bfd2e00f 2lane/rmappo/s1",
+        "f9c619c174201361 2lane/rmappo/s2",
+        "7189dc2f82e2a339 2lane/ippo/s0",
+        "edd3d352e022fd41 2lane/ippo/s1",
+        "77641286ccb6e67c 2lane/ippo/s2",
+        "f527975aab146a1c 2lane/pdrl/s0",
+        "28497648abe249ce 2lane/pdrl/s1",
+        "e1a2e6c6c199b8be 2lane/pdrl/s2",
+        "2b059b1c6c6b8102 2lane/mappo-pis/s0",
+        "b091e676b57b8ee3 2lane/mappo-pis/s1",
+        "57fd5a01aea0fd7f 2lane/mappo-pis/s2",
+        "6ef5eb0731c05d02 2lane/uamp/s0",
+        "a8dd72f8e531760b 2lane/uamp/s1",
+        "f81b4ccf4b41e764 2lane/uamp/s2",
+        "34bd23a11bf3ec41 3lane/mvcm/s0",
+        "aff7873442e1f00c 3lane/rmappo/s0",
+        "a3d6465928c796a6 3lane/rmappo/s1",
+        "e85ba3d924970744 3lane/rmappo/s2",
+        "4cc6b7e334f91c26 3lane/ippo/s0",
+        "e0ffb748e4f77c1a 3lane/ippo/s1",
+        "80d6e56c91883f6a 3lane/ippo/s2",
+        "4558f0d6a20a5443 3lane/pdrl/s0",
+        "fc39289271af2723 3lane/pdrl/s1",
+        "ccf9e4bf3737b461 3lane/pdrl/s2",
+        "e6723f2f5b106ef4 3lane/mappo-pis/s0",
+        "c9ed34acc3e25f1c 3lane/mappo-pis/s1",
+        "e4b90771a7d70ee5 3lane/mappo-pis/s2",
+        "44bb49b4124980c1 3lane/uamp/s0",
+        "cbc500e12ecd4f5c 3lane/uamp/s1",
+        "e9f21cb5a6ee0323 3lane/uamp/s2",
+        "f32050ddef187ed1 4lane/mvcm/s0",
+        "87338a665522267d 4lane/rmappo/s0",
+        "38d0a40404309e70 4lane/rmappo/s1",
+        "cbfa15670b82cd43 4lane/rmappo/s2",
+        "b4b56db67c623689 4lane/ippo/s0",
+        "fffebd0f8274b0c9 4lane/ippo/s1",
+        "9c944da74a181bcd 4lane/ippo/s2",
+        "9cbe569860facbb6 4lane/pdrl/s0",
+        "4ad447a8ff46ca27 4lane/pdrl/s1",
+        "9e58821026513644 4lane/pdrl/s2",
+        "8268d3c80682e153 4lane/mappo-pis/s0",
+        "ebac16bce0605cbf 4lane/mappo-pis/s1",
+        "aacb1da70ff43ddd 4lane/mappo-pis/s2",
+        "a592c33875d8ae28 4lane/uamp/s0",
+        "ace48a2a5d036843 4lane/uamp/s1",
+        "727f4e133748887d 4lane/uamp/s2",
+    ),
+    "ablation/smoke": (
+        "002d86dad012ef49 2lane[num_avs=3]/uamp/s0",
+        "647b5e5d8887f06f 2lane[num_avs=3]/uamp-no-intent/s0",
+        "1a3cab8e29cdf460 2lane[num_avs=3]/uamp-no-ucvl/s0",
+        "10dfe49a002c2d99 3lane[num_avs=3]/uamp/s0",
+        "8beea7de431bf089 3lane[num_avs=3]/uamp-no-intent/s0",
+        "9b24745cc5ecc1ce 3lane[num_avs=3]/uamp-no-ucvl/s0",
+        "701841b49d8477e2 4lane[num_avs=3]/uamp/s0",
+        "603dd55e1312b780 4lane[num_avs=3]/uamp-no-intent/s0",
+        "712a3cca922ea948 4lane[num_avs=3]/uamp-no-ucvl/s0",
+    ),
+    "ablation/demo": (
+        "2fda298b41829d79 2lane/uamp/s0",
+        "a75ffa5f3ee91a87 2lane/uamp-no-intent/s0",
+        "a3e49120aaee1260 2lane/uamp-no-ucvl/s0",
+        "481f51f8357a4bbc 3lane/uamp/s0",
+        "79bb427b0c13cc36 3lane/uamp-no-intent/s0",
+        "3b095e7cc3464165 3lane/uamp-no-ucvl/s0",
+        "7dd25044a2f3eef1 4lane/uamp/s0",
+        "cd3b1cdebf06ea85 4lane/uamp-no-intent/s0",
+        "51cea6a52ab3e6e9 4lane/uamp-no-ucvl/s0",
+    ),
+    "ablation/paper": (
+        "6ef5eb0731c05d02 2lane/uamp/s0",
+        "a8dd72f8e531760b 2lane/uamp/s1",
+        "f81b4ccf4b41e764 2lane/uamp/s2",
+        "bf7abea41dc2f27b 2lane/uamp-no-intent/s0",
+        "421eacf701d5907d 2lane/uamp-no-intent/s1",
+        "63080405be3d5d4b 2lane/uamp-no-intent/s2",
+        "499c4ba122cc0776 2lane/uamp-no-ucvl/s0",
+        "3ca18eade88ecf2b 2lane/uamp-no-ucvl/s1",
+        "21f832d2395c3d35 2lane/uamp-no-ucvl/s2",
+        "44bb49b4124980c1 3lane/uamp/s0",
+        "cbc500e12ecd4f5c 3lane/uamp/s1",
+        "e9f21cb5a6ee0323 3lane/uamp/s2",
+        "3a5790e3fc1cee5b 3lane/uamp-no-intent/s0",
+        "28fa2f45eb76bcd0 3lane/uamp-no-intent/s1",
+        "12d574c28eb73e59 3lane/uamp-no-intent/s2",
+        "9db9b8f0093bc3d5 3lane/uamp-no-ucvl/s0",
+        "2c56a75fa933296e 3lane/uamp-no-ucvl/s1",
+        "52634fc8fa272458 3lane/uamp-no-ucvl/s2",
+        "a592c33875d8ae28 4lane/uamp/s0",
+        "ace48a2a5d036843 4lane/uamp/s1",
+        "727f4e133748887d 4lane/uamp/s2",
+        "481236a62d6a2459 4lane/uamp-no-intent/s0",
+        "e31385bcc87e204f 4lane/uamp-no-intent/s1",
+        "fc18662dd6309cbd 4lane/uamp-no-intent/s2",
+        "2413012ecc924c08 4lane/uamp-no-ucvl/s0",
+        "2aa01c5003477b59 4lane/uamp-no-ucvl/s1",
+        "0937cdfdcbc9cbc2 4lane/uamp-no-ucvl/s2",
+    ),
+    "density/smoke": (
+        "606b2d90e6ac4f05 3lane[density_vph=800.0,num_avs=3]/mvcm/s0",
+        "45a1e3314b153f9a 3lane[density_vph=800.0,num_avs=3]/rmappo/s0",
+        "41ff208d3ae7cd1f 3lane[density_vph=800.0,num_avs=3]/uamp/s0",
+        "5ff6b818a5302e19 3lane[density_vph=1200.0,num_avs=3]/mvcm/s0",
+        "15e4af9310e41f10 3lane[density_vph=1200.0,num_avs=3]/rmappo/s0",
+        "10dfe49a002c2d99 3lane[density_vph=1200.0,num_avs=3]/uamp/s0",
+        "c2e83c6de0151dcc 3lane[density_vph=1600.0,num_avs=3]/mvcm/s0",
+        "6e06f8b955279dec 3lane[density_vph=1600.0,num_avs=3]/rmappo/s0",
+        "991173ad5954e952 3lane[density_vph=1600.0,num_avs=3]/uamp/s0",
+    ),
+    "density/demo": (
+        "de41257278df8524 3lane[density_vph=800.0]/mvcm/s0",
+        "f174d3d16e5c0f59 3lane[density_vph=800.0]/rmappo/s0",
+        "0de4c0f76a907091 3lane[density_vph=800.0]/uamp/s0",
+        "24b4b20cc0954889 3lane[density_vph=1200.0]/mvcm/s0",
+        "c4da24db4adc9543 3lane[density_vph=1200.0]/rmappo/s0",
+        "481f51f8357a4bbc 3lane[density_vph=1200.0]/uamp/s0",
+        "34ec69492e838b59 3lane[density_vph=1600.0]/mvcm/s0",
+        "f65404d5902f4347 3lane[density_vph=1600.0]/rmappo/s0",
+        "71b1c120b000f08f 3lane[density_vph=1600.0]/uamp/s0",
+    ),
+    "density/paper": (
+        "d34b855192515273 3lane[density_vph=800.0]/mvcm/s0",
+        "779e5fe3ee4a4722 3lane[density_vph=800.0]/rmappo/s0",
+        "5b4d201579c1832a 3lane[density_vph=800.0]/rmappo/s1",
+        "9f2234677392996b 3lane[density_vph=800.0]/rmappo/s2",
+        "ef7a8bc2ae6ea9d4 3lane[density_vph=800.0]/uamp/s0",
+        "96706432b36ecd48 3lane[density_vph=800.0]/uamp/s1",
+        "d7010e2d48838fa2 3lane[density_vph=800.0]/uamp/s2",
+        "34bd23a11bf3ec41 3lane[density_vph=1200.0]/mvcm/s0",
+        "aff7873442e1f00c 3lane[density_vph=1200.0]/rmappo/s0",
+        "a3d6465928c796a6 3lane[density_vph=1200.0]/rmappo/s1",
+        "e85ba3d924970744 3lane[density_vph=1200.0]/rmappo/s2",
+        "44bb49b4124980c1 3lane[density_vph=1200.0]/uamp/s0",
+        "cbc500e12ecd4f5c 3lane[density_vph=1200.0]/uamp/s1",
+        "e9f21cb5a6ee0323 3lane[density_vph=1200.0]/uamp/s2",
+        "26e6c58df4882898 3lane[density_vph=1600.0]/mvcm/s0",
+        "6e45cdd8a9bdd8fc 3lane[density_vph=1600.0]/rmappo/s0",
+        "7c91947a8a298c22 3lane[density_vph=1600.0]/rmappo/s1",
+        "abf4149a5eebf3fe 3lane[density_vph=1600.0]/rmappo/s2",
+        "6c0d64d779cad551 3lane[density_vph=1600.0]/uamp/s0",
+        "5de0212b9935447e 3lane[density_vph=1600.0]/uamp/s1",
+        "74c731c4b1794982 3lane[density_vph=1600.0]/uamp/s2",
+    ),
+    "penetration/smoke": (
+        "54abe793a8bf37e6 3lane[num_avs=5]/mvcm/s0",
+        "6fc95bd97a1c328b 3lane[num_avs=5]/rmappo/s0",
+        "c9bc0160acc227a6 3lane[num_avs=5]/uamp/s0",
+        "292bdac6249980c7 3lane[num_avs=10]/mvcm/s0",
+        "2b8ec44280bbe785 3lane[num_avs=10]/rmappo/s0",
+        "19d649d835224fd6 3lane[num_avs=10]/uamp/s0",
+        "5bb8e5e54f21dfcd 3lane[num_avs=20]/mvcm/s0",
+        "8ca7bccf379945f0 3lane[num_avs=20]/rmappo/s0",
+        "c349d83241b16c4c 3lane[num_avs=20]/uamp/s0",
+    ),
+    "penetration/demo": (
+        "303a989a36151a90 3lane[num_avs=5]/mvcm/s0",
+        "4407b27971ffb0f0 3lane[num_avs=5]/rmappo/s0",
+        "002427433a12a242 3lane[num_avs=5]/uamp/s0",
+        "24b4b20cc0954889 3lane[num_avs=10]/mvcm/s0",
+        "c4da24db4adc9543 3lane[num_avs=10]/rmappo/s0",
+        "481f51f8357a4bbc 3lane[num_avs=10]/uamp/s0",
+        "3030bcb987502fd9 3lane[num_avs=20]/mvcm/s0",
+        "7015ac237cbe6b55 3lane[num_avs=20]/rmappo/s0",
+        "8dec5865b6af35e5 3lane[num_avs=20]/uamp/s0",
+    ),
+    "penetration/paper": (
+        "b466dd5742ae2e17 3lane[num_avs=5]/mvcm/s0",
+        "0166bf351a2b30f5 3lane[num_avs=5]/rmappo/s0",
+        "f9bedee77c99ea8b 3lane[num_avs=5]/rmappo/s1",
+        "6fa7adf89bd30aad 3lane[num_avs=5]/rmappo/s2",
+        "82d38b426ab0b4bd 3lane[num_avs=5]/uamp/s0",
+        "683b65c329647192 3lane[num_avs=5]/uamp/s1",
+        "8308d642989d8826 3lane[num_avs=5]/uamp/s2",
+        "34bd23a11bf3ec41 3lane[num_avs=10]/mvcm/s0",
+        "aff7873442e1f00c 3lane[num_avs=10]/rmappo/s0",
+        "a3d6465928c796a6 3lane[num_avs=10]/rmappo/s1",
+        "e85ba3d924970744 3lane[num_avs=10]/rmappo/s2",
+        "44bb49b4124980c1 3lane[num_avs=10]/uamp/s0",
+        "cbc500e12ecd4f5c 3lane[num_avs=10]/uamp/s1",
+        "e9f21cb5a6ee0323 3lane[num_avs=10]/uamp/s2",
+        "5812ddb47c5e4d98 3lane[num_avs=20]/mvcm/s0",
+        "f1e8c56eb272ac7d 3lane[num_avs=20]/rmappo/s0",
+        "fa946b1a83385bca 3lane[num_avs=20]/rmappo/s1",
+        "2bd5e76317752bbd 3lane[num_avs=20]/rmappo/s2",
+        "78ba3e3bdf4eacf1 3lane[num_avs=20]/uamp/s0",
+        "1a459b3dd07df869 3lane[num_avs=20]/uamp/s1",
+        "a34e97e373c325d3 3lane[num_avs=20]/uamp/s2",
+    ),
+    "styles/smoke": (
+        "a6f476ed21021d2f 3lane[num_avs=3,style_mix=cautious]/mvcm/s0",
+        "d79349e570bcefde 3lane[num_avs=3,style_mix=cautious]/rmappo/s0",
+        "c8a182cba6ff9511 3lane[num_avs=3,style_mix=cautious]/uamp/s0",
+        "5ff6b818a5302e19 3lane[num_avs=3,style_mix=balanced]/mvcm/s0",
+        "15e4af9310e41f10 3lane[num_avs=3,style_mix=balanced]/rmappo/s0",
+        "10dfe49a002c2d99 3lane[num_avs=3,style_mix=balanced]/uamp/s0",
+        "440e459a6b026c2b 3lane[num_avs=3,style_mix=aggressive]/mvcm/s0",
+        "5b9d66445cd7e847 3lane[num_avs=3,style_mix=aggressive]/rmappo/s0",
+        "0b0a5a6c656380c6 3lane[num_avs=3,style_mix=aggressive]/uamp/s0",
+    ),
+    "styles/demo": (
+        "0be4d659dc5ab3a2 3lane[style_mix=cautious]/mvcm/s0",
+        "f162445ea8ae7e2f 3lane[style_mix=cautious]/rmappo/s0",
+        "0600456602d367aa 3lane[style_mix=cautious]/uamp/s0",
+        "24b4b20cc0954889 3lane[style_mix=balanced]/mvcm/s0",
+        "c4da24db4adc9543 3lane[style_mix=balanced]/rmappo/s0",
+        "481f51f8357a4bbc 3lane[style_mix=balanced]/uamp/s0",
+        "a1cb0b8e64ff89a3 3lane[style_mix=aggressive]/mvcm/s0",
+        "36e53dac38c031cc 3lane[style_mix=aggressive]/rmappo/s0",
+        "f03847b775178e91 3lane[style_mix=aggressive]/uamp/s0",
+    ),
+    "styles/paper": (
+        "386047abab6d77bb 3lane[style_mix=cautious]/mvcm/s0",
+        "a89991be5343881e 3lane[style_mix=cautious]/rmappo/s0",
+        "82ffd26ba3a5784f 3lane[style_mix=cautious]/rmappo/s1",
+        "1772a4727914a929 3lane[style_mix=cautious]/rmappo/s2",
+        "9b8d59ac1e540bd6 3lane[style_mix=cautious]/uamp/s0",
+        "9972c20879437559 3lane[style_mix=cautious]/uamp/s1",
+        "dcd61012a9934735 3lane[style_mix=cautious]/uamp/s2",
+        "34bd23a11bf3ec41 3lane[style_mix=balanced]/mvcm/s0",
+        "aff7873442e1f00c 3lane[style_mix=balanced]/rmappo/s0",
+        "a3d6465928c796a6 3lane[style_mix=balanced]/rmappo/s1",
+        "e85ba3d924970744 3lane[style_mix=balanced]/rmappo/s2",
+        "44bb49b4124980c1 3lane[style_mix=balanced]/uamp/s0",
+        "cbc500e12ecd4f5c 3lane[style_mix=balanced]/uamp/s1",
+        "e9f21cb5a6ee0323 3lane[style_mix=balanced]/uamp/s2",
+        "2af993d4d5ec0c1d 3lane[style_mix=aggressive]/mvcm/s0",
+        "9b18c1ea196bb328 3lane[style_mix=aggressive]/rmappo/s0",
+        "c74176a74f16dc6c 3lane[style_mix=aggressive]/rmappo/s1",
+        "82d252d7950cf210 3lane[style_mix=aggressive]/rmappo/s2",
+        "51d8711e89488d5f 3lane[style_mix=aggressive]/uamp/s0",
+        "8a86334050657189 3lane[style_mix=aggressive]/uamp/s1",
+        "2c4b9c3e2ba2fcad 3lane[style_mix=aggressive]/uamp/s2",
+    ),
+    "demo/smoke": (
+        "5ff6b818a5302e19 3lane[num_avs=3]/mvcm/s0",
+        "15e4af9310e41f10 3lane[num_avs=3]/rmappo/s0",
+        "10dfe49a002c2d99 3lane[num_avs=3]/uamp/s0",
+    ),
+    "demo/demo": (
+        "24b4b20cc0954889 3lane/mvcm/s0",
+        "c4da24db4adc9543 3lane/rmappo/s0",
+        "481f51f8357a4bbc 3lane/uamp/s0",
+    ),
+    "demo/paper": (
+        "34bd23a11bf3ec41 3lane/mvcm/s0",
+        "aff7873442e1f00c 3lane/rmappo/s0",
+        "a3d6465928c796a6 3lane/rmappo/s1",
+        "e85ba3d924970744 3lane/rmappo/s2",
+        "44bb49b4124980c1 3lane/uamp/s0",
+        "cbc500e12ecd4f5c 3lane/uamp/s1",
+        "e9f21cb5a6ee0323 3lane/uamp/s2",
+    ),
+    "ucvl/smoke": (
+        "10dfe49a002c2d99 3lane[num_avs=3]/uamp/s0",
+        "9b24745cc5ecc1ce 3lane[num_avs=3]/uamp-no-ucvl/s0",
+        "15e4af9310e41f10 3lane[num_avs=3]/rmappo/s0",
+    ),
+    "ucvl/demo": (
+        "481f51f8357a4bbc 3lane/uamp/s0",
+        "3b095e7cc3464165 3lane/uamp-no-ucvl/s0",
+        "c4da24db4adc9543 3lane/rmappo/s0",
+    ),
+    "ucvl/paper": (
+        "29aac3210d344065 3lane/uamp/s0",
+        "6fa98f87001c4f68 3lane/uamp/s1",
+        "379aa2bbc92bac82 3lane/uamp/s2",
+        "dd4edc908335efbd 3lane/uamp-no-ucvl/s0",
+        "7066f01ac37e29de 3lane/uamp-no-ucvl/s1",
+        "0ecbeafa612f8d40 3lane/uamp-no-ucvl/s2",
+        "eb234e99b44b5348 3lane/rmappo/s0",
+        "49adc742f5d1d1d3 3lane/rmappo/s1",
+        "0060955e4796708b 3lane/rmappo/s2",
+    ),
+    "ucvl-target/smoke": (
+        "10dfe49a002c2d99 3lane[num_avs=3]/uamp/s0",
+        "fd78ad48b8c29403 3lane[num_avs=3]/uamp/s0",
+    ),
+    "ucvl-target/demo": (
+        "481f51f8357a4bbc 3lane/uamp/s0",
+        "458fc20220f23fca 3lane/uamp/s0",
+    ),
+    "ucvl-target/paper": (
+        "29aac3210d344065 3lane/uamp/s0",
+        "6fa98f87001c4f68 3lane/uamp/s1",
+        "379aa2bbc92bac82 3lane/uamp/s2",
+        "84725e72431a7a64 3lane/uamp/s0",
+        "d52a8c46b3927281 3lane/uamp/s1",
+        "8b1439beb41c3bbe 3lane/uamp/s2",
+    ),
+}

@@ -1,0 +1,133 @@
+"""The package's imports run one way (docs/design.md, "Package layout"), with no circle, at the top of modules.
+
+Read from the source with ``ast`` (nothing is imported), so the check sees the
+arrows as a reader of the code does.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "uamp"
+
+LAYERS: dict[str, int] = {
+    # the edges: settings, names and pure helpers every layer may use
+    "uamp.config": 0, "uamp.primitives": 0, "uamp.provenance": 0, "uamp.atomic": 0, "uamp.checks": 0,
+    "uamp.metrics": 0, "uamp.sumo_install": 0, "uamp.uncertainty": 0,
+    # the house, bottom up
+    "uamp.scenarios": 1, "uamp.sim": 2, "uamp.env": 3, "uamp.models": 4, "uamp.algos": 5, "uamp.experiments": 6,
+    "uamp.render": 7, "uamp.report": 7, "uamp.cli": 8,
+}
+"""rank of each part: a module imports only parts of its rank or below"""
+
+LAZY_IMPORTS_ALLOWED = {
+    # optional or heavy dependencies, imported where they are needed (each says so in a comment)
+    "matplotlib", "matplotlib.pyplot", "matplotlib.figure", "matplotlib.lines", "matplotlib.animation",
+    "ray", "libsumo", "sumo", "sumolib.miscutils", "traci.connection", "torch", "torch.utils.tensorboard",
+    "ctypes", "uamp.experiments.ray_backend",
+    # `import uamp` stays light: the env (SUMO) is imported when an env is made
+    "uamp.env", "uamp.scenarios",
+}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in PACKAGE.rglob("*.py"):
+        parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(path: Path) -> tuple[set[str], list[tuple[int, str]]]:
+    """(modules imported at module level, (line, module) of imports inside functions or classes)."""
+    tree = ast.parse(path.read_text())
+    top: set[str] = set()
+    nested: list[tuple[int, str]] = []
+
+    def names(node: ast.AST) -> list[str]:
+        if isinstance(node, ast.Import):
+            return [a.name for a in node.names]
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            return [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+        return []
+
+    def type_checking(node: ast.If) -> bool:
+        return isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING"
+
+    for node in tree.body:
+        if isinstance(node, ast.If) and type_checking(node):
+            continue
+        top.update(names(node))
+        for inner in ast.walk(node):
+            if inner is not node and isinstance(inner, (ast.Import, ast.ImportFrom)):
+                nested += [(inner.lineno, n) for n in names(inner)[:1]]
+    return top, nested
+
+
+def _internal(imported: set[str]) -> set[str]:
+    """The package modules among imported names (``from uamp.env import features`` names uamp.env.features)."""
+    return {n for n in imported if n in MODULES}
+
+
+def _part(module: str) -> str:
+    for prefix in sorted(LAYERS, key=len, reverse=True):
+        if module == prefix or module.startswith(prefix + "."):
+            return prefix
+    return module
+
+
+def test_every_module_has_a_layer():
+    assert {m for m in MODULES if m != "uamp" and _part(m) not in LAYERS} == set()
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if m != "uamp"))
+def test_imports_point_down_the_house(module):
+    top, _ = _imports(MODULES[module])
+    rank = LAYERS[_part(module)]
+    upward = sorted(m for m in _internal(top) if LAYERS.get(_part(m), 0) > rank)
+    assert upward == [], f"{module} (rank {rank}) imports {upward}"
+
+
+def test_no_import_circle():
+    graph = {m: _internal(_imports(p)[0]) - {m} for m, p in MODULES.items()}
+    # a package's __init__ importing its own submodules is not a circle of the house
+    graph = {m: {d for d in deps if not (m != "uamp" and d.startswith(m + "."))} for m, deps in graph.items()}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m: str) -> None:
+        state[m] = 1
+        stack.append(m)
+        for d in sorted(graph.get(m, ())):
+            if state.get(d) == 1:
+                raise AssertionError("import circle: " + " -> ".join(stack[stack.index(d):] + [d]))
+            if d not in state:
+                visit(d)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m)
+
+
+def test_imports_inside_functions_are_only_optional_or_heavy_dependencies():
+    hidden = [f"{m}:{line} {name}" for m, p in MODULES.items() for line, name in _imports(p)[1]
+              if name not in LAZY_IMPORTS_ALLOWED]
+    assert hidden == []
+
+
+def test_the_check_sees_a_circle_and_an_upward_arrow(tmp_path):
+    """The checks above on a made-up package: they must not pass everything."""
+    a = tmp_path / "a.py"
+    a.write_text("from uamp.cli import app\nimport uamp.env\n\ndef f():\n    import uamp.algos.ppo\n")
+    top, nested = _imports(a)
+    assert _internal(top) == {"uamp.cli", "uamp.env"} and nested == [(5, "uamp.algos.ppo")]
+    assert LAYERS[_part("uamp.cli")] > LAYERS[_part("uamp.env.features")]

@@ -1,0 +1,271 @@
+"""``uamp grid run | status``, ``uamp report``, ``uamp render``: studies as resumable grids, their reports,
+and episodes drawn.
+
+A study is a built-in name or a user's YAML file (:mod:`uamp.experiments.studies`);
+its cells run as resumable grids (:mod:`uamp.experiments.grid`). Options are
+derived from :class:`GridSettings`, :class:`BackendSettings`,
+:class:`RenderSettings` and the scenario's fields (:mod:`uamp.cli.options`).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+from rich.markup import escape
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from uamp.algos.registry import PAPER_NAMES, check_method, make_policy
+from uamp.cli.common import JsonOpt, console, err_console, one_line_errors, save_json
+from uamp.cli.options import Group, Settings, with_settings
+from uamp.config import ConfigError, ScenarioConfig, build_env_config
+from uamp.experiments.grid import compare_stores, is_done, run_grid
+from uamp.experiments.studies import check_study, study
+from uamp.render import RenderError, record_episode, write_animation, write_time_space, write_trace
+from uamp.report import FORMATS, HEADERS, paper_name, write_report
+from uamp.scenarios import DEFAULT_PRESET, env_config_for
+
+grid_app = typer.Typer(no_args_is_help=True, help="Run the paper's studies as grids of cells (resumable).")
+
+
+@dataclass(frozen=True)
+class GridSettings:
+    """Which study, at which profile, in which store."""
+
+    study: str = field(metadata={"cli_argument": True})
+    """study: a built-in name (main, ablation, density, penetration, styles, demo, ucvl, ucvl-target) or the
+    path of a study's YAML file"""
+    profile: str = "smoke"
+    """budget profile: smoke, demo, paper, or one the study file defines"""
+    store: Path = Path("results")
+    """results store (cells/, cells.csv, episodes.csv)"""
+
+
+@dataclass(frozen=True)
+class BackendSettings:
+    """Where a grid's cells run."""
+
+    workers: int = 2
+    """rollout workers per training run"""
+    backend: str = "local"
+    """local (worker processes) or ray"""
+    address: Optional[str] = None
+    """Ray cluster address (default: start a local Ray)"""
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("local", "ray"):
+            raise ConfigError("backend", self.backend, "local or ray")
+        if not (isinstance(self.workers, int) and 1 <= self.workers <= 64):
+            raise ConfigError("workers", self.workers, "1 to 64")
+        if self.address is not None and self.backend != "ray":
+            raise ConfigError("address", self.address, "only with --backend ray")
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """What ``uamp render`` plays and how it draws it."""
+
+    method: str = field(default="uamp", metadata={"cli_short": "-m"})
+    """method (learned ones need --checkpoint)"""
+    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
+    """scenario preset: 2lane, 3lane or 4lane"""
+    seed: int = 0
+    """traffic seed of the episode"""
+    out: Path = Path("render")
+    """output folder"""
+    format: str = "gif"
+    """animation format: gif or mp4 (needs ffmpeg)"""
+    fps: int = 4
+    """animation frames (decisions) per second"""
+    gui: bool = False
+    """also watch the episode in sumo-gui (needs a display)"""
+
+    def __post_init__(self) -> None:
+        check_method(self.method)
+        if self.format not in ("gif", "mp4"):
+            raise ConfigError("format", self.format, "gif or mp4")
+        if not (isinstance(self.fps, int) and self.fps >= 1):
+            raise ConfigError("fps", self.fps, "at least 1")
+
+
+def grid_run(where: Settings, backend: Settings) -> None:
+    """Run every cell of STUDY not yet in the store; a killed grid resumes where it stopped."""
+    g, b = where.build(GridSettings), backend.build(BackendSettings)
+    _grid_run(g.study, g.profile, g.store, b.workers, b.backend, b.address)
+
+
+def _grid_run(name: str, profile_name: str, store: Path, workers: int, backend: str, address: str | None) -> None:
+    st = study(name)
+    pr = st.profile(profile_name)
+    check_study(st, pr)  # every scenario must be valid before anything runs
+    cells = st.cells(pr)
+    os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
+    unique = {c.key(): c for c in cells}
+    done_before = sum(is_done(store, c) for c in unique.values())
+    console.print(f"study {st.name} ({st.title}), profile {pr.name}: {len(unique)} cells, {done_before} already "
+                  f"done, store {store}")
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=err_console) as progress:
+        grid_task = progress.add_task("cells", total=len(unique), completed=done_before)
+        cell_task = progress.add_task("", total=1, visible=False)
+
+        def start(c: Any) -> None:
+            progress.update(cell_task, description=f"  {escape(c.label())}", total=max(c.steps, 1), completed=0,
+                            visible=c.learned)
+
+        def iteration(c: Any, row: dict[str, Any]) -> None:
+            progress.update(cell_task, completed=min(row["agent_steps"], c.steps))
+
+        def finished(c: Any, status: str) -> None:
+            if status != "skipped":
+                progress.advance(grid_task)
+                progress.console.print(f"{escape(c.label())}: {escape(status)}")
+
+        report = run_grid(cells, store, workers=workers, backend=backend, address=address, on_cell=finished,
+                          on_start=start, on_iteration=iteration)
+    console.print(f"{len(report.done)} cells run, {len(report.skipped)} skipped (done before), "
+                  f"{len(report.failed)} failed; tables: {store / 'cells.csv'}, {store / 'episodes.csv'}")
+    for c, error in report.failed:
+        err_console.print(f"[red]failed[/] {escape(c.label())}: {escape(error)}")
+    if report.failed:
+        raise typer.Exit(1)
+
+
+def grid_status(where: Settings) -> None:
+    """Which cells of STUDY are done."""
+    g = where.build(GridSettings)
+    st = study(g.study)
+    pr = st.profile(g.profile)
+    check_study(st, pr)
+    table = Table(title=f"{st.name} / {g.profile} in {g.store}")
+    for col in ("cell", "key", "done"):
+        table.add_column(col)
+    cells = {c.key(): c for c in st.cells(pr)}
+    for key, c in cells.items():
+        table.add_row(escape(c.label()), key, "yes" if is_done(g.store, c) else "no")
+    console.print(table)
+
+
+def grid_compare(
+    store_a: Annotated[Path, typer.Argument(help="a results store")],
+    store_b: Annotated[Path, typer.Argument(help="the store to compare it with")],
+    subset: Annotated[bool, typer.Option(
+        help="STORE_A may hold cells STORE_B does not (a grid checked against a larger committed store)")] = False,
+    json_path: JsonOpt = None,
+) -> None:
+    """Are two stores' results the same? Every cell both hold, metrics and episodes compared exactly
+    (for example a grid before and after a change of code, or on Ray and locally); exit code 1 if not."""
+    for store in (store_a, store_b):
+        if not (store / "cells").is_dir():
+            raise ConfigError("store", str(store), "a results store (a folder with cells/)")
+    cmp = compare_stores(store_a, store_b)
+    table = Table(title=f"{store_a} vs {store_b}")
+    for col in ("cell", "result"):
+        table.add_column(col)
+    for label in cmp.same:
+        table.add_row(escape(label), "identical")
+    for label, parts in cmp.different:
+        table.add_row(escape(label), "[red]differs:[/] " + escape(", ".join(parts)))
+    for label in cmp.only_a:
+        table.add_row(escape(label), f"only in {escape(str(store_a))}")
+    for label in cmp.only_b:
+        table.add_row(escape(label), f"only in {escape(str(store_b))}")
+    console.print(table)
+    console.print(f"{len(cmp.same)} identical, {len(cmp.different)} different, {len(cmp.only_a)} only in "
+                  f"{store_a}, {len(cmp.only_b)} only in {store_b}")
+    if json_path:
+        save_json(json_path, {"identical": cmp.identical, "same": cmp.same,
+                              "different": [{"cell": c, "parts": p} for c, p in cmp.different],
+                              "only_a": cmp.only_a, "only_b": cmp.only_b})
+    if cmp.different or cmp.only_b or (cmp.only_a and not subset):
+        raise typer.Exit(1)
+
+
+def report_cmd(
+    where: Settings,
+    out: Annotated[Optional[Path], typer.Option(help="output folder (default docs/results/STUDY-PROFILE)")] = None,
+) -> None:
+    """Write the study's report (Markdown, HTML, figures) from the results store."""
+    g = where.build(GridSettings)
+    name, profile_name, store = g.study, g.profile, g.store
+    st = study(name)
+    pr = st.profile(profile_name)
+    check_study(st, pr)
+    if not (store / "cells").is_dir():
+        raise ConfigError("store", str(store), f"a results store with finished cells (run `uamp grid run {name} "
+                                               f"--profile {profile_name} --store {store}` first)")
+    folder = out or Path("docs") / "results" / f"{st.name}-{profile_name}"
+    data = write_report(st, store, folder, profile=pr,
+                        command=f"uamp grid run {name} --profile {profile_name} --store {store}")
+    _print_table(st, data)
+    console.print(f"report: {folder / 'report.md'} and {folder / 'report.html'}"
+                  + (f" ({len(data['missing'])} entries not yet in the store)" if data["missing"] else ""))
+
+
+def render_cmd(
+    settings: Settings, overrides: Settings,
+    checkpoint: Annotated[Optional[Path], typer.Option(help="trained policy of a learning method")] = None,
+) -> None:
+    """Render one episode: an animation (top view, ε per AV, collisions) and a time-space diagram."""
+    r = settings.build(RenderSettings)
+    if r.gui and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        raise ConfigError("gui", True, "a display (DISPLAY is not set); render to files without --gui")
+    cfg = env_config_for(r.scenario, overrides.overrides())
+    policy = make_policy(r.method, cfg, checkpoint)
+    if r.gui:
+        cfg = build_env_config(cfg, {"backend": "traci", "gui": True})
+    if r.format == "mp4":
+        from matplotlib import animation  # heavy: only when an .mp4 is asked for
+
+        if not animation.writers.is_available("ffmpeg"):
+            raise RenderError("an .mp4 needs ffmpeg on the PATH; use --format gif")
+    with Progress(TextColumn("{task.description}"), console=err_console) as progress:
+        progress.add_task(f"playing {r.method} on {r.scenario}, seed {r.seed}", total=None)
+        trace = record_episode(policy, cfg, seed=r.seed, method=PAPER_NAMES.get(r.method, r.method))
+    out = r.out
+    anim = write_animation(trace, out / f"episode.{r.format}", fps=r.fps)
+    ts = write_time_space(trace, out / "time_space.png")
+    write_time_space(trace, out / "time_space.pdf")
+    write_trace(trace, out / "trace.json")
+    console.print(f"{len(trace.frames)} frames, {len(trace.collisions)} collision(s): {anim}, {ts}, "
+                  f"{out / 'trace.json'}")
+
+
+def _print_table(st: Any, data: dict[str, Any]) -> None:
+    """The report's table on the terminal, one block per condition: mean ± 95% interval over seeds."""
+    for label, _, _ in st.conditions:
+        table = Table(title=f"{st.title}: {label}" if len(st.conditions) > 1 else st.title)
+        table.add_column("Method")
+        for m in HEADERS:
+            table.add_column(HEADERS[m], justify="right")
+        for method in st.methods:
+            e = data["table"].get(f"{label}|{method}")
+            row = [paper_name(method, st)]
+            for m in HEADERS:
+                if e is None or e["mean"][m] != e["mean"][m]:
+                    row.append("–")
+                    continue
+                text = FORMATS[m].format(e["mean"][m])
+                if e["seeds"] > 1 and e["high"][m] == e["high"][m]:
+                    text += " ± " + FORMATS[m].format((e["high"][m] - e["low"][m]) / 2)
+                row.append(text)
+            table.add_row(*row)
+        console.print(table)
+
+
+GRID = Group(GridSettings)
+grid_app.command("run")(one_line_errors(with_settings(where=GRID, backend=Group(BackendSettings))(grid_run)))
+grid_app.command("status")(one_line_errors(with_settings(where=GRID)(grid_status)))
+grid_app.command("compare")(one_line_errors(grid_compare))
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(grid_app, name="grid", help="The paper's studies as resumable grids of cells.")
+    app.command("report")(one_line_errors(with_settings(where=GRID)(report_cmd)))
+    app.command("render")(one_line_errors(with_settings(settings=Group(RenderSettings),
+                                                        overrides=Group(ScenarioConfig, override=True))(render_cmd)))

@@ -1,0 +1,219 @@
+"""``uamp scenario``, ``uamp eval``, ``uamp train``: build a scenario, evaluate methods, train one.
+
+Every setting's option is derived from its config dataclass (:mod:`uamp.cli.options`):
+the scenario's fields (:class:`uamp.config.ScenarioConfig`) override the preset,
+``eval`` takes :class:`uamp.experiments.evaluate.EvalConfig`, ``train`` takes
+:class:`uamp.experiments.train.TrainConfig` and :class:`uamp.algos.ppo.PPOConfig`.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from uamp.algos.ppo import PPOConfig
+from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS, check_method, make_policy
+from uamp.cli.common import (METRIC_COLUMNS, JsonOpt, UsageError, console, err_console, format_metric,
+                             one_line_errors, progress_bar, save_json)
+from uamp.cli.options import Group, Settings, with_settings
+from uamp.config import STYLES, ScenarioConfig, to_dict
+from uamp.experiments.evaluate import EvalConfig, run_episodes, summarize_runs
+from uamp.experiments.trace import Tracer
+from uamp.experiments.train import TrainConfig, Trainer
+from uamp.scenarios import DEFAULT_PRESET, env_config_for
+from uamp.scenarios.build import build_scenario, generate_demand, write_routes as write_route_file
+
+SCENARIO_OVERRIDES = Group(ScenarioConfig, override=True)
+"""every scenario field as an option that overrides the preset"""
+
+TRAIN_FIELDS = Group(TrainConfig, exclude=("overrides", "ppo"))
+PPO_FIELDS = Group(PPOConfig)
+
+
+@dataclass(frozen=True)
+class ScenarioView:
+    """What ``uamp scenario`` describes."""
+
+    preset: str = field(default=DEFAULT_PRESET, metadata={"cli_argument": True})
+    """preset: 2lane, 3lane or 4lane"""
+    seed: int = 0
+    """traffic seed of the demand to describe"""
+
+
+def scenario(
+    view: Settings, overrides: Settings,
+    write_routes: Annotated[Optional[Path], typer.Option(help="write the demand as a SUMO .rou.xml here")] = None,
+    json_path: JsonOpt = None,
+) -> None:
+    """Build a scenario (network cached by content) and describe it and one seed's demand."""
+    preset, seed = view.values["preset"], view.values["seed"]
+    cfg = env_config_for(preset, overrides.overrides())
+    sc = cfg.scenario
+    built = build_scenario(sc)
+    demand = generate_demand(sc, seed)
+    styles = Counter(d.style for d in demand)
+    avs = [d for d in demand if d.is_av]
+    info = {
+        "preset": preset, "lanes": sc.lanes, "length_m": sc.length_m, "speed_limit_mps": sc.speed_limit_mps,
+        "density_vph": sc.density_vph, "num_avs": sc.num_avs, "max_avs": sc.max_avs,
+        "style_mix": dict(zip(STYLES, sc.style_mix)),
+        "warmup_s": sc.warmup_s, "av_window_s": sc.av_window_s, "horizon_s": sc.horizon_s,
+        "net_file": str(built.net_file), "vtypes_file": str(built.vtypes_file), "content_hash": built.content_hash,
+        "seed": seed, "vehicles": len(demand), "hdv_styles": {k: styles.get(k, 0) for k in STYLES},
+        "av_departures_s": [d.depart_s for d in avs],
+    }
+    if write_routes is not None:
+        write_route_file(demand, write_routes)
+        info["routes_file"] = str(write_routes)
+    table = Table(title=f"scenario {preset}", show_header=False)
+    for key, value in info.items():
+        table.add_row(key, ", ".join(f"{v:g}" for v in value) if key == "av_departures_s" else str(value))
+    console.print(table)
+    if json_path:
+        save_json(json_path, info)
+
+
+def eval_cmd(
+    evaluation: Settings, overrides: Settings,
+    checkpoint: Annotated[Optional[Path], typer.Option(help="trained policy (learning methods)")] = None,
+    trace: Annotated[Optional[Path], typer.Option(
+        help="write every decision of the learned method here (JSON lines: intents, ε, nominal and robust "
+             "values)")] = None,
+    json_path: JsonOpt = None,
+) -> None:
+    """Evaluate methods on a scenario: the paper's metric table (mean ± 95% interval over seeds)."""
+    ev = evaluation.build(EvalConfig)
+    for m in ev.methods:
+        check_method(m)
+    cfg = env_config_for(ev.scenario, overrides.overrides())
+    learned = [m for m in ev.methods if m not in RULE_BASED_METHODS]
+    if checkpoint is not None and len(learned) > 1:
+        raise UsageError(f"one --checkpoint for several learning methods ({', '.join(learned)}): evaluate them "
+                         f"one at a time")
+    if trace is not None and len(learned) != 1:
+        raise UsageError(f"--trace records one learned method's decisions; got {len(learned)} "
+                         f"({', '.join(learned) or 'only rule-based methods'})")
+    policies = {m: make_policy(m, cfg, checkpoint if m in learned else None) for m in ev.methods}
+    tracer = None
+    if trace is not None:
+        tracer = Tracer(cfg)
+        policies[learned[0]].tracer = tracer
+    results: dict[str, Any] = {}
+    with progress_bar() as progress:
+        for m, policy in policies.items():
+            task = progress.add_task(f"{m} on {ev.scenario}", total=ev.episodes * len(ev.seeds))
+            by_seed = {}
+            for s in ev.seeds:
+                if tracer is not None:
+                    tracer.seed = s
+                by_seed[s] = run_episodes(policy, cfg, episodes=ev.episodes, seed=s,
+                                          progress=lambda: progress.advance(task))
+            results[m] = summarize_runs(by_seed)
+    title = (f"{ev.scenario}: {cfg.scenario.lanes} lanes, {cfg.scenario.density_vph:g} veh/h, "
+             f"{cfg.scenario.num_avs} AVs — {ev.episodes} episode(s) x {len(ev.seeds)} seed(s)")
+    table = Table(title=title)
+    table.add_column("Method")
+    for _, header, _ in METRIC_COLUMNS:
+        table.add_column(header, justify="right")
+    safety = Table(title="exits and safety (all trips)")
+    safety.add_column("Method")
+    for header in ("collided", "teleported", "timeout", "AV trips", "min TTC [s]", "hard brakes"):
+        safety.add_column(header, justify="right")
+    for m, s in results.items():
+        table.add_row(PAPER_NAMES[m], *(format_metric(s, k, f) for k, _, f in METRIC_COLUMNS))
+        safety.add_row(PAPER_NAMES[m], str(s["collisions"]), str(s["teleports"]), str(s["timeouts"]),
+                       str(s["av_trips"]), f"{s['min_ttc_s']:.2f}", str(s["hard_brakes"]))
+    console.print(table)
+    console.print(safety)
+    if tracer is not None:
+        tracer.write(trace)
+        info = tracer.summary()
+        results[learned[0]]["trace"] = {"path": str(trace), **info}
+        line = f"trace: {info['decisions']} decisions -> {trace}"
+        if info["eps_mean"] is not None:
+            line += f"; mean ε {info['eps_mean']:.3f} (p90 {info['eps_p90']:.3f})"
+        if info["gap_mean"] is not None:
+            line += (f"; robust value below nominal in {100 * info['share_gap_positive']:.0f}% of decisions, "
+                     f"mean gap {info['gap_mean']:.3f}")
+        console.print(line)
+    if json_path:
+        payload = {"scenario": ev.scenario, "config": to_dict(cfg), "episodes_per_seed": ev.episodes,
+                   "seeds": list(ev.seeds), "methods": results}
+        if len(results) == 1:
+            payload.update(next(iter(results.values())))
+        save_json(json_path, payload)
+
+
+def train(
+    run: Settings, ppo: Settings, overrides: Settings,
+    run_dir: Annotated[Optional[Path], typer.Option(help="run folder (default runs/METHOD-SCENARIO-sSEED)")] = None,
+    resume: Annotated[Optional[Path], typer.Option(help="continue the stopped run in this folder")] = None,
+) -> None:
+    """Train a learning method with PPO; writes config, metrics.jsonl, TensorBoard and checkpoints."""
+    os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
+    if resume is not None:
+        allowed = {"workers", "total_steps", "method", "seed", "scenario"}
+        extra = sorted(f for f in run.given - allowed) + sorted(ppo.given) + sorted(overrides.given)
+        if extra:
+            raise UsageError(f"--resume continues a run with its own settings; drop {', '.join(extra)} "
+                             f"(only --workers and --steps may change)")
+        folder = resume
+        trainer = Trainer.resume_run(
+            resume, workers=run.values["workers"] if "workers" in run.given else None,
+            total_steps=run.values["total_steps"] if "total_steps" in run.given else None,
+            expect={k: run.values[k] for k in ("method", "seed", "scenario") if k in run.given})
+    else:
+        cfg = run.build(TrainConfig, overrides=overrides.overrides(), ppo=ppo.build(PPOConfig))
+        cfg.env_config()  # validate the scenario before anything starts
+        folder = run_dir or Path("runs") / f"{cfg.method}-{cfg.scenario}-s{cfg.seed}"
+        trainer = Trainer(cfg, folder)
+    method, scenario = trainer.config.method, trainer.config.scenario
+    console.print(f"run folder: {folder}  (tensorboard --logdir {folder / 'tb'})")
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[rate]:>6.0f} steps/s  success {task.fields[success]}"),
+                  TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(), console=err_console) as progress:
+        task = progress.add_task(f"{method} on {scenario}", total=trainer.config.total_steps,
+                                 completed=trainer.agent_steps, rate=0.0, success="–")
+
+        def update(row: dict[str, Any]) -> None:
+            ok = row.get("eval/R_success", row.get("rollout/success"))
+            label = "eval" if "eval/R_success" in row else "train"
+            progress.update(task, completed=min(row["agent_steps"], trainer.config.total_steps),
+                            rate=row["time/steps_per_s"], success=f"{ok:.2f} ({label})")
+
+        try:
+            last = trainer.run(progress=update)
+        except KeyboardInterrupt:
+            progress.stop()
+            if trainer.saved_iteration is None:
+                err_console.print("[yellow]interrupted[/] before the first iteration finished: nothing saved")
+            else:
+                err_console.print(f"[yellow]interrupted[/]: checkpoint of iteration {trainer.saved_iteration} "
+                                  f"saved; continue with: uamp train --resume {folder}")
+            raise typer.Exit(130) from None
+    summary = {k: v for k, v in last.items() if k.startswith("eval/")}
+    table = Table(title=f"{method} on {scenario}: {trainer.agent_steps} agent steps, held-out evaluation")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for k, v in summary.items():
+        table.add_row(k, f"{v:.3f}" if isinstance(v, float) else str(v))
+    console.print(table)
+    console.print(f"checkpoint: {folder / 'checkpoints' / 'final.pt'}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("scenario")(one_line_errors(with_settings(view=Group(ScenarioView), overrides=SCENARIO_OVERRIDES)(
+        scenario)))
+    app.command("eval")(one_line_errors(with_settings(evaluation=Group(EvalConfig), overrides=SCENARIO_OVERRIDES)(
+        eval_cmd)))
+    app.command("train")(one_line_errors(with_settings(run=TRAIN_FIELDS, ppo=PPO_FIELDS,
+                                                       overrides=SCENARIO_OVERRIDES)(train)))
+

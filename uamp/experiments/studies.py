@@ -1,0 +1,437 @@
+"""Studies as data: the YAML files that say which cells a grid runs, read and checked here.
+
+A study is conditions (a scenario preset and overrides: the column groups of its
+table) x methods (the rows) x the training seeds of a budget profile. The
+paper's studies are files in ``uamp/experiments/studies/`` (``main.yaml``,
+``density.yaml``, ...) beside ``profiles.yaml``, the budgets every study runs at
+(smoke, demo, paper). A user's study is a file of the same form anywhere::
+
+    name: my-study
+    title: MVCM and UAMP on a short 3-lane road
+    conditions:
+      - {label: short, preset: 3lane, overrides: {length_m: 300.0, num_avs: 3}}
+    methods: [mvcm, uamp]
+    steps: {paper: 300000}          # optional: another training budget at a profile
+    variants:                       # optional: a row that is a method with other PPO settings
+      uamp-literal: {method: uamp, ppo: {ucvl_target: literal}, name: UAMP (literal target)}
+    profiles:                       # optional: budgets of the study's own, beside smoke/demo/paper
+      quick: {steps: 5000, seeds: [0, 1], eval_episodes: 4, episodes_per_iteration: 2}
+
+and runs with ``uamp grid run my-study.yaml --profile smoke``. A file is checked
+in two steps, both before anything runs, each error one line naming the file and
+the field (:class:`StudyError`): :func:`load_study` checks its form, names and
+each condition's scenario on its preset; :func:`check_study` checks it at the
+chosen profile (the scenarios with the profile's road settings, the PPO
+settings, conditions and rows that the report could not tell apart).
+
+:mod:`uamp.experiments.grid` runs the :class:`Cell` s a study makes and never
+imports this module.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from uamp.algos.registry import METHODS, PAPER_NAMES, RULE_BASED_METHODS, MethodError, check_method
+from uamp.algos.ppo import PPOConfig
+from uamp.config import ConfigError, build_env_config, from_dict, to_dict
+from uamp.experiments.grid import Cell
+from uamp.scenarios import PRESETS, load_preset
+
+BUILTIN_STUDIES: tuple[str, ...] = ("main", "ablation", "density", "penetration", "styles", "demo", "ucvl",
+                                    "ucvl-target")
+"""the studies in ``uamp/experiments/studies/``, in the paper's order (the paper's five, then ours)"""
+
+STUDY_FIELDS = ("name", "title", "conditions", "methods", "steps", "variants", "profiles")
+CONDITION_FIELDS = ("label", "preset", "overrides")
+VARIANT_FIELDS = ("method", "ppo", "name")
+PROFILE_FIELDS = ("steps", "seeds", "eval_episodes", "episodes_per_iteration", "overrides", "ppo")
+MAX_SEED = 2**31 - 1
+"""training seeds stay below 2**31, so that they never meet the evaluation's traffic seed"""
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+
+
+class StudyError(ConfigError):
+    """A study that cannot run. The one-line message starts with the study's file, then names the
+    field (``conditions[1].overrides.num_avs``), then what is wrong."""
+
+    def __init__(self, source: str, field_name: str, problem: str, value: Any = None) -> None:
+        self.source, self.field_name, self.value, self.allowed = source, field_name, value, problem
+        ValueError.__init__(self, ": ".join(part for part in (source, field_name, problem) if part))
+
+    @classmethod
+    def invalid(cls, source: str, field_name: str, value: Any, allowed: str) -> StudyError:
+        """``SOURCE: invalid FIELD=VALUE: ALLOWED``, the :class:`ConfigError` form."""
+        err = cls(source, "", f"invalid {field_name}={value!r}: {allowed}", value)
+        err.field_name, err.allowed = field_name, allowed
+        return err
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Budgets of one grid size."""
+
+    name: str
+    steps: int
+    """training budget of a learned cell [agent decisions]"""
+    seeds: tuple[int, ...]
+    """training seeds of a learned method (a rule-based one has one cell, seed 0)"""
+    eval_episodes: int
+    episodes_per_iteration: int
+    overrides: dict[str, Any] = field(default_factory=dict)
+    """road settings applied to every cell (smoke: a short road, few AVs)"""
+    ppo: dict[str, Any] = field(default_factory=dict)
+    """PPOConfig overrides of every learned cell"""
+
+
+@dataclass(frozen=True)
+class Study:
+    """A named grid: conditions (scenario + overrides) x methods x the profile's seeds."""
+
+    name: str
+    title: str
+    conditions: tuple[tuple[str, str, dict[str, Any]], ...]
+    """(label, preset, overrides) of each column group of the study's table"""
+    methods: tuple[str, ...]
+    """the rows: method names, or labels of ``variants``"""
+    steps: dict[str, int] = field(default_factory=dict)
+    """profile name -> budget, where the study departs from the profile's"""
+    variants: dict[str, tuple[str, dict[str, Any], str]] = field(default_factory=dict)
+    """row label -> (method, PPOConfig overrides, display name) for rows that are a method with other settings"""
+    profiles: dict[str, Profile] = field(default_factory=dict)
+    """the study's own profiles, beside the shared :data:`PROFILES`"""
+    source: str = ""
+    """the file the study was read from, named by its errors ('' for a study made in code)"""
+
+    def spec(self, label: str) -> tuple[str, dict[str, Any]]:
+        """(method, PPOConfig overrides) of a row."""
+        method, ppo, _ = self.variants.get(label, (label, {}, ""))
+        return method, ppo
+
+    def cells(self, profile: Profile) -> list[Cell]:
+        out: list[Cell] = []
+        steps = self.steps.get(profile.name, profile.steps)
+        for _label, preset, overrides in self.conditions:
+            for row in self.methods:
+                method, ppo = self.spec(row)
+                cell_overrides = {**profile.overrides, **overrides}
+                seeds = profile.seeds if method not in RULE_BASED_METHODS else (0,)
+                for seed in seeds:
+                    out.append(Cell.of(preset, method, seed, cell_overrides, steps=steps,
+                                       episodes_per_iteration=profile.episodes_per_iteration,
+                                       eval_episodes=profile.eval_episodes, ppo={**profile.ppo, **ppo}))
+        return out
+
+    def row_of(self, cell: Cell, profile: Profile) -> str:
+        """The row label of one of this study's cells."""
+        for row in self.methods:
+            method, ppo = self.spec(row)
+            if cell.method == method and cell.train.ppo == from_dict(PPOConfig, {**profile.ppo, **ppo}):
+                return row
+        raise KeyError(cell.label())
+
+    def display_name(self, row: str) -> str:
+        return self.variants[row][2] if row in self.variants else PAPER_NAMES.get(row, row)
+
+    def condition_of(self, cell: Cell) -> str:
+        for label, preset, overrides in self.conditions:
+            if cell.scenario == preset and all(cell.overrides.get(k) == v for k, v in overrides.items()):
+                return label
+        raise KeyError(cell.label())
+
+    @property
+    def profile_names(self) -> tuple[str, ...]:
+        """The profiles the study runs at: the shared ones, then its own."""
+        return (*PROFILES, *self.profiles)
+
+    def profile(self, name: str) -> Profile:
+        """The study's own profile ``name``, or the shared one."""
+        found = self.profiles.get(name) or PROFILES.get(name)
+        if found is None:
+            raise ConfigError("profile", name, f"one of {', '.join(self.profile_names)}")
+        return found
+
+
+# -- finding and reading a study --------------------------------------------------------------
+def study(name_or_path: str | Path) -> Study:
+    """A built-in study by name (:data:`BUILTIN_STUDIES`), or the study in a YAML file."""
+    text = str(name_or_path)
+    if text in STUDIES:
+        return STUDIES[text]
+    path = Path(text)
+    if path.exists() or path.suffix in (".yaml", ".yml") or "/" in text:
+        return load_study(path)
+    raise ConfigError("study", text, f"one of {', '.join(STUDIES)}, or the path of a study's YAML file")
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and check (:func:`parse_study`) the study file at ``path``."""
+    source = str(path)
+    path = Path(path)
+    if not path.exists():
+        raise StudyError(source, "", "no such file")
+    if not path.is_file():
+        raise StudyError(source, "", "not a file (a study is a YAML file)")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise StudyError(source, "", f"cannot be read: {exc}") from None
+    return parse_study(_yaml(text, source), source)
+
+
+def _yaml(text: str, source: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        def at(mark: Any) -> str:
+            return f"line {mark.line + 1}, column {mark.column + 1}"
+
+        mark = exc.problem_mark or exc.context_mark
+        problem = " ".join(str(exc.problem or exc.context or "a syntax error").split())
+        if exc.problem and exc.context and exc.context_mark is not None:  # e.g. an unclosed [ ... started here
+            problem += f" ({exc.context} at {at(exc.context_mark)})"
+        raise StudyError(source, at(mark) if mark is not None else "", f"not valid YAML: {problem}") from None
+    except yaml.YAMLError as exc:
+        raise StudyError(source, "", f"not valid YAML: {' '.join(str(exc).split())}") from None
+
+
+def parse_study(data: Any, source: str) -> Study:
+    """The study that the mapping ``data`` (a study file's contents) describes, with its form, its
+    names and every condition's scenario on its preset checked; ``source`` names it in errors."""
+    if not isinstance(data, Mapping):
+        raise StudyError(source, "", f"a study is a mapping of {', '.join(STUDY_FIELDS)}, not {_kind(data)}")
+    _check_keys(data, "", STUDY_FIELDS, ("name", "title", "conditions", "methods"), source)
+    name = _name(data["name"], "name", source)
+    title = _text(data["title"], "title", source)
+    conditions = _conditions(data["conditions"], source)
+    profiles: dict[str, Profile] = {}
+    for p, spec in _mapping(data.get("profiles", {}), "profiles", source).items():
+        if p in PROFILES:
+            raise StudyError(source, f"profiles.{p}", f"{p!r} is a shared profile ({', '.join(PROFILES)}): change "
+                                                      f"its budget with steps: {{{p}: N}}, or name yours otherwise")
+        profiles[p] = _profile(p, spec, f"profiles.{p}", source)
+    variants = _variants(data.get("variants", {}), source)
+    methods = _methods(data["methods"], variants, source)
+    steps: dict[str, int] = {}
+    for p, n in _mapping(data.get("steps", {}), "steps", source).items():
+        if p not in PROFILES and p not in profiles:
+            raise StudyError(source, f"steps.{p}", f"unknown profile {p!r}: one of "
+                                                   f"{', '.join([*PROFILES, *profiles])}")
+        steps[p] = _count(n, f"steps.{p}", source)
+    return Study(name, title, conditions, methods, steps=steps, variants=variants, profiles=profiles,
+                 source=source)
+
+
+def _conditions(value: Any, source: str) -> tuple[tuple[str, str, dict[str, Any]], ...]:
+    if not isinstance(value, list) or not value:
+        raise StudyError.invalid(source, "conditions", value, "a list of conditions, each "
+                                                              "{label: ..., preset: ..., overrides: {...}}")
+    out: list[tuple[str, str, dict[str, Any]]] = []
+    for i, cond in enumerate(value):
+        where = f"conditions[{i}]"
+        _check_keys(cond, where, CONDITION_FIELDS, ("label", "preset"), source)
+        label = _text(cond["label"], f"{where}.label", source)
+        if label in [c[0] for c in out]:
+            raise StudyError(source, f"{where}.label", f"{label!r} is the label of an earlier condition")
+        preset = cond["preset"]
+        if not isinstance(preset, str):
+            raise StudyError.invalid(source, f"{where}.preset", preset, f"one of {', '.join(PRESETS)}")
+        try:
+            preset_overrides = load_preset(preset)
+        except ConfigError as exc:
+            raise StudyError(source, f"{where}.preset", str(exc)) from None
+        overrides = dict(_mapping(cond.get("overrides", {}), f"{where}.overrides", source))
+        _check_scenario({**preset_overrides, **overrides}, overrides, where, source)
+        out.append((label, preset, overrides))
+    return tuple(out)
+
+
+def _variants(value: Any, source: str) -> dict[str, tuple[str, dict[str, Any], str]]:
+    out: dict[str, tuple[str, dict[str, Any], str]] = {}
+    for label, spec in _mapping(value, "variants", source).items():
+        where = f"variants.{label}"
+        if label in METHODS:
+            raise StudyError(source, where, f"{label!r} is a method's name: give the variant another label")
+        _check_keys(spec, where, VARIANT_FIELDS, ("method",), source)
+        method = spec["method"]
+        try:
+            check_method(method)
+        except MethodError as exc:
+            raise StudyError(source, f"{where}.method", str(exc)) from None
+        if method in RULE_BASED_METHODS:
+            raise StudyError.invalid(source, f"{where}.method", method,
+                                     "a learned method (a rule-based one has no PPO settings)")
+        ppo = dict(_mapping(spec.get("ppo", {}), f"{where}.ppo", source))
+        out[label] = (method, ppo, _text(spec.get("name", label), f"{where}.name", source))
+    return out
+
+
+def _methods(value: Any, variants: Mapping[str, Any], source: str) -> tuple[str, ...]:
+    if not isinstance(value, list) or not value:
+        raise StudyError.invalid(source, "methods", value, "a list of methods (rows), e.g. [mvcm, uamp]")
+    rows: list[str] = []
+    for i, row in enumerate(value):
+        if row not in variants:
+            try:
+                check_method(row)
+            except MethodError as exc:
+                more = f", or a row of variants ({', '.join(variants)})" if variants else ""
+                raise StudyError(source, f"methods[{i}]", f"{exc}{more}") from None
+        if row in rows:
+            raise StudyError(source, f"methods[{i}]", f"{row!r} is already a row")
+        rows.append(row)
+    for label in variants:
+        if label not in rows:
+            raise StudyError(source, f"variants.{label}", "not a row: add it to methods, or remove it")
+    return tuple(rows)
+
+
+def _profile(name: Any, value: Any, where: str, source: str) -> Profile:
+    name = _name(name, where, source)
+    _check_keys(value, where, PROFILE_FIELDS, PROFILE_FIELDS[:4], source)
+    seeds = value["seeds"]
+    if (not isinstance(seeds, list) or not seeds or not all(_is_int(s) and 0 <= s <= MAX_SEED for s in seeds)
+            or len(set(seeds)) != len(seeds)):
+        raise StudyError.invalid(source, f"{where}.seeds", seeds, f"a list of distinct integers from 0 to {MAX_SEED}")
+    overrides = dict(_mapping(value.get("overrides", {}), f"{where}.overrides", source))
+    _check_scenario(overrides, overrides, where, source)
+    return Profile(name, steps=_count(value["steps"], f"{where}.steps", source), seeds=tuple(seeds),
+                   eval_episodes=_count(value["eval_episodes"], f"{where}.eval_episodes", source),
+                   episodes_per_iteration=_count(value["episodes_per_iteration"], f"{where}.episodes_per_iteration",
+                                                 source),
+                   overrides=overrides, ppo=dict(_mapping(value.get("ppo", {}), f"{where}.ppo", source)))
+
+
+# -- checking a study at a profile, before anything runs -----------------------------------------
+def check_study(st: Study, profile: Profile) -> None:
+    """Refuse (:class:`StudyError`) a study that cannot run at ``profile``: a condition whose scenario
+    is invalid with the profile's road settings, PPO settings that PPOConfig refuses, or two
+    conditions (or rows) whose cells would be one and the same in the report."""
+    source = st.source or f"study {st.name}"
+    seen: dict[str, str] = {}
+    for i, (label, preset, overrides) in enumerate(st.conditions):
+        where = f"conditions[{i}]"
+        merged = {**profile.overrides, **overrides}
+        env = _check_scenario({**load_preset(preset), **merged}, overrides, where, source,
+                              f" (at profile {profile.name})")
+        resolved = json.dumps(to_dict(env), sort_keys=True, default=str)
+        if resolved in seen:
+            raise StudyError(source, where, f"the same scenario as condition {seen[resolved]!r} at profile "
+                                            f"{profile.name}: their cells would be one")
+        seen[resolved] = label
+        first = next(c[0] for c in st.conditions if c[1] == preset
+                     and all(merged.get(k) == v for k, v in c[2].items()))
+        if first != label:
+            raise StudyError(source, where, f"its cells would be reported as condition {first!r} (they have all "
+                                            f"its overrides): give {first!r} the setting in which the two differ")
+    _check_ppo(profile.ppo, f"profiles.{profile.name}.ppo", source)
+    rows: dict[str, str] = {}
+    for row in st.methods:
+        method, ppo = st.spec(row)
+        if row in st.variants:
+            _check_ppo(ppo, f"variants.{row}.ppo", source)
+        same = repr((method, sorted({**profile.ppo, **ppo}.items())))
+        if same in rows:
+            raise StudyError(source, f"variants.{row}" if row in st.variants else f"methods[{st.methods.index(row)}]",
+                             f"the same method and PPO settings as row {rows[same]!r} at profile {profile.name}")
+        rows[same] = row
+
+
+def _check_scenario(settings: Mapping[str, Any], overrides: Mapping[str, Any], where: str, source: str,
+                    context: str = "") -> Any:
+    """The env config of ``settings``; an error names ``where.overrides.FIELD`` if the field it is
+    about is one of ``overrides``, else ``where``."""
+    try:
+        return build_env_config(None, settings)
+    except ConfigError as exc:
+        path = f"{where}.overrides.{exc.field_name}" if exc.field_name in overrides else where
+        raise StudyError(source, path, f"{exc}{context}") from None
+
+
+def _check_ppo(ppo: Mapping[str, Any], where: str, source: str) -> None:
+    if not ppo:
+        return
+    names = [f.name for f in dataclasses.fields(PPOConfig)]
+    for key, value in ppo.items():
+        if key not in names:
+            raise StudyError(source, f"{where}.{key}",
+                             f"invalid ppo.{key}={value!r}: not a PPO setting; allowed: {', '.join(names)}")
+    if "hidden" in ppo and not isinstance(ppo["hidden"], (list, tuple)):
+        raise StudyError.invalid(source, f"{where}.hidden", ppo["hidden"], "a list of layer widths")
+    try:
+        from_dict(PPOConfig, ppo, prefix="ppo.")
+    except ConfigError as exc:
+        key = exc.field_name.removeprefix("ppo.")
+        raise StudyError(source, f"{where}.{key}" if key in ppo else where, str(exc)) from None
+    except (TypeError, ValueError) as exc:
+        raise StudyError(source, where, f"PPOConfig refuses these settings: {exc}") from None
+
+
+# -- small checks ----------------------------------------------------------------------------------
+def _check_keys(value: Any, where: str, allowed: tuple[str, ...], required: tuple[str, ...], source: str) -> None:
+    if not isinstance(value, Mapping):
+        raise StudyError.invalid(source, where, value, f"a mapping of {', '.join(allowed)}")
+    for key in value:
+        if key not in allowed:
+            raise StudyError(source, where, f"unknown key {key!r} (allowed: {', '.join(allowed)})")
+    for key in required:
+        if key not in value:
+            raise StudyError(source, where, f"missing field {key!r}")
+
+
+def _mapping(value: Any, where: str, source: str) -> Mapping[Any, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise StudyError.invalid(source, where, value, "a mapping (name: value, ...)")
+    return value
+
+
+def _text(value: Any, where: str, source: str) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise StudyError.invalid(source, where, value, "a non-empty string (quote it if YAML reads it as a "
+                                                       "number or a yes/no)")
+    return value
+
+
+def _name(value: Any, where: str, source: str) -> str:
+    if not isinstance(value, str) or not _NAME.fullmatch(value):
+        raise StudyError.invalid(source, where, value, "a name of letters, digits, '-', '_' and '.' "
+                                                       "(it names the report's folder)")
+    return value
+
+
+def _count(value: Any, where: str, source: str) -> int:
+    if not (_is_int(value) and value >= 1):
+        raise StudyError.invalid(source, where, value, "an integer >= 1")
+    return value
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _kind(value: Any) -> str:
+    return "an empty file" if value is None else f"a {type(value).__name__}"
+
+
+# -- the built-in studies and profiles ---------------------------------------------------------------
+def _package_file(name: str) -> Any:
+    """The contents of ``uamp/experiments/studies/<name>.yaml``."""
+    text = resources.files("uamp.experiments").joinpath("studies", f"{name}.yaml").read_text()
+    return _yaml(text, f"{name}.yaml")
+
+
+PROFILES: dict[str, Profile] = {name: _profile(name, value, name, "profiles.yaml")
+                                for name, value in _mapping(_package_file("profiles"), "", "profiles.yaml").items()}
+"""the shared budget profiles of ``profiles.yaml``: smoke, demo, paper"""
+STUDIES: dict[str, Study] = {name: parse_study(_package_file(name), f"{name}.yaml") for name in BUILTIN_STUDIES}
+"""the built-in studies, by name"""

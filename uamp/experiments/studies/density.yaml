@@ -1,0 +1,9 @@
+# The paper's density study (appendix A: 800/1200/1600 veh/h). Medium is the preset's own
+# density, so its cells are the main table's 3-Lane ones and run once.
+name: density
+title: Traffic density in the 3-Lane scenario
+conditions:
+  - {label: Low, preset: 3lane, overrides: {density_vph: 800.0}}
+  - {label: Medium, preset: 3lane, overrides: {density_vph: 1200.0}}
+  - {label: High, preset: 3lane, overrides: {density_vph: 1600.0}}
+methods: [mvcm, rmappo, uamp]

@@ -1,0 +1,9 @@
+# The paper's AV penetration study (5/10/20 AVs, total demand unchanged). 10 AVs is the
+# preset's own number, so its cells are the main table's 3-Lane ones and run once.
+name: penetration
+title: AV penetration in the 3-Lane scenario
+conditions:
+  - {label: 5 AVs, preset: 3lane, overrides: {num_avs: 5}}
+  - {label: 10 AVs, preset: 3lane, overrides: {num_avs: 10}}
+  - {label: 20 AVs, preset: 3lane, overrides: {num_avs: 20}}
+methods: [mvcm, rmappo, uamp]

@@ -1,0 +1,9 @@
+# The paper's human driving style study (appendix A mixes). Medium is the balanced mix, the
+# preset's own, so its cells are the main table's 3-Lane ones and run once.
+name: styles
+title: Human driving styles in the 3-Lane scenario
+conditions:
+  - {label: Cautious, preset: 3lane, overrides: {style_mix: cautious}}
+  - {label: Medium, preset: 3lane, overrides: {style_mix: balanced}}
+  - {label: Aggressive, preset: 3lane, overrides: {style_mix: aggressive}}
+methods: [mvcm, rmappo, uamp]
