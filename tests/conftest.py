@@ -21,9 +21,15 @@ SMALL: dict[str, Any] = {
     "warmup_s": 20.0,
     "max_episode_s": 60.0,
     "av_window_s": 30.0,
+    "speed_limit_mps": 20.0,
+    "hdv_speed_factor": 1.0,
+    "hdv_speed_dev": 0.1,
 }
 """A short scenario (about 40 decisions, well under a second on libsumo) for tests
-whose point does not need a long road; all AVs depart in [20, 50) s."""
+whose point does not need a long road; all AVs depart in [20, 50) s. Its traffic
+is the free-flow one (20 m/s limit, HDVs near it): the mechanics these tests
+check do not depend on the operating point, and the calibrated traffic has
+tests of its own (tests/scenarios/test_operating_point.py)."""
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -64,6 +64,32 @@ def test_eval_json_has_the_documented_keys_and_matches_the_table(runner, tmp_pat
     assert f"{data['V_avg']:.3f}" in result.output and "R_success" in result.output
 
 
+def test_eval_json_has_causes_histograms_and_flags_of_the_reference_policies(runner, tmp_path):
+    out = tmp_path / "e.json"
+    result = runner.invoke(app, ["eval", "-m", "keep", "-m", "max-speed", "-m", "safe-follow", "-m", "mvcm",
+                                 "--episodes", "2", *SMALL_ARGS, "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    assert list(data["methods"]) == ["keep", "max-speed", "safe-follow", "mvcm"]
+    for m, s in data["methods"].items():
+        assert s["degenerate"] is None  # rule-based methods are never flagged
+        assert list(s["collision_causes"]) == ["rear-end", "struck-from-behind", "own-lane-change", "cut-in"]
+        assert sum(s["collision_causes"].values()) == s["collisions"]
+        assert list(s["action_histogram"]) == ["keep", "accelerate", "decelerate", "left", "right"]
+        assert sum(s["action_histogram"].values()) == s["decisions"] > 0
+        assert s["action_histogram"]["left"] == s["action_histogram"]["right"] == 0  # none changes lane
+        assert set(s["reference_match"]) == {"keep", "max-speed", "safe-follow"}
+        assert all(0.0 <= v <= 1.0 for v in s["reference_match"].values())
+        # each decision is also an entry in a trip's speeds: one per decision
+        assert s["decisions"] >= s["av_trips"]
+    for ref in ("keep", "max-speed", "safe-follow"):  # a reference matches itself in every decision
+        assert data["methods"][ref]["reference_match"][ref] == 1.0
+    assert data["methods"]["keep"]["action_histogram"]["keep"] == data["methods"]["keep"]["decisions"]
+    assert data["methods"]["max-speed"]["action_histogram"]["decelerate"] == 0
+    for text in ("collision causes", "rear-end", "cut-in", "action histogram", "degenerate", "Safe-follow"):
+        assert text in result.output
+
+
 def test_eval_several_methods_and_seeds_reports_intervals(runner, tmp_path):
     out = tmp_path / "e.json"
     result = runner.invoke(app, ["eval", "-m", "mvcm,idm", "--episodes", "1", "--seed", "0", "--seed", "1",

@@ -23,13 +23,20 @@ LAYERS: dict[str, int] = {
 }
 """rank of each part: a module imports only parts of its rank or below"""
 
-LAZY_IMPORTS_ALLOWED = {
-    # optional or heavy dependencies, imported where they are needed (each says so in a comment)
-    "matplotlib", "matplotlib.pyplot", "matplotlib.figure", "matplotlib.lines", "matplotlib.animation",
-    "ray", "libsumo", "sumo", "sumolib.miscutils", "traci.connection", "torch", "torch.utils.tensorboard",
-    "ctypes", "uamp.experiments.ray_backend",
-    # `import uamp` stays light: the env (SUMO) is imported when an env is made
-    "uamp.env", "uamp.scenarios",
+LAZY_IMPORTS_ALLOWED: dict[str, set[str]] = {
+    # module -> what it may import inside a function: optional or heavy dependencies, each with a comment there
+    "uamp": {"uamp.env", "uamp.scenarios"},  # `import uamp` stays light until an env is made
+    "uamp.atomic": {"torch"},
+    "uamp.cli.grid": {"matplotlib"},
+    "uamp.experiments.grid": {"uamp.experiments.ray_backend"},
+    "uamp.experiments.intent": {"matplotlib", "matplotlib.figure"},
+    "uamp.experiments.ray_backend": {"ray"},
+    "uamp.experiments.train": {"torch.utils.tensorboard"},
+    "uamp.experiments.workers": {"ctypes"},
+    "uamp.render": {"matplotlib", "matplotlib.lines", "matplotlib.pyplot", "matplotlib.animation"},
+    "uamp.report": {"matplotlib", "matplotlib.pyplot"},
+    "uamp.sim.session": {"libsumo", "sumolib.miscutils", "traci.connection"},
+    "uamp.sumo_install": {"sumo"},
 }
 
 
@@ -95,32 +102,40 @@ def test_imports_point_down_the_house(module):
     assert upward == [], f"{module} (rank {rank}) imports {upward}"
 
 
-def test_no_import_circle():
-    graph = {m: _internal(_imports(p)[0]) - {m} for m, p in MODULES.items()}
-    # a package's __init__ importing its own submodules is not a circle of the house
-    graph = {m: {d for d in deps if not (m != "uamp" and d.startswith(m + "."))} for m, deps in graph.items()}
+def _circle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import circle of ``graph`` (module -> modules it imports), or None."""
     state: dict[str, int] = {}
     stack: list[str] = []
 
-    def visit(m: str) -> None:
+    def visit(m: str) -> list[str] | None:
         state[m] = 1
         stack.append(m)
         for d in sorted(graph.get(m, ())):
             if state.get(d) == 1:
-                raise AssertionError("import circle: " + " -> ".join(stack[stack.index(d):] + [d]))
-            if d not in state:
-                visit(d)
+                return stack[stack.index(d):] + [d]
+            if d not in state and (found := visit(d)):
+                return found
         stack.pop()
         state[m] = 2
+        return None
 
     for m in sorted(graph):
-        if m not in state:
-            visit(m)
+        if m not in state and (found := visit(m)):
+            return found
+    return None
+
+
+def test_no_import_circle():
+    graph = {m: _internal(_imports(p)[0]) - {m} for m, p in MODULES.items()}
+    # A package's __init__ importing its own submodules (uamp.env -> uamp.env.highway_env, which
+    # imports uamp.env.features) is Python's package mechanism, not a circle of the house.
+    graph = {m: {d for d in deps if not (m != "uamp" and d.startswith(m + "."))} for m, deps in graph.items()}
+    assert _circle(graph) is None, "import circle: " + " -> ".join(_circle(graph) or [])
 
 
 def test_imports_inside_functions_are_only_optional_or_heavy_dependencies():
     hidden = [f"{m}:{line} {name}" for m, p in MODULES.items() for line, name in _imports(p)[1]
-              if name not in LAZY_IMPORTS_ALLOWED]
+              if name not in LAZY_IMPORTS_ALLOWED.get(m, set())]
     assert hidden == []
 
 
@@ -131,3 +146,5 @@ def test_the_check_sees_a_circle_and_an_upward_arrow(tmp_path):
     top, nested = _imports(a)
     assert _internal(top) == {"uamp.cli", "uamp.env"} and nested == [(5, "uamp.algos.ppo")]
     assert LAYERS[_part("uamp.cli")] > LAYERS[_part("uamp.env.features")]
+    assert _circle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert _circle({"a": {"b"}, "b": {"c"}, "c": set()}) is None

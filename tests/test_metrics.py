@@ -7,8 +7,10 @@ import math
 import pytest
 
 from uamp.metrics import (
+    COLLISION_CAUSES,
     EXITS,
     Trip,
+    collision_causes,
     exit_counts,
     hard_brakes,
     j_acc,
@@ -26,7 +28,7 @@ def two_avs() -> list[Trip]:
     """av_0 arrives after 2 decisions, av_1 collides after 1."""
     return [
         Trip("av_0", "arrived", speeds_mps=(10.0, 20.0), accels_mps2=(1.0, -1.0), min_ttc_s=3.5),
-        Trip("av_1", "collided", speeds_mps=(30.0,), accels_mps2=(2.0,), min_ttc_s=0.4),
+        Trip("av_1", "collided", speeds_mps=(30.0,), accels_mps2=(2.0,), min_ttc_s=0.4, collision_cause="cut-in"),
     ]
 
 
@@ -169,6 +171,23 @@ def test_exit_counts_has_all_four_keys_in_order() -> None:
     assert exit_counts(trips) == {"arrived": 1, "collided": 2, "teleported": 0, "timeout": 1}
 
 
+def test_collision_causes_count_every_cause_and_have_all_four_keys_in_order() -> None:
+    assert COLLISION_CAUSES == ("rear-end", "struck-from-behind", "own-lane-change", "cut-in")
+    assert collision_causes([]) == {"rear-end": 0, "struck-from-behind": 0, "own-lane-change": 0, "cut-in": 0}
+    assert list(collision_causes([])) == list(COLLISION_CAUSES)
+    trips = [*two_avs(), Trip("av_2", "collided", (5.0,), (0.0,), collision_cause="rear-end"),
+             Trip("av_3", "collided", (5.0,), (0.0,), collision_cause="rear-end"),
+             Trip("av_4", "collided", (5.0,), (0.0,))]  # no cause recorded: counted in no cause
+    assert collision_causes(trips) == {"rear-end": 2, "struck-from-behind": 0, "own-lane-change": 0, "cut-in": 1}
+
+
+@pytest.mark.parametrize("exit_, cause", [("arrived", "rear-end"), ("timeout", "cut-in"), ("collided", "crash"),
+                                          ("collided", "rear_end")])
+def test_a_cause_belongs_to_a_collided_trip_and_is_one_of_the_four(exit_: str, cause: str) -> None:
+    with pytest.raises(ValueError, match=f"invalid collision_cause='{cause}' of a '{exit_}' trip"):
+        Trip("av_0", exit_, (10.0,), (0.0,), collision_cause=cause)
+
+
 def test_hard_brakes_counts_intervals_at_or_below_threshold() -> None:
     trips = [
         Trip("av_0", "arrived", (20.0, 16.0, 12.0), (-4.0, -3.99, -5.0)),
@@ -206,6 +225,7 @@ def test_summarize_two_avs() -> None:
         "av_trips": 2,
         "hard_brakes": 0,
         "min_ttc_s": pytest.approx(0.4),
+        "collision_causes": {"rear-end": 0, "struck-from-behind": 0, "own-lane-change": 0, "cut-in": 1},
     }
 
 

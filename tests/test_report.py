@@ -58,3 +58,46 @@ def test_a_metric_without_data_is_a_dash_not_a_crash(tmp_path):
     md = (tmp_path / "out" / "report.md").read_text()
     # a tie is the best for every method in it
     assert data["missing"] == [] and "| UAMP | **10.000** | – | **0.500** | **0.000** |" in md
+
+
+def test_a_report_shows_collision_causes_and_degenerate_flags_per_method_and_condition(tmp_path):
+    from uamp.atomic import write_json
+    from uamp.experiments.grid import cell_dir
+    from uamp.experiments.studies import PROFILES
+
+    study = Study("flags", "Flags", (("A", "3lane", {}), ("B", "2lane", {})), ("mvcm", "max-speed", "ippo"))
+    profile = PROFILES["demo"]
+    causes = {  # (condition, method) -> rear-end, struck-from-behind, own-lane-change, cut-in
+        ("A", "mvcm"): (0, 0, 0, 0), ("A", "max-speed"): (5, 0, 0, 1), ("A", "ippo"): (1, 2, 3, 4),
+        ("B", "mvcm"): (0, 1, 0, 0), ("B", "max-speed"): (7, 0, 0, 0)}
+    flags = {"A": "keep", "B": None}  # ippo's flag per condition
+    for c in study.cells(profile):
+        condition = study.condition_of(c)
+        result = {"format": "uamp-grid-cell", "key": c.key(), "cell": c.record(), "versions": {}, "train": {},
+                  "train_wall_s": 0.0, "episodes": [],
+                  "metrics": {"V_avg": 10.0, "T_travel": 20.0, "J_acc": 0.5, "R_success": 0.5, "collisions": 10,
+                              "teleports": 0, "timeouts": 0, "av_trips": 20}}
+        if (condition, c.method) in causes:  # ippo on B was stored before causes and flags existed
+            result["collision_causes"] = dict(zip(("rear-end", "struck-from-behind", "own-lane-change", "cut-in"),
+                                                  causes[(condition, c.method)]))
+            result["behaviour"] = {"decisions": 100,
+                                   "action_histogram": {"keep": 50, "accelerate": 25, "decelerate": 25, "left": 0,
+                                                        "right": 0},
+                                   "reference_match": {"keep": 0.93, "max-speed": 0.4, "safe-follow": None},
+                                   "degenerate": flags[condition] if c.method == "ippo" else None}
+        write_json(cell_dir(tmp_path, c) / "result.json", result)
+    data = write_report(study, tmp_path, tmp_path / "out", profile=profile)
+    md = (tmp_path / "out" / "report.md").read_text()
+    section = md.split("## Collision causes and degenerate policies")[1].split("## ")[0]
+    rows = {tuple(cell.strip() for cell in line.strip("|").split("|")[:2]): line
+            for line in section.splitlines() if line.startswith("| ") and "Condition" not in line}
+    assert "| A | MVCM | 10/20 | 0 | 0 | 0 | 0 | – (rule-based) | keep 0.93 | 50 / 25 / 25 / 0 / 0 |" in section
+    assert "| A | Max-speed | 10/20 | 5 | 0 | 0 | 1 | – (rule-based) |" in rows[("A", "Max-speed")]
+    assert "| A | IPPO | 10/20 | 1 | 2 | 3 | 4 | **keep** (1/1 seeds) |" in rows[("A", "IPPO")]
+    assert "| B | MVCM | 10/20 | 0 | 1 | 0 | 0 | – (rule-based) |" in rows[("B", "MVCM")]
+    assert rows[("B", "IPPO")].count("not recorded") == 7
+    assert data["table"]["A|ippo"]["collision_causes"] == {"rear-end": 1, "struck-from-behind": 2,
+                                                         "own-lane-change": 3, "cut-in": 4}
+    assert data["table"]["A|ippo"]["degenerate"] == ["keep"] and data["table"]["B|ippo"]["degenerate"] is None
+    html = (tmp_path / "out" / "report.html").read_text()
+    assert "Collision causes and degenerate policies" in html and "struck-from-behind" in html

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
+from uamp.scenarios import DEFAULT_PRESET
+
 __version__ = "0.1.0"
 
 
-def make_env(scenario: str = "3lane", seed: int | None = None, **overrides: Any):
+def make_env(scenario: str = DEFAULT_PRESET, seed: int | None = None, **overrides: Any):
     """The PettingZoo ``ParallelEnv`` of a scenario preset (``2lane``, ``3lane``, ``4lane``).
 
     ``overrides`` are scenario or env config fields (``lanes``, ``length_m``,

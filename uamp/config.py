@@ -35,6 +35,19 @@ STYLE_MIXES: dict[str, tuple[float, float, float]] = {
 DENSITIES_VPH: dict[str, float] = {"low": 800.0, "medium": 1200.0, "high": 1600.0}
 """Named traffic densities of the paper's appendix [veh/h]."""
 
+SPEED_FACTOR_MIN, SPEED_FACTOR_MAX = 0.2, 2.0
+"""SUMO's default cut of a vehicle's speed factor: draws outside [0.2, 2] are redrawn [-]."""
+
+ROLE_SLOTS: tuple[str, ...] = ("leader", "follower", "left_leader", "left_follower", "right_leader",
+                               "right_follower")
+"""The fixed roles of the first neighbour slots under ``neighbor_order='roles'``, slot i holding
+role i: the nearest vehicle ahead (dx > 0) and behind (dx <= 0) in the ego's lane, the lane to
+its left (lane index + 1) and to its right (index - 1), within the perception radius
+(docs/design.md, "Observation"; selected in :func:`uamp.env.features.select_slots`)."""
+
+NEIGHBOR_ORDERS: tuple[str, ...] = ("roles", "nearest")
+"""How neighbours are assigned to observation slots (``EnvConfig.neighbor_order``)."""
+
 
 
 class ConfigError(ValueError):
@@ -112,6 +125,12 @@ class ScenarioConfig:
     """AVs depart evenly among the vehicles entering in this window after warm-up [s]"""
     max_episode_s: float = 200.0
     """episode time limit counted from the end of warm-up; AVs still driving then time out [s]"""
+    hdv_speed_factor: float = 1.0
+    """mean HDV desired speed as a multiple of the speed limit [-] (SUMO vType speedFactor; 1.0 is
+    SUMO's default); HDVs also enter at their desired speed, if it is safe"""
+    hdv_speed_dev: float = 0.1
+    """standard deviation across HDVs of that multiple [-] (SUMO speedDev; 0.1 is SUMO's default),
+    normal, redrawn outside [0.2, 2]"""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "style_mix", resolve_style_mix(self.style_mix))
@@ -132,6 +151,12 @@ class ScenarioConfig:
                  "av_window_s", self.av_window_s, "a positive duration in s")
         _require(_is_number(self.max_episode_s) and self.max_episode_s > 0.0,
                  "max_episode_s", self.max_episode_s, "a positive duration in s")
+        _require(_is_number(self.hdv_speed_factor) and SPEED_FACTOR_MIN <= self.hdv_speed_factor <= SPEED_FACTOR_MAX,
+                 "hdv_speed_factor", self.hdv_speed_factor,
+                 f"a multiple of the speed limit from {SPEED_FACTOR_MIN:g} to {SPEED_FACTOR_MAX:g} "
+                 f"(SUMO's cut of the speed factor)")
+        _require(_is_number(self.hdv_speed_dev) and 0.0 <= self.hdv_speed_dev <= 1.0,
+                 "hdv_speed_dev", self.hdv_speed_dev, "a standard deviation from 0 to 1 (a multiple of the limit)")
         _require(isinstance(self.num_avs, int) and not isinstance(self.num_avs, bool) and self.num_avs >= 1,
                  "num_avs", self.num_avs, "an integer >= 1")
         _require(self.num_avs <= self.max_avs, "num_avs", self.num_avs,
@@ -155,23 +180,36 @@ class ScenarioConfig:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Weights of the named reward terms (paper section 2, 'Reward Function')."""
+    """Weights of the named reward terms (paper section 2, 'Reward Function'; docs/design.md,
+    "Reward"; the terms in :func:`uamp.env.rewards.reward_terms`).
+
+    Rewards are dimensionless, paid per AV and decision. The defaults pay for speed (a
+    faster safe trip earns more undiscounted return, proved in :mod:`uamp.env.rewards`);
+    ``efficiency_exponent=1.0, arrival=5.0`` give the reward of wave 1 exactly.
+    """
 
     efficiency: float = 1.0
-    """weight of speed / speed limit, per decision"""
+    """weight w_e of the efficiency term w_e * (v / v_lim)^p, paid every decision [reward per decision]"""
+    efficiency_exponent: float = 2.0
+    """p of the efficiency term, >= 1 [-]: a trip of length L at constant speed v earns about
+    w_e * (L / (v_lim * decision interval)) * (v / v_lim)^(p - 1), so p > 1 pays for speed; 1.0 is
+    wave 1's term, whose trip sum is the same at every speed"""
     collision: float = 20.0
-    """penalty for a collision, paid once (enters with a negative sign)"""
-    arrival: float = 5.0
-    """bonus for reaching the goal without collision, paid once"""
+    """penalty for a collision, paid once, on the step the AV collided (enters with a negative sign) [reward]"""
+    arrival: float = 0.0
+    """bonus for reaching the goal without collision, paid once [reward]; 0: not in the paper, and not
+    needed to prefer the faster trip when p > 1 (wave 1: 5.0)"""
     accel: float = 0.1
-    """weight of the penalty (a / 3 m/s^2)^2 on longitudinal acceleration"""
+    """weight of the penalty (a / 3 m/s^2)^2 on the interval-mean longitudinal acceleration a [reward per decision]"""
     jerk: float = 0.05
-    """weight of the penalty (j / 3 m/s^3)^2 on longitudinal jerk between decisions"""
+    """weight of the penalty (j / 3 m/s^3)^2 on the longitudinal jerk j between decisions [reward per decision]"""
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
             _require(_is_number(value) and value >= 0.0, f"reward.{f.name}", value, "a non-negative number")
+        _require(self.efficiency_exponent >= 1.0, "reward.efficiency_exponent", self.efficiency_exponent,
+                 "a number >= 1 (below 1 the efficiency term would pay for driving slowly)")
 
 
 @dataclass(frozen=True)
@@ -189,7 +227,12 @@ class EnvConfig:
     perception_radius_m: float = 100.0
     """AVs observe vehicles within this Euclidean distance [m]"""
     max_neighbors: int = 8
-    """observed neighbours: the nearest K within the perception radius, padded and masked"""
+    """K, the observed neighbour slots (padded and masked); which vehicle sits in which slot is
+    neighbor_order's"""
+    neighbor_order: str = "roles"
+    """'roles': slots 0-5 hold the leader and follower in the ego's lane, the left lane and the right
+    lane (each empty when absent, beyond the perception radius or when the lane does not exist),
+    the other K - 6 slots the nearest of the rest; 'nearest': the nearest K by distance (wave 1)"""
     accel_mps2: float = 2.0
     """acceleration of the 'accelerate' primitive [m/s^2]"""
     decel_mps2: float = 3.0
@@ -220,6 +263,12 @@ class EnvConfig:
                  "perception_radius_m", self.perception_radius_m, "a positive distance in m")
         _require(isinstance(self.max_neighbors, int) and 1 <= self.max_neighbors <= 64,
                  "max_neighbors", self.max_neighbors, "an integer from 1 to 64")
+        _require(self.neighbor_order in NEIGHBOR_ORDERS, "neighbor_order", self.neighbor_order,
+                 " or ".join(repr(o) for o in NEIGHBOR_ORDERS))
+        _require(self.neighbor_order != "roles" or self.max_neighbors >= len(ROLE_SLOTS),
+                 "max_neighbors", self.max_neighbors,
+                 f"at least {len(ROLE_SLOTS)} with neighbor_order='roles' (one slot per role: "
+                 f"{', '.join(ROLE_SLOTS)}), or any from 1 to 64 with neighbor_order='nearest'")
         _require(_is_number(self.accel_mps2) and 0 < self.accel_mps2 <= 10,
                  "accel_mps2", self.accel_mps2, "from 0 (exclusive) to 10 m/s^2")
         _require(_is_number(self.decel_mps2) and 0 < self.decel_mps2 <= 10,
@@ -269,6 +318,10 @@ def build_env_config(base: EnvConfig | None = None, overrides: Mapping[str, Any]
         elif name.startswith("reward.") and name[len("reward."):] in reward_names:
             reward_kw[name[len("reward."):]] = value
         elif name == "reward" and isinstance(value, Mapping):
+            for term, weight in value.items():
+                if term not in reward_names:
+                    raise ConfigError(f"reward.{term}", weight, f"not a reward term; allowed: "
+                                      f"{', '.join(sorted(reward_names))}")
             reward_kw.update(value)
         else:
             allowed = sorted(scenario_names | env_names | {f"reward.{n}" for n in reward_names})

@@ -19,11 +19,16 @@ import functools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 EXITS: tuple[str, ...] = ("arrived", "collided", "teleported", "timeout")
 """How an AV's trip can end (docs/design.md, "Exits"; ``infos[agent]["exit"]``)."""
+
+COLLISION_CAUSES: tuple[str, ...] = ("rear-end", "struck-from-behind", "own-lane-change", "cut-in")
+"""Why a collided trip collided, one cause each (docs/design.md, "Exits";
+``infos[agent]["collision_cause"]``, classified in :mod:`uamp.env.collisions`)."""
 
 HARD_BRAKE_MPS2: float = -4.0
 """Default hard-braking threshold [m/s^2]: SUMO's default passenger-car ``decel``
@@ -44,12 +49,19 @@ class Trip:
     """realised mean longitudinal acceleration of each decision interval [m/s^2]"""
     min_ttc_s: float = math.inf
     """smallest time-to-collision observed on the trip [s]; inf if never closing in"""
+    collision_cause: str | None = None
+    """why a collided trip collided, one of :data:`COLLISION_CAUSES` (the env gives every
+    collision one); None for every other exit"""
 
     def __post_init__(self) -> None:
         if not isinstance(self.agent, str):
             raise ValueError(f"invalid agent={self.agent!r}: agent ids are strings")
         if self.exit not in EXITS:
             raise ValueError(f"invalid exit={self.exit!r}: one of {list(EXITS)}")
+        if self.collision_cause is not None and (self.exit != "collided"
+                                                 or self.collision_cause not in COLLISION_CAUSES):
+            raise ValueError(f"invalid collision_cause={self.collision_cause!r} of a {self.exit!r} trip: "
+                             f"one of {list(COLLISION_CAUSES)} for a collided trip, else None")
         # Stored as tuples of floats whatever sequence was passed, so a Trip
         # stays hashable and immutable (a list or a numpy array would not).
         speeds = tuple(float(v) for v in self.speeds_mps)
@@ -141,6 +153,16 @@ def exit_counts(trips: Iterable[Trip]) -> dict[str, int]:
     return counts
 
 
+def collision_causes(trips: Iterable[Trip]) -> dict[str, int]:
+    """Number of collided trips per cause; all of :data:`COLLISION_CAUSES` are keys, in that
+    order. A collided trip recorded without a cause (never by the env) counts in none."""
+    counts = dict.fromkeys(COLLISION_CAUSES, 0)
+    for t in trips:
+        if t.collision_cause is not None:
+            counts[t.collision_cause] += 1
+    return counts
+
+
 def hard_brakes(trips: Iterable[Trip], threshold_mps2: float = HARD_BRAKE_MPS2) -> int:
     """Number of decision intervals with acceleration <= ``threshold_mps2``, over all trips."""
     if not (math.isfinite(threshold_mps2) and threshold_mps2 < 0.0):
@@ -153,7 +175,7 @@ def min_ttc(trips: Iterable[Trip]) -> float:
     return min((t.min_ttc_s for t in trips), default=math.inf)
 
 
-def summarize(trips: Iterable[Trip]) -> dict[str, float | int]:
+def summarize(trips: Iterable[Trip]) -> dict[str, Any]:
     """Every metric of a set of trips, under the names the report and ``metrics.jsonl`` use."""
     trips = list(trips)  # read more than once below
     counts = exit_counts(trips)
@@ -169,6 +191,7 @@ def summarize(trips: Iterable[Trip]) -> dict[str, float | int]:
         "av_trips": len(trips),
         "hard_brakes": hard_brakes(trips),
         "min_ttc_s": min_ttc(trips),
+        "collision_causes": collision_causes(trips),
     }
 
 
@@ -251,9 +274,11 @@ def mean_ci95(values: Iterable[float]) -> tuple[float, float, float]:
 
 
 __all__ = [
+    "COLLISION_CAUSES",
     "EXITS",
     "HARD_BRAKE_MPS2",
     "Trip",
+    "collision_causes",
     "exit_counts",
     "hard_brakes",
     "j_acc",

@@ -49,6 +49,10 @@ class EpisodeTrace:
                 "frames": self.frames, "collisions": self.collisions, "exits": self.exits}
 
 
+FPS = 4
+"""animation frames (decisions) per second"""
+
+
 class _EpsilonProbe:
     """Set as a LearnedPolicy's ``tracer``: keeps the latest ε of each AV that decided."""
 
@@ -158,7 +162,7 @@ class FrameDrawer:
         return [self.av, self.hdv, self.crash, self.title, *self.labels]
 
 
-def write_animation(trace: EpisodeTrace, path: Path, *, fps: int = 4) -> Path:
+def write_animation(trace: EpisodeTrace, path: Path, *, fps: int = FPS) -> Path:
     """The frames as a GIF (by suffix .gif, Pillow) or MP4 (.mp4, needs ffmpeg)."""
     import matplotlib
 

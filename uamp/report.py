@@ -30,9 +30,12 @@ import numpy as np
 
 from uamp.atomic import write_atomic, write_json
 from uamp.experiments.grid import METRICS, flattened, load_results
-from uamp.algos.registry import PAPER_NAMES
+from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS
+from uamp.algos.rule_based import REFERENCES
+from uamp.experiments.evaluate import DEGENERATE_SHARE
 from uamp.experiments.studies import Profile, Study
-from uamp.metrics import mean_ci95
+from uamp.metrics import COLLISION_CAUSES, mean_ci95
+from uamp.primitives import ACTIONS
 
 HIGHER_IS_BETTER = {"V_avg": True, "T_travel": False, "J_acc": False, "R_success": True}
 HEADERS = {"V_avg": "V_avg ↑", "T_travel": "T_travel ↓", "J_acc": "J_acc ↓", "R_success": "R_success ↑"}
@@ -76,6 +79,16 @@ class Entry:
     curves: list[list[dict[str, Any]]]
     collisions: int
     av_trips: int
+    collision_causes: dict[str, int] | None = None
+    """collided trips per cause over the seeds; None if a cell predates the causes"""
+    degenerate: list[str | None] | None = None
+    """per seed, the reference policy the cell's actions match (None: not degenerate); None if
+    a cell predates the flag"""
+    reference_match: dict[str, float] | None = None
+    """per reference policy, the mean over seeds of the share of matching decisions"""
+    action_histogram: dict[str, int] | None = None
+    """decisions per primitive over the seeds"""
+    learned: bool = True
 
 
 def paper_name(method: str, study: Study | None = None) -> str:
@@ -106,8 +119,59 @@ def collect(study: Study, store: Path, profile: Profile | str) -> dict[tuple[str
                               for r in results],
                              [r["train"].get("curve", []) for r in results],
                              sum(int(r["metrics"]["collisions"]) for r in results),
-                             sum(int(r["metrics"]["av_trips"]) for r in results))
+                             sum(int(r["metrics"]["av_trips"]) for r in results),
+                             **_behaviour(results), learned=results[0]["cell"]["method"] not in RULE_BASED_METHODS)
     return table
+
+
+def _behaviour(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Collision causes, degenerate flags, reference matches and actions of a group of cells
+    (their ``collision_causes`` and ``behaviour``; all None if one cell was stored without them)."""
+    if not all("collision_causes" in r and "behaviour" in r for r in results):
+        return {}
+    causes = {c: sum(int(r["collision_causes"][c]) for r in results) for c in COLLISION_CAUSES}
+    behaviour = [r["behaviour"] for r in results]
+    match = {ref: float(np.mean([math.nan if b["reference_match"][ref] is None else b["reference_match"][ref]
+                                 for b in behaviour])) for ref in REFERENCES}
+    histogram = {a: sum(int(b["action_histogram"][a]) for b in behaviour) for a in ACTIONS}
+    return {"collision_causes": causes, "degenerate": [b["degenerate"] for b in behaviour],
+            "reference_match": match, "action_histogram": histogram}
+
+
+def _behaviour_rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[str], list[list[str]]]:
+    """Per condition and method: collisions by cause, the degenerate flag, the closest
+    reference and the actions taken."""
+    header = ["Condition", "Method", "collisions / AV trips", *COLLISION_CAUSES,
+              f"degenerate (matches a reference in ≥ {DEGENERATE_SHARE:.0%} of decisions)",
+              "closest reference (mean share)", "actions: " + " / ".join(ACTIONS) + " [%]"]
+    rows = []
+    for label, _, _ in study.conditions:
+        for method in study.methods:
+            e = table.get((label, method))
+            if e is None:
+                continue
+            row = [label, paper_name(method, study), f"{e.collisions}/{e.av_trips}"]
+            if e.collision_causes is None or e.degenerate is None:
+                rows.append(row + ["not recorded"] * (len(header) - len(row)))
+                continue
+            row += [str(e.collision_causes[c]) for c in COLLISION_CAUSES]
+            if not e.learned:
+                row.append("– (rule-based)")
+            else:
+                flags = [f for f in e.degenerate if f]
+                if not flags:
+                    row.append(f"no (0/{len(e.degenerate)} seeds)")
+                else:
+                    names = sorted(set(flags), key=REFERENCES.index)
+                    row.append(f"**{', '.join(names)}** ({len(flags)}/{len(e.degenerate)} seeds)")
+            match = e.reference_match or {}
+            known = {r: v for r, v in match.items() if not math.isnan(v)}
+            closest = max(known, key=lambda r: known[r], default=None)
+            row.append(f"{closest} {known[closest]:.2f}" if closest else "–")
+            total = sum((e.action_histogram or {}).values())
+            row.append(" / ".join(f"{100 * n / total:.0f}" for n in e.action_histogram.values()) if total else "–")
+            rows.append(row)
+    return header, rows
 
 
 def _cell_text(e: Entry | None, metric: str) -> str:
@@ -145,14 +209,16 @@ def _rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[st
 
 
 def _paper_rows(study: Study) -> tuple[list[str], list[list[str]]] | None:
-    if study.name == "main":
-        header = ["Method"] + [f"{label}: {HEADERS[m]}" for label, _, _ in study.conditions for m in METRICS]
+    labels = [label for label, _, _ in study.conditions]
+    if study.paper_table == "main":
+        header = ["Method"] + [f"{label}: {HEADERS[m]}" for label in labels for m in METRICS]
         rows = [[paper_name(method, study)] + [FORMATS[m].format(PAPER_MAIN[method][label][i])
-                                        for label, _, _ in study.conditions for i, m in enumerate(METRICS)]
+                                               if label in PAPER_MAIN[method] else "–"
+                                               for label in labels for i, m in enumerate(METRICS)]
                 for method in study.methods if method in PAPER_MAIN]
         return header, rows
-    if study.name in PAPER_TRAVEL_JACC:
-        data = PAPER_TRAVEL_JACC[study.name]
+    if study.paper_table in PAPER_TRAVEL_JACC:
+        data = PAPER_TRAVEL_JACC[study.paper_table]
         methods = ("mvcm", "rmappo", "uamp")
         header = ["Condition"] + [f"T_travel ↓ {paper_name(m, study)}" for m in methods] + \
                  [f"J_acc ↓ {paper_name(m, study)}" for m in methods]
@@ -306,6 +372,16 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                "As printed in the paper. Our road, demand and human models are those of docs/design.md ('Scenario'); the "
                "paper does not give its own, so compare orderings, not values.", "",
                _md_table(*paper), ""]
+    behaviour_header, behaviour_rows = _behaviour_rows(study, table)
+    md += ["## Collision causes and degenerate policies", "",
+           "Every collided trip has one cause (docs/design.md, \"Exits\"): `own-lane-change` (the AV changed "
+           "into the collision lane in the collision interval or the one before), else `cut-in` (the other "
+           "vehicle did), else `rear-end` (the AV ran into the vehicle ahead), else `struck-from-behind`. "
+           f"A learned cell is degenerate when its greedy actions match those of a reference policy (keep, "
+           f"max-speed, safe-follow) in {DEGENERATE_SHARE:.0%} or more of its decisions on the same traffic; "
+           "rule-based methods are never flagged. Counts are summed over seeds; \"not recorded\": the cell was "
+           "stored before causes and flags were.", "",
+           _md_table(behaviour_header, behaviour_rows), ""]
     md += ["## Budgets and learning curves", "", _md_table(budget_header, budget_rows), ""]
     for caption, path in figures:
         md += [f"![{caption}]({path})", "", f"*{caption}* (PDF beside it.)", ""]
@@ -325,6 +401,8 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
         body.append(f"<p>Not yet in the store: {html.escape(', '.join(f'{paper_name(m, study)} / {c}' for c, m in missing))}</p>")
     if paper is not None:
         body += ["<h2>The paper's numbers</h2><p>Compare orderings, not values.</p>", _html_table(*paper)]
+    body += ["<h2>Collision causes and degenerate policies</h2>",
+             _html_table(behaviour_header, [[c.replace("**", "") for c in row] for row in behaviour_rows])]
     body += ["<h2>Budgets and learning curves</h2>", _html_table(budget_header, budget_rows)]
     body += [f"<figure><img src='{p}' alt='{html.escape(c)}'><figcaption>{html.escape(c)}</figcaption></figure>"
              for c, p in figures]
@@ -334,7 +412,9 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     write_atomic(out / "report.html", lambda tmp: tmp.write_text(page))
     data = {"study": study.name, "profile": profile_name, "missing": [list(x) for x in missing],
             "table": {f"{c}|{m}": {"mean": e.mean, "low": e.low, "high": e.high, "seeds": e.seeds,
-                                   "budget": e.budget, "flattened": e.flattened}
+                                   "budget": e.budget, "flattened": e.flattened,
+                                   "collision_causes": e.collision_causes, "degenerate": e.degenerate,
+                                   "reference_match": e.reference_match, "action_histogram": e.action_histogram}
                       for (c, m), e in table.items()}}
     write_json(out / "table.json", data)
     return data

@@ -14,8 +14,11 @@ from uamp.config import EnvConfig
 from uamp.env import features as F
 from uamp.primitives import N_PRIMITIVES, Primitive
 
-CFG = EnvConfig()  # 3 lanes, 20 m/s, R = 100 m, K = 8, +2 / -3 m/s^2, 1 s decisions, 0.1 s steps
+CFG = EnvConfig(neighbor_order="nearest")  # 3 lanes, 20 m/s, R = 100 m, K = 8, +2 / -3 m/s^2, 1 s, 0.1 s steps
 KW = transition_kwargs(CFG)
+"""the hand-computed kinematics below are checked on wave 1's distance-sorted slots; the role
+slots have their own tests (the ``ROLES`` ones)"""
+ROLES = {**KW, "neighbor_order": "roles"}
 K = CFG.max_neighbors
 LANES = CFG.scenario.lanes
 V_LIM = CFG.scenario.speed_limit_mps
@@ -24,12 +27,12 @@ COL = F.NEIGHBOR_COLUMN
 NE = len(F.EGO_FEATURES)
 
 
-def observe(vehicles: list[tuple[float, int, float, float, bool]]) -> np.ndarray:
+def observe(vehicles: list[tuple[float, int, float, float, bool]], order: str = "nearest") -> np.ndarray:
     """The env's observation [1, D] of vehicle 0 among ``vehicles`` = (x [m], lane, speed [m/s],
-    accel [m/s^2], is_av), built by the env's own feature functions."""
+    accel [m/s^2], is_av), built by the env's own feature functions with neighbour order ``order``."""
     x, lane, v, a, av = (np.array(c) for c in zip(*vehicles))
     ego = np.array([0])
-    hood = F.neighborhood(x, lane, v, ego, radius_m=R, k=K, lanes=LANES)
+    hood = F.neighborhood(x, lane, v, ego, radius_m=R, k=K, lanes=LANES, neighbor_order=order)
     return F.observations(x, lane, v, a, av, ego, hood.rows, hood.density, lanes=LANES, speed_limit_mps=V_LIM,
                           radius_m=R)
 
@@ -234,8 +237,69 @@ def test_bad_inputs_are_refused_and_padding_intents_ignored() -> None:
 
 def test_transition_kwargs_take_the_env_config() -> None:
     assert KW == dict(lanes=3, speed_limit_mps=20.0, radius_m=100.0, interval_s=1.0, accel_mps2=2.0,
-                      decel_mps2=3.0, hdv_accel_mps2=HDV_ACCEL_MPS2, hdv_decel_mps2=HDV_DECEL_MPS2, step_s=0.1)
+                      decel_mps2=3.0, hdv_accel_mps2=HDV_ACCEL_MPS2, hdv_decel_mps2=HDV_DECEL_MPS2, step_s=0.1,
+                      neighbor_order="nearest")
+    assert transition_kwargs(EnvConfig())["neighbor_order"] == "roles"  # the env's default
     assert (HDV_ACCEL_MPS2, HDV_DECEL_MPS2) == (0.9, 1.2)
+
+
+def test_role_slots_are_rebuilt_after_the_ego_changes_lane() -> None:
+    """Ego on lane 1 goes left: its left leader becomes its leader, its leader its right leader,
+    its follower its right follower; the slot order follows the roles, not the input slots."""
+    obs = observe([(500.0, 1, 18.0, 0.0, True), (530.0, 1, 18.0, 0.0, False), (480.0, 1, 18.0, 0.0, False),
+                   (540.0, 2, 18.0, 0.0, False), (470.0, 0, 18.0, 0.0, False)], order="roles")
+    roles_in = {role: i for i, role in enumerate(F.ROLE_SLOTS)}
+    # In: leader 530 (slot 0), follower 480 (1), left leader 540 (2), right follower 470 (5).
+    assert blocks(obs)[0, :6, COL["present"]].tolist() == [1, 1, 1, 0, 0, 1]
+    cf = counterfactual_transition(obs, np.array([Primitive.LEFT]), intents(), **ROLES)
+    src = cf.source_slot[0, 0]
+    assert src[F.ROLE_SLOT["leader"]] == roles_in["left_leader"]
+    assert src[F.ROLE_SLOT["right_leader"]] == roles_in["leader"]
+    assert src[F.ROLE_SLOT["right_follower"]] == roles_in["follower"]
+    # The old right follower is two lanes right now: no role, the first rest slot.
+    assert src.tolist() == [2, -1, -1, -1, 0, 1, 5, -1]
+    after = blocks(cf.obs)[0, 0]
+    assert after[:, COL["dx"]] * R == pytest.approx([40.0, 0, 0, 0, 30.0, -20.0, -30.0, 0], abs=1e-4)
+    assert after[:, COL["dlane"]] * (LANES - 1) == pytest.approx([0, 0, 0, 0, -1, -1, -2, 0], abs=1e-6)
+    assert after[:, COL["present"]].tolist() == [1, 0, 0, 0, 1, 1, 1, 0]
+
+
+def test_a_follower_that_overtakes_becomes_the_leader() -> None:
+    # Slots in: leader 60 m ahead at 15 m/s (slot 0), follower 2 m behind at 25 m/s (slot 1); ego 15 m/s keeps.
+    obs = observe([(500.0, 1, 15.0, 0.0, True), (498.0, 1, 25.0, 0.0, False), (560.0, 1, 15.0, 0.0, False)],
+                  order="roles")
+    assert blocks(obs)[0, :2, COL["dx"]] * R == pytest.approx([60.0, -2.0], abs=1e-4)
+    # The follower accelerates: 25 + 0.9 * 1.1 / 2 = 25.495 m against the ego's 15 m, 8.495 m ahead of it.
+    cf = counterfactual_transition(obs, np.array([Primitive.KEEP]), intents(Primitive.KEEP, Primitive.ACCELERATE),
+                                   **ROLES)
+    assert cf.source_slot[0, 0].tolist() == [1, -1, -1, -1, -1, -1, 0, -1]  # old leader: first rest slot
+    assert blocks(cf.obs)[0, 0, 0, COL["dx"]] * R == pytest.approx(8.495, abs=1e-4)
+    assert blocks(cf.obs)[0, 0, 6, COL["dx"]] * R == pytest.approx(60.0, abs=1e-4)
+
+
+def test_roles_are_the_envs_selection_of_the_predicted_vehicles() -> None:
+    """On random traffic: the 'roles' prediction holds the same vehicles, with the same
+    predicted states, as the 'nearest' one, placed by the env's own slot selection."""
+    rng = np.random.default_rng(5)
+    n, s = 40, 8
+    obs = np.concatenate([observe([(500.0, int(rng.integers(0, LANES)), rng.uniform(0, 20), 0.0, True)]
+                                  + [(500.0 + rng.uniform(-110, 110), int(rng.integers(0, LANES)),
+                                      rng.uniform(0, 24), rng.uniform(-3, 2), bool(rng.random() < .3))
+                                     for _ in range(int(rng.integers(0, 9)))], order="roles") for _ in range(n)])
+    actions = rng.integers(0, N_PRIMITIVES, size=n)
+    hdv = rng.integers(0, N_PRIMITIVES, size=(n, s, K))
+    roles = counterfactual_transition(obs, actions, hdv, **ROLES)
+    nearest = counterfactual_transition(obs, actions, hdv, **KW)
+    near_blocks, role_blocks = blocks(nearest.obs), blocks(roles.obs)
+    dx, dlane = near_blocks[..., COL["dx"]] * R, np.rint(near_blocks[..., COL["dlane"]] * (LANES - 1))
+    dist = np.where(near_blocks[..., COL["present"]] > 0.5, F.slot_distance_m(dx, dlane), np.inf)
+    pick = F.select_slots(dx, dlane, dist, K, "roles")  # [n, s, K] slots of the nearest prediction
+    want = np.where((pick >= 0)[..., None], np.take_along_axis(near_blocks, np.maximum(pick, 0)[..., None], 2), 0.0)
+    np.testing.assert_array_equal(role_blocks, want)
+    np.testing.assert_array_equal(roles.obs[..., :NE], nearest.obs[..., :NE])
+    src_of_pick = np.take_along_axis(nearest.source_slot, np.maximum(pick, 0), axis=2)
+    np.testing.assert_array_equal(roles.source_slot, np.where(pick >= 0, src_of_pick, -1))
+    assert (roles.source_slot[..., :6] >= 0).sum() > 200 and (roles.source_slot[..., :6] < 0).any()
 
 
 def test_predicted_dx_matches_sumo_for_the_hdvs_actual_intents() -> None:

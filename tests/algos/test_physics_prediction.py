@@ -28,7 +28,7 @@ def observe(vehicles: list[tuple[float, int, float, bool]], lanes: int = 3) -> n
     built by the env's own feature functions (accelerations 0)."""
     x, lane, v, av = (np.array(c) for c in zip(*vehicles))
     ego = np.array([0])
-    hood = F.neighborhood(x, lane, v, ego, radius_m=R, k=K, lanes=lanes)
+    hood = F.neighborhood(x, lane, v, ego, radius_m=R, k=K, lanes=lanes, neighbor_order="nearest")
     return F.observations(x, lane, v, np.zeros(len(x)), av, ego, hood.rows, hood.density, lanes=lanes,
                           speed_limit_mps=V_LIM, radius_m=R)
 
@@ -143,7 +143,7 @@ def test_one_hot_is_zero_for_padding_and_av_slots() -> None:
 
 
 def test_accuracy_against_sumo_hdvs_and_the_always_keep_prior() -> None:
-    """MVCM episode of the 3lane preset, seed 0: each observed HDV's predicted primitive against
+    """MVCM episode of the 3lane-freeflow preset (wave 1's traffic; issue 12 revisits P-DRL), seed 0: each observed HDV's predicted primitive against
     the one it performed (infos["intent_labels"]). Measured: 1094 labels (967 keep, 56 accelerate,
     41 decelerate, 21 left, 9 right); always-keep prior 0.884, IDM + MOBIL 0.217. The physics model
     does not beat the prior: v0 = limit while SUMO's HDVs cruise at their own speedFactor (41 % of the
@@ -151,7 +151,7 @@ def test_accuracy_against_sumo_hdvs_and_the_always_keep_prior() -> None:
     longer than EIDM's, and MOBIL predicts a lane change for 25 % of the HDVs against 3 % observed.
     Its accelerations still point the right way (mean -0.87 / -0.12 / +0.34 m/s^2 for decelerate /
     keep / accelerate labels)."""
-    env = uamp.make_env("3lane", seed=0)
+    env = uamp.make_env("3lane-freeflow", seed=0)
     cfg = env.config
     policy = MVCMPolicy(cfg)
     observations, labels = [], []

@@ -9,9 +9,9 @@ import pytest
 
 import uamp
 from uamp.algos.policy import Policy
-from uamp.algos.rule_based import (RULE_BASED, IDMPolicy, MVCMParams, MVCMPolicy, min_gap_while_braking,
-                                   mvcm_acceleration, optimal_velocity, primitive_is_safe, primitive_motion,
-                                   sight_distance_m)
+from uamp.algos.rule_based import (REFERENCES, RULE_BASED, IDMPolicy, KeepPolicy, MaxSpeedPolicy, MVCMParams,
+                                   MVCMPolicy, SafeFollowPolicy, min_gap_while_braking, mvcm_acceleration,
+                                   optimal_velocity, primitive_is_safe, primitive_motion, sight_distance_m)
 from uamp.config import EnvConfig
 from uamp.env import EXITS
 from uamp.env import features as F
@@ -38,13 +38,56 @@ def make_obs(speed_mps: float, neighbors: list[tuple[float, int, float]] = (), l
 
 
 def test_policies_satisfy_the_protocol_and_registry() -> None:
-    assert set(RULE_BASED) == {"mvcm", "idm", "random"}
+    assert set(RULE_BASED) == {"mvcm", "idm", "random", "keep", "max-speed", "safe-follow"}
+    assert REFERENCES == ("keep", "max-speed", "safe-follow")
     for name, cls in RULE_BASED.items():
         policy = cls(CFG)
         assert isinstance(policy, Policy)
         assert policy.name == name
     assert dict(MVCMPolicy.env_overrides) == {}
     assert dict(IDMPolicy.env_overrides) == {"av_control": "sumo"}
+    for cls in (KeepPolicy, MaxSpeedPolicy, SafeFollowPolicy):
+        assert dict(cls.env_overrides) == {}  # the agent drives: SUMO's own logic stays off
+
+
+def test_keep_always_keeps() -> None:
+    policy = KeepPolicy(CFG)
+    obs = {"av_0": make_obs(3.0), "av_1": make_obs(20.0, [(8.0, 0, 0.0)]), "av_2": make_obs(19.0, [(30.0, 1, 25.0)])}
+    assert policy.act(obs, {}) == {a: Primitive.KEEP for a in obs}
+
+
+def test_max_speed_accelerates_below_the_limit_then_keeps() -> None:
+    policy = MaxSpeedPolicy(CFG)
+    stopped_car_ahead = [(8.0, 0, 0.0)]  # it never looks at traffic
+    obs = {"av_0": make_obs(0.0, stopped_car_ahead), "av_1": make_obs(19.5), "av_2": make_obs(V_LIM),
+           "av_3": make_obs(V_LIM)}
+    infos = {"av_0": {}, "av_1": {}, "av_2": {}, "av_3": {"speed_mps": V_LIM - 1e-6}}
+    # the env's exact speed wins over the float32 observation (the env accelerates while v < limit)
+    assert policy.act(obs, infos) == {"av_0": Primitive.ACCELERATE, "av_1": Primitive.ACCELERATE,
+                                      "av_2": Primitive.KEEP, "av_3": Primitive.ACCELERATE}
+
+
+def test_safe_follow_accelerates_unless_the_safety_rule_objects() -> None:
+    policy = SafeFollowPolicy(CFG)
+    # Behind a leader at 18 m/s, the ego at 18 m/s (leader braking at 4.5, the AV stopping at 3 m/s^2):
+    # accelerate: gap after 1 s = g + 15.75 - 19.1 at 20 vs 13.5 m/s, stop: + 20.25 - 66.67 >= 2 -> g >= 51.77 m
+    # keep:       gap after 1 s = g + 15.75 - 18   at 18 vs 13.5 m/s, stop: + 20.25 - 54    >= 2 -> g >= 38 m
+    # (net gap g = dx - 5 m)
+    acc_need, keep_need = 2 - 15.75 + 19.1 - 20.25 + 400 / 6, 2 - 15.75 + 18 - 20.25 + 54
+    assert (acc_need, keep_need) == pytest.approx((51.77, 38.0), abs=0.01)
+    cases = {"far": 5 + acc_need + 0.05, "between": 5 + acc_need - 0.05, "keep-edge": 5 + keep_need + 0.05,
+             "close": 5 + keep_need - 0.05}
+    got = policy.act({k: make_obs(18.0, [(dx, 0, 18.0)]) for k, dx in cases.items()}, {})
+    assert got == {"far": Primitive.ACCELERATE, "between": Primitive.KEEP, "keep-edge": Primitive.KEEP,
+                   "close": Primitive.DECELERATE}
+    # At the limit it keeps (as max-speed) while keeping is safe: 44.22 m net gap behind a 20 m/s leader
+    need = 2 + 20 - 17.75 + 400 / 6 - 15.5**2 / 9
+    at_limit = policy.act({"ok": make_obs(V_LIM, [(5 + need + 0.05, 0, V_LIM)]),
+                           "short": make_obs(V_LIM, [(5 + need - 0.05, 0, V_LIM)]), "empty": make_obs(V_LIM)}, {})
+    assert at_limit == {"ok": Primitive.KEEP, "short": Primitive.DECELERATE, "empty": Primitive.KEEP}
+    # a slow car in the next lane is not its business; a stopped car within sight is
+    assert policy.act({"a": make_obs(10.0, [(12.0, 1, 0.0)])}, {}) == {"a": Primitive.ACCELERATE}
+    assert policy.act({"a": make_obs(10.0, [(12.0, 0, 0.0)])}, {}) == {"a": Primitive.DECELERATE}
 
 
 def test_optimal_velocity_hand_values() -> None:
@@ -191,6 +234,20 @@ def test_mvcm_episode_has_no_collision() -> None:
     assert exits and sum(e == "arrived" for e in exits.values()) >= len(exits) // 2
     assert used <= {Primitive.KEEP, Primitive.ACCELERATE, Primitive.DECELERATE}
     assert motion_err < 1e-6  # the safety rule's model of the primitives is SUMO's motion
+
+
+def test_safe_follow_episode_has_no_collision_and_max_speed_drives_at_the_limit() -> None:
+    env = uamp.make_env("3lane", seed=0)
+    try:
+        exits, used, motion_err = _run_episode(SafeFollowPolicy(env.config), env)
+        fast_exits, fast_used, _ = _run_episode(MaxSpeedPolicy(env.config), env)
+    finally:
+        env.close()
+    assert sorted(exits) == sorted(env.possible_agents) and "collided" not in exits.values()
+    assert used == {Primitive.KEEP, Primitive.ACCELERATE, Primitive.DECELERATE}  # never a lane change
+    assert motion_err < 1e-6
+    assert fast_used == {Primitive.KEEP, Primitive.ACCELERATE}
+    assert sorted(fast_exits) == sorted(env.possible_agents)
 
 
 def test_idm_episode_has_no_collision() -> None:

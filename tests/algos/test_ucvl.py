@@ -18,7 +18,7 @@ from uamp.scenarios import load_preset
 from uamp.uncertainty import epsilon, robust_expectation, sample_joint_intents_batch, sampled_support_batch
 
 K = 8
-CFG = build_env_config(None, load_preset("3lane"))
+CFG = build_env_config(None, load_preset("3lane-freeflow"))  # its hand values use the 20 m/s limit
 
 
 def _road_obs(rng: np.random.Generator, n_egos: int = 3, n_vehicles: int = 14) -> np.ndarray:

@@ -8,6 +8,7 @@ from typing import Any, Iterator
 
 import pytest
 import typer
+from rich.markup import escape
 import typer.main
 from typer.testing import CliRunner
 
@@ -19,9 +20,9 @@ from uamp.experiments.evaluate import EvalConfig
 from uamp.experiments.train import TrainConfig
 
 NO_SETTING_DEFAULTS = (None, False)
-HOLDS_NO_SETTING = {"grid compare"}
-"""commands whose options are only paths"""
 """what an option that is no config field may default to: nothing"""
+HOLDS_NO_SETTING = {"grid compare"}
+"""commands whose options are only paths and flags"""
 
 
 def _commands(cmd: Any = None, path: tuple[str, ...] = ()) -> Iterator[tuple[str, Any]]:
@@ -38,8 +39,8 @@ COMMANDS = dict(_commands())
 
 def test_every_command_is_seen():
     # the commands the README documents; a new one must be added here and to the README
-    assert set(COMMANDS) == {"scenario", "eval", "train", "report", "render", "bench env", "bench train",
-                             "bench infer", "bench learn", "intent record", "intent train", "intent eval",
+    assert set(COMMANDS) == {"scenario", "eval", "train", "calibrate", "report", "render", "bench env",
+                             "bench train", "bench infer", "bench learn", "intent record", "intent train", "intent eval",
                              "grid run", "grid status", "grid compare"}
 
 
@@ -66,7 +67,15 @@ def test_each_default_is_its_dataclass_fields(name):
         if isinstance(expected, tuple):
             expected = list(expected)
         assert param.default == expected, f"{name} {param.opts}: {param.default!r} != {d.cls.__name__}.{d.field}"
-        assert field_docs(d.cls)[d.field] in (param.help or ""), f"{name} {param.opts}: help not the field's docstring"
+        assert escape(field_docs(d.cls)[d.field]) in (param.help or ""), \
+            f"{name} {param.opts}: help not the field's docstring"
+
+
+def test_help_shows_units_and_the_preset_default():
+    """Units in square brackets are text: rich markup must not swallow them."""
+    out = " ".join(CliRunner().invoke(app, ["train", "--help"], env={"COLUMNS": "250"}).output.split())
+    assert "road length from the entry to the AVs' goal [m]" in out
+    assert "[veh/h]" in out and "[default: the preset's]" in out
 
 
 def test_known_defaults_reach_the_options():

@@ -7,6 +7,7 @@ import pytest
 
 import uamp
 from uamp.env import EXITS
+from uamp.metrics import COLLISION_CAUSES
 from uamp.primitives import Primitive
 
 
@@ -68,6 +69,7 @@ def test_av_driven_into_a_stopped_leader_collides_and_never_arrives(small, episo
     _, rewards, terms, truncs, infos = ep.steps[t_hit]
     info = infos["av_0"]
     assert info["rewards"]["collision"] == pytest.approx(-env.config.reward.collision)
+    assert info["collision_cause"] == "rear-end"  # one lane: nothing changed lane, av_0 ran into it
     assert info["rewards"]["arrival"] == 0.0
     assert rewards["av_0"] == pytest.approx(sum(info["rewards"].values()))
     assert terms["av_0"] is True and truncs["av_0"] is False
@@ -125,3 +127,8 @@ def test_always_accelerating_at_high_density_crashes(seed, episode_runner):
     for agent in collided:
         (t, _), = ep.exits[agent]
         assert ep.steps[t][4][agent]["rewards"]["collision"] == pytest.approx(-env.config.reward.collision)
+        assert ep.steps[t][4][agent]["collision_cause"] in COLLISION_CAUSES  # one cause per collided exit
+    for agent in env.possible_agents:
+        if ep.exit_of(agent) != "collided":
+            (t, _), = ep.exits[agent]
+            assert "collision_cause" not in ep.steps[t][4][agent]

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 import uamp
-from uamp.env.features import EGO_COLUMN, EGO_FEATURES, NEIGHBOR_FEATURES, intent_labels
+from uamp.env.features import EGO_COLUMN, EGO_FEATURES, NEIGHBOR_FEATURES
 from uamp.env.rewards import REWARD_TERMS
+from uamp.primitives import Primitive
 
 N_EGO, N_NBR = len(EGO_FEATURES), len(NEIGHBOR_FEATURES)
 
@@ -104,25 +105,37 @@ def test_observation_state_infos_and_reward_terms_over_an_episode(small, episode
 
 def test_intent_labels_are_the_manoeuvre_each_hdv_neighbour_performed(small, episode_runner):
     """intent_labels[j] at step t describes neighbor_ids[j] of step t-1: -1 for padding,
-    AVs and vehicles that left, else what SUMO shows the HDV did over the interval."""
-    env = uamp.make_env("3lane", seed=8, density_vph=2400, **small)
-    cfg = env.config
-    before: dict[str, tuple[int, float]] = {}
-    prev_ids: dict[str, tuple[str, ...]] = {}
-    tally = {"hdv": 0, "minus_one": 0, "lane_change": 0, "speed_change": 0}
+    AVs and vehicles that left, else what SUMO shows the HDV did over the interval.
 
-    def read(api) -> dict[str, tuple[int, float]]:
-        return {v: (api.vehicle.getLaneIndex(v), api.vehicle.getSpeed(v)) for v in api.vehicle.getIDList()}
+    The expected label is worked out here from SUMO's readings before and after the step,
+    not by the package's ``intent_labels``: SUMO lane 0 is the rightmost, so a lane index
+    that rose is a change to the *left* (3), one that fell to the right (4) -- and the
+    vehicle's lateral position confirms it: the road runs along +x, so its left is +y.
+    Otherwise the mean acceleration over the interval against +-0.5 m/s^2."""
+    env = uamp.make_env("3lane", seed=9, density_vph=3600, style_mix="aggressive",
+                        **{**small, "length_m": 600.0, "max_episode_s": 90.0})
+    cfg = env.config
+    before: dict[str, tuple[int, float, float]] = {}
+    clock = {"before": 0.0}
+    prev_ids: dict[str, tuple[str, ...]] = {}
+    tally = {"hdv": 0, "minus_one": 0, "left": 0, "right": 0, "speed_change": 0}
+
+    def read(api) -> dict[str, tuple[int, float, float]]:
+        """vehicle -> (SUMO lane index, speed [m/s], lateral position y [m])"""
+        return {v: (api.vehicle.getLaneIndex(v), api.vehicle.getSpeed(v), api.vehicle.getPosition(v)[1])
+                for v in api.vehicle.getIDList()}
 
     def on_before(env, t) -> None:
         before.clear()
         before.update(read(env._sim.api))
+        clock["before"] = env.sim_time_s
 
     def on_after(env, t, out) -> None:
         infos = out[4]
         if env._sim is None:  # the episode is over: SUMO is closed, nothing to compare against
             return
         now = read(env._sim.api)
+        interval_s = env.sim_time_s - clock["before"]
         for agent, info in infos.items():
             if agent in prev_ids and "intent_labels" in info:
                 labels = info["intent_labels"]
@@ -132,13 +145,24 @@ def test_intent_labels_are_the_manoeuvre_each_hdv_neighbour_performed(small, epi
                         assert label == -1
                         tally["minus_one"] += 1
                         continue
-                    (l0, v0), (l1, v1) = before[vid], now[vid]
-                    expected = int(intent_labels(np.array([l0]), np.array([l1]), np.array([v0]), np.array([v1]),
-                                                 cfg.decision_interval_s, cfg.intent_threshold_mps2)[0])
-                    assert label == expected, (agent, vid, before[vid], now[vid], label)
+                    (lane0, v0, y0), (lane1, v1, y1) = before[vid], now[vid]
+                    if lane1 > lane0:
+                        assert y1 > y0 + 2.0  # moved one 3.2 m lane towards +y: to its left
+                        expected = Primitive.LEFT
+                        tally["left"] += 1
+                    elif lane1 < lane0:
+                        assert y1 < y0 - 2.0
+                        expected = Primitive.RIGHT
+                        tally["right"] += 1
+                    elif (v1 - v0) / interval_s > 0.5:
+                        expected = Primitive.ACCELERATE
+                    elif (v1 - v0) / interval_s < -0.5:
+                        expected = Primitive.DECELERATE
+                    else:
+                        expected = Primitive.KEEP
+                    assert label == int(expected), (agent, vid, before[vid], now[vid], label)
                     tally["hdv"] += 1
-                    tally["lane_change"] += label in (3, 4)
-                    tally["speed_change"] += label in (1, 2)
+                    tally["speed_change"] += label in (Primitive.ACCELERATE, Primitive.DECELERATE)
             if "neighbor_ids" in info:
                 prev_ids[agent] = info["neighbor_ids"]
 
@@ -152,7 +176,7 @@ def test_intent_labels_are_the_manoeuvre_each_hdv_neighbour_performed(small, epi
     finally:
         env.close()
     assert ep.steps
-    # Enough real labels, of more than one kind, for the check to mean something
-    # (measured: 291 HDV labels, 174 accelerate/decelerate, 4 lane changes; 117 padding/AV/left).
-    assert tally["hdv"] > 100 and tally["speed_change"] > 0, tally
-    assert tally["lane_change"] > 0 and tally["minus_one"] > 0, tally
+    # Enough real labels, of every kind, for the check to mean something
+    # (measured: 572 HDV labels, 17 left, 5 right, 298 accelerate/decelerate, 316 -1).
+    assert tally["hdv"] > 300 and tally["speed_change"] > 50, tally
+    assert tally["left"] >= 5 and tally["right"] >= 2 and tally["minus_one"] > 0, tally

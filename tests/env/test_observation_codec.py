@@ -58,11 +58,13 @@ def _snapshot(lanes: int, n: int = 60, seed: int = 0) -> tuple[np.ndarray, ...]:
             rng.uniform(-4.5, 2.6, n), rng.random(n) < 0.3)
 
 
-@pytest.mark.parametrize("lanes, k", [(1, 8), (2, 8), (3, 8), (4, 8), (4, 3), (5, 12), (6, 12)])
-def test_encode_then_decode_round_trips_the_snapshot_arrays(lanes: int, k: int) -> None:
+@pytest.mark.parametrize("lanes, k, order", [(1, 8, "roles"), (2, 8, "roles"), (3, 8, "roles"), (3, 8, "nearest"),
+                                             (4, 8, "roles"), (4, 3, "nearest"), (5, 12, "roles"), (6, 12, "nearest")])
+def test_encode_then_decode_round_trips_the_snapshot_arrays(lanes: int, k: int, order: str) -> None:
+    """The codec is the same for both neighbour orders: only which vehicle fills a slot differs."""
     x, lane, speed, accel, is_av = _snapshot(lanes)
     ego = np.arange(0, len(x), 3)
-    hood = F.neighborhood(x, lane, speed, ego, radius_m=R_M, k=k, lanes=lanes)
+    hood = F.neighborhood(x, lane, speed, ego, radius_m=R_M, k=k, lanes=lanes, neighbor_order=order)
     obs = F.observations(x, lane, speed, accel, is_av, ego, hood.rows, hood.density, lanes=lanes,
                          speed_limit_mps=V_LIM, radius_m=R_M)
     layout = F.ObservationLayout(k, lanes, V_LIM, R_M)
@@ -109,7 +111,7 @@ def test_every_lane_index_and_offset_decodes_exactly(lanes: int) -> None:
 
 
 def test_layout_is_the_envs_and_refuses_bad_settings_and_widths() -> None:
-    env = uamp.make_env("4lane", seed=0, max_neighbors=5)  # SUMO starts in reset, not here
+    env = uamp.make_env("4lane", seed=0, max_neighbors=5, neighbor_order="nearest")  # SUMO starts in reset
     layout = F.ObservationLayout.for_env(env.config)
     assert (layout.max_neighbors, layout.lanes, layout.lane_scale) == (5, 4, 3)
     assert (layout.speed_limit_mps, layout.radius_m) == (env.config.scenario.speed_limit_mps,

@@ -38,9 +38,10 @@ def test_every_study_and_profile_has_valid_scenarios_and_the_paper_methods():
                 build_env_config(None, {**load_preset(c.scenario), **c.overrides})
                 assert st.condition_of(c) in [label for label, _, _ in st.conditions]
     main = STUDIES["main"].cells(PROFILES["paper"])
-    assert {c.method for c in main} == {"mvcm", "rmappo", "ippo", "pdrl", "mappo-pis", "uamp"}
+    assert {c.method for c in main} == {"mvcm", "keep", "max-speed", "safe-follow", "rmappo", "ippo", "pdrl",
+                                        "mappo-pis", "uamp"}
     assert {c.scenario for c in main} == {"2lane", "3lane", "4lane"}
-    assert len(main) == 3 * (1 + 5 * 3)  # MVCM has no training seeds
+    assert len(main) == 3 * (4 + 5 * 3)  # MVCM and the three reference policies have no training seeds
     # cells shared between studies have one key: the medium-density, 10-AV and balanced-style
     # UAMP cells are the main table's 3-lane one (the preset's own values)
     main_3lane_uamp = {c.key() for c in main if c.scenario == "3lane" and c.method == "uamp"}
@@ -68,6 +69,21 @@ def test_a_finished_cell_is_skipped_and_the_tables_hold_every_episode(small, tmp
     learned = [r for r in load_results(tmp_path) if r["cell"]["method"] == "uamp"][0]
     assert learned["train"]["agent_steps"] >= 200 and learned["episodes"][0]["av_trips"] == 3
     assert (cell_dir(tmp_path, cells[2]) / "run" / "checkpoints" / "final.pt").is_file()
+    # beside store format 1's keys, unchanged: the collision causes and what the policy did
+    for r in load_results(tmp_path):
+        assert set(r) == {"format", "version", "key", "cell", "label", "versions", "train", "train_wall_s",
+                          "eval_wall_s", "metrics", "episodes", "collision_causes", "behaviour"}
+        assert set(r["metrics"]) == {"V_avg", "T_travel", "J_acc", "R_success", "collisions", "teleports",
+                                     "timeouts", "av_trips"}
+        assert sum(r["collision_causes"].values()) == r["metrics"]["collisions"]
+        b = r["behaviour"]
+        assert sum(b["action_histogram"].values()) == b["decisions"] > 0
+        assert set(b["reference_match"]) == {"keep", "max-speed", "safe-follow"}
+        if r["cell"]["method"] == "mvcm":
+            assert b["degenerate"] is None
+        else:  # the flag is the best-matching reference at 90% or more, or none
+            best = max(b["reference_match"], key=b["reference_match"].get)
+            assert b["degenerate"] == (best if b["reference_match"][best] >= 0.9 else None)
 
 
 SCRIPT = textwrap.dedent("""
@@ -201,3 +217,30 @@ def test_compare_tells_identical_stores_from_ones_whose_numbers_differ(small, tm
     out = json.loads((tmp_path / "cmp.json").read_text())
     assert out["different"] == [{"cell": cells[0].label(), "parts": ["episodes"]}]
     assert out["only_a"] == [cells[1].label()] and out["same"] == [] and out["identical"] is False
+    # a subset check needs at least one cell in common; an empty store is no evidence
+    (tmp_path / "empty" / "cells").mkdir(parents=True)
+    result = runner.invoke(app, ["grid", "compare", str(tmp_path / "a"), str(tmp_path / "empty"), "--subset"])
+    assert result.exit_code == 1 and "nothing was compared" in result.output
+    result = runner.invoke(app, ["grid", "compare", str(tmp_path / "a"), str(tmp_path / "b"), "--subset"])
+    assert result.exit_code == 0
+
+
+def test_cells_that_differ_in_any_result_setting_have_different_keys():
+    import dataclasses as dc
+
+    from uamp.experiments.train import TrainConfig
+
+    base = Cell.of("3lane", "uamp", 0, {"length_m": 300.0}, steps=1_500)
+    variants = [dc.replace(base, eval_episodes=4), dc.replace(base, eval_seed=base.eval_seed + 1),
+                dc.replace(base, train=dc.replace(base.train, eval_episodes=20)),
+                dc.replace(base, train=dc.replace(base.train, eval_every=3)),
+                dc.replace(base, train=dc.replace(base.train, predictor="p.pt")),
+                dc.replace(base, train=dc.replace(base.train, seed=1)),
+                dc.replace(base, train=dc.replace(base.train, ppo=dc.replace(base.train.ppo, lr=1e-3)))]
+    keys = [c.key() for c in (base, *variants)]
+    assert len(set(keys)) == len(keys)
+    # settings that only say how a cell runs leave its key alone
+    assert dc.replace(base, train=dc.replace(base.train, workers=2, hang_timeout_s=9.0)).key() == base.key()
+    assert {f.name for f in dc.fields(TrainConfig)} <= {"method", "scenario", "overrides", "seed", "total_steps",
+                                                          "episodes_per_iteration", "ppo", "eval_every",
+                                                          "eval_episodes", "predictor", "workers", "hang_timeout_s"}

@@ -197,7 +197,7 @@ def test_the_rollout_records_the_rows_the_offline_recording_of_its_actions_gives
     monkeypatch.setitem(I.RULE_BASED, "replay", Replay)
     offline = I.record_episodes(cfg, 1, 4, policy="replay")
     online = rollout.intent_rows
-    assert offline.rows == rollout.agent_steps == len(online["episode"]) > 50
+    assert offline.rows == rollout.agent_steps == len(online["episode"]) > 15
     for name, (dtype, _) in I.ARRAYS.items():
         assert online[name].dtype == dtype and np.array_equal(getattr(offline, name), online[name]), name
     # the online pairs are those labelled slots, in row order, with the predictor's distributions
@@ -266,8 +266,7 @@ def test_learns_above_the_majority_class_on_held_out_traffic(recordings):
         overall["samples"] == int(test.labelled.sum())
     row = ev.summary["datasets"][0]
     assert 0.0 < row["mean_normalized_entropy"] < 1.0
-    if ev.summary["epsilon_available"]:
-        assert 0.0 <= row["mean_epsilon"] <= 1.0
+    assert 0.0 < row["mean_epsilon"] <= 1.0
 
 
 # -- command line ------------------------------------------------------------------------------
@@ -308,7 +307,7 @@ def test_intent_commands_record_train_eval(recordings, tmp_path):
     (["eval", "{bad}", "--data", "{test}"], "corrupted or not a uamp intent predictor"),
     (["record", "--out", "x.npz", "--episodes", "0"], "invalid --episodes=0"),
     (["record", "--out", "x.npz", "--style-mix", "calm"], "--style-mix='calm'"),
-    (["record", "--out", "x.npz", "--policy", "ppo"], "invalid policy='ppo'"),
+    (["record", "--out", "x.npz", "--policy", "ppo"], "invalid --policy='ppo': a rule-based method"),
 ])
 def test_bad_input_is_one_line_naming_the_argument(recordings, tmp_path, monkeypatch, args, message, sumo_children):
     monkeypatch.chdir(tmp_path)

@@ -12,7 +12,8 @@ from typer.testing import CliRunner
 from uamp.algos.registry import METHODS
 from uamp.cli import app
 from uamp.experiments.grid import GRID_EVAL_SEED, Cell, load_results
-from uamp.experiments.studies import (BUILTIN_STUDIES, PROFILES, STUDIES, Profile, Study, StudyError, check_study,
+from uamp.algos.rule_based import REFERENCES
+from uamp.experiments.studies import (BUILTIN_STUDIES, CALIBRATED_STUDIES, PROFILES, STUDIES, Profile, Study, StudyError, check_study,
                                       load_study, study)
 
 SMOKE_ROAD = {"length_m": 300.0, "num_avs": 3, "warmup_s": 20.0, "max_episode_s": 100.0, "av_window_s": 60.0}
@@ -31,14 +32,15 @@ def test_a_built_in_study_gives_the_cells_written_out_by_hand():
     expected = []
     for density in (800.0, 1200.0, 1600.0):
         road = {**SMOKE_ROAD, "density_vph": density}
-        expected += [Cell.of("3lane", "mvcm", 0, road, steps=1_500, episodes_per_iteration=2, eval_episodes=2),
-                     Cell.of("3lane", "rmappo", 0, road, steps=1_500, episodes_per_iteration=2, eval_episodes=2),
+        expected += [Cell.of("3lane", m, 0, road, steps=1_500, episodes_per_iteration=2, eval_episodes=2)
+                     for m in ("mvcm", "keep", "max-speed", "safe-follow")]
+        expected += [Cell.of("3lane", "rmappo", 0, road, steps=1_500, episodes_per_iteration=2, eval_episodes=2),
                      Cell.of("3lane", "uamp", 0, road, steps=1_500, episodes_per_iteration=2, eval_episodes=2)]
     cells = STUDIES["density"].cells(PROFILES["smoke"])
     assert cells == expected
     assert [c.key() for c in cells] == [c.key() for c in expected]
     assert [c.label() for c in cells][:2] == ["3lane[density_vph=800.0,num_avs=3]/mvcm/s0",
-                                              "3lane[density_vph=800.0,num_avs=3]/rmappo/s0"]
+                                              "3lane[density_vph=800.0,num_avs=3]/keep/s0"]
     # ucvl-target at paper: the study's own budget (300k) and a row that is uamp with the literal target
     st = STUDIES["ucvl-target"]
     expected = [Cell.of("3lane", "uamp", s, {}, steps=300_000, episodes_per_iteration=8, eval_episodes=20,
@@ -55,19 +57,30 @@ def test_a_built_in_study_gives_the_cells_written_out_by_hand():
 
 def test_every_built_in_study_gives_the_cells_of_the_hard_coded_studies():
     # FROZEN_CELLS: key and label of every cell, in order, computed from the hard-coded studies
-    # of uamp/experiments/grid.py before they became files
+    # of uamp/experiments/grid.py before they became files. Those studies ran on wave 1's free-flow
+    # traffic; their "-freeflow" files must still name the very same cells (keys and order), so
+    # that the committed stores keep serving their reports.
     assert list(STUDIES) == list(BUILTIN_STUDIES)
-    assert sorted(FROZEN_CELLS) == sorted(f"{s}/{p}" for s in BUILTIN_STUDIES for p in PROFILES)
+    assert sorted(FROZEN_CELLS) == sorted(f"{s}/{p}" for s in CALIBRATED_STUDIES for p in PROFILES)
     for name, frozen in FROZEN_CELLS.items():
         study_name, profile_name = name.split("/")
-        st = STUDIES[study_name]
+        st = STUDIES[f"{study_name}-freeflow"]
         pr = st.profile(profile_name)
         check_study(st, pr)
         cells = st.cells(pr)
-        assert tuple(f"{c.key()} {c.label()}" for c in cells) == frozen, name
+        assert tuple(f"{c.key()} {c.label().replace('-freeflow', '')}" for c in cells) == frozen, name
         # every cell is found again in its row and its condition, as the report looks them up
         for c in cells:
             assert st.row_of(c, pr) in st.methods and st.condition_of(c) in [label for label, _, _ in st.conditions]
+
+
+@pytest.mark.parametrize("study_name", ["main", "density", "penetration", "styles", "demo"])
+def test_the_calibrated_studies_show_the_reference_policies_beside_mvcm(study_name):
+    st = STUDIES[study_name]
+    cells = st.cells(st.profile("smoke"))
+    references = [(c.scenario, c.overrides, c.method) for c in cells if c.method in REFERENCES]
+    assert references == [(c.scenario, c.overrides, r) for c in cells if c.method == "mvcm" for r in REFERENCES]
+    assert len(references) == 3 * len(st.conditions)
 
 
 def test_the_studies_folder_holds_the_built_in_studies_and_the_profiles():
@@ -135,16 +148,16 @@ MALFORMED = [
      f"my-study.yaml: methods[2]: unknown method 'ppo': one of {', '.join(METHODS)}"),
     (_study(methods=None), "my-study.yaml: missing field 'methods'"),
     (_study(conditions=None, condition=[{"label": "A", "preset": "3lane"}]),
-     "my-study.yaml: unknown key 'condition' (allowed: name, title, conditions, methods, steps, variants, profiles)"),
+     "my-study.yaml: unknown key 'condition' (allowed: name, title, conditions, methods, steps, variants, profiles, paper_table)"),
     ("name: my-study\ntitle: t\nmethods: [mvcm\n",
      "my-study.yaml: line 4, column 1: not valid YAML: expected ',' or ']', but got '<stream end>' "
      "(while parsing a flow sequence at line 3, column 10)"),
     ("name: my-study\ntitle: a: b\n",
      "my-study.yaml: line 2, column 9: not valid YAML: mapping values are not allowed here"),
     ("", "my-study.yaml: a study is a mapping of name, title, conditions, methods, steps, variants, profiles, "
-         "not an empty file"),
+         "paper_table, not an empty file"),
     (_study(conditions=[{"label": "A", "preset": "5lane"}]),
-     "my-study.yaml: conditions[0].preset: invalid scenario='5lane': one of 2lane, 3lane, 4lane"),
+     "my-study.yaml: conditions[0].preset: invalid scenario='5lane': one of 2lane, 3lane, 4lane, 2lane-freeflow, 3lane-freeflow, 4lane-freeflow"),
     (_study(conditions=[{"label": "A", "preset": "3lane", "overide": {}}]),
      "my-study.yaml: conditions[0]: unknown key 'overide' (allowed: label, preset, overrides)"),
     (_study(conditions=[{"label": False, "preset": "3lane"}]),
@@ -204,7 +217,7 @@ def test_a_condition_valid_alone_is_refused_at_a_profile_it_cannot_run_at(tmp_pa
     (["grid", "run", "nosuch.yaml"], "error: nosuch.yaml: no such file"),
     (["grid", "status", "studies/nosuch"], "error: studies/nosuch: no such file"),
     (["report", "nosuch"], "error: invalid study='nosuch': one of main, ablation, density, penetration, styles, demo, "
-                           "ucvl, ucvl-target, or the path of a study's YAML file"),
+                           "ucvl, ucvl-target, main-freeflow, ablation-freeflow, density-freeflow, penetration-freeflow, styles-freeflow, demo-freeflow, ucvl-freeflow, ucvl-target-freeflow, or the path of a study's YAML file"),
 ])
 def test_a_study_that_is_neither_built_in_nor_a_file_is_refused(tmp_path, monkeypatch, args, message):
     monkeypatch.chdir(tmp_path)

@@ -22,7 +22,9 @@ from uamp.cli import app
 from uamp.config import build_env_config, to_dict
 from uamp.env import HighwayEnv
 from uamp.env import features as F
+from uamp.algos.rule_based import REFERENCES
 from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics, rollout_job, train_seed
+from uamp.primitives import ACTIONS
 from uamp.scenarios import load_preset
 
 SMALL_PPO = PPOConfig(hidden=(32, 32), epochs=2, minibatches=2, chunk_len=5)
@@ -174,6 +176,12 @@ def test_corrupted_or_mismatched_checkpoints_are_refused(small, tmp_path):
         learner_from_checkpoint(payload, method="rmappo")
     with pytest.raises(CheckpointError, match="observations of size"):
         learner_from_checkpoint(payload, method="ippo", obs_dim=dims[0] + 7)
+    # the same width but other vehicles in each slot: refused too (a wave-1 checkpoint was nearest-first)
+    with pytest.raises(CheckpointError, match="neighbor_order='roles', but this scenario has 'nearest'"):
+        learner_from_checkpoint(payload, neighbor_order="nearest")
+    legacy = {**payload, "env_config": {k: v for k, v in payload["env_config"].items() if k != "neighbor_order"}}
+    with pytest.raises(CheckpointError, match="neighbor_order='nearest', but this scenario has 'roles'"):
+        learner_from_checkpoint(legacy, neighbor_order="roles")
     runner = CliRunner()
     result = runner.invoke(app, ["eval", "-m", "ippo", "--checkpoint", str(garbage), "--length-m", "300"])
     assert result.exit_code == 2 and "corrupted" in result.output and "Traceback" not in result.output
@@ -203,12 +211,19 @@ def test_run_folder_config_tensorboard_and_eval_through_the_cli(small, tmp_path)
     for key in ("rollout/success", "rollout/V_avg", "rollout/J_acc", "train/policy_loss", "train/value_loss",
                 "train/entropy", "train/approx_kl", "train/clip_fraction", "time/steps_per_s"):
         assert key in rows[0], key
+    # the held-out evaluation's actions and the degenerate flag, computed in the worker processes
+    histogram = [rows[0][f"eval/actions/{a}"] for a in ACTIONS]
+    match = {r: rows[0][f"eval/match/{r}"] for r in REFERENCES}
+    assert sum(histogram) >= rows[0]["eval/av_trips"] and all(0.0 <= v <= 1.0 for v in match.values())
+    best = max(match, key=match.get)
+    assert rows[0]["eval/degenerate"] == (best if match[best] >= 0.9 else None)
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(tmp_path / "run" / "tb"))
     events.Reload()
     tags = set(events.Tags()["scalars"])
-    assert {"rollout/success", "train/entropy", "time/steps_per_s", "eval/R_success"} <= tags
+    assert {"rollout/success", "train/entropy", "time/steps_per_s", "eval/R_success", "eval/match/max-speed",
+            "eval/actions/accelerate"} <= tags
     final = tmp_path / "run" / "checkpoints" / "final.pt"
     out = tmp_path / "e.json"
     overrides = [f"--{k.replace('_', '-')}={v}" for k, v in small.items() if k in ("length_m", "num_avs")]
@@ -218,9 +233,27 @@ def test_run_folder_config_tensorboard_and_eval_through_the_cli(small, tmp_path)
     assert result.exit_code == 0, result.output
     data = json.loads(out.read_text())
     assert data["av_trips"] == 3 and 0.0 <= data["R_success"] <= 1.0
+    assert set(data["collision_causes"]) == {"rear-end", "struck-from-behind", "own-lane-change", "cut-in"}
+    best = max(data["reference_match"], key=data["reference_match"].get)
+    assert data["degenerate"] == (best if data["reference_match"][best] >= 0.9 else None)  # a learned method
     # Evaluation traffic seeds (EVAL_SEED_BASE + k) are disjoint from every training seed.
     train_seeds = {train_seed(s, it, j, a, 0) for s in range(3) for it in range(20) for j in range(8) for a in range(2)}
     assert max(train_seeds) < EVAL_SEED_BASE and len(train_seeds) == 3 * 20 * 8 * 2
+
+
+def test_the_train_summary_prints_the_held_out_actions_and_the_flag(small, tmp_path):
+    args = ["train", "-m", "ippo", "--steps", "1", "--episodes-per-iteration", "1", "--eval-episodes", "1",
+            "--hidden", "16", "--hidden", "16", "--run-dir", str(tmp_path / "run"),
+            *(f"--{k.replace('_', '-')}={v}" for k, v in small.items())]
+    result = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    row = read_metrics(tmp_path / "run")[-1]
+    line = next(text for text in result.output.splitlines() if text.startswith("held-out actions:"))
+    for a in ACTIONS:
+        assert f"{a} {row[f'eval/actions/{a}']}" in line
+    flag = row["eval/degenerate"]
+    assert (f"degenerate (acts as {flag})" if flag else "not degenerate") in result.output
+    assert f"{row['eval/match/max-speed']:.2f} (max-speed)" in result.output
 
 
 def _predictor_state(trainer):

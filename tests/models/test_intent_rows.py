@@ -17,7 +17,7 @@ from uamp.scenarios import load_preset
 from uamp.scenarios.build import LANE_WIDTH_M
 
 K, R_M, V_LIM = 3, 100.0, 20.0
-CFG = build_env_config(None, {**load_preset("3lane"), "max_neighbors": K})
+CFG = build_env_config(None, {**load_preset("3lane"), "max_neighbors": K, "neighbor_order": "nearest"})
 LW = LANE_WIDTH_M
 
 

@@ -58,8 +58,9 @@ def test_style_parameters_follow_the_paper():
     for name, (sigma, min_gap_m) in paper.items():
         style = DRIVING_STYLES[name]
         assert (style.sigma, style.min_gap_m) == (sigma, min_gap_m)
-        attrs = style.vtype_attributes()
+        attrs = style.vtype_attributes(speed_factor=0.38, speed_dev=0.12)
         assert attrs["carFollowModel"] == "EIDM"  # IDM would ignore sigma
+        assert attrs["speedFactor"] == "normc(0.38,0.12,0.2,2)"  # SUMO: normal(mean, dev) cut to [0.2, 2]
         assert float(attrs["sigma"]) == float(attrs["sigmagap"]) == float(attrs["sigmaleader"]) == sigma
     # more eager and more assertive lane changes for aggressive drivers
     lc = [DRIVING_STYLES[s].lc_speed_gain for s in STYLES]

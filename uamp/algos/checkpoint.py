@@ -9,7 +9,6 @@ or observation layout is refused with a message saying what is wrong.
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -19,7 +18,7 @@ import torch
 from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.algos.variants import VARIANTS
 from uamp.atomic import plain, read_torch_payload, write_atomic
-from uamp.config import EnvConfig, from_dict
+from uamp.config import EnvConfig, from_dict, to_dict
 
 FORMAT = "uamp-checkpoint"
 VERSION = 1
@@ -36,7 +35,7 @@ def save_checkpoint(path: Path, learner: PPOLearner, *, method: str, env_config:
     payload = {
         "format": FORMAT, "version": VERSION, "method": method, "variant": learner.variant.name,
         "obs_dim": learner.obs_dim, "state_dim": learner.state_dim, "n_actions": learner.n_actions,
-        "ppo": plain(dataclasses.asdict(learner.config)), "env_config": plain(dict(env_config)),
+        "ppo": plain(to_dict(learner.config)), "env_config": plain(dict(env_config)),
         "learner": learner.state_dict(), "iteration": int(iteration), "agent_steps": int(agent_steps),
         "rng": {"torch": torch.get_rng_state()}, "extra": plain(dict(extra or {})),
     }
@@ -54,8 +53,13 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
 
 
 def learner_from_checkpoint(payload: Mapping[str, Any], *, method: str | None = None, obs_dim: int | None = None,
-                            state_dim: int | None = None) -> PPOLearner:
+                            state_dim: int | None = None, neighbor_order: str | None = None) -> PPOLearner:
     """Rebuild the learner of a checkpoint, refusing one that does not fit."""
+    # A checkpoint of wave 1 has no neighbor_order: its slots were nearest-first.
+    trained_order = payload.get("env_config", {}).get("neighbor_order", "nearest")
+    if neighbor_order is not None and trained_order != neighbor_order:
+        raise CheckpointError(f"checkpoint was trained on observations with neighbor_order={trained_order!r}, but "
+                              f"this scenario has {neighbor_order!r}: the same width, other vehicles in each slot")
     if method is not None and payload["method"] != method:
         raise CheckpointError(f"checkpoint was trained with method {payload['method']!r}, not {method!r}")
     if obs_dim is not None and payload["obs_dim"] != obs_dim:

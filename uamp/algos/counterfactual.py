@@ -43,11 +43,19 @@ Assumptions (this is the model the paper left open):
    the ego features are recomputed from the predicted states. A neighbour
    whose new Euclidean distance (:func:`uamp.env.features.slot_distance_m`:
    lateral = lane difference x 3.2 m) exceeds the perception radius becomes
-   padding; the remaining ones are re-sorted by the new distance (stable, so
-   ties keep their old order) and padded at the end.
+   padding; the remaining ones are given slots again by the env's own
+   selection (:func:`uamp.env.features.select_slots`, ``neighbor_order``), from
+   the predicted positions and the ego's predicted lane: under ``'nearest'``
+   re-sorted by the new distance, padded at the end; under ``'roles'`` the
+   role slots rebuilt (the vehicle ahead in the ego's new lane becomes its
+   leader, and so on), then the rest nearest-first. Ties keep the old slot
+   order. The critic therefore sees a counterfactual observation in the layout
+   it was trained on. Under ``'roles'`` a vehicle can also drop out (more
+   vehicles than rest slots once a role is empty), as it would in the env.
 7. **Nothing is invented.** Vehicles outside the observation (beyond the radius
-   or crowded out of the K nearest) stay unknown, so no vehicle enters;
-   leaving the road at its end cannot be seen from the observation either.
+   or crowded out of the slots) stay unknown, so no vehicle enters, and a role
+   no observed vehicle takes stays empty; leaving the road at its end cannot
+   be seen from the observation either.
 8. **Local density** (ego feature 3) is kept: it counts vehicles the
    observation does not hold.
 """
@@ -86,7 +94,7 @@ def transition_kwargs(config: EnvConfig, *, hdv_accel_mps2: float = HDV_ACCEL_MP
                 radius_m=config.perception_radius_m, interval_s=config.decision_interval_s,
                 accel_mps2=config.accel_mps2, decel_mps2=config.decel_mps2,
                 hdv_accel_mps2=hdv_accel_mps2, hdv_decel_mps2=hdv_decel_mps2,
-                step_s=config.step_length_s)
+                step_s=config.step_length_s, neighbor_order=config.neighbor_order)
 
 
 def euler_distance_m(speed_mps: np.ndarray, rate_mps2: np.ndarray, *, interval_s: float,
@@ -123,10 +131,12 @@ def ego_motion(speed_mps: np.ndarray, actions: np.ndarray, *, speed_limit_mps: f
 def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_intents: np.ndarray, *, lanes: int,
                               speed_limit_mps: float, radius_m: float, interval_s: float, accel_mps2: float,
                               decel_mps2: float, hdv_accel_mps2: float, hdv_decel_mps2: float,
-                              step_s: float = 0.0) -> Counterfactual:
+                              step_s: float = 0.0,
+                              neighbor_order: str = EnvConfig.neighbor_order) -> Counterfactual:
     """Next observations [N, S, D] and where each neighbour went, for each of the S joint
     intents ``hdv_intents`` [N, S, K] (primitive per neighbour slot; ignored for padding
-    and AV slots) and the egos' primitives ``ego_actions`` [N]. Module docstring."""
+    and AV slots) and the egos' primitives ``ego_actions`` [N]; ``neighbor_order`` is the
+    env's (``EnvConfig.neighbor_order``), the slots of ``obs`` and of the result. Module docstring."""
     layout = F.ObservationLayout.for_obs(obs, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m)
     ego_actions = np.asarray(ego_actions)
     hdv_intents = np.asarray(hdv_intents)
@@ -177,24 +187,28 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     dlane_next = lane_next - ego_lane_next[:, None, None]
     dist = F.slot_distance_m(x_next, dlane_next)
     seen = present[:, None, :] & (dist <= radius_m)
-    order = np.argsort(np.where(seen, dist, np.inf), axis=2, kind="stable")  # [N, S, K]
+    seen_dist = np.where(seen, dist, np.inf)
+    source = F.select_slots(x_next, dlane_next, seen_dist, k, neighbor_order)  # [N, S, K]
+    filled = source >= 0
+    # Empty slots are zeroed by encode, but a zero keeps the sign of what it zeroed: they gather
+    # the vehicles in distance order, as wave 1 did, so that 'nearest' is its result bit for bit.
+    order = np.where(filled, source, np.argsort(seen_dist, axis=2, kind="stable"))
     take = lambda arr: np.take_along_axis(arr, order, axis=2)  # noqa: E731
-    seen_sorted = take(seen)
     out = layout.encode(
         ego_speed_mps=ego_v_next[:, None], ego_accel_mps2=ego_rate[:, None], ego_lane=ego_lane_next[:, None],
-        density=now.density[:, None], present=seen_sorted, dx_m=take(x_next), dlane=take(dlane_next),
+        density=now.density[:, None], present=filled, dx_m=take(x_next), dlane=take(dlane_next),
         dspeed_mps=take(v_next) - ego_v_next[:, None, None], daccel_mps2=take(rate) - ego_rate[:, None, None],
         lane=take(lane_next), is_av=take(np.broadcast_to(is_av[:, None, :], (n, s, k))))
-    return Counterfactual(out, np.where(seen_sorted, order, -1))
+    return Counterfactual(out, source)
 
 
 def counterfactual_next_obs(obs: np.ndarray, ego_actions: np.ndarray, hdv_intents: np.ndarray, *, lanes: int,
                             speed_limit_mps: float, radius_m: float, interval_s: float, accel_mps2: float,
                             decel_mps2: float, hdv_accel_mps2: float, hdv_decel_mps2: float,
-                            step_s: float = 0.0) -> np.ndarray:
+                            step_s: float = 0.0, neighbor_order: str = EnvConfig.neighbor_order) -> np.ndarray:
     """õ(t+1) = f(o_t, a_auto, a_hdv) (paper eq. 14): [N, S, D] float32 for
     ``obs`` [N, D], ``ego_actions`` [N] and ``hdv_intents`` [N, S, K] (module docstring)."""
     return counterfactual_transition(
         obs, ego_actions, hdv_intents, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m,
         interval_s=interval_s, accel_mps2=accel_mps2, decel_mps2=decel_mps2, hdv_accel_mps2=hdv_accel_mps2,
-        hdv_decel_mps2=hdv_decel_mps2, step_s=step_s).obs
+        hdv_decel_mps2=hdv_decel_mps2, step_s=step_s, neighbor_order=neighbor_order).obs

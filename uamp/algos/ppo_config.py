@@ -6,6 +6,7 @@ grid cells and rollout workers all read their defaults from here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from uamp.algos.ucvl import UCVL_TARGETS
@@ -60,16 +61,34 @@ class PPOConfig:
     """passes over each iteration's labelled rollouts to train the predictor online (0: frozen)"""
 
     def __post_init__(self) -> None:
-        checks = {"lr": self.lr > 0, "gamma": 0 <= self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
-                  "clip_eps": self.clip_eps > 0, "epochs": self.epochs >= 1, "minibatches": self.minibatches >= 1,
-                  "chunk_len": self.chunk_len >= 1,
-                  "max_grad_norm": self.max_grad_norm > 0,
-                  "ucvl_target": self.ucvl_target in UCVL_TARGETS, "ucvl_samples": self.ucvl_samples >= 1,
-                  "uncertainty_alpha_per_m": self.uncertainty_alpha_per_m > 0,
-                  "predictor_hidden": self.predictor_hidden >= 1, "predictor_lr": self.predictor_lr > 0,
-                  "predictor_epochs": self.predictor_epochs >= 0}
-        for name, ok in checks.items():
+        def number(x: object) -> bool:
+            return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+        def integer(x: object) -> bool:
+            return isinstance(x, int) and not isinstance(x, bool)
+
+        checks = (
+            ("lr", number(self.lr) and self.lr > 0, "a positive learning rate"),
+            ("lr_anneal", isinstance(self.lr_anneal, bool), "true or false"),
+            ("gamma", number(self.gamma) and 0 <= self.gamma <= 1, "a discount from 0 to 1"),
+            ("gae_lambda", number(self.gae_lambda) and 0 <= self.gae_lambda <= 1, "a lambda from 0 to 1"),
+            ("clip_eps", number(self.clip_eps) and self.clip_eps > 0, "a positive clip range"),
+            ("epochs", integer(self.epochs) and self.epochs >= 1, "an integer >= 1"),
+            ("minibatches", integer(self.minibatches) and self.minibatches >= 1, "an integer >= 1"),
+            ("entropy_coef", number(self.entropy_coef) and self.entropy_coef >= 0, "a weight >= 0"),
+            ("value_coef", number(self.value_coef) and self.value_coef > 0, "a positive weight"),
+            ("max_grad_norm", number(self.max_grad_norm) and self.max_grad_norm > 0, "a positive norm"),
+            ("chunk_len", integer(self.chunk_len) and self.chunk_len >= 1, "an integer >= 1"),
+            ("hidden", isinstance(self.hidden, tuple) and len(self.hidden) >= 1
+             and all(integer(h) and h >= 1 for h in self.hidden), "one or more layer widths, integers >= 1"),
+            ("ucvl_target", self.ucvl_target in UCVL_TARGETS, f"one of {', '.join(UCVL_TARGETS)}"),
+            ("ucvl_samples", integer(self.ucvl_samples) and self.ucvl_samples >= 1, "an integer >= 1"),
+            ("uncertainty_alpha_per_m", number(self.uncertainty_alpha_per_m) and self.uncertainty_alpha_per_m > 0,
+             "a positive decay rate in 1/m"),
+            ("predictor_hidden", integer(self.predictor_hidden) and self.predictor_hidden >= 1, "an integer >= 1"),
+            ("predictor_lr", number(self.predictor_lr) and self.predictor_lr > 0, "a positive learning rate"),
+            ("predictor_epochs", integer(self.predictor_epochs) and self.predictor_epochs >= 0, "an integer >= 0"),
+        )
+        for name, ok, allowed in checks:
             if not ok:
-                allowed = f"one of {', '.join(UCVL_TARGETS)}" if name == "ucvl_target" else \
-                    "see uamp.algos.ppo.PPOConfig"
                 raise ConfigError(f"ppo.{name}", getattr(self, name), allowed)

@@ -55,5 +55,6 @@ def make_policy(method: str, env_config: EnvConfig, checkpoint: Path | None = No
     sc = env_config.scenario
     learner = learner_from_checkpoint(load_checkpoint(Path(checkpoint)), method=method,
                                       obs_dim=VARIANTS[method].obs_dim(env_config),
-                                      state_dim=F.state_dim(sc.num_avs, sc.lanes, sc.length_m))
+                                      state_dim=F.state_dim(sc.num_avs, sc.lanes, sc.length_m),
+                                      neighbor_order=env_config.neighbor_order)
     return LearnedPolicy(learner, method, env_config)

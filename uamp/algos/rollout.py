@@ -148,8 +148,8 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
                 trajectories.append(_finish(a, buffers.pop(a), terminated=bool(terminations.get(a, False)),
                                             final_value=final_values.get(a, 0.0)))
     trajectories.sort(key=lambda tr: int(tr.agent.rsplit("_", 1)[1]))
-    out = EpisodeRollout(seed, trajectories, recorder.trips(env.early_exits), episode_return, terms_total,
-                         env_steps, agent_steps, sim_t, inf_t)
+    out = EpisodeRollout(seed, trajectories, recorder.trips(env.early_exits, env.early_exit_causes), episode_return,
+                         terms_total, env_steps, agent_steps, sim_t, inf_t)
     if rows is not None and rows.rows:
         out.intent_rows, out.predicted = rows.arrays(), rows.predicted()
     return out

@@ -1,5 +1,7 @@
-"""Rule-based baselines: MVCM car following (paper appendix "Baseline Details")
-and the ``idm`` reference in which SUMO itself drives the AVs.
+"""Rule-based baselines: MVCM car following (paper appendix "Baseline Details"),
+the ``idm`` reference in which SUMO itself drives the AVs, a random floor, and
+the three reference policies a learned method is compared with (``keep``,
+``max-speed``, ``safe-follow``; see "Reference policies" below).
 
 MVCM (Wang et al. 2021, ``wang2021mvcm``) is described in the paper only as "a
 V2X-based car-following model that incorporates the optimal velocities of
@@ -36,7 +38,7 @@ Parameters (:class:`MVCMParams`), with value and unit:
     kappa    = 0.85 1/s                     sensitivity; Helbing & Tilch 1998 OVM calibration
     lambda   = 0.3 1/s                      memory gain (ours)
     tau      = 1 s                          memory time = one decision interval
-    v_max    = speed_limit_mps              20 m/s on the presets
+    v_max    = speed_limit_mps              35 m/s on the presets (20 on the free-flow ones)
     s_c      = 25 m                         gap at which V = v_max / 2 (ours)
     w        = 10 m                         width of the tanh (ours); V(40 m) = 0.95 v_max
     L        = 5 m                          SUMO's passenger-car length
@@ -71,6 +73,13 @@ distance of the K-th neighbour, since a leader can be crowded out of the K
 nearest by dense adjacent lanes (:func:`sight_distance_m`).
 If the MVCM choice fails, it is downgraded accelerate -> keep -> decelerate;
 decelerate is the fallback.
+
+Reference policies. ``keep`` always keeps (holds the speed of the AV's first
+decision, its entry speed); ``max-speed`` accelerates while below the limit, then
+keeps; ``safe-follow`` is ``max-speed`` downgraded by MVCM's safety rule
+(:func:`safety_rule`, the same function MVCM uses). None changes lane. A learned
+method whose greedy actions match one of them in 90% or more of its decisions is
+flagged degenerate (:mod:`uamp.experiments.evaluate`).
 
 Limitation: the rule protects against the leader only. An HDV in the next lane that
 changes in close ahead and much slower (SUMO's LC2013 judges the AV's gap with the AV
@@ -293,6 +302,30 @@ def headways(leaders: Sequence[Leader], ids: Sequence[str] | None, m: int,
     return out
 
 
+def safety_rule(action: int, observation: np.ndarray, layout: F.ObservationLayout, env_config: EnvConfig,
+                params: MVCMParams) -> int:
+    """``action`` (a car-following primitive) after the safety rule (module docstring): with
+    the nearest leader in the ego's lane, or a stopped car at the edge of sight, downgraded
+    accelerate -> keep -> decelerate until :func:`primitive_is_safe`; decelerate is the fallback.
+    Shared by MVCM and the ``safe-follow`` reference."""
+    cfg, p = env_config, params
+    seen = layout.decode(observation)
+    speed = float(seen.ego_speed_mps)
+    leaders = leaders_in_lane(seen)
+    if leaders:
+        gap, v_leader = leaders[0].dx_m - p.vehicle_length_m, leaders[0].speed_mps
+    else:  # drive within sight: a stopped vehicle may be just beyond what the AV sees
+        gap = sight_distance_m(observation, layout) - p.vehicle_length_m
+        v_leader = 0.0
+    accel_of = {Primitive.ACCELERATE: cfg.accel_mps2, Primitive.KEEP: 0.0}
+    while action != Primitive.DECELERATE and not primitive_is_safe(
+            accel_of[action], gap, speed, v_leader, interval_s=cfg.decision_interval_s,
+            step_s=cfg.step_length_s, speed_limit_mps=cfg.scenario.speed_limit_mps, ego_brake_mps2=cfg.decel_mps2,
+            params=p):
+        action = Primitive.KEEP if action == Primitive.ACCELERATE else Primitive.DECELERATE
+    return int(action)
+
+
 # -- policies ------------------------------------------------------------------
 class MVCMPolicy:
     """MVCM car following with the safety rule (module docstring); never changes lane."""
@@ -340,18 +373,7 @@ class MVCMPolicy:
         a_des = self.desired_acceleration(agent, observation, ids)
         action = nearest_primitive(a_des, speed, interval_s=cfg.decision_interval_s, speed_limit_mps=v_lim,
                                    accel_mps2=cfg.accel_mps2, decel_mps2=cfg.decel_mps2)
-        leaders = leaders_in_lane(seen)
-        if leaders:
-            gap, v_leader = leaders[0].dx_m - p.vehicle_length_m, leaders[0].speed_mps
-        else:  # drive within sight: a stopped vehicle may be just beyond what the AV sees
-            gap = sight_distance_m(observation, self.layout) - p.vehicle_length_m
-            v_leader = 0.0
-        accel_of = {Primitive.ACCELERATE: cfg.accel_mps2, Primitive.KEEP: 0.0}
-        while action != Primitive.DECELERATE and not primitive_is_safe(
-                accel_of[action], gap, speed, v_leader, interval_s=cfg.decision_interval_s,
-                step_s=cfg.step_length_s, speed_limit_mps=v_lim, ego_brake_mps2=cfg.decel_mps2, params=p):
-            action = Primitive.KEEP if action == Primitive.ACCELERATE else Primitive.DECELERATE
-        return int(action)
+        return safety_rule(action, observation, self.layout, cfg, p)
 
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
         actions: dict[str, int] = {}
@@ -407,6 +429,75 @@ class RandomPolicy:
         return actions
 
 
-RULE_BASED: dict[str, Callable[[EnvConfig], MVCMPolicy | IDMPolicy | RandomPolicy]] = {
-    cls.name: cls for cls in (MVCMPolicy, IDMPolicy, RandomPolicy)}
+# -- reference policies ----------------------------------------------------------
+# Fixed behaviours a learned policy is compared with: a learned method whose greedy actions
+# match one of them in 90% or more of its decisions is flagged degenerate
+# (uamp.experiments.evaluate). None of them ever changes lane.
+class KeepPolicy:
+    """Reference ``keep``: always the keep primitive, so every AV holds the speed it had at
+    its first decision (SUMO drives it until then: its entry speed)."""
+
+    name = "keep"
+    paper_name = "Keep"
+    env_overrides: Mapping[str, Any] = MappingProxyType({})
+
+    def __init__(self, env_config: EnvConfig | None = None) -> None:
+        self.env_config = env_config
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
+        return {agent: int(Primitive.KEEP) for agent in observations}
+
+
+class MaxSpeedPolicy:
+    """Reference ``max-speed``: accelerate while below the speed limit, then keep; it never
+    brakes and never changes lane."""
+
+    name = "max-speed"
+    paper_name = "Max-speed"
+    env_overrides: Mapping[str, Any] = MappingProxyType({})
+
+    def __init__(self, env_config: EnvConfig) -> None:
+        self.env_config = env_config
+        self.layout = F.ObservationLayout.for_env(env_config)
+
+    def reset(self) -> None:
+        pass
+
+    def choose(self, observation: np.ndarray, info: Mapping[str, Any]) -> int:
+        # The env's own speed reading when there is one: the observation's v / v_lim is
+        # float32, and the env accelerates only while v < v_lim exactly.
+        speed = float(info["speed_mps"]) if "speed_mps" in info else float(self.layout.decode(observation).ego_speed_mps)
+        below = speed < self.env_config.scenario.speed_limit_mps
+        return int(Primitive.ACCELERATE if below else Primitive.KEEP)
+
+    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
+        return {agent: self.choose(obs, infos.get(agent, {})) for agent, obs in observations.items()}
+
+
+class SafeFollowPolicy(MaxSpeedPolicy):
+    """Reference ``safe-follow``: ``max-speed``'s choice unless MVCM's safety rule objects,
+    then whatever the rule requires (:func:`safety_rule`: keep, else decelerate); never
+    changes lane. At the limit it starts from keep, which the env applies exactly as it
+    applies accelerate there, so this is "accelerate unless the rule objects"."""
+
+    name = "safe-follow"
+    paper_name = "Safe-follow"
+
+    def __init__(self, env_config: EnvConfig, params: MVCMParams | None = None) -> None:
+        super().__init__(env_config)
+        self.params = params or MVCMParams()
+
+    def choose(self, observation: np.ndarray, info: Mapping[str, Any]) -> int:
+        return safety_rule(super().choose(observation, info), observation, self.layout, self.env_config, self.params)
+
+
+REFERENCES: tuple[str, ...] = (KeepPolicy.name, MaxSpeedPolicy.name, SafeFollowPolicy.name)
+"""the reference policies a learned method's actions are compared with (degenerate flag)"""
+
+RuleBasedPolicy = MVCMPolicy | IDMPolicy | RandomPolicy | KeepPolicy | MaxSpeedPolicy | SafeFollowPolicy
+RULE_BASED: dict[str, Callable[[EnvConfig], RuleBasedPolicy]] = {
+    cls.name: cls for cls in (MVCMPolicy, IDMPolicy, RandomPolicy, KeepPolicy, MaxSpeedPolicy, SafeFollowPolicy)}
 """Rule-based methods by name; each is built as ``cls(env_config)``."""

@@ -17,7 +17,7 @@ import sys
 
 import typer
 
-from uamp.cli import bench, grid, intent, run
+from uamp.cli import bench, calibrate, grid, intent, run
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Uncertainty-aware motion planning for AVs in mixed traffic, on SUMO.")
@@ -25,6 +25,7 @@ run.register(app)
 app.add_typer(bench.bench_app, name="bench")
 app.add_typer(intent.intent_app, name="intent", help="The intent predictor: record data, train, evaluate calibration.")
 grid.register(app)
+calibrate.register(app)
 
 __all__ = ["app"]
 

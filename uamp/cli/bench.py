@@ -14,7 +14,7 @@ from rich.table import Table
 
 from uamp.cli.common import METRIC_COLUMNS, JsonOpt, console, format_metric, one_line_errors, progress_bar, save_json
 from uamp.cli.options import Group, Settings, with_settings
-from uamp.config import ConfigError
+from uamp.config import ScenarioConfig
 from uamp.experiments.bench import (EnvBench, InferBench, LearnBench, TrainBench, bench_env, bench_inference,
                                     bench_learn, bench_train)
 from uamp.scenarios import env_config_for
@@ -32,18 +32,11 @@ def _figures(title: str, header: tuple[str, str], rows: list[tuple[str, str]]) -
     return table
 
 
-def _at_least_one(values: dict, *names: str) -> None:
-    for name in names:
-        if values[name] < 1:
-            raise ConfigError(name, values[name], "at least 1")
-
-
-def bench_env_cmd(settings: Settings, json_path: JsonOpt = None) -> None:
+def bench_env_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = None) -> None:
     """Env decisions per second beside bare libsumo stepping the same scenario with no queries."""
     b = settings.build(EnvBench)
-    _at_least_one(settings.values, "episodes", "repeats")
     scenario, episodes, repeats = b.scenario, b.episodes, b.repeats
-    cfg = env_config_for(scenario, {"density_vph": b.density_vph, "num_avs": b.num_avs})
+    cfg = env_config_for(scenario, overrides.overrides())
     with progress_bar() as progress:
         task = progress.add_task("bench env", total=episodes * repeats * 2)
         result = bench_env(cfg, episodes=episodes, seed=b.seed, repeats=repeats,
@@ -66,7 +59,6 @@ def bench_env_cmd(settings: Settings, json_path: JsonOpt = None) -> None:
 def bench_train_cmd(settings: Settings, json_path: JsonOpt = None) -> None:
     """Agent-steps/s of training with 1 and 2 rollout workers, and where the time goes."""
     b = settings.build(TrainBench)
-    _at_least_one(settings.values, "iterations", "episodes_per_iteration")
     method, scenario, iterations, episodes_per_iteration = b.method, b.scenario, b.iterations, b.episodes_per_iteration
     with progress_bar() as progress:
         task = progress.add_task("bench train", total=2 * (iterations + 1))
@@ -89,7 +81,6 @@ def bench_train_cmd(settings: Settings, json_path: JsonOpt = None) -> None:
 def bench_infer_cmd(settings: Settings, json_path: JsonOpt = None) -> None:
     """UAMP's inference per decision (intent predictor + policy) beside simulating one decision."""
     b = settings.build(InferBench)
-    _at_least_one(settings.values, "episodes", "repeats")
     cfg = env_config_for(b.scenario, {"length_m": b.length_m, "num_avs": b.num_avs})
     with progress_bar() as progress:
         progress.add_task("bench infer", total=None)
@@ -139,7 +130,8 @@ def bench_learn_cmd(
         save_json(json_path, result)
 
 
-bench_app.command("env")(one_line_errors(with_settings(settings=Group(EnvBench))(bench_env_cmd)))
+bench_app.command("env")(one_line_errors(with_settings(settings=Group(EnvBench),
+                                                      overrides=Group(ScenarioConfig, override=True))(bench_env_cmd)))
 bench_app.command("train")(one_line_errors(with_settings(settings=Group(TrainBench))(bench_train_cmd)))
 bench_app.command("infer")(one_line_errors(with_settings(settings=Group(InferBench))(bench_infer_cmd)))
 bench_app.command("learn")(one_line_errors(with_settings(settings=Group(LearnBench))(bench_learn_cmd)))

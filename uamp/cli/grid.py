@@ -24,9 +24,9 @@ from uamp.algos.registry import PAPER_NAMES, check_method, make_policy
 from uamp.cli.common import JsonOpt, console, err_console, one_line_errors, save_json
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ConfigError, ScenarioConfig, build_env_config
-from uamp.experiments.grid import compare_stores, is_done, run_grid
+from uamp.experiments.grid import BackendSettings, compare_stores, is_done, run_grid
 from uamp.experiments.studies import check_study, study
-from uamp.render import RenderError, record_episode, write_animation, write_time_space, write_trace
+from uamp.render import FPS, RenderError, record_episode, write_animation, write_time_space, write_trace
 from uamp.report import FORMATS, HEADERS, paper_name, write_report
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
 
@@ -47,26 +47,6 @@ class GridSettings:
 
 
 @dataclass(frozen=True)
-class BackendSettings:
-    """Where a grid's cells run."""
-
-    workers: int = 2
-    """rollout workers per training run"""
-    backend: str = "local"
-    """local (worker processes) or ray"""
-    address: Optional[str] = None
-    """Ray cluster address (default: start a local Ray)"""
-
-    def __post_init__(self) -> None:
-        if self.backend not in ("local", "ray"):
-            raise ConfigError("backend", self.backend, "local or ray")
-        if not (isinstance(self.workers, int) and 1 <= self.workers <= 64):
-            raise ConfigError("workers", self.workers, "1 to 64")
-        if self.address is not None and self.backend != "ray":
-            raise ConfigError("address", self.address, "only with --backend ray")
-
-
-@dataclass(frozen=True)
 class RenderSettings:
     """What ``uamp render`` plays and how it draws it."""
 
@@ -80,7 +60,7 @@ class RenderSettings:
     """output folder"""
     format: str = "gif"
     """animation format: gif or mp4 (needs ffmpeg)"""
-    fps: int = 4
+    fps: int = FPS
     """animation frames (decisions) per second"""
     gui: bool = False
     """also watch the episode in sumo-gui (needs a display)"""
@@ -182,6 +162,9 @@ def grid_compare(
         save_json(json_path, {"identical": cmp.identical, "same": cmp.same,
                               "different": [{"cell": c, "parts": p} for c, p in cmp.different],
                               "only_a": cmp.only_a, "only_b": cmp.only_b})
+    if not cmp.same and not cmp.different:
+        err_console.print("no cell is in both stores: nothing was compared")
+        raise typer.Exit(1)
     if cmp.different or cmp.only_b or (cmp.only_a and not subset):
         raise typer.Exit(1)
 

@@ -21,7 +21,8 @@ from rich.table import Table
 from uamp.cli.common import JsonOpt, console, one_line_errors, progress_bar, save_json
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ConfigError, ScenarioConfig
-from uamp.experiments.intent import (IntentDataError, IntentDataset, IntentTrainConfig, concat_datasets,
+from uamp.algos.registry import RULE_BASED_METHODS
+from uamp.experiments.intent import (RECORD_POLICY, IntentDataError, IntentDataset, IntentTrainConfig, concat_datasets,
                                      evaluate_predictor, load_dataset, plot_reliability, record_dataset,
                                      train_predictor)
 from uamp.models.intent import load_predictor, save_predictor
@@ -43,12 +44,14 @@ class RecordSettings:
     """episodes to record"""
     seed: int = 0
     """traffic seed sequence (use another one for held-out data)"""
-    policy: str = "mvcm"
-    """rule-based policy driving the AVs: mvcm, idm or random"""
+    policy: str = RECORD_POLICY
+    """rule-based policy driving the AVs (a rule-based method: mvcm, idm, random, ...)"""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.episodes, int) and self.episodes >= 1):
             raise ConfigError("episodes", self.episodes, "at least 1")
+        if self.policy not in RULE_BASED_METHODS:
+            raise ConfigError("policy", self.policy, f"a rule-based method: {', '.join(RULE_BASED_METHODS)}")
 
 
 @dataclass(frozen=True)
@@ -152,7 +155,7 @@ def eval_cmd(
         mixes.add_column(col, justify="left" if col == "dataset" else "right")
     for row in result["datasets"]:
         mix = "/".join(f"{x:g}" for x in row["style_mix"]) if row["style_mix"] else "?"
-        eps = fmt(row["mean_epsilon"]) if result["epsilon_available"] else "n/a (no uamp.uncertainty)"
+        eps = fmt(row["mean_epsilon"])
         mixes.add_row(Path(row["name"]).name, mix, str(row["labelled"]), fmt(row["accuracy"]),
                       fmt(row["mean_normalized_entropy"]), eps)
     console.print(mixes)

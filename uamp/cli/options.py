@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Annotated, Any, Callable, Mapping
 
 import typer
+from rich.markup import escape
 
 from uamp.config import ConfigError, field_default, field_docs
 
@@ -73,9 +74,14 @@ class Settings:
     """every exposed field's value (defaults included; None for an override not given)"""
     given: set[str]
     """the fields the user typed"""
+    flags: dict[str, str] = dataclasses.field(default_factory=dict)
+    """each field's option, as the user types it"""
+
+    def flag(self, field_name: str) -> str:
+        return self.flags.get(field_name, field_name)
 
     def overrides(self) -> dict[str, Any]:
-        """The values that were given or are not None (an override group's overrides)."""
+        """The values that are not None (an override group's: those the user gave)."""
         return {k: v for k, v in self.values.items() if v is not None}
 
     def build(self, cls: type, **extra: Any) -> Any:
@@ -126,6 +132,7 @@ def derive_options(group_name: str, group: Group) -> list[tuple[inspect.Paramete
                 default = field_default(group.cls, f.name)
             except Exception:  # a required field: no default
                 default = inspect.Parameter.empty
+        help_text = escape(help_text)  # units such as [m] are text, not rich markup
         if isinstance(default, tuple):
             default = list(default)
         annotation: Any = list[base] if repeats else base
@@ -172,7 +179,8 @@ def with_settings(**groups: Group) -> Callable[[Callable[..., Any]], Callable[..
 
         def _call(kwargs: dict[str, Any]) -> Any:
             ctx = kwargs.pop(CONTEXT_PARAM, None)
-            settings = {name: Settings({}, set()) for name in groups}
+            settings = {name: Settings({}, set(), {d.field: d.flags[0].split("/")[0] for d in derived
+                                                   if d.group == name}) for name in groups}
             for d in derived:
                 value = kwargs.pop(d.param)
                 if isinstance(value, list):

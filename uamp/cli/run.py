@@ -21,13 +21,16 @@ from rich.table import Table
 
 from uamp.algos.ppo import PPOConfig
 from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS, check_method, make_policy
+from uamp.algos.rule_based import REFERENCES
 from uamp.cli.common import (METRIC_COLUMNS, JsonOpt, UsageError, console, err_console, format_metric,
                              one_line_errors, progress_bar, save_json)
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import STYLES, ScenarioConfig, to_dict
-from uamp.experiments.evaluate import EvalConfig, run_episodes, summarize_runs
+from uamp.experiments.evaluate import DEGENERATE_SHARE, EvalConfig, run_episodes, summarize_runs
 from uamp.experiments.trace import Tracer
 from uamp.experiments.train import TrainConfig, Trainer
+from uamp.metrics import COLLISION_CAUSES
+from uamp.primitives import ACTIONS
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
 from uamp.scenarios.build import build_scenario, generate_demand, write_routes as write_route_file
 
@@ -131,8 +134,30 @@ def eval_cmd(
         table.add_row(PAPER_NAMES[m], *(format_metric(s, k, f) for k, _, f in METRIC_COLUMNS))
         safety.add_row(PAPER_NAMES[m], str(s["collisions"]), str(s["teleports"]), str(s["timeouts"]),
                        str(s["av_trips"]), f"{s['min_ttc_s']:.2f}", str(s["hard_brakes"]))
+    causes = Table(title="collision causes (collided trips)")
+    causes.add_column("Method")
+    for cause in COLLISION_CAUSES:
+        causes.add_column(cause, justify="right")
+    actions = Table(title="action histogram (decisions per primitive chosen)")
+    actions.add_column("Method")
+    actions.add_column("decisions", justify="right")
+    for name in ACTIONS:
+        actions.add_column(name, justify="right")
+    references = Table(title=f"share of decisions matching each reference (degenerate: ≥ {DEGENERATE_SHARE:.0%})")
+    references.add_column("Method")
+    for ref in REFERENCES:
+        references.add_column(ref, justify="right")
+    references.add_column("degenerate")
+    for m, s in results.items():
+        causes.add_row(PAPER_NAMES[m], *(str(s["collision_causes"][c]) for c in COLLISION_CAUSES))
+        actions.add_row(PAPER_NAMES[m], str(s["decisions"]), *(str(n) for n in s["action_histogram"].values()))
+        references.add_row(PAPER_NAMES[m], *(format_share(s["reference_match"][r]) for r in REFERENCES),
+                           degenerate_text(m, s["degenerate"]))
     console.print(table)
     console.print(safety)
+    console.print(causes)
+    console.print(actions)
+    console.print(references)
     if tracer is not None:
         tracer.write(trace)
         info = tracer.summary()
@@ -152,6 +177,23 @@ def eval_cmd(
         save_json(json_path, payload)
 
 
+def histogram_cells(histogram: dict[str, int]) -> list[str]:
+    """Each primitive's decisions with its share: ``"412 (83%)"``."""
+    total = sum(histogram.values())
+    return [f"{n} ({100 * n / total:.0f}%)" if total else str(n) for n in histogram.values()]
+
+
+def format_share(share: float | None) -> str:
+    return "–" if share is None or share != share else f"{share:.2f}"
+
+
+def degenerate_text(method: str, flag: str | None) -> str:
+    """The degenerate column: the matched reference, 'no', or 'rule-based' (never flagged)."""
+    if method in RULE_BASED_METHODS:
+        return "– (rule-based)"
+    return f"yes: {flag}" if flag else "no"
+
+
 def train(
     run: Settings, ppo: Settings, overrides: Settings,
     run_dir: Annotated[Optional[Path], typer.Option(help="run folder (default runs/METHOD-SCENARIO-sSEED)")] = None,
@@ -161,10 +203,11 @@ def train(
     os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
     if resume is not None:
         allowed = {"workers", "total_steps", "method", "seed", "scenario"}
-        extra = sorted(f for f in run.given - allowed) + sorted(ppo.given) + sorted(overrides.given)
+        extra = [run.flag(f) for f in sorted(run.given - allowed)] + [ppo.flag(f) for f in sorted(ppo.given)] + \
+            [overrides.flag(f) for f in sorted(overrides.given)] + (["--run-dir"] if run_dir is not None else [])
         if extra:
-            raise UsageError(f"--resume continues a run with its own settings; drop {', '.join(extra)} "
-                             f"(only --workers and --steps may change)")
+            raise UsageError(f"--resume continues a run in its own folder with its own settings; drop "
+                             f"{', '.join(extra)} (only --workers and --steps may change)")
         folder = resume
         trainer = Trainer.resume_run(
             resume, workers=run.values["workers"] if "workers" in run.given else None,
@@ -199,13 +242,22 @@ def train(
                 err_console.print(f"[yellow]interrupted[/]: checkpoint of iteration {trainer.saved_iteration} "
                                   f"saved; continue with: uamp train --resume {folder}")
             raise typer.Exit(130) from None
-    summary = {k: v for k, v in last.items() if k.startswith("eval/")}
+    behaviour_keys = ("eval/degenerate", "eval/actions/", "eval/match/")
+    summary = {k: v for k, v in last.items() if k.startswith("eval/") and not k.startswith(behaviour_keys)}
     table = Table(title=f"{method} on {scenario}: {trainer.agent_steps} agent steps, held-out evaluation")
     table.add_column("metric")
     table.add_column("value", justify="right")
     for k, v in summary.items():
         table.add_row(k, f"{v:.3f}" if isinstance(v, float) else str(v))
     console.print(table)
+    if "eval/degenerate" in last:
+        histogram = {a: last[f"eval/actions/{a}"] for a in ACTIONS}
+        console.print("held-out actions: " + ", ".join(
+            f"{a} {cell}" for a, cell in zip(ACTIONS, histogram_cells(histogram))))
+        console.print("matches the reference policies in " + ", ".join(
+            f"{format_share(last[f'eval/match/{r}'])} ({r})" for r in REFERENCES) + " of its decisions: "
+            + (f"[bold yellow]degenerate[/] (acts as {last['eval/degenerate']})" if last["eval/degenerate"]
+               else f"not degenerate (below {DEGENERATE_SHARE:.0%} for every reference)"))
     console.print(f"checkpoint: {folder / 'checkpoints' / 'final.pt'}")
 
 

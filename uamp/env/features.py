@@ -13,10 +13,19 @@ every feature scaled to about [-1, 1]:
     ego (4):        speed / v_lim, accel / 3 m/s^2, lane / (lanes-1), local density
     per neighbour:  present, dx / R, dlane / (lanes-1) ... see NEIGHBOR_FEATURES
 
-``R`` is the perception radius, ``v_lim`` the speed limit. Neighbours are the
-nearest ``K`` vehicles within ``R`` (Euclidean, lateral offset = lane
-difference x lane width, :func:`slot_distance_m`), sorted by distance, padded
-with zeros (present = 0).
+``R`` is the perception radius, ``v_lim`` the speed limit. Which vehicle sits
+in which slot is :func:`select_slots`' (``EnvConfig.neighbor_order``), among the
+vehicles within ``R`` (Euclidean, lateral offset = lane difference x lane
+width, :func:`slot_distance_m`):
+
+    roles (default)  slots 0-5 the :data:`ROLE_SLOTS` -- leader and follower in the
+                     ego's lane, the left lane and the right lane -- then the nearest
+                     of the rest; a role nobody fills is an empty slot
+    nearest          the nearest K, sorted by distance (wave 1's layout)
+
+Empty slots are zeros (present = 0). The width and the meaning of every
+feature are the same under both orders: only the assignment of vehicles to
+slots differs, so the codec (:class:`ObservationLayout`) serves both.
 """
 
 from __future__ import annotations
@@ -27,7 +36,7 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
-from uamp.config import EnvConfig
+from uamp.config import NEIGHBOR_ORDERS, ROLE_SLOTS, EnvConfig
 from uamp.primitives import Primitive
 from uamp.scenarios.build import LANE_WIDTH_M
 
@@ -37,6 +46,12 @@ EGO_COLUMN: Mapping[str, int] = MappingProxyType({name: i for i, name in enumera
 """index of each ego feature in the observation"""
 NEIGHBOR_COLUMN: Mapping[str, int] = MappingProxyType({name: i for i, name in enumerate(NEIGHBOR_FEATURES)})
 """index of each neighbour feature in a neighbour block"""
+ROLE_SLOT: Mapping[str, int] = MappingProxyType({name: i for i, name in enumerate(ROLE_SLOTS)})
+"""slot of each role of :data:`~uamp.config.ROLE_SLOTS` under ``neighbor_order='roles'``"""
+_ROLE_GEOMETRY: Mapping[str, tuple[int, bool]] = MappingProxyType({
+    "leader": (0, True), "follower": (0, False), "left_leader": (1, True), "left_follower": (1, False),
+    "right_leader": (-1, True), "right_follower": (-1, False)})
+"""per role: (lane offset, ahead); index + 1 is the lane to the left (SUMO lane 0 is the rightmost)"""
 ACCEL_SCALE_MPS2 = 3.0
 """acceleration that maps to 1.0 in observations and reward terms [m/s^2]"""
 JAM_SPACING_M = 7.5
@@ -223,14 +238,69 @@ class ObservationLayout:
         )
 
 
+def select_slots(dx_m: np.ndarray, dlane: np.ndarray, dist_m: np.ndarray, k: int,
+                 neighbor_order: str = EnvConfig.neighbor_order) -> np.ndarray:
+    """Which candidate sits in each of the ``k`` neighbour slots: indices ``[..., k]`` into the
+    candidates' last axis, -1 = empty slot.
+
+    ``dx_m``, ``dlane`` and ``dist_m`` ``[..., N]`` describe each candidate relative to the
+    ego (x_v - x_ego [m], lane_v - lane_ego, :func:`slot_distance_m` [m]); ``dist_m`` is inf for
+    a candidate that cannot be seen (the ego itself, beyond the radius, gone).
+
+    * ``'nearest'``: the ``k`` nearest, by distance.
+    * ``'roles'``: slot i holds role i of :data:`~uamp.config.ROLE_SLOTS`, the nearest seen
+      candidate ahead (dx > 0) or behind (dx <= 0) in the lane ``dlane`` = 0, +1 (left) or -1
+      (right) -- empty if there is none, which is also the case when that lane does not
+      exist -- and the other ``k - 6`` slots the nearest of the candidates left over.
+
+    Ties keep the candidates' order (stable sort, first minimum), which for the env is SUMO's.
+    """
+    dist_m = np.asarray(dist_m)
+    n = dist_m.shape[-1]
+    if neighbor_order == "nearest":
+        return _nearest(dist_m, k)
+    if neighbor_order != "roles":
+        raise ValueError(f"invalid neighbor_order={neighbor_order!r}: one of {', '.join(NEIGHBOR_ORDERS)}")
+    if k < len(ROLE_SLOTS):
+        raise ValueError(f"invalid k={k}: at least {len(ROLE_SLOTS)} slots with neighbor_order='roles' "
+                         f"(one per role: {', '.join(ROLE_SLOTS)})")
+    if n == 0:
+        return np.full((*dist_m.shape[:-1], k), -1, dtype=np.int64)
+    seen = np.isfinite(dist_m)
+    taken = np.zeros(dist_m.shape, dtype=bool)
+    candidates = np.arange(n)
+    roles = []
+    for role in ROLE_SLOTS:
+        lane_offset, ahead = _ROLE_GEOMETRY[role]
+        in_role = seen & (dlane == lane_offset) & ((dx_m > 0) if ahead else (dx_m <= 0))
+        key = np.where(in_role, dist_m, np.inf)
+        j = np.argmin(key, axis=-1)  # the first of equal minima: ties keep the candidates' order
+        filled = in_role.any(axis=-1)
+        roles.append(np.where(filled, j, -1))
+        taken |= (candidates == j[..., None]) & filled[..., None]
+    rest = _nearest(np.where(taken, np.inf, dist_m), k - len(ROLE_SLOTS))
+    return np.concatenate([np.stack(roles, axis=-1), rest], axis=-1)
+
+
+def _nearest(dist_m: np.ndarray, k: int) -> np.ndarray:
+    """The ``k`` nearest candidates ``[..., k]`` (-1 = empty) by ``dist_m`` ``[..., N]``, inf = unseen."""
+    order = np.argsort(dist_m, axis=-1, kind="stable")[..., :k]
+    d = np.take_along_axis(dist_m, order, axis=-1)
+    rows = np.where(np.isfinite(d), order, -1)
+    if rows.shape[-1] < k:
+        pad = [(0, 0)] * (rows.ndim - 1) + [(0, k - rows.shape[-1])]
+        rows = np.pad(rows, pad, constant_values=-1)
+    return rows
+
+
 @dataclass(frozen=True)
 class Neighborhood:
-    """Who each ego sees: the nearest ``k`` vehicles within the radius, and its leader."""
+    """Who each ego sees: its ``k`` neighbour slots, the local density, and its leader's time to collision."""
 
     rows: np.ndarray
-    """[A, k] snapshot rows of the neighbours sorted by distance, -1 = padding"""
+    """[A, k] snapshot rows of the vehicles in the neighbour slots (:func:`select_slots`), -1 = empty"""
     dist_m: np.ndarray
-    """[A, k] Euclidean distances, inf = padding"""
+    """[A, k] Euclidean distances of the slots, inf = empty"""
     density: np.ndarray
     """[A] vehicles within +-R along the road (all lanes, ego excluded) as a share of jam density"""
     ttc_s: np.ndarray
@@ -238,9 +308,10 @@ class Neighborhood:
 
 
 def neighborhood(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, ego_rows: np.ndarray, *,
-                 radius_m: float, k: int, lanes: int, vehicle_length_m: float = 5.0) -> Neighborhood:
-    """Neighbours, local density and time to collision of each ego row, from one
-    pairwise distance matrix [A, N]."""
+                 radius_m: float, k: int, lanes: int, vehicle_length_m: float = 5.0,
+                 neighbor_order: str = EnvConfig.neighbor_order) -> Neighborhood:
+    """Neighbour slots, local density and time to collision of each ego row, from one
+    pairwise distance matrix [A, N] of the snapshot's vehicles."""
     a = len(ego_rows)
     ar = np.arange(a)
     dx = x_m[None, :] - x_m[ego_rows][:, None]
@@ -250,13 +321,8 @@ def neighborhood(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, ego_r
     in_range = dist <= radius_m
     density = ((np.abs(dx) <= radius_m).sum(axis=1) - 1) / (lanes * 2.0 * radius_m / JAM_SPACING_M)
     dist = np.where(in_range, dist, np.inf)
-    order = np.argsort(dist, axis=1, kind="stable")[:, :k]
-    d = dist[ar[:, None], order]
-    rows = np.where(np.isfinite(d), order, -1)
-    if rows.shape[1] < k:
-        pad = k - rows.shape[1]
-        rows = np.pad(rows, ((0, 0), (0, pad)), constant_values=-1)
-        d = np.pad(d, ((0, 0), (0, pad)), constant_values=np.inf)
+    rows = select_slots(dx, dlane, dist, k, neighbor_order)
+    d = np.where(rows >= 0, np.take_along_axis(dist, np.maximum(rows, 0), axis=1), np.inf)
     # Leader: nearest vehicle ahead in the same lane (any distance).
     ahead = np.where((dlane == 0) & (dx > 0), dx, np.inf)
     leader = np.argmin(ahead, axis=1)

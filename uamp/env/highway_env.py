@@ -13,7 +13,8 @@ Contract (docs/design.md, 'Contract'):
 * Every exit is classified exactly once in ``infos[a]["exit"]``: ``collided``
   beats ``teleported`` beats ``arrived`` (SUMO lists a crashed or teleported
   vehicle as arrived too), and AVs still driving at the horizon are
-  ``timeout`` (truncated).
+  ``timeout`` (truncated). A collided exit also carries one cause in
+  ``infos[a]["collision_cause"]`` (:mod:`uamp.env.collisions`).
 * ``infos[a]["rewards"]`` has the named reward terms; ``infos[a]["intent_labels"]``
   the manoeuvre each neighbour of the previous step actually performed (HDV
   ground truth, -1 for padding, AVs and vehicles that left), aligned with the
@@ -25,6 +26,7 @@ The env reads SUMO once per decision (one snapshot) and never writes files.
 from __future__ import annotations
 
 import functools
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -33,6 +35,7 @@ from pettingzoo import ParallelEnv
 
 from uamp.config import EnvConfig
 from uamp.env import features as F
+from uamp.env.collisions import CAUSE_WINDOW_DECISIONS, collision_cause
 from uamp.env.rewards import reward_terms
 from uamp.primitives import ACTIONS, N_PRIMITIVES, Primitive
 from uamp.scenarios.build import BuiltScenario, Departure, build_scenario, generate_demand
@@ -132,6 +135,8 @@ class HighwayEnv(ParallelEnv):
         self._labels_now: dict[str, int] = {}
         self.early_exits: dict[str, str] = {}
         """AVs that entered and left without a decision (e.g. crashed on entry), with their exit."""
+        self.early_exit_causes: dict[str, str] = {}
+        """the collision cause of each early exit that collided"""
         self.not_departed: list[str] = []
         """AVs that never entered the road before the episode ended (set at its end)."""
         self._horizon_s = cfg.scenario.horizon_s
@@ -143,6 +148,8 @@ class HighwayEnv(ParallelEnv):
             self._sim.advance(1)
             joined = self._join_new_agents()
         self._snap = self._sim.snapshot()
+        self._recent_snaps: deque[Snapshot] = deque([self._snap], maxlen=CAUSE_WINDOW_DECISIONS)
+        """the latest decision snapshots, for the collision causes' lane history"""
         obs, infos = self._observe(self.agents)
         if not self.agents:  # the entry stayed blocked up to the horizon
             self.not_departed = [a for a in self.possible_agents if a not in self._seen]
@@ -204,6 +211,8 @@ class HighwayEnv(ParallelEnv):
         for agent in list(joined):
             if agent not in snap_now.row_of:
                 self.early_exits[agent] = self._exit_of(agent, events) or "teleported"
+                if self.early_exits[agent] == "collided":
+                    self.early_exit_causes[agent] = collision_cause(agent, events.collisions, self._recent_snaps)
             elif timed_out:
                 self.early_exits[agent] = "timeout"
         joined = [a for a in joined if a not in self.early_exits]
@@ -212,6 +221,7 @@ class HighwayEnv(ParallelEnv):
         terminations: dict[str, bool] = {}
         truncations: dict[str, bool] = {}
         exits: dict[str, str] = {}
+        causes: dict[str, str] = {}
         terms_of: dict[str, dict[str, float]] = {}
         speed_of: dict[str, float] = {}
         for agent in acting:
@@ -240,6 +250,9 @@ class HighwayEnv(ParallelEnv):
             truncations[agent] = exit_ == "timeout"
             if exit_ is not None:
                 exits[agent] = exit_
+            if exit_ == "collided":
+                causes[agent] = collision_cause(agent, events.collisions, self._recent_snaps)
+        self._recent_snaps.append(snap_now)
         for agent in joined:
             rewards[agent] = 0.0
             terminations[agent] = False
@@ -261,6 +274,8 @@ class HighwayEnv(ParallelEnv):
                 info["exit"] = exits[agent]
                 info["trip"] = {"decisions": self._decisions[agent], "exit": exits[agent],
                                 "depart_time_s": self._depart_time[agent]}
+            if agent in causes:
+                info["collision_cause"] = info["trip"]["collision_cause"] = causes[agent]
         if not self.agents:
             self.not_departed = [a for a in self.possible_agents if a not in self._seen]
             self._close_sim()
@@ -329,7 +344,7 @@ class HighwayEnv(ParallelEnv):
             return {}, {}
         ego_rows = np.fromiter((snap.row_of[a] for a in agents), dtype=np.int64, count=len(agents))
         hood = F.neighborhood(snap.x_m, snap.lane, snap.speed_mps, ego_rows, radius_m=cfg.perception_radius_m,
-                              k=cfg.max_neighbors, lanes=sc.lanes)
+                              k=cfg.max_neighbors, lanes=sc.lanes, neighbor_order=cfg.neighbor_order)
         nbr_rows = hood.rows
         obs_arr = F.observations(snap.x_m, snap.lane, snap.speed_mps, snap.accel_mps2, snap.is_av, ego_rows,
                                  nbr_rows, hood.density, lanes=sc.lanes, speed_limit_mps=sc.speed_limit_mps,

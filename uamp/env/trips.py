@@ -23,6 +23,7 @@ class TripRecorder:
         self._accels: dict[str, list[float]] = {}
         self._min_ttc: dict[str, float] = {}
         self._exits: dict[str, str] = {}
+        self._causes: dict[str, str] = {}
         self._see_ttc(infos)
 
     def step(self, acting: Iterable[str], infos: Mapping[str, Mapping[str, Any]]) -> None:
@@ -33,6 +34,8 @@ class TripRecorder:
             self._accels.setdefault(agent, []).append(info["accel_mps2"])
             if "exit" in info:
                 self._exits[agent] = info["exit"]
+            if "collision_cause" in info:
+                self._causes[agent] = info["collision_cause"]
         self._see_ttc(infos)
 
     def _see_ttc(self, infos: Mapping[str, Mapping[str, Any]]) -> None:
@@ -40,12 +43,18 @@ class TripRecorder:
             if "ttc_s" in info:
                 self._min_ttc[agent] = min(self._min_ttc.get(agent, math.inf), info["ttc_s"])
 
-    def trips(self, early_exits: Mapping[str, str] | None = None) -> list[Trip]:
+    def trips(self, early_exits: Mapping[str, str] | None = None,
+              early_exit_causes: Mapping[str, str] | None = None) -> list[Trip]:
         """Trips of the finished episode, in AV order; ``early_exits`` (the env's AVs that
-        entered and left without a decision, e.g. crashed on entry) count as trips too."""
+        entered and left without a decision, e.g. crashed on entry) count as trips too,
+        with their collision causes from ``early_exit_causes`` (``env.early_exit_causes``)."""
         exits = dict(self._exits)
+        causes = dict(self._causes)
         for agent, exit_ in (early_exits or {}).items():
             exits[agent] = exit_
+            causes.pop(agent, None)
+        causes.update(early_exit_causes or {})
         return [Trip(agent=a, exit=exits[a], speeds_mps=tuple(self._speeds.get(a, ())),
-                     accels_mps2=tuple(self._accels.get(a, ())), min_ttc_s=self._min_ttc.get(a, math.inf))
+                     accels_mps2=tuple(self._accels.get(a, ())), min_ttc_s=self._min_ttc.get(a, math.inf),
+                     collision_cause=causes.get(a) if exits[a] == "collided" else None)
                 for a in sorted(exits, key=lambda a: int(a.rsplit("_", 1)[1]))]

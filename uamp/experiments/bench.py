@@ -20,7 +20,7 @@ from uamp.algos.checkpoint import LearnedPolicy
 from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.algos.rule_based import MVCMPolicy, RandomPolicy
 from uamp.algos.variants import VARIANTS
-from uamp.config import EnvConfig
+from uamp.config import ConfigError, EnvConfig
 from uamp.env import features as F
 from uamp.experiments.evaluate import run_episodes, summarize_runs
 from uamp.experiments.train import TrainConfig, Trainer, read_metrics
@@ -37,10 +37,6 @@ class EnvBench:
 
     scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
     """scenario preset: 2lane, 3lane or 4lane"""
-    num_avs: int = 10
-    """AVs in the scenario"""
-    density_vph: str = field(default="medium", metadata={"cli": "--density"})
-    """veh/h, or low (800), medium (1200), high (1600)"""
     episodes: int = 3
     """episodes per repeat"""
     repeats: int = 3
@@ -48,21 +44,27 @@ class EnvBench:
     seed: int = 0
     """traffic seed of the first episode"""
 
+    def __post_init__(self) -> None:
+        _at_least_one(self, "episodes", "repeats")
+
 
 @dataclass(frozen=True)
 class TrainBench:
     """``uamp bench train``: training speed with 1 and 2 rollout workers."""
 
-    method: str = field(default="rmappo", metadata={"cli_short": "-m"})
+    method: str = field(default=TrainConfig.method, metadata={"cli_short": "-m"})
     """learning method"""
     scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
     """scenario preset: 2lane, 3lane or 4lane"""
     iterations: int = 4
     """timed PPO iterations per worker count"""
-    episodes_per_iteration: int = 8
+    episodes_per_iteration: int = TrainConfig.episodes_per_iteration
     """episodes per iteration"""
     seed: int = 0
     """root seed of the timed runs"""
+
+    def __post_init__(self) -> None:
+        _at_least_one(self, "iterations", "episodes_per_iteration")
 
 
 @dataclass(frozen=True)
@@ -82,12 +84,15 @@ class InferBench:
     repeats: int = 20
     """timed repeats of each recorded decision"""
 
+    def __post_init__(self) -> None:
+        _at_least_one(self, "episodes", "repeats", "num_avs")
+
 
 @dataclass(frozen=True)
 class LearnBench:
     """``uamp bench learn``: held-out success after a fixed training budget."""
 
-    method: str = field(default="rmappo", metadata={"cli_short": "-m"})
+    method: str = field(default=TrainConfig.method, metadata={"cli_short": "-m"})
     """learning method"""
     scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
     """scenario preset: 2lane, 3lane or 4lane"""
@@ -99,8 +104,18 @@ class LearnBench:
     """root seed of the training run"""
     eval_episodes: int = 20
     """held-out episodes for the final evaluation"""
-    eval_every: int = 10
+    eval_every: int = TrainConfig.eval_every
     """held-out evaluation every this many iterations (the learning curve)"""
+
+    def __post_init__(self) -> None:
+        _at_least_one(self, "steps", "workers", "eval_episodes")
+
+
+def _at_least_one(settings: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(settings, name)
+        if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+            raise ConfigError(name, value, "an integer >= 1")
 
 
 def bench_env(config: EnvConfig, *, episodes: int = EnvBench.episodes, seed: int = EnvBench.seed,

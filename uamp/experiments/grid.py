@@ -47,7 +47,7 @@ from uamp.algos.ppo import PPOConfig
 from uamp.algos.registry import RULE_BASED_METHODS, make_policy
 from uamp.atomic import write_atomic, write_json
 from uamp.config import ConfigError, EnvConfig, from_dict, to_dict
-from uamp.experiments.evaluate import run_episodes
+from uamp.experiments.evaluate import run_episodes, summarize_behaviour
 from uamp.experiments.train import TrainConfig, Trainer, read_metrics
 from uamp.provenance import versions
 
@@ -148,10 +148,11 @@ class Cell:
         key only when they differ from the values it used (:data:`FORMAT1_TRAINING`)."""
         d = self.record()
         d.pop("scenario")
-        d["overrides"] = to_dict(self.env_config())
+        d["overrides"] = _without_format1_values(to_dict(self.env_config()), FORMAT1_ENV)
         if self.learned:
             d["ppo"] = to_dict(self.train.ppo)
-            d.update({k: getattr(self.train, k) for k, v in FORMAT1_TRAINING.items() if getattr(self.train, k) != v})
+            d.update({f"train.{k}": getattr(self.train, k) for k, v in FORMAT1_TRAINING.items()
+                      if getattr(self.train, k) != v})
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def label(self) -> str:
@@ -159,9 +160,42 @@ class Cell:
         return f"{self.scenario}{'[' + extra + ']' if extra else ''}/{self.method}/s{self.seed}"
 
 
+FORMAT1_ENV: dict[str, Any] = {"neighbor_order": "nearest", "reward.efficiency_exponent": 1.0,
+                               "scenario.hdv_speed_factor": 1.0, "scenario.hdv_speed_dev": 0.1}
+"""env settings added after store format 1, by dotted path, with the value that gives format 1's
+behaviour: a cell whose setting has that value keeps its format-1 key (its result is the same)"""
 FORMAT1_TRAINING: dict[str, Any] = {"eval_every": 10, "eval_episodes": 4, "predictor": None}
 """training settings every cell of store format 1 ran with; a cell that changes one is another cell"""
 RUN_ONLY = ("workers", "hang_timeout_s")
+"""training settings that do not change a cell's result (the grid sets them when it runs)"""
+IN_RECORD = ("method", "scenario", "overrides", "seed", "total_steps", "episodes_per_iteration", "ppo")
+"""training settings the cell record (and so the key) holds under format 1's names"""
+
+
+def _check_key_coverage() -> None:
+    """Every TrainConfig field is in the key one way or another, or changes no result: a new
+    field in none of these would let two different cells share a key."""
+    covered = set(IN_RECORD) | set(FORMAT1_TRAINING) | set(RUN_ONLY)
+    missing = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in covered]
+    if missing:
+        raise AssertionError(f"TrainConfig fields {missing} are not part of a grid cell's key: add them to "
+                             "IN_RECORD, FORMAT1_TRAINING or RUN_ONLY in uamp/experiments/grid.py")
+
+
+_check_key_coverage()
+
+
+def _without_format1_values(settings: dict[str, Any], format1: Mapping[str, Any]) -> dict[str, Any]:
+    """``settings`` (a nested dict) without the paths of ``format1`` whose value is format 1's."""
+    out = json.loads(json.dumps(settings, default=str))
+    for path, value in format1.items():
+        *parents, leaf = path.split(".")
+        node = out
+        for name in parents:
+            node = node.get(name, {})
+        if leaf in node and node[leaf] == json.loads(json.dumps(value, default=str)):
+            del node[leaf]
+    return out
 """training settings that do not change a cell's result (the grid sets them when it runs)"""
 
 
@@ -228,6 +262,10 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
         "metrics": {k: pooled[k] for k in (*METRICS, "collisions", "teleports", "timeouts", "av_trips")},
         "episodes": [{"episode": ep.episode, "eval_seed": ep.seed,
                       **{k: ep.summary.get(k) for k in EPISODE_COLUMNS}} for ep in episodes],
+        # added after store format 1, beside its keys (which stay as they were): cause -> collided
+        # trips, and decisions, action_histogram, reference_match, degenerate (evaluate.py)
+        "collision_causes": pooled["collision_causes"],
+        "behaviour": summarize_behaviour(episodes),
     }
     write_json(result_path, result)
     return result
@@ -280,6 +318,27 @@ def cell_lock(store: Path, cell: Cell) -> Iterator[None]:
 
 
 # -- the grid ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BackendSettings:
+    """Where a grid's cells run."""
+
+    workers: int = 2
+    """rollout workers per training run"""
+    backend: str = "local"
+    """local (worker processes) or ray"""
+    address: str | None = None
+    """Ray cluster address (default: start a local Ray)"""
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("local", "ray"):
+            raise ConfigError("backend", self.backend, "local or ray")
+        if not (isinstance(self.workers, int) and 1 <= self.workers <= 64):
+            raise ConfigError("workers", self.workers, "1 to 64")
+        if self.address is not None and self.backend != "ray":
+            raise ConfigError("address", self.address, "only with --backend ray")
+
+
+
 @dataclass
 class GridReport:
     done: list[Cell]
@@ -287,8 +346,8 @@ class GridReport:
     failed: list[tuple[Cell, str]]
 
 
-def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = 2, backend: str = "local",
-             address: str | None = None, on_cell: Callable[[Cell, str], None] | None = None,
+def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettings.workers,
+             backend: str = BackendSettings.backend, address: str | None = None, on_cell: Callable[[Cell, str], None] | None = None,
              on_start: Callable[[Cell], None] | None = None,
              on_iteration: Callable[[Cell, dict[str, Any]], None] | None = None) -> GridReport:
     """Run every cell not yet done; ``on_cell(cell, status)`` after each ('done', 'skipped',
@@ -380,6 +439,9 @@ def compare_stores(a: Path, b: Path) -> StoreComparison:
     for key in sorted(results_a.keys() & results_b.keys()):
         ra, rb = results_a[key], results_b[key]
         diffs = [part for part in ("cell", "metrics", "episodes") if ra[part] != rb[part]]
+        # what later stores also record (a store of format 1 has none of it): compared where both have it
+        diffs += [part for part in ("collision_causes", "behaviour") if part in ra and part in rb
+                  and json.dumps(ra[part], sort_keys=True) != json.dumps(rb[part], sort_keys=True)]  # NaN == NaN here
         for part in ("agent_steps", "iterations", "curve", "train_curve"):
             if ra["train"].get(part) != rb["train"].get(part):
                 diffs.append(f"train.{part}")
@@ -407,6 +469,9 @@ def write_tables(store: Path) -> tuple[Path, Path]:
         cells_rows.append({**base, **{k: r["metrics"][k] for k in r["metrics"]},
                            "agent_steps": r["train"].get("agent_steps", 0),
                            "flattened": r["train"].get("flattened", ""), "train_wall_s": round(r["train_wall_s"], 1),
+                           "degenerate": (r.get("behaviour") or {}).get("degenerate") or "",
+                           **{f"collisions_{cause.replace('-', '_')}": n
+                              for cause, n in (r.get("collision_causes") or {}).items()},
                            "uamp": v.get("uamp"), "sumo": v.get("eclipse-sumo"), "torch": v.get("torch"),
                            "git": v.get("git")})
         for ep in r["episodes"]:

@@ -38,9 +38,9 @@ import torch
 from uamp.algos.ppo_config import PPOConfig
 from uamp.algos.rule_based import RULE_BASED
 from uamp.atomic import atomic_path
-from uamp.config import EnvConfig, build_env_config, from_dict
+from uamp.config import EnvConfig, build_env_config, from_dict, to_dict
 from uamp.primitives import ACTIONS, N_PRIMITIVES, Primitive
-from uamp.uncertainty import epsilon
+from uamp.uncertainty import DEFAULT_ALPHA_PER_M, epsilon
 from uamp.env import HighwayEnv
 from uamp.models.intent import HIDDEN, INTENT_FEATURES, IntentPredictor, PredictorConfig, intent_probs
 # The row layout and its container live with the recorder; they stay importable from here.
@@ -139,7 +139,11 @@ def _geometry(meta: Mapping[str, Any]) -> tuple[float, int, int]:
             int(env.get("max_neighbors", -1)))
 
 
-def record_episodes(env_config: EnvConfig, episodes: int, seed: int, *, policy: str = "mvcm",
+RECORD_POLICY = "mvcm"
+"""the rule-based policy that drives the AVs while HDV intents are recorded"""
+
+
+def record_episodes(env_config: EnvConfig, episodes: int, seed: int, *, policy: str = RECORD_POLICY,
                     progress: Callable[[], None] | None = None) -> IntentDataset:
     """Play ``episodes`` episodes of traffic seed sequence ``seed`` (``reset(seed)``,
     then ``reset()``, as :func:`uamp.experiments.evaluate.run_episodes`) with the
@@ -173,7 +177,7 @@ def record_episodes(env_config: EnvConfig, episodes: int, seed: int, *, policy: 
                             versions=versions())
 
 
-def record_dataset(env_config: EnvConfig, episodes: int, seed: int, out: Path, *, policy: str = "mvcm",
+def record_dataset(env_config: EnvConfig, episodes: int, seed: int, out: Path, *, policy: str = RECORD_POLICY,
                    progress: Callable[[], None] | None = None) -> Path:
     """:func:`record_episodes`, saved to ``out`` (atomically); returns the path."""
     dataset = record_episodes(env_config, episodes, seed, policy=policy, progress=progress)
@@ -366,7 +370,7 @@ def _train(dataset: IntentDataset, cfg: IntentTrainConfig, progress: Callable[[i
     losses = fit_epochs(model, optimiser, dataset, cfg, seed_tags=(cfg.seed, 2), sequences=seqs, progress=progress)
     model.eval()
     prior = np.bincount(dataset.labels[dataset.labelled].astype(np.int64), minlength=N_PRIMITIVES) / n_labels
-    summary = {"train": dataclasses.asdict(cfg), "loss_per_epoch": losses, "train_labels": n_labels,
+    summary = {"train": to_dict(cfg), "loss_per_epoch": losses, "train_labels": n_labels,
                "train_rows": dataset.rows, "train_sequences": len(seqs), "label_prior": prior.tolist(),
                "train_wall_s": time.perf_counter() - started, "dataset_meta": _meta_summary(dataset.meta),
                "versions": versions()}
@@ -487,11 +491,6 @@ def classification_metrics(probs: np.ndarray, labels: np.ndarray, bins: int = 10
 
 
 # == evaluation ================================================================================
-def _epsilon_fn() -> Callable[..., Any] | None:
-    """:func:`uamp.uncertainty.epsilon`, the proximity-weighted radius of each ego's decision."""
-    return epsilon
-
-
 @dataclass(frozen=True)
 class IntentEvaluation:
     """Figures of :func:`evaluate_predictor` and the pooled labelled samples they come from."""
@@ -507,15 +506,14 @@ class IntentEvaluation:
 
 
 def evaluate_predictor(model: IntentPredictor, datasets: Mapping[str, IntentDataset], *,
-                       label_prior: Sequence[float] | None = None, alpha_per_m: float = 0.05,
+                       label_prior: Sequence[float] | None = None, alpha_per_m: float = DEFAULT_ALPHA_PER_M,
                        bins: int = 10) -> IntentEvaluation:
     """Metrics of ``model`` on labelled HDV slots, pooled over ``datasets`` and per
     driving style; per dataset (one style mix each) the mean normalised entropy of
-    every tracked HDV and, if :mod:`uamp.uncertainty` is there, the mean ε per ego
-    decision with proximity decay ``alpha_per_m`` [1/m]."""
+    every tracked HDV and the mean ε per ego decision with proximity decay
+    ``alpha_per_m`` [1/m] (:func:`uamp.uncertainty.epsilon`)."""
     if not datasets:
         raise IntentDataError("no dataset to evaluate on")
-    epsilon = _epsilon_fn()
     pooled_p, pooled_y, pooled_s = [], [], []
     per_dataset = []
     for name, ds in datasets.items():
@@ -533,21 +531,16 @@ def evaluate_predictor(model: IntentPredictor, datasets: Mapping[str, IntentData
                                "accuracy": accuracy(probs[lab], ds.labels[lab]),
                                "mean_normalized_entropy": float(ent.mean()) if ent.size else math.nan,
                                "mean_epsilon": None}
-        if epsilon is not None:
-            has_hdv = ds.hdv_mask.any(axis=1)
-            dist = np.where(ds.hdv_mask, ds.dist_m, 0.0).astype(np.float32)
-            try:
-                eps = np.asarray(epsilon(probs[has_hdv], dist[has_hdv], ds.hdv_mask[has_hdv], alpha_per_m), dtype=float)
-                row["mean_epsilon"] = float(eps.mean()) if eps.size else math.nan
-            except Exception as exc:  # a module written separately: report, do not fail the evaluation
-                row["mean_epsilon_error"] = f"{type(exc).__name__}: {exc}"
+        has_hdv = ds.hdv_mask.any(axis=1)
+        dist = np.where(ds.hdv_mask, ds.dist_m, 0.0).astype(np.float32)
+        eps = np.asarray(epsilon(probs[has_hdv], dist[has_hdv], ds.hdv_mask[has_hdv], alpha_per_m), dtype=float)
+        row["mean_epsilon"] = float(eps.mean()) if eps.size else math.nan
         per_dataset.append(row)
     p, y, s = np.concatenate(pooled_p), np.concatenate(pooled_y), np.concatenate(pooled_s)
     result: dict[str, Any] = {"overall": classification_metrics(p, y, bins),
                               "per_style": {style: classification_metrics(p[s == code], y[s == code], bins)
                                             for style, code in STYLE_CODE.items()},
                               "datasets": per_dataset, "alpha_per_m": alpha_per_m,
-                              "epsilon_available": epsilon is not None,
                               "reliability": {k: v.tolist() for k, v in reliability_bins(p, y, bins).items()}}
     if label_prior is not None and len(y):
         prior = np.broadcast_to(np.asarray(label_prior, dtype=np.float64), p.shape)

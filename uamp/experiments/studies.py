@@ -44,13 +44,18 @@ from uamp.algos.registry import METHODS, PAPER_NAMES, RULE_BASED_METHODS, Method
 from uamp.algos.ppo import PPOConfig
 from uamp.config import ConfigError, build_env_config, from_dict, to_dict
 from uamp.experiments.grid import Cell
-from uamp.scenarios import PRESETS, load_preset
+from uamp.scenarios import PRESETS, env_config_for
 
-BUILTIN_STUDIES: tuple[str, ...] = ("main", "ablation", "density", "penetration", "styles", "demo", "ucvl",
-                                    "ucvl-target")
-"""the studies in ``uamp/experiments/studies/``, in the paper's order (the paper's five, then ours)"""
+CALIBRATED_STUDIES: tuple[str, ...] = ("main", "ablation", "density", "penetration", "styles", "demo", "ucvl",
+                                       "ucvl-target")
+"""the studies on the presets at the paper's operating point, in the paper's order (its five, then ours)"""
+BUILTIN_STUDIES: tuple[str, ...] = (*CALIBRATED_STUDIES, *(f"{name}-freeflow" for name in CALIBRATED_STUDIES))
+"""the studies in ``uamp/experiments/studies/``: the calibrated ones, then the same on wave 1's free-flow
+traffic (whose cells are in the committed stores)"""
 
-STUDY_FIELDS = ("name", "title", "conditions", "methods", "steps", "variants", "profiles")
+STUDY_FIELDS = ("name", "title", "conditions", "methods", "steps", "variants", "profiles", "paper_table")
+PAPER_TABLES = ("main", "density", "styles")
+"""the paper's printed tables a study can be shown beside (Table 1, Table 2, Table 3)"""
 CONDITION_FIELDS = ("label", "preset", "overrides")
 VARIANT_FIELDS = ("method", "ppo", "name")
 PROFILE_FIELDS = ("steps", "seeds", "eval_episodes", "episodes_per_iteration", "overrides", "ppo")
@@ -110,6 +115,8 @@ class Study:
     """the study's own profiles, beside the shared :data:`PROFILES`"""
     source: str = ""
     """the file the study was read from, named by its errors ('' for a study made in code)"""
+    paper_table: str = ""
+    """the paper's table its report prints beside ours (one of PAPER_TABLES; '' for none)"""
 
     def spec(self, label: str) -> tuple[str, dict[str, Any]]:
         """(method, PPOConfig overrides) of a row."""
@@ -187,9 +194,23 @@ def load_study(path: str | Path) -> Study:
     return parse_study(_yaml(text, source), source)
 
 
+class _StrictLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a key given twice in one mapping (YAML would keep the last)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(None, None, f"the key {key!r} is given twice",
+                                                        key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def _yaml(text: str, source: str) -> Any:
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 (a SafeLoader)
     except yaml.MarkedYAMLError as exc:
         def at(mark: Any) -> str:
             return f"line {mark.line + 1}, column {mark.column + 1}"
@@ -226,8 +247,11 @@ def parse_study(data: Any, source: str) -> Study:
             raise StudyError(source, f"steps.{p}", f"unknown profile {p!r}: one of "
                                                    f"{', '.join([*PROFILES, *profiles])}")
         steps[p] = _count(n, f"steps.{p}", source)
+    paper_table = data.get("paper_table", "")
+    if paper_table not in ("", *PAPER_TABLES):
+        raise StudyError.invalid(source, "paper_table", paper_table, f"one of {', '.join(PAPER_TABLES)}")
     return Study(name, title, conditions, methods, steps=steps, variants=variants, profiles=profiles,
-                 source=source)
+                 source=source, paper_table=paper_table)
 
 
 def _conditions(value: Any, source: str) -> tuple[tuple[str, str, dict[str, Any]], ...]:
@@ -244,12 +268,10 @@ def _conditions(value: Any, source: str) -> tuple[tuple[str, str, dict[str, Any]
         preset = cond["preset"]
         if not isinstance(preset, str):
             raise StudyError.invalid(source, f"{where}.preset", preset, f"one of {', '.join(PRESETS)}")
-        try:
-            preset_overrides = load_preset(preset)
-        except ConfigError as exc:
-            raise StudyError(source, f"{where}.preset", str(exc)) from None
+        if preset not in PRESETS:
+            raise StudyError(source, f"{where}.preset", str(ConfigError("scenario", preset, f"one of {', '.join(PRESETS)}")))
         overrides = dict(_mapping(cond.get("overrides", {}), f"{where}.overrides", source))
-        _check_scenario({**preset_overrides, **overrides}, overrides, where, source)
+        _check_scenario(preset, overrides, overrides, where, source)
         out.append((label, preset, overrides))
     return tuple(out)
 
@@ -279,6 +301,8 @@ def _methods(value: Any, variants: Mapping[str, Any], source: str) -> tuple[str,
         raise StudyError.invalid(source, "methods", value, "a list of methods (rows), e.g. [mvcm, uamp]")
     rows: list[str] = []
     for i, row in enumerate(value):
+        if not isinstance(row, str):
+            raise StudyError.invalid(source, f"methods[{i}]", row, "a method name or a row of variants")
         if row not in variants:
             try:
                 check_method(row)
@@ -302,7 +326,7 @@ def _profile(name: Any, value: Any, where: str, source: str) -> Profile:
             or len(set(seeds)) != len(seeds)):
         raise StudyError.invalid(source, f"{where}.seeds", seeds, f"a list of distinct integers from 0 to {MAX_SEED}")
     overrides = dict(_mapping(value.get("overrides", {}), f"{where}.overrides", source))
-    _check_scenario(overrides, overrides, where, source)
+    _check_scenario(None, overrides, overrides, where, source)  # on the default road: a profile has no preset
     return Profile(name, steps=_count(value["steps"], f"{where}.steps", source), seeds=tuple(seeds),
                    eval_episodes=_count(value["eval_episodes"], f"{where}.eval_episodes", source),
                    episodes_per_iteration=_count(value["episodes_per_iteration"], f"{where}.episodes_per_iteration",
@@ -320,8 +344,7 @@ def check_study(st: Study, profile: Profile) -> None:
     for i, (label, preset, overrides) in enumerate(st.conditions):
         where = f"conditions[{i}]"
         merged = {**profile.overrides, **overrides}
-        env = _check_scenario({**load_preset(preset), **merged}, overrides, where, source,
-                              f" (at profile {profile.name})")
+        env = _check_scenario(preset, merged, overrides, where, source, f" (at profile {profile.name})")
         resolved = json.dumps(to_dict(env), sort_keys=True, default=str)
         if resolved in seen:
             raise StudyError(source, where, f"the same scenario as condition {seen[resolved]!r} at profile "
@@ -345,12 +368,12 @@ def check_study(st: Study, profile: Profile) -> None:
         rows[same] = row
 
 
-def _check_scenario(settings: Mapping[str, Any], overrides: Mapping[str, Any], where: str, source: str,
+def _check_scenario(preset: str | None, settings: Mapping[str, Any], overrides: Mapping[str, Any], where: str, source: str,
                     context: str = "") -> Any:
-    """The env config of ``settings``; an error names ``where.overrides.FIELD`` if the field it is
-    about is one of ``overrides``, else ``where``."""
+    """The env config of ``preset`` with ``settings``; an error names ``where.overrides.FIELD`` if the
+    field it is about is one of ``overrides``, else ``where``."""
     try:
-        return build_env_config(None, settings)
+        return env_config_for(preset, settings) if preset is not None else build_env_config(None, settings)
     except ConfigError as exc:
         path = f"{where}.overrides.{exc.field_name}" if exc.field_name in overrides else where
         raise StudyError(source, path, f"{exc}{context}") from None

@@ -49,10 +49,10 @@ from uamp.algos.variants import VARIANTS
 from uamp.config import ConfigError, EnvConfig, from_dict, to_dict
 from uamp.env import HighwayEnv
 from uamp.env import features as F
-from uamp.experiments.evaluate import run_episodes
+from uamp.experiments.evaluate import EpisodeResult, run_episodes, summarize_behaviour
 from uamp.experiments.intent import (IntentTrainConfig, accuracy, concat_datasets, fit_epochs,
                                      negative_log_likelihood)
-from uamp.experiments.workers import Task, WorkerPool
+from uamp.experiments.workers import HANG_TIMEOUT_S, Task, WorkerPool
 from uamp.models.intent import PredictorConfig, load_predictor
 from uamp.models.intent_rows import rows_dataset
 from uamp.primitives import N_PRIMITIVES
@@ -85,7 +85,7 @@ class TrainConfig:
     """evaluate on held-out traffic every this many iterations (0: only at the end)"""
     eval_episodes: int = 4
     """held-out episodes per evaluation"""
-    hang_timeout_s: float = 300.0
+    hang_timeout_s: float = HANG_TIMEOUT_S
     """a worker silent this long is considered hung and restarted [s]"""
     predictor: str | None = None
     """start the intent predictor from this file (`uamp intent train`), else from scratch;
@@ -95,12 +95,22 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         check_method(self.method)
-        checks = {"total_steps": self.total_steps >= 1, "episodes_per_iteration": self.episodes_per_iteration >= 1,
-                  "workers": 1 <= self.workers <= 64, "eval_every": self.eval_every >= 0,
-                  "eval_episodes": self.eval_episodes >= 1, "hang_timeout_s": self.hang_timeout_s > 0}
-        for name, ok in checks.items():
+        def integer(x: object) -> bool:
+            return isinstance(x, int) and not isinstance(x, bool)
+
+        checks = (("total_steps", integer(self.total_steps) and self.total_steps >= 1, "an integer >= 1"),
+                  ("episodes_per_iteration", integer(self.episodes_per_iteration) and self.episodes_per_iteration >= 1,
+                   "an integer >= 1"),
+                  ("workers", integer(self.workers) and 1 <= self.workers <= 64, "an integer from 1 to 64"),
+                  ("seed", integer(self.seed) and 0 <= self.seed < EVAL_SEED_BASE,
+                   f"an integer from 0 to {EVAL_SEED_BASE - 1}"),
+                  ("eval_every", integer(self.eval_every) and self.eval_every >= 0, "an integer >= 0 (0: only at the end)"),
+                  ("eval_episodes", integer(self.eval_episodes) and self.eval_episodes >= 1, "an integer >= 1"),
+                  ("hang_timeout_s", isinstance(self.hang_timeout_s, (int, float)) and self.hang_timeout_s > 0,
+                   "a positive duration in s"))
+        for name, ok, allowed in checks:
             if not ok:
-                raise ConfigError(name, getattr(self, name), "see `uamp train --help`")
+                raise ConfigError(name, getattr(self, name), allowed)
         if self.predictor is not None and not (self.learned and VARIANTS[self.method].uses_predictor):
             raise ConfigError("predictor", self.predictor,
                               f"only for methods with an intent predictor "
@@ -156,8 +166,9 @@ def rollout_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[Ep
         yield run_episode(env, learner, seed, generator)
 
 
-def eval_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[list[metrics.Trip]]:
-    """Worker task: deterministic episodes on held-out traffic, through the evaluation path."""
+def eval_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[EpisodeResult]:
+    """Worker task: deterministic episodes on held-out traffic, through the evaluation path
+    (each with its trips, action counts and reference matches)."""
     env, learner = _worker_env_and_learner(args)
     env.close()  # run_episodes opens its own env (one libsumo simulation per process)
     _CACHE.pop("env_key", None)
@@ -165,7 +176,7 @@ def eval_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[list[
     cfg = from_dict(EnvConfig, args["env"])
     policy = LearnedPolicy(learner, args["method"], cfg)
     for k in range(skip, args["episodes"]):
-        yield run_episodes(policy, cfg, episodes=1, seed=EVAL_SEED_BASE + args["first"] + k)[0].trips
+        yield run_episodes(policy, cfg, episodes=1, seed=EVAL_SEED_BASE + args["first"] + k)[0]
 
 
 # -- parent side -------------------------------------------------------------------
@@ -295,7 +306,7 @@ class Trainer:
         it = self.iteration
         t0 = time.perf_counter()
         weights = self.learner.weights()
-        base = {"env": to_dict(self.env_config), "variant": cfg.method, "ppo": dataclasses.asdict(cfg.ppo),
+        base = {"env": to_dict(self.env_config), "variant": cfg.method, "ppo": to_dict(cfg.ppo),
                 "dims": list(self.dims), "weights": weights, "iteration": it, "seed": cfg.seed}
         # One task per episode: free workers take the next one (load balancing), and each
         # episode's seed depends on its index, never on which process played it.
@@ -389,17 +400,20 @@ class Trainer:
     def _evaluate(self, pool: WorkerPool) -> dict[str, Any]:
         cfg = self.config
         base = {"env": to_dict(self.env_config), "variant": cfg.method, "method": cfg.method,
-                "ppo": dataclasses.asdict(cfg.ppo), "dims": list(self.dims), "weights": self.learner.weights()}
+                "ppo": to_dict(cfg.ppo), "dims": list(self.dims), "weights": self.learner.weights()}
         tasks, first = [], 0
         for n in _split(cfg.eval_episodes, cfg.workers):
             if n:
                 tasks.append(Task("uamp.experiments.train:eval_job", {**base, "first": first, "episodes": n}, units=n))
                 first += n
-        trips = [t for r in pool.run(tasks) for ep_trips in r.items for t in ep_trips]
-        s = metrics.summarize(trips)
+        episodes = [ep for r in pool.run(tasks) for ep in r.items]
+        s = metrics.summarize([t for ep in episodes for t in ep.trips])
+        b = summarize_behaviour(episodes)
         return {"eval/R_success": s["R_success"], "eval/V_avg": s["V_avg"], "eval/T_travel": s["T_travel"],
                 "eval/J_acc": s["J_acc"], "eval/collisions": s["collisions"], "eval/timeouts": s["timeouts"],
-                "eval/av_trips": s["av_trips"]}
+                "eval/av_trips": s["av_trips"], "eval/degenerate": b["degenerate"],
+                **{f"eval/actions/{a}": n for a, n in b["action_histogram"].items()},
+                **{f"eval/match/{r}": share for r, share in b["reference_match"].items()}}
 
     # -- persistence --------------------------------------------------------------
     def _log(self, row: dict[str, Any], replace_last: bool = False) -> None:

@@ -68,6 +68,10 @@ ALIVE: Any = _Alive()
 """Yield this from a task's generator to say "still working" without delivering a unit."""
 
 
+HANG_TIMEOUT_S = 300.0
+"""a worker silent this long is considered hung and restarted [s]"""
+
+
 class WorkerError(RuntimeError):
     """A task raised in its worker, or workers kept dying; ``worker_traceback`` is the worker's text."""
 
@@ -296,7 +300,7 @@ class WorkerPool:
     Not thread-safe: call ``run`` and ``close`` from one thread at a time.
     """
 
-    def __init__(self, n_workers: int, *, hang_timeout_s: float = 300.0, max_restarts: int = 20,
+    def __init__(self, n_workers: int, *, hang_timeout_s: float = HANG_TIMEOUT_S, max_restarts: int = 20,
                  worker_env: dict[str, str] | None = None) -> None:
         if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
             raise ValueError(f"n_workers is {n_workers!r}; expected an int >= 1")

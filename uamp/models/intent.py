@@ -35,7 +35,7 @@ import torch
 from torch import Tensor, nn
 
 from uamp.atomic import atomic_path, plain, read_torch_payload
-from uamp.config import EnvConfig
+from uamp.config import EnvConfig, from_dict
 from uamp.env.features import EGO_COLUMN, NEIGHBOR_COLUMN, DecodedObs, ObservationLayout, neighbor_blocks
 from uamp.primitives import N_PRIMITIVES
 from uamp.scenarios.build import LANE_WIDTH_M
@@ -311,7 +311,7 @@ def load_predictor(path: Path) -> tuple[IntentPredictor, PredictorConfig, dict[s
     payload = read_torch_payload(path, file_format=PREDICTOR_FORMAT, version=PREDICTOR_VERSION,
                                  what="intent predictor", error=PredictorError)
     try:
-        config = PredictorConfig(**payload["config"])
+        config = from_dict(PredictorConfig, payload["config"])
         model = config.build()
         model.load_state_dict(payload["state_dict"])
     except (KeyError, TypeError, RuntimeError) as exc:

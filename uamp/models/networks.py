@@ -25,7 +25,7 @@ def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
 class SequenceNet(nn.Module):
     """``in_dim -> MLP(hidden) -> [GRU] -> out_dim``, on sequences with resets."""
 
-    def __init__(self, in_dim: int, out_dim: int, hidden: tuple[int, ...] = (128, 128), recurrent: bool = False,
+    def __init__(self, in_dim: int, out_dim: int, hidden: tuple[int, ...], recurrent: bool = False,
                  head_gain: float = 1.0) -> None:
         super().__init__()
         layers: list[nn.Module] = []

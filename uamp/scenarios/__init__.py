@@ -9,8 +9,10 @@ import yaml
 
 from uamp.config import ConfigError, EnvConfig, build_env_config
 
-PRESETS: tuple[str, ...] = ("2lane", "3lane", "4lane")
-"""Scenario presets of the paper's main table."""
+PRESETS: tuple[str, ...] = ("2lane", "3lane", "4lane", "2lane-freeflow", "3lane-freeflow", "4lane-freeflow")
+"""Scenario presets: the paper's main table at its operating point (docs/design.md, "Operating
+point"), then wave 1's presets of the same names, kept as ``*-freeflow`` so that results computed
+on them stay reproducible."""
 DEFAULT_PRESET = "3lane"
 """the preset a command uses when none is named"""
 

@@ -33,7 +33,7 @@ EDGE_ID = "highway"
 ROUTE_ID = "highway_route"
 LANE_WIDTH_M = 3.2
 """lane width written into the network [m]; lateral offsets in observations use it"""
-_BUILDER_VERSION = 2
+_BUILDER_VERSION = 3
 """bump when the files this module writes change, so that caches are rebuilt"""
 
 
@@ -95,7 +95,8 @@ def _edges_xml(cfg: ScenarioConfig) -> ET.Element:
 def _vtypes_xml(cfg: ScenarioConfig) -> ET.Element:
     add = ET.Element("additional")
     for style in STYLES:
-        ET.SubElement(add, "vType", attrib=DRIVING_STYLES[style].vtype_attributes())
+        ET.SubElement(add, "vType", attrib=DRIVING_STYLES[style].vtype_attributes(
+            speed_factor=cfg.hdv_speed_factor, speed_dev=cfg.hdv_speed_dev))
     ET.SubElement(add, "vType", attrib=av_vtype_attributes(cfg.speed_limit_mps))
     ET.SubElement(add, "route", id=ROUTE_ID, edges=EDGE_ID)
     return _indent(add)
@@ -139,7 +140,9 @@ def build_scenario(cfg: ScenarioConfig, cache_dir: Path | None = None) -> BuiltS
             raise RuntimeError(f"netconvert failed ({result.returncode}): {result.stderr.strip()[-2000:]}")
         (tmp / "scenario.json").write_text(json.dumps({"hash": digest, "sumo": sumo_version(),
                                                         "lanes": cfg.lanes, "length_m": cfg.length_m,
-                                                        "speed_limit_mps": cfg.speed_limit_mps}, indent=2))
+                                                        "speed_limit_mps": cfg.speed_limit_mps,
+                                                        "hdv_speed_factor": cfg.hdv_speed_factor,
+                                                        "hdv_speed_dev": cfg.hdv_speed_dev}, indent=2))
         try:
             os.replace(tmp, folder)
         except OSError:

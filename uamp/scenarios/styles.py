@@ -23,13 +23,20 @@ eagerness follows the style (``lcSpeedGain``, ``lcAssertive``: aggressive
 drivers change lanes for speed more readily and accept smaller gaps),
 because a style that only differs in longitudinal noise barely changes the
 manoeuvres an intent predictor sees.
+
+Every style shares the scenario's desired-speed distribution
+(``ScenarioConfig.hdv_speed_factor`` / ``hdv_speed_dev``, written as SUMO's
+``speedFactor="normc(mean,dev,0.2,2)"``). Per-style desired speeds or other
+lane-change eagerness (lcSpeedGain 0.1 to 10, lcKeepRight 0 to 10, lcAssertive 3)
+did not bring MVCM closer to the paper's figures, so the presets keep these
+(docs/design.md, "Operating point").
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from uamp.config import STYLES
+from uamp.config import SPEED_FACTOR_MAX, SPEED_FACTOR_MIN, STYLES
 
 
 @dataclass(frozen=True)
@@ -50,8 +57,11 @@ class DrivingStyle:
     def vtype_id(self) -> str:
         return f"hdv_{self.name}"
 
-    def vtype_attributes(self) -> dict[str, str]:
-        """SUMO vType attributes for this style."""
+    def vtype_attributes(self, *, speed_factor: float, speed_dev: float) -> dict[str, str]:
+        """SUMO vType attributes for this style, with the HDVs' desired-speed distribution
+        (``ScenarioConfig.hdv_speed_factor`` and ``hdv_speed_dev``): each vehicle draws its
+        speed factor from normal(``speed_factor``, ``speed_dev``) redrawn outside SUMO's
+        default cut [0.2, 2]; (1, 0.1) is SUMO's passenger default, written out."""
         s = f"{self.sigma:g}"
         return {
             "id": self.vtype_id,
@@ -62,6 +72,7 @@ class DrivingStyle:
             "sigmagap": s,
             "sigmaleader": s,
             "minGap": f"{self.min_gap_m:g}",
+            "speedFactor": f"normc({speed_factor:g},{speed_dev:g},{SPEED_FACTOR_MIN:g},{SPEED_FACTOR_MAX:g})",
             "laneChangeModel": "LC2013",
             "lcSpeedGain": f"{self.lc_speed_gain:g}",
             "lcAssertive": f"{self.lc_assertive:g}",

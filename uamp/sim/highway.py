@@ -68,6 +68,34 @@ class Snapshot:
             self.row_of = {vid: i for i, vid in enumerate(self.ids)}
 
 
+@dataclass(frozen=True)
+class CollisionRecord:
+    """One of SUMO's collision records (``simulation.getCollisions()``) of one step.
+
+    On a straight edge without the sublane model SUMO checks each lane's consecutive
+    vehicles, so ``collider`` is the vehicle behind, which ran into ``victim``, the one
+    ahead; both are on ``lane_id`` after the step's lane changes."""
+
+    time_s: float
+    """simulation time at the end of the step in which the vehicles collided [s]"""
+    collider: str
+    victim: str
+    collider_type: str
+    victim_type: str
+    collider_speed_mps: float
+    victim_speed_mps: float
+    kind: str
+    """SUMO's collision type ('collision' on a straight edge; 'frontal', 'junction', ...)"""
+    lane_id: str
+    pos_m: float
+    """collider's position on the lane [m]"""
+
+    @property
+    def lane(self) -> int:
+        """Lane index of ``lane_id`` (SUMO names lanes ``<edge>_<index>``, 0 = rightmost)."""
+        return int(self.lane_id.rsplit("_", 1)[1])
+
+
 @dataclass
 class IntervalEvents:
     """What happened to vehicles during one decision interval."""
@@ -76,6 +104,8 @@ class IntervalEvents:
     teleported: set[str] = field(default_factory=set)
     arrived: set[str] = field(default_factory=set)
     departed: list[str] = field(default_factory=list)
+    collisions: list[CollisionRecord] = field(default_factory=list)
+    """SUMO's collision records of the interval, in the order SUMO reported them"""
 
     def update(self, later: "IntervalEvents") -> None:
         """Add the events of a later interval."""
@@ -83,6 +113,7 @@ class IntervalEvents:
         self.teleported |= later.teleported
         self.arrived |= later.arrived
         self.departed.extend(later.departed)
+        self.collisions.extend(later.collisions)
 
 
 class HighwaySim:
@@ -135,7 +166,8 @@ class HighwaySim:
 
         Collisions, teleports, arrivals and departures are read every step,
         because SUMO reports them for the last step only (one cheap counter call
-        each, the list only when it is non-empty); a collided or teleported
+        each, the list only when it is non-empty; on a collision also SUMO's
+        collision records, :class:`CollisionRecord`); a collided or teleported
         vehicle also shows up as arrived in that step, so callers must classify
         in that order. ``watch`` (AV ids) limits teleport handling to those vehicles.
         """
@@ -148,6 +180,11 @@ class HighwaySim:
             if sim.getCollidingVehiclesNumber():
                 hit = sim.getCollidingVehiclesIDList()
                 events.collided.update(hit)
+                now = sim.getTime()
+                events.collisions.extend(
+                    CollisionRecord(now, c.collider, c.victim, c.colliderType, c.victimType, float(c.colliderSpeed),
+                                    float(c.victimSpeed), c.type, c.lane, float(c.pos))
+                    for c in sim.getCollisions())
                 if self.cfg.collision_action == "warn":
                     # SUMO keeps both vehicles; a crashed AV's trip is over, so it
                     # must not drive on as an agent-less ghost blocking others.

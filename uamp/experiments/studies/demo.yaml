@@ -3,4 +3,5 @@ name: demo
 title: "Demonstration: MVCM, rMAPPO and UAMP on 3-Lane"
 conditions:
   - {label: 3-Lane, preset: 3lane}
-methods: [mvcm, rmappo, uamp]
+# keep, max-speed and safe-follow: the reference policies (cheap rule-based cells), beside MVCM
+methods: [mvcm, keep, max-speed, safe-follow, rmappo, uamp]

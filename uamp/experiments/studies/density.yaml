@@ -2,8 +2,10 @@
 # density, so its cells are the main table's 3-Lane ones and run once.
 name: density
 title: Traffic density in the 3-Lane scenario
+paper_table: density
 conditions:
   - {label: Low, preset: 3lane, overrides: {density_vph: 800.0}}
   - {label: Medium, preset: 3lane, overrides: {density_vph: 1200.0}}
   - {label: High, preset: 3lane, overrides: {density_vph: 1600.0}}
-methods: [mvcm, rmappo, uamp]
+# keep, max-speed and safe-follow: the reference policies (cheap rule-based cells), beside MVCM
+methods: [mvcm, keep, max-speed, safe-follow, rmappo, uamp]

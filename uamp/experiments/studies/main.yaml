@@ -1,8 +1,10 @@
 # The paper's main table: every method on its three straight highways (the presets).
 name: main
 title: Performance comparison of different methods under varying traffic scenarios
+paper_table: main
 conditions:
   - {label: 2-Lane, preset: 2lane}
   - {label: 3-Lane, preset: 3lane}
   - {label: 4-Lane, preset: 4lane}
-methods: [mvcm, rmappo, ippo, pdrl, mappo-pis, uamp]
+# keep, max-speed and safe-follow: the reference policies (cheap rule-based cells), beside MVCM
+methods: [mvcm, keep, max-speed, safe-follow, rmappo, ippo, pdrl, mappo-pis, uamp]

@@ -6,4 +6,5 @@ conditions:
   - {label: 5 AVs, preset: 3lane, overrides: {num_avs: 5}}
   - {label: 10 AVs, preset: 3lane, overrides: {num_avs: 10}}
   - {label: 20 AVs, preset: 3lane, overrides: {num_avs: 20}}
-methods: [mvcm, rmappo, uamp]
+# keep, max-speed and safe-follow: the reference policies (cheap rule-based cells), beside MVCM
+methods: [mvcm, keep, max-speed, safe-follow, rmappo, uamp]

@@ -2,8 +2,10 @@
 # preset's own, so its cells are the main table's 3-Lane ones and run once.
 name: styles
 title: Human driving styles in the 3-Lane scenario
+paper_table: styles
 conditions:
   - {label: Cautious, preset: 3lane, overrides: {style_mix: cautious}}
   - {label: Medium, preset: 3lane, overrides: {style_mix: balanced}}
   - {label: Aggressive, preset: 3lane, overrides: {style_mix: aggressive}}
-methods: [mvcm, rmappo, uamp]
+# keep, max-speed and safe-follow: the reference policies (cheap rule-based cells), beside MVCM
+methods: [mvcm, keep, max-speed, safe-follow, rmappo, uamp]

@@ -1,0 +1,13 @@
+# The free-flow operating point of wave 1 (1000 m road, 20 m/s limit, HDVs near the limit, nearest-first
+# neighbour slots, the wave-1 reward): the study whose cells are in the committed stores docs/results/store
+# and docs/results/smoke-store. Its cells keep their wave-1 keys, so `uamp report` rebuilds those reports.
+# The paper's density study (appendix A: 800/1200/1600 veh/h). Medium is the preset's own
+# density, so its cells are the main table's 3-Lane ones and run once.
+name: density-freeflow
+title: Traffic density in the 3-Lane scenario (free-flow traffic of wave 1)
+paper_table: density
+conditions:
+  - {label: Low, preset: 3lane-freeflow, overrides: {density_vph: 800.0}}
+  - {label: Medium, preset: 3lane-freeflow, overrides: {density_vph: 1200.0}}
+  - {label: High, preset: 3lane-freeflow, overrides: {density_vph: 1600.0}}
+methods: [mvcm, rmappo, uamp]

@@ -1,0 +1,12 @@
+# The free-flow operating point of wave 1 (1000 m road, 20 m/s limit, HDVs near the limit, nearest-first
+# neighbour slots, the wave-1 reward): the study whose cells are in the committed stores docs/results/store
+# and docs/results/smoke-store. Its cells keep their wave-1 keys, so `uamp report` rebuilds those reports.
+# The paper's main table: every method on its three straight highways (the presets).
+name: main-freeflow
+title: Performance comparison of different methods under varying traffic scenarios (free-flow traffic of wave 1)
+paper_table: main
+conditions:
+  - {label: 2-Lane, preset: 2lane-freeflow}
+  - {label: 3-Lane, preset: 3lane-freeflow}
+  - {label: 4-Lane, preset: 4lane-freeflow}
+methods: [mvcm, rmappo, ippo, pdrl, mappo-pis, uamp]

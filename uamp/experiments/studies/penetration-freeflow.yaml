@@ -1,0 +1,12 @@
+# The free-flow operating point of wave 1 (1000 m road, 20 m/s limit, HDVs near the limit, nearest-first
+# neighbour slots, the wave-1 reward): the study whose cells are in the committed stores docs/results/store
+# and docs/results/smoke-store. Its cells keep their wave-1 keys, so `uamp report` rebuilds those reports.
+# The paper's AV penetration study (5/10/20 AVs, total demand unchanged). 10 AVs is the
+# preset's own number, so its cells are the main table's 3-Lane ones and run once.
+name: penetration-freeflow
+title: AV penetration in the 3-Lane scenario (free-flow traffic of wave 1)
+conditions:
+  - {label: 5 AVs, preset: 3lane-freeflow, overrides: {num_avs: 5}}
+  - {label: 10 AVs, preset: 3lane-freeflow, overrides: {num_avs: 10}}
+  - {label: 20 AVs, preset: 3lane-freeflow, overrides: {num_avs: 20}}
+methods: [mvcm, rmappo, uamp]

@@ -1,0 +1,14 @@
+# The free-flow operating point of wave 1 (1000 m road, 20 m/s limit, HDVs near the limit, nearest-first
+# neighbour slots, the wave-1 reward): the study whose cells are in the committed stores docs/results/store
+# and docs/results/smoke-store. Its cells keep their wave-1 keys, so `uamp report` rebuilds those reports.
+# docs/design.md, "Calibrated targets": which target is better, anchored (UAMP's default) or literal?
+name: ucvl-target-freeflow
+title: "UCVL targets: anchored vs the paper's literal form, 3-Lane (free-flow traffic of wave 1)"
+conditions:
+  - {label: 3-Lane, preset: 3lane-freeflow}
+methods: [uamp, uamp-literal]
+steps:
+  paper: 300000  # the ucvl study's budget
+variants:
+  # a row that is a method with other PPO settings
+  uamp-literal: {method: uamp, ppo: {ucvl_target: literal}, name: UAMP (literal target)}
