@@ -29,7 +29,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from uamp.atomic import write_atomic, write_json
-from uamp.experiments.grid import METRICS, flattened, load_results
+from uamp.experiments.grid import FLATTENED_TOLERANCE, FLATTENED_WINDOW, METRICS, flattened, load_results
 from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS
 from uamp.algos.rule_based import REFERENCES
 from uamp.experiments.evaluate import DEGENERATE_SHARE
@@ -350,7 +350,8 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
         else:
             budget_rows.append([label, paper_name(method, study), "rule-based", "–", "–", f"{e.collisions}/{e.av_trips}"])
     budget_header = ["Condition", "Method", "budget (agent steps)", "training seeds",
-                     "curve flattened (mean of the last k held-out points within 0.05 of the k before; k = 3, 2 for short curves)",
+                     f"curve flattened (mean of the last k held-out points within {FLATTENED_TOLERANCE:g} of the k before; "
+                     f"k = {FLATTENED_WINDOW}, 2 for short curves)",
                      "collisions / AV trips"]
     paper = _paper_rows(study)
     all_cells = study.cells(_profile(study, profile))

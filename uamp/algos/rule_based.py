@@ -388,24 +388,6 @@ class MVCMPolicy:
         return actions
 
 
-class IDMPolicy:
-    """The "human-like AV" reference: SUMO's IDM and LC2013 drive the AVs
-    (``av_control='sumo'``, the env ignores actions); ``act`` returns keep."""
-
-    name = "idm"
-    paper_name = "IDM (SUMO)"
-    env_overrides: Mapping[str, Any] = MappingProxyType({"av_control": "sumo"})
-
-    def __init__(self, env_config: EnvConfig | None = None) -> None:
-        self.env_config = env_config
-
-    def reset(self) -> None:
-        pass
-
-    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
-        return {agent: int(Primitive.KEEP) for agent in observations}
-
-
 class RandomPolicy:
     """Reference floor for learning curves: a uniformly random allowed primitive,
     from its own generator (seeded, reset with the policy)."""
@@ -449,6 +431,15 @@ class KeepPolicy:
 
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
         return {agent: int(Primitive.KEEP) for agent in observations}
+
+
+class IDMPolicy(KeepPolicy):
+    """The "human-like AV" reference: SUMO's IDM and LC2013 drive the AVs
+    (``av_control='sumo'``, the env ignores actions); ``act`` returns keep."""
+
+    name = "idm"
+    paper_name = "IDM (SUMO)"
+    env_overrides: Mapping[str, Any] = MappingProxyType({"av_control": "sumo"})
 
 
 class MaxSpeedPolicy:

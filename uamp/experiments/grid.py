@@ -271,7 +271,14 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
     return result
 
 
-def flattened(curve: list[dict[str, Any]], window: int = 3, tolerance: float = 0.05) -> bool | None:
+FLATTENED_WINDOW = 3
+"""held-out points whose mean is compared with the points before them"""
+FLATTENED_TOLERANCE = 0.05
+"""largest change of that mean [success rate] for a curve that has flattened"""
+
+
+def flattened(curve: list[dict[str, Any]], window: int = FLATTENED_WINDOW,
+              tolerance: float = FLATTENED_TOLERANCE) -> bool | None:
     """Had the held-out success curve flattened? The mean of its last ``k`` points is within
     ``tolerance`` of the mean of the ``k`` before them, ``k = window`` or, for a short curve,
     as many as fit (at least 2; None: fewer than 4 points)."""
@@ -430,15 +437,19 @@ class StoreComparison:
 
 def compare_stores(a: Path, b: Path) -> StoreComparison:
     """Compare every finished cell of store ``a`` with the cell of the same key in ``b``: its
-    metrics, its episode rows, its training budget and learning curve, exactly. Timings and
-    versions are not compared (they are the machine's, not the result's)."""
+    settings, metrics, episode rows, training budget and learning curve, exactly. Timings,
+    versions and the preset's name are not compared (the first two are the machine's, and the
+    key already holds the settings the name stands for)."""
     results_a = {r["key"]: r for r in load_results(a)}
     results_b = {r["key"]: r for r in load_results(b)}
     same: list[str] = []
     different: list[tuple[str, list[str]]] = []
     for key in sorted(results_a.keys() & results_b.keys()):
         ra, rb = results_a[key], results_b[key]
-        diffs = [part for part in ("cell", "metrics", "episodes") if ra[part] != rb[part]]
+        # The preset's name is not compared: the key already says that the settings are the same
+        # (a wave-1 cell of `3lane` is the cell of `3lane-freeflow`).
+        diffs = ["cell"] if _settings(ra["cell"]) != _settings(rb["cell"]) else []
+        diffs += [part for part in ("metrics", "episodes") if ra[part] != rb[part]]
         # what later stores also record (a store of format 1 has none of it): compared where both have it
         diffs += [part for part in ("collision_causes", "behaviour") if part in ra and part in rb
                   and json.dumps(ra[part], sort_keys=True) != json.dumps(rb[part], sort_keys=True)]  # NaN == NaN here
@@ -448,6 +459,10 @@ def compare_stores(a: Path, b: Path) -> StoreComparison:
         (different.append((ra["label"], diffs)) if diffs else same.append(ra["label"]))
     return StoreComparison(same, different, sorted(results_a[k]["label"] for k in results_a.keys() - results_b.keys()),
                            sorted(results_b[k]["label"] for k in results_b.keys() - results_a.keys()))
+
+
+def _settings(record: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in record.items() if k != "scenario"}
 
 
 def _cell_columns(r: Mapping[str, Any]) -> dict[str, Any]:
