@@ -24,7 +24,7 @@ import types
 import typing
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Annotated, Any, Callable, Mapping
+from typing import Annotated, Any, Callable
 
 import typer
 from rich.markup import escape
@@ -47,9 +47,6 @@ class Group:
     """the fields to expose (default: every field of a simple type)"""
     exclude: tuple[str, ...] = ()
     """fields not to expose"""
-    defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    """where a command runs the config with other values than its defaults (a benchmark's
-    scenario), those values; a test checks them against the command's own dataclass"""
 
 
 @dataclass(frozen=True)
@@ -125,12 +122,10 @@ def derive_options(group_name: str, group: Group) -> list[tuple[inspect.Paramete
         if group.override:
             default: Any = None
             help_text += " [default: the preset's]"
-        elif f.name in group.defaults:
-            default = group.defaults[f.name]
         else:
             try:
                 default = field_default(group.cls, f.name)
-            except Exception:  # a required field: no default
+            except ConfigError:  # a required field: no default
                 default = inspect.Parameter.empty
         help_text = escape(help_text)  # units such as [m] are text, not rich markup
         if isinstance(default, tuple):
