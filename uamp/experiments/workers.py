@@ -119,11 +119,24 @@ class _ParentGone(Exception):
     pass
 
 
+def _dumps(message: Any) -> bytes:
+    """Plain pickle, never ``Connection.send``'s ForkingPickler.
+
+    Once torch is imported, ForkingPickler shares a tensor's storage by passing
+    a file descriptor through a helper thread (multiprocessing's resource
+    sharer) that the receiver connects to later. A worker killed before it
+    connects (Ctrl-C, a hang) leaves that thread printing a traceback, and each
+    tensor costs a socket handshake. By value, a message is complete once written.
+    """
+    return pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+
+
 def _send(conn: Connection, message: tuple) -> None:
-    # Connection.send pickles before it writes, so an unpicklable item raises
-    # its own error (reported as a task error); only a failed write lands here.
+    # Pickled before the write, so an unpicklable item raises its own error
+    # (reported as a task error); only a failed write lands here.
+    data = _dumps(message)
     try:
-        conn.send(message)
+        conn.send_bytes(data)
     except (OSError, EOFError) as exc:
         raise _ParentGone from exc
 
@@ -268,7 +281,7 @@ def _stop_workers(slots: list[_Slot]) -> None:
             continue
         if slot.task is None:
             try:
-                slot.conn.send(None)
+                slot.conn.send_bytes(_dumps(None))
             except OSError:
                 pass
         else:
@@ -426,7 +439,7 @@ class WorkerPool:
             run.attempts[i] += 1
             slot.task, slot.last_heard_s = i, time.monotonic()
             try:
-                slot.conn.send((task.fn, task.args, run.attempts[i] - 1, skip, task.units - skip))
+                slot.conn.send_bytes(_dumps((task.fn, task.args, run.attempts[i] - 1, skip, task.units - skip)))
             except OSError:
                 pass  # it died since the check: its sentinel is ready, and the loop recovers it
 
@@ -434,7 +447,7 @@ class WorkerPool:
         """Handle the messages waiting from ``slot``; False once its connection is at EOF."""
         while slot.task is not None and slot.conn.poll():
             try:
-                message = slot.conn.recv()
+                message = pickle.loads(slot.conn.recv_bytes())
             except (EOFError, OSError):
                 return False
             slot.last_heard_s = time.monotonic()
