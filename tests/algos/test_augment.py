@@ -34,7 +34,7 @@ def test_pdrl_observation_carries_the_physics_intents_of_its_neighbours(small):
     learner = PPOLearner(VARIANTS["pdrl"], base + 5 * k, F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPO)
     env = HighwayEnv(cfg)
     try:
-        rollout = run_episode(env, learner, seed=2, generator=torch.Generator().manual_seed(0))
+        rollout = run_episode(env, learner, seed=2, rng=np.random.default_rng(0))
     finally:
         env.close()
     hdv_slots = 0
@@ -85,7 +85,7 @@ def test_uamp_observation_carries_the_predictors_distributions_and_records_its_t
     learner = _predictor_learner("uamp", cfg)
     env = HighwayEnv(cfg)
     try:
-        rollout = run_episode(env, learner, seed=2, generator=torch.Generator().manual_seed(0))
+        rollout = run_episode(env, learner, seed=2, rng=np.random.default_rng(0))
     finally:
         env.close()
     from uamp.models.intent import hdv_mask
@@ -114,7 +114,7 @@ def test_hidden_intents_stay_out_of_the_observation_but_reach_the_trajectory(sma
     learner = _predictor_learner("uamp-no-intent", cfg)
     env = HighwayEnv(cfg)
     try:
-        rollout = run_episode(env, learner, seed=2, generator=torch.Generator().manual_seed(0))
+        rollout = run_episode(env, learner, seed=2, rng=np.random.default_rng(0))
     finally:
         env.close()
     tr = rollout.trajectories[0]

@@ -177,7 +177,7 @@ def test_the_rollout_records_the_rows_the_offline_recording_of_its_actions_gives
     step = env.step
     env.step = lambda actions: played.append(dict(actions)) or step(actions)
     try:
-        rollout = run_episode(env, learner, seed=4, generator=torch.Generator().manual_seed(0))
+        rollout = run_episode(env, learner, seed=4, rng=np.random.default_rng(0))
     finally:
         env.close()
 

@@ -59,7 +59,7 @@ def test_centralised_critic_receives_state_and_decentralised_one_does_not(small,
     obs_dim, state_dim = F.obs_dim(cfg.max_neighbors), F.state_dim(sc.num_avs, sc.lanes, sc.length_m)
     learner = PPOLearner(VARIANTS[method], obs_dim, state_dim, 5, SMALL_PPO)
     try:
-        rollout = run_episode(env, learner, seed=1, generator=torch.Generator().manual_seed(0))
+        rollout = run_episode(env, learner, seed=1, rng=np.random.default_rng(0))
     finally:
         env.close()
     steps = sum(tr.length for tr in rollout.trajectories)

@@ -91,13 +91,15 @@ class LearnedPolicy:
         self.augmenter = learner.variant.augmentation.make(env_config, learner.predictor)
         torch.set_num_threads(1)  # tiny per-step batches: threads only add spin-wait overhead
         self.deterministic = deterministic
-        self._generator = torch.Generator().manual_seed(seed)
-        self._h: dict[str, torch.Tensor] = {}
+        self._rng = np.random.default_rng(seed)
+        self._nets = learner.acting()
+        self._h: dict[str, np.ndarray] = {}
         self.tracer = None
         """an :class:`uamp.experiments.trace.Tracer` recording every decision, or None"""
 
     def reset(self) -> None:
         self._h = {}
+        self._nets = self.learner.acting()  # the learner may have been trained since
         self.augmenter.reset()
         if self.tracer is not None:
             self.tracer.begin_episode()
@@ -108,11 +110,11 @@ class LearnedPolicy:
             return {}
         for a in agents:
             if a not in self._h:
-                self._h[a] = self.learner.actor.initial_state(1)[0]
+                self._h[a] = self._nets.actor.initial_state(1)[0]
         obs = self.augmenter(agents, np.stack([observations[a] for a in agents]), infos)
         mask = np.stack([infos[a]["action_mask"] for a in agents])
-        h = torch.stack([self._h[a] for a in agents])
-        actions, _, h_new = self.learner.act(obs, mask, h, self._generator, self.deterministic)
+        h = np.stack([self._h[a] for a in agents])
+        actions, _, h_new = self._nets.act(obs, mask, h, self._rng, self.deterministic)
         for i, a in enumerate(agents):
             self._h[a] = h_new[i]
         chosen = {a: int(x) for a, x in zip(agents, actions)}

@@ -24,7 +24,7 @@ from uamp.algos.ppo_config import PPOConfig
 from uamp.algos.ucvl import UCVLContext
 from uamp.algos.variants import Variant
 from uamp.models.intent import IntentPredictor
-from uamp.models.networks import SequenceNet, masked_logits
+from uamp.models.networks import NumpySequenceNet, SequenceNet, masked_logits
 
 
 class Trajectory(NamedTuple):
@@ -66,6 +66,44 @@ class Batch(NamedTuple):
     stats: dict[str, float]
 
 
+class Acting:
+    """The learner's actor and critic frozen for acting, in numpy (:class:`NumpySequenceNet`).
+
+    Rollouts and evaluation act one decision of a few AVs at a time, millions of times;
+    :meth:`PPOLearner.act` and :meth:`PPOLearner.value` compute the same in torch, and
+    these agree with them to float32 rounding. Take a new one after the weights change.
+    """
+
+    def __init__(self, learner: PPOLearner) -> None:
+        self.actor = NumpySequenceNet(learner.actor)
+        self.critic = NumpySequenceNet(learner.critic)
+
+    def act(self, obs: np.ndarray, action_mask: np.ndarray, actor_h: np.ndarray, rng: np.random.Generator | None,
+            deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Actions and their log-probabilities for ``N`` agents; ``obs [N, D]``, ``action_mask [N, A]``,
+        ``actor_h [N, Ha]`` -> (actions [N] int64, logp [N] float32, new hidden); ``rng`` samples
+        (unused when ``deterministic``: the most probable allowed action)."""
+        logits, h = self.actor.step(obs, actor_h)
+        logits = np.where(np.asarray(action_mask) > 0, logits, np.float32(-1e9))
+        shifted = logits - logits.max(axis=-1, keepdims=True)
+        logp_all = shifted - np.log(np.exp(shifted).sum(axis=-1, keepdims=True))
+        if deterministic:
+            actions = logp_all.argmax(axis=-1)
+        else:
+            if rng is None:
+                raise ValueError("Acting.act needs an rng to sample (or deterministic=True)")
+            cdf = np.cumsum(np.exp(logp_all), axis=-1)
+            u = rng.random(len(cdf))[:, None] * cdf[:, -1:]
+            actions = np.minimum((cdf <= u).sum(axis=-1), cdf.shape[-1] - 1)
+        logp = logp_all[np.arange(len(actions)), actions]
+        return actions.astype(np.int64), logp.astype(np.float32), h
+
+    def value(self, critic_in: np.ndarray, critic_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Critic outputs ``[N]`` (normalised space if ValueNorm) and its new hidden state."""
+        v, h = self.critic.step(critic_in, critic_h)
+        return v[:, 0], h
+
+
 class PPOLearner:
     """Shared actor and critic for all AVs, with their optimiser and value normaliser."""
 
@@ -77,7 +115,7 @@ class PPOLearner:
         self.actor = SequenceNet(obs_dim, n_actions, config.hidden, variant.recurrent, head_gain=0.01)
         self.critic = SequenceNet(self.critic_dim, 1, config.hidden, variant.recurrent, head_gain=1.0)
         self.optimizer = torch.optim.Adam([*self.actor.parameters(), *self.critic.parameters()], lr=config.lr,
-                                          eps=1e-5)
+                                          eps=1e-5, foreach=True)  # one fused op per step, not one per tensor
         self.value_norm = ValueNorm() if variant.values.value_norm else None
         self.predictor: IntentPredictor | None = None
         self.predictor_optimizer: torch.optim.Optimizer | None = None
@@ -91,6 +129,10 @@ class PPOLearner:
         return self.variant.target.function(self.config)
 
     # -- acting (rollouts and evaluation) --------------------------------------
+    def acting(self) -> Acting:
+        """A numpy copy of the current actor and critic for rollouts and evaluation (:class:`Acting`)."""
+        return Acting(self)
+
     @torch.inference_mode()
     def act(self, obs: np.ndarray, action_mask: np.ndarray, actor_h: Tensor, generator: torch.Generator | None,
             deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, Tensor]:

@@ -18,7 +18,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 
 from uamp.algos.augment import ObservationAugmenter, PredictedIntents
 from uamp.algos.ppo import PPOLearner, Trajectory
@@ -65,11 +64,12 @@ class _Buffer:
         self.intents: list[np.ndarray] = []
 
 
-def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torch.Generator | None,
+def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, rng: np.random.Generator | None,
                 deterministic: bool = False, augmenter: ObservationAugmenter | None = None) -> EpisodeRollout:
-    """One training episode of traffic seed ``seed``; ``augmenter`` builds the method's
-    observation from the env's (default: the variant's own)."""
+    """One training episode of traffic seed ``seed``, actions sampled with ``rng``; ``augmenter``
+    builds the method's observation from the env's (default: the variant's own)."""
     variant = learner.variant
+    nets = learner.acting()  # numpy copies: per-decision calls cost a tenth of torch's
     augmenter = augmenter or variant.augmentation.make(env.config, learner.predictor)
     augmenter.reset()
     rows = IntentRowRecorder(env.config) if isinstance(augmenter, PredictedIntents) else None
@@ -79,8 +79,8 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
     inf_t = 0.0
     recorder = TripRecorder()
     recorder.reset(infos)
-    actor_h: dict[str, torch.Tensor] = {}
-    critic_h: dict[str, torch.Tensor] = {}
+    actor_h: dict[str, np.ndarray] = {}
+    critic_h: dict[str, np.ndarray] = {}
     buffers: dict[str, _Buffer] = {}
     trajectories: list[Trajectory] = []
     terms_total: dict[str, float] = {}
@@ -91,18 +91,18 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
         agents = list(env.agents)
         for a in agents:
             if a not in actor_h:
-                actor_h[a] = learner.actor.initial_state(1)[0]
-                critic_h[a] = learner.critic.initial_state(1)[0]
+                actor_h[a] = nets.actor.initial_state(1)[0]
+                critic_h[a] = nets.critic.initial_state(1)[0]
                 buffers[a] = _Buffer()
         t1 = time.perf_counter()
         base = np.stack([obs[a] for a in agents])
         o = augmenter(agents, base, infos)
         m = np.stack([infos[a]["action_mask"] for a in agents])
         c = variant.critic_inputs(o, state, progress_of(agents, infos, env.config))
-        ah = torch.stack([actor_h[a] for a in agents])
-        ch = torch.stack([critic_h[a] for a in agents])
-        actions, logp, ah_new = learner.act(o, m, ah, generator, deterministic)
-        values, ch_new = learner.value(c, ch)
+        ah = np.stack([actor_h[a] for a in agents])
+        ch = np.stack([critic_h[a] for a in agents])
+        actions, logp, ah_new = nets.act(o, m, ah, rng, deterministic)
+        values, ch_new = nets.value(c, ch)
         augmenter.observe_actions(dict(zip(agents, actions.tolist())))
         inf_t += time.perf_counter() - t1
         if rows is not None:
@@ -115,8 +115,8 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
             b.actions.append(int(actions[i]))
             b.logp.append(float(logp[i]))
             b.values.append(float(values[i]))
-            b.actor_h.append(ah[i].numpy())
-            b.critic_h.append(ch[i].numpy())
+            b.actor_h.append(ah[i])
+            b.critic_h.append(ch[i])
             if rows is not None:
                 b.intents.append(augmenter.last_probs[i])
             actor_h[a], critic_h[a] = ah_new[i], ch_new[i]
@@ -135,7 +135,7 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, generator: torc
             t1 = time.perf_counter()
             fo = augmenter(finished_truncated, np.stack([obs[a] for a in finished_truncated]), infos, final=True)
             fc = variant.critic_inputs(fo, state, progress_of(finished_truncated, infos, env.config))
-            fv, _ = learner.value(fc, torch.stack([critic_h[a] for a in finished_truncated]))
+            fv, _ = nets.value(fc, np.stack([critic_h[a] for a in finished_truncated]))
             inf_t += time.perf_counter() - t1
             final_values = dict(zip(finished_truncated, fv.tolist()))
         for a in agents:

@@ -162,8 +162,7 @@ def rollout_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[Ep
     env, learner = _worker_env_and_learner(args)
     for j in range(skip, args["episodes"]):
         seed = train_seed(args["seed"], args["iteration"], args["worker"], attempt, j)
-        generator = torch.Generator().manual_seed(seed)
-        yield run_episode(env, learner, seed, generator)
+        yield run_episode(env, learner, seed, np.random.default_rng(seed))
 
 
 def eval_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[EpisodeResult]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -70,3 +71,51 @@ class SequenceNet(nn.Module):
 def masked_logits(logits: Tensor, action_mask: Tensor) -> Tensor:
     """Logits with impossible actions (mask 0) pushed to a large negative value."""
     return logits.masked_fill(action_mask <= 0, -1e9)
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))  # no overflow for large |x|, unlike 1 / (1 + exp(-x))
+
+
+class NumpySequenceNet:
+    """A frozen float32 numpy copy of a :class:`SequenceNet` that runs one decision of ``N`` agents.
+
+    Acting runs one step of a few agents per call, where torch's per-call overhead
+    (dispatch, autograd bookkeeping, module hooks) costs more than the arithmetic: this copy
+    is about ten times cheaper per call and agrees with the module to float32 rounding
+    (tests/models/test_networks.py). It holds copies, so later updates of the module do not
+    reach it: take a new one after changing the weights.
+    """
+
+    def __init__(self, net: SequenceNet) -> None:
+        with torch.no_grad():
+            linears = [m for m in net.encoder if isinstance(m, nn.Linear)]
+            self.layers = [(m.weight.numpy().T.copy(), m.bias.numpy().copy()) for m in linears]
+            self.head = (net.head.weight.numpy().T.copy(), net.head.bias.numpy().copy())
+            self.hidden_dim = net.hidden_dim
+            if net.gru is not None:
+                self.w_ih = net.gru.weight_ih_l0.numpy().T.copy()  # [W, 3H], gates r | z | n
+                self.w_hh = net.gru.weight_hh_l0.numpy().T.copy()
+                self.b_ih = net.gru.bias_ih_l0.numpy().copy()
+                self.b_hh = net.gru.bias_hh_l0.numpy().copy()
+
+    def initial_state(self, batch: int) -> np.ndarray:
+        """Zero hidden state ``[batch, H]``."""
+        return np.zeros((batch, self.hidden_dim), dtype=np.float32)
+
+    def step(self, x: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``x [N, D]``, ``h [N, H]`` -> (``out [N, out_dim]``, new ``h [N, H]``); no reset inside."""
+        z = np.asarray(x, dtype=np.float32)
+        for w, b in self.layers:
+            z = np.tanh(z @ w + b)
+        if self.hidden_dim:
+            n = self.hidden_dim
+            gi = z @ self.w_ih + self.b_ih
+            gh = h @ self.w_hh + self.b_hh
+            r = _sigmoid(gi[:, :n] + gh[:, :n])
+            u = _sigmoid(gi[:, n:2 * n] + gh[:, n:2 * n])
+            cand = np.tanh(gi[:, 2 * n:] + r * gh[:, 2 * n:])
+            h = (1.0 - u) * cand + u * h
+            z = h
+        w, b = self.head
+        return z @ w + b, h
