@@ -101,3 +101,35 @@ def test_a_report_shows_collision_causes_and_degenerate_flags_per_method_and_con
     assert data["table"]["A|ippo"]["degenerate"] == ["keep"] and data["table"]["B|ippo"]["degenerate"] is None
     html = (tmp_path / "out" / "report.html").read_text()
     assert "Collision causes and degenerate policies" in html and "struck-from-behind" in html
+
+
+def test_learning_curves_draw_the_rule_based_rows_as_dashed_levels(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    from uamp.atomic import write_json
+    from uamp.experiments.grid import cell_dir
+    from uamp.experiments.studies import PROFILES
+
+    study = Study("levels", "Levels", (("A", "3lane", {}), ("B", "2lane", {})), ("mvcm", "keep", "ippo"))
+    success = {("A", "mvcm"): 1.0, ("A", "keep"): 0.25, ("B", "mvcm"): 0.9, ("B", "keep"): 0.5, ("A", "ippo"): 0.7,
+               ("B", "ippo"): 0.6}
+    for c in study.cells(PROFILES["demo"]):
+        condition = study.condition_of(c)
+        train = {"curve": [{"agent_steps": 1000, "eval_success": 0.1, "av_trips": 200},
+                           {"agent_steps": 2000, "eval_success": 0.6, "av_trips": 200}]} if c.learned else {}
+        write_json(cell_dir(tmp_path, c) / "result.json", {
+            "format": "uamp-grid-cell", "key": c.key(), "cell": c.record(), "versions": {}, "train": train,
+            "train_wall_s": 0.0, "episodes": [],
+            "metrics": {"V_avg": 10.0, "T_travel": 20.0, "J_acc": 0.5, "R_success": success[(condition, c.method)],
+                        "collisions": 0, "teleports": 0, "timeouts": 0, "av_trips": 20}})
+    saved = []
+    original = matplotlib.figure.Figure.savefig
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig",
+                        lambda fig, *a, **k: (saved.append(fig), original(fig, *a, **k))[1])
+    write_report(study, tmp_path, tmp_path / "out", profile="demo")
+    fig = next(f for f in saved if "learning curves" in f._suptitle.get_text())
+    for ax, condition in zip(fig.axes, ("A", "B")):
+        dashed = {line.get_label(): line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == "--"}
+        assert dashed == {"MVCM (rule-based)": success[(condition, "mvcm")],
+                          "Keep (rule-based)": success[(condition, "keep")]}
+    assert "200 AV trips per point" in fig.axes[0].get_ylabel()

@@ -271,15 +271,27 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
                 ys = np.mean([np.interp(grid_x, [p["agent_steps"] for p in c], [p["eval_success"] for p in c])
                               for c in curves], axis=0)
                 ax.plot(grid_x, ys, color=colors[m], lw=2, label=paper_name(m, study))
+            for m in study.methods:  # the rule-based rows of the same condition, as levels to beat
+                e = table.get((label, m))
+                if e is not None and not e.learned and not math.isnan(e.mean["R_success"]):
+                    ax.axhline(e.mean["R_success"], color=colors[m], ls="--", lw=1.0,
+                               label=f"{paper_name(m, study)} (rule-based)")
             ax.set_title(label)
             ax.set_xlabel("agent steps")
             ax.grid(alpha=0.3)
-        axes[0][0].set_ylabel("held-out R_success (4 episodes)")
+        trips = sorted({p["av_trips"] for e in table.values() for curve in e.curves for p in curve
+                        if p.get("av_trips") is not None})
+        axes[0][0].set_ylabel("held-out R_success" + (f" ({trips[0]}-{trips[-1]} AV trips per point)"
+                                                      if len(trips) > 1 else
+                                                      f" ({trips[0]} AV trips per point)" if trips else ""))
         labelled = [ax for ax in axes[0] if ax.get_legend_handles_labels()[1]]
         if labelled:  # conditions still without learned cells draw no line
             labelled[-1].legend(fontsize=8, loc="lower right")
-        fig.suptitle(f"{study.title}: learning curves (thin: one seed, thick: mean)", fontsize=10, y=1.04)
-        save(fig, "learning_curves", "Learning curves: held-out success during training (thin lines: seeds).")
+        fig.suptitle(f"{study.title}: learning curves (thin: one seed, thick: mean, dashed: rule-based)",
+                     fontsize=10, y=1.04)
+        save(fig, "learning_curves", "Learning curves: held-out success during training (thin lines: seeds; "
+                                     "dashed: the rule-based rows' R_success in the table, whose held-out episodes differ "
+                                     "from the curve points').")
 
     # Bars with 95% intervals per metric and condition.
     fig, axes = plt.subplots(1, len(METRICS), figsize=(4.0 * len(METRICS), 3.2), squeeze=False)

@@ -242,12 +242,16 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
         env_config = trainer.env_config
         policy = LearnedPolicy(trainer.learner, cell.method, env_config)
         rows = read_metrics(run)
-        curve = [{"agent_steps": r["agent_steps"], "eval_success": r["eval/R_success"]}
+        curve = [{"agent_steps": r["agent_steps"], "eval_success": r["eval/R_success"],
+                  "av_trips": r["eval/av_trips"]}  # the trips behind the point (added after format 1)
                  for r in rows if "eval/R_success" in r]
         train = {"agent_steps": trainer.agent_steps, "iterations": trainer.iteration, "curve": curve,
                  "train_curve": [{"agent_steps": r["agent_steps"], "success": r["rollout/success"],
                                   "return_per_av": r["rollout/return_per_av"]} for r in rows],
-                 "flattened": flattened(curve)}
+                 "flattened": flattened(curve),
+                 # added after store format 1: the wall time of every iteration of the run, over all the
+                 # sessions it took (train_wall_s below is this session's only), held-out checks excluded
+                 "wall_s": iterations_wall_s(rows)}
     else:
         env_config = cell.env_config()
         policy = make_policy(cell.method, env_config)
@@ -269,6 +273,12 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
     }
     write_json(result_path, result)
     return result
+
+
+def iterations_wall_s(rows: Iterable[Mapping[str, Any]]) -> float:
+    """Wall time of a run's iterations [s] from its ``metrics.jsonl`` rows (each iteration's agent
+    steps over its steps per second: collection, batch and update; held-out checks excluded)."""
+    return float(sum(r["rollout/agent_steps"] / r["time/steps_per_s"] for r in rows if r.get("time/steps_per_s")))
 
 
 FLATTENED_WINDOW = 3
