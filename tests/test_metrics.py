@@ -2,20 +2,24 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
+import numpy as np
 import pytest
 
 from uamp.metrics import (
     COLLISION_CAUSES,
     EXITS,
     Trip,
+    bootstrap_ci95,
     collision_causes,
     exit_counts,
     hard_brakes,
     j_acc,
     mean_ci95,
     min_ttc,
+    paired_bootstrap_ci95,
     r_success,
     student_t_critical,
     summarize,
@@ -314,3 +318,76 @@ def test_mean_ci95_with_infinity_has_nan_bounds() -> None:
 
 def test_mean_ci95_identical_values_have_zero_width() -> None:
     assert mean_ci95([0.75, 0.75, 0.75, 0.75]) == pytest.approx((0.75, 0.75, 0.75))
+
+
+# --- bootstrap intervals over episodes ----------------------------------------
+
+def test_bootstrap_ci95_matches_the_exact_bootstrap_distribution_of_a_small_sample() -> None:
+    # n = 4: the bootstrap distribution of the mean is that of the 4**4 equally likely ordered
+    # resamples, enumerated here; the Monte Carlo bounds must sit at its 2.5% and 97.5% points
+    values = [0.0, 1.0, 2.0, 10.0]
+    exact = np.sort([sum(c) / 4 for c in itertools.product(values, repeat=4)])
+    mean, low, high = bootstrap_ci95(values, resamples=20_000, seed=3)
+    assert mean == pytest.approx(13 / 4)
+    below_low, upto_low = np.mean(exact < low - 1e-12), np.mean(exact <= low + 1e-12)
+    assert below_low <= 0.025 + 0.005 and upto_low >= 0.025 - 0.005
+    below_high, upto_high = np.mean(exact < high - 1e-12), np.mean(exact <= high + 1e-12)
+    assert below_high <= 0.975 + 0.005 and upto_high >= 0.975 - 0.005
+
+
+def test_bootstrap_ci95_of_a_large_sample_is_the_normal_interval() -> None:
+    # n = 400 from a skew-free distribution: the percentile interval is mean +- 1.96 sigma / sqrt(n),
+    # sigma the sample's standard deviation (ddof 0: the bootstrap's own)
+    x = np.random.default_rng(12345).normal(5.0, 2.0, size=400)
+    half = 1.959964 * np.std(x) / math.sqrt(400)
+    mean, low, high = bootstrap_ci95(x, seed=0)
+    assert mean == pytest.approx(float(np.mean(x)))
+    assert low == pytest.approx(mean - half, abs=0.05 * half)
+    assert high == pytest.approx(mean + half, abs=0.05 * half)
+    assert low < mean < high
+
+
+def test_bootstrap_ci95_weights_give_the_pooled_share_and_a_reproducible_interval() -> None:
+    # three episodes: 1 of 2, 2 of 2 and 0 of 1 trips arrived -> 3 of 5 over all trips
+    shares, trips = [0.5, 1.0, 0.0], [2, 2, 1]
+    mean, low, high = bootstrap_ci95(shares, trips, seed=7)
+    assert mean == pytest.approx(3 / 5)
+    assert 0.0 <= low <= mean <= high <= 1.0
+    assert bootstrap_ci95(shares, trips, seed=7) == (mean, low, high)  # a fixed-seed Generator
+    assert bootstrap_ci95(shares, seed=7)[0] == pytest.approx(0.5)  # unweighted: the mean of the shares
+
+
+def test_bootstrap_ci95_edge_cases() -> None:
+    assert bootstrap_ci95([0.4]) == (0.4, 0.4, 0.4)
+    assert bootstrap_ci95([0.4, math.nan]) == (0.4, 0.4, 0.4)  # nan dropped with its weight
+    assert all(math.isnan(v) for v in bootstrap_ci95([]))
+    assert bootstrap_ci95([0.3, 0.3, 0.3]) == pytest.approx((0.3, 0.3, 0.3))
+    with pytest.raises(ValueError, match="weights"):
+        bootstrap_ci95([0.1, 0.2], [1.0])
+    with pytest.raises(ValueError, match="weights"):
+        bootstrap_ci95([0.1, 0.2], [1.0, -1.0])
+
+
+def test_paired_bootstrap_is_the_bootstrap_of_the_differences_and_narrower_than_unpaired() -> None:
+    rng = np.random.default_rng(0)
+    common = rng.uniform(0.0, 1.0, size=40)  # episodes differ a lot; the methods by a little
+    b = common
+    a = common + 0.05 + rng.normal(0.0, 0.01, size=40)
+    mean, low, high = paired_bootstrap_ci95(a, b, seed=1)
+    assert mean == pytest.approx(float(np.mean(a - b)))
+    assert (mean, low, high) == bootstrap_ci95(a - b, seed=1)
+    assert low < mean < high and low > 0.0
+    _, ua_low, ua_high = bootstrap_ci95(a, seed=1)
+    _, ub_low, ub_high = bootstrap_ci95(b, seed=1)
+    assert high - low < 0.2 * ((ua_high - ua_low) + (ub_high - ub_low)) / 2  # pairing removes the episodes' spread
+    assert paired_bootstrap_ci95(b + 0.25, b) == pytest.approx((0.25, 0.25, 0.25))  # a constant shift: no width
+    assert paired_bootstrap_ci95([1.0, math.nan, 0.0], [0.0, 0.0, math.nan]) == (1.0, 1.0, 1.0)  # only pair 0
+    with pytest.raises(ValueError, match="equal lengths"):
+        paired_bootstrap_ci95([1.0], [1.0, 2.0])
+
+
+def test_more_episodes_of_the_same_spread_narrow_the_interval() -> None:
+    d = [0.1, -0.1, 0.3, 0.0, 0.2]
+    _, low_5, high_5 = bootstrap_ci95(d, seed=0)
+    _, low_20, high_20 = bootstrap_ci95(d * 4, seed=0)
+    assert high_20 - low_20 == pytest.approx((high_5 - low_5) / 2, rel=0.15)  # width ~ 1 / sqrt(n)

@@ -3,8 +3,10 @@
 This module owns the definitions of the four metrics of the paper's section 5
 ("Evaluation Metrics") and docs/design.md, "Metrics" -- ``V_avg``, ``T_travel``,
 ``J_acc``, ``R_success`` -- plus the extras the report shows beside them (exit
-counts, hard brakes, minimum time-to-collision), and the Student-t 95%
-confidence interval used to report every figure over training seeds.
+counts, hard brakes, minimum time-to-collision), the Student-t 95%
+confidence interval used to report every figure over training seeds, and the
+percentile-bootstrap intervals over evaluated episodes (one run's figure, and
+paired differences between methods on the same episodes).
 
 Everything here is a pure function of :class:`Trip` records (numpy only, no
 SUMO): the env and the evaluation loop fill the records, the report formats the
@@ -273,17 +275,70 @@ def mean_ci95(values: Iterable[float]) -> tuple[float, float, float]:
     return mean, mean - half_width, mean + half_width
 
 
+BOOTSTRAP_RESAMPLES = 10_000
+"""resamples of a bootstrap interval, unless asked otherwise"""
+
+
+def bootstrap_ci95(values: Iterable[float], weights: Iterable[float] | None = None, *,
+                   resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> tuple[float, float, float]:
+    """Mean and percentile-bootstrap 95% interval of the mean: ``(mean, low, high)``.
+
+    The values (e.g. one per evaluated episode) are resampled with replacement, ``resamples``
+    times, by ``numpy.random.default_rng(seed)``, so the interval is reproducible; low and high
+    are the 2.5% and 97.5% quantiles of the resampled means. With ``weights`` (one per value,
+    >= 0) the mean is ``sum(w x) / sum(w)`` in the sample and in every resample (an episode's
+    success share weighted by its trips gives the share over all trips). nan values are dropped
+    with their weights; with one value low = high = mean; with none, all three are nan.
+    """
+    x = np.asarray(list(values), dtype=np.float64)
+    w = np.ones_like(x) if weights is None else np.asarray(list(weights), dtype=np.float64)
+    if w.shape != x.shape:
+        raise ValueError(f"{x.size} values but {w.size} weights")
+    if np.any(w < 0) or not np.all(np.isfinite(w)):
+        raise ValueError("weights must be finite and >= 0")
+    if not (isinstance(resamples, int) and resamples >= 1):
+        raise ValueError(f"invalid resamples={resamples!r}: an integer >= 1")
+    keep = ~np.isnan(x)
+    x, w = x[keep], w[keep]
+    if x.size == 0 or w.sum() == 0:
+        return math.nan, math.nan, math.nan
+    mean = float(np.sum(w * x) / np.sum(w))
+    if x.size == 1:
+        return mean, mean, mean
+    idx = np.random.default_rng(seed).integers(0, x.size, size=(resamples, x.size))
+    wi = w[idx]
+    with np.errstate(invalid="ignore", divide="ignore"):  # a resample of zero weights has no mean
+        means = np.sum(wi * x[idx], axis=1) / np.sum(wi, axis=1)
+    low, high = np.nanquantile(means, [0.025, 0.975])
+    return mean, float(low), float(high)
+
+
+def paired_bootstrap_ci95(a: Iterable[float], b: Iterable[float], *, resamples: int = BOOTSTRAP_RESAMPLES,
+                          seed: int = 0) -> tuple[float, float, float]:
+    """Mean difference ``a - b`` of paired values (``a[i]`` and ``b[i]`` measured on the same unit,
+    e.g. two methods on the same episode) and its percentile-bootstrap 95% interval: the units
+    are resampled, each with both of its values (:func:`bootstrap_ci95` of the differences). A
+    pair with a nan is dropped."""
+    x, y = np.asarray(list(a), dtype=np.float64), np.asarray(list(b), dtype=np.float64)
+    if x.shape != y.shape:
+        raise ValueError(f"paired values need equal lengths, not {x.size} and {y.size}")
+    return bootstrap_ci95(x - y, resamples=resamples, seed=seed)
+
+
 __all__ = [
+    "BOOTSTRAP_RESAMPLES",
     "COLLISION_CAUSES",
     "EXITS",
     "HARD_BRAKE_MPS2",
     "Trip",
+    "bootstrap_ci95",
     "collision_causes",
     "exit_counts",
     "hard_brakes",
     "j_acc",
     "mean_ci95",
     "min_ttc",
+    "paired_bootstrap_ci95",
     "r_success",
     "student_t_critical",
     "summarize",

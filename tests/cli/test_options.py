@@ -91,6 +91,15 @@ def test_known_defaults_reach_the_options():
     assert default("intent train", "--hidden") == 32 == PPOConfig().predictor_hidden
     assert default("intent eval", "--alpha-per-m") == 0.05 == PPOConfig().uncertainty_alpha_per_m
     assert default("train", "--lanes") is None and default("eval", "--density") is None  # overrides of the preset
+    # bench learn: the three calibrated layouts, rMAPPO and IPPO with 3 seeds, 20 held-out episodes, 2 workers;
+    # its budget is the bench-learn study's profile, and every scenario option keeps the preset's value
+    assert default("bench learn", "--layouts") == ["2lane", "3lane", "4lane"]
+    assert default("bench learn", "--methods") == ["rmappo", "ippo"] and default("bench learn", "--seeds") == [0, 1, 2]
+    assert default("bench learn", "--eval-episodes") == 20 and default("bench learn", "--workers") == 2
+    assert default("bench learn", "--steps") == 300_000
+    assert default("bench learn", "--store") == Path("results/bench-learn-store")
+    assert default("bench learn", "--num-avs") is None and default("bench learn", "--density") is None
+    assert not any("--lanes" in p.opts for p in COMMANDS["bench learn"].params)  # a layout is its lanes
 
 
 def test_no_options_build_the_default_configs(monkeypatch):

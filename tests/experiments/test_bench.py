@@ -1,11 +1,28 @@
-"""bench env reports the documented figures (speed targets live in the command, not in tests)."""
+"""bench env reports the documented figures (speed targets live in the command, not in tests); bench learn
+summarises its grid correctly (checked against the store's own rows) and resumes without training again."""
 
 from __future__ import annotations
 
-import pytest
+import csv
+import dataclasses
+import json
+import math
+import re
+from collections import defaultdict
+from pathlib import Path
 
-from uamp.config import build_env_config
-from uamp.experiments.bench import bench_env
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from uamp.algos.ppo import PPOConfig
+from uamp.cli import app
+from uamp.config import ConfigError, build_env_config
+from uamp.experiments.bench import LEARN_EVAL_SEED, LearnBench, bench_env, learn_cells, summarize_learn
+from uamp.experiments.grid import EPISODE_COLUMNS, cell_dir, write_tables
+from uamp.experiments.studies import STUDIES
+from uamp.experiments.train import TrainConfig
+from uamp.metrics import bootstrap_ci95
 from uamp.scenarios import load_preset
 
 
@@ -37,3 +54,272 @@ def test_bench_inference_times_predictor_and_policy_beside_the_simulation(small)
         assert result[key] > 0, key
     assert result["inference_ms"] == pytest.approx(result["predictor_ms"] + result["policy_ms"])
     assert result["inference_over_simulation"] == pytest.approx(result["inference_ms"] / result["simulation_ms"])
+
+
+# -- uamp bench learn ------------------------------------------------------------------------------
+REFS = ("keep", "max-speed", "safe-follow", "mvcm")
+TINY_ROAD = {"length_m": 300.0, "num_avs": 3, "warmup_s": 20.0, "max_episode_s": 100.0, "av_window_s": 60.0}
+
+
+def test_the_benchmark_is_the_bench_learn_study_at_the_default_training_settings():
+    b = LearnBench()
+    assert (b.layouts, b.methods, b.seeds, b.workers, b.eval_episodes) == (
+        ("2lane", "3lane", "4lane"), ("rmappo", "ippo"), (0, 1, 2), 2, 20)
+    st, profile, cells = learn_cells(b)
+    # 3 layouts x (4 references + 2 learned methods x 3 seeds)
+    assert len(cells) == len({c.key() for c in cells}) == 3 * (4 + 2 * 3) == 30
+    # the same cells as `uamp grid run bench-learn --profile bench`: one source, the study file
+    grid = STUDIES["bench-learn"]
+    assert [c.key() for c in grid.cells(grid.profile("bench"))] == [c.key() for c in cells]
+    assert profile.eval_seed == LEARN_EVAL_SEED == 2**31 + 1_000_000
+    assert profile.episodes_per_iteration == TrainConfig.episodes_per_iteration  # TrainConfig's default, as asked
+    for c in cells:
+        assert (c.eval_seed, c.eval_episodes, c.overrides) == (LEARN_EVAL_SEED, 20, {})
+        if c.learned:  # TrainConfig's and PPOConfig's defaults but for the method, layout, seed and budget
+            assert c.train == dataclasses.replace(TrainConfig(), method=c.method, scenario=c.scenario, seed=c.seed,
+                                                  total_steps=b.steps)
+            assert c.train.ppo == PPOConfig()
+    assert {(c.scenario, c.method) for c in cells if not c.learned} == {(x, r) for x in b.layouts for r in REFS}
+    # options narrow the grid, comma-separated or repeated
+    b = LearnBench(layouts=("4lane,2lane",), methods=("ippo",), seeds=("3", "5"), steps=1000, eval_episodes=2)
+    _, _, cells = learn_cells(b, TINY_ROAD)
+    assert b.layouts == ("2lane", "4lane") and b.seeds == (3, 5)
+    assert sorted((c.scenario, c.method, c.seed) for c in cells if c.learned) == [
+        ("2lane", "ippo", 3), ("2lane", "ippo", 5), ("4lane", "ippo", 3), ("4lane", "ippo", 5)]
+    assert all(c.overrides == TINY_ROAD and c.eval_episodes == 2 for c in cells)
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"layouts": ("5lane",)}, "invalid layouts='5lane': one or more of 2lane, 3lane, 4lane"),
+    ({"methods": ("mvcm",)}, "invalid methods='mvcm': one or more learned methods"),
+    ({"methods": ("ppo",)}, "invalid methods='ppo': one or more learned methods"),
+    ({"seeds": ()}, "invalid seeds=(): one or more distinct integers"),
+    ({"seeds": (0, 0)}, "invalid seeds="),
+    ({"seeds": ("a",)}, "invalid seeds='a'"),
+    ({"steps": 0}, "invalid steps=0: an integer >= 1"),
+    ({"eval_episodes": 0}, "invalid eval_episodes=0"),
+    ({"workers": 0}, "invalid workers=0"),
+])
+def test_bad_settings_are_refused_naming_the_field(changes, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        LearnBench(**changes)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--layouts", "2lane,5lane"], "error: invalid --layouts='5lane': one or more of 2lane, 3lane, 4lane"),
+    (["-m", "keep"], "error: invalid --methods='keep': one or more learned methods: "),
+    (["--seeds", "0,x"], "error: invalid --seeds='x': one or more distinct integers from 0 to 2147483647"),
+    (["--steps", "0"], "error: invalid --steps=0: an integer >= 1"),
+    (["--num-avs", "0"], "error: invalid --num-avs=0: an integer >= 1"),
+])
+def test_bad_options_are_one_line_errors_and_nothing_runs(tmp_path, args, message):
+    result = CliRunner().invoke(app, ["bench", "learn", *args, "--store", str(tmp_path / "s")])
+    assert result.exit_code == 2, result.output
+    assert " ".join(result.output.split()).startswith(message), result.output
+    assert "Traceback" not in result.output and not (tmp_path / "s").exists()
+
+
+# -- a store written by hand: the summary's arithmetic, checked against the store's own rows ----------
+def _write_result(store: Path, cell, arrived, trips, *, eval_seed: int | None = None) -> None:
+    eps = [{"episode": k, "eval_seed": cell.eval_seed if eval_seed is None else eval_seed,
+            **{col: 0 for col in EPISODE_COLUMNS}, "R_success": a / n, "av_trips": n, "collisions": n - a,
+            "V_avg": 15.0, "T_travel": 30.0, "J_acc": 1.0} for k, (a, n) in enumerate(zip(arrived, trips))]
+    learned = cell.learned
+    result = {"format": "uamp-grid-cell", "version": 1, "key": cell.key(), "cell": cell.record(),
+              "label": cell.label(), "versions": {},
+              "train": {"agent_steps": cell.steps + 7, "iterations": 3, "wall_s": 60.0 + cell.seed} if learned else {},
+              "train_wall_s": 1.0, "eval_wall_s": 0.5,
+              "metrics": {"R_success": sum(arrived) / sum(trips), "V_avg": 15.0 + cell.seed, "T_travel": 30.0,
+                          "J_acc": 1.0, "collisions": sum(trips) - sum(arrived), "teleports": 0, "timeouts": 0,
+                          "av_trips": sum(trips)},
+              "episodes": eps, "collision_causes": {"rear-end": sum(trips) - sum(arrived)},
+              "behaviour": {"decisions": 100, "action_histogram": {},
+                            "reference_match": {"keep": 0.95 if learned else 0.5, "max-speed": 0.1, "safe-follow": 0.1},
+                            "degenerate": "keep" if learned else None}}
+    folder = cell_dir(store, cell)
+    folder.mkdir(parents=True)
+    (folder / "result.json").write_text(json.dumps(result))
+
+
+EPISODES = 12
+SUCCESS = {  # per layout, the arrival probability of each method's AVs (learned: per seed)
+    "2lane": {"keep": 0.5, "max-speed": 0.7, "safe-follow": 1.0, "mvcm": 1.0, "ippo": (0.8, 0.6, 0.9)},
+    "3lane": {"keep": 0.8, "max-speed": 0.6, "safe-follow": 1.0, "mvcm": 0.95, "ippo": (0.7, 0.75, 0.85)},
+}
+
+
+def _hand_store(store: Path):
+    b = LearnBench(layouts=tuple(SUCCESS), methods=("ippo",), seeds=(0, 1, 2), eval_episodes=EPISODES)
+    st, profile, cells = learn_cells(b)
+    rng = np.random.default_rng(2024)
+    for c in cells:
+        p = SUCCESS[c.scenario][c.method]
+        p = p[c.seed] if isinstance(p, tuple) else p
+        trips = rng.integers(8, 11, size=EPISODES)  # AVs that departed differ by episode
+        # the episode's own difficulty, shared by every method (what pairing removes)
+        hard = np.random.default_rng(7).uniform(-0.2, 0.2, size=EPISODES)
+        arrived = [int(min(n, rng.binomial(n, float(np.clip(p + h, 0.0, 1.0))))) for n, h in zip(trips, hard)]
+        _write_result(store, c, arrived, [int(n) for n in trips])
+    write_tables(store)
+    return st, profile, cells
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_paired_differences_are_the_mean_per_episode_difference_in_the_stores_rows(tmp_path):
+    st, profile, _ = _hand_store(tmp_path)
+    summary = summarize_learn(st, profile, tmp_path)
+    # from episodes.csv alone: layout -> method -> episode -> success shares (one per seed)
+    shares: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    keys: dict = defaultdict(lambda: defaultdict(set))
+    for row in _rows(tmp_path / "episodes.csv"):
+        shares[row["scenario"]][row["method"]][int(row["episode"])].append(float(row["R_success"]))
+        keys[row["scenario"]][(row["method"], row["seed"])].add((row["eval_seed"], row["episode"]))
+    for layout in SUCCESS:
+        # every method and seed of a layout was evaluated on the very same episodes
+        assert len({frozenset(k) for k in keys[layout].values()}) == 1
+        assert {s for s, _ in next(iter(keys[layout].values()))} == {str(LEARN_EVAL_SEED)}
+        cells = {r["method"]: float(r["R_success"]) for r in _rows(tmp_path / "cells.csv")
+                 if r["scenario"] == layout and r["method"] in ("keep", "max-speed")}
+        best = "keep" if cells["keep"] >= cells["max-speed"] else "max-speed"
+        assert summary["layout_info"][layout]["best_fixed"] == best
+        learned = [np.mean(shares[layout]["ippo"][e]) for e in range(EPISODES)]
+        for key, ref in (("vs_best_fixed", best), ("vs_mvcm", "mvcm")):
+            d = [learned[e] - shares[layout][ref][e][0] for e in range(EPISODES)]
+            got = summary["layouts"][layout]["ippo"][key]
+            assert got["reference"] == ref and got["episodes"] == EPISODES
+            assert got["mean"] == pytest.approx(float(np.mean(d)), abs=1e-12)
+            # the interval is the bootstrap (tests/test_metrics.py) of exactly these differences
+            assert (got["low"], got["high"]) == pytest.approx(bootstrap_ci95(d, seed=0)[1:], abs=1e-12)
+            assert got["low"] <= got["mean"] <= got["high"]
+        # learned R_success: the t-interval over the 3 seeds' pooled values (t_{0.975,2} = 4.303)
+        per_seed = [float(r["R_success"]) for r in _rows(tmp_path / "cells.csv")
+                    if r["scenario"] == layout and r["method"] == "ippo"]
+        half = 4.303 * float(np.std(per_seed, ddof=1)) / math.sqrt(3)
+        e = summary["layouts"][layout]["ippo"]
+        assert e["R_success"]["mean"] == pytest.approx(np.mean(per_seed))
+        assert e["R_success"]["high"] - e["R_success"]["mean"] == pytest.approx(half, abs=1e-3)
+        assert e["seeds"] == [0, 1, 2] and e["agent_steps"] == profile.steps + 7 and e["train_wall_s"] == 61.0
+        assert e["degenerate"] == "keep" and e["degenerate_per_seed"] == ["keep"] * 3
+        # a reference: one run, its pooled share with a bootstrap interval over its episodes
+        for ref in REFS:
+            r = summary["layouts"][layout][ref]
+            pooled = [float(x["R_success"]) for x in _rows(tmp_path / "cells.csv")
+                      if x["scenario"] == layout and x["method"] == ref]
+            assert r["R_success"]["mean"] == pytest.approx(pooled[0]) and r["degenerate"] is None
+            assert r["train_wall_s"] is None and r["seeds"] == []
+            if r["R_success"]["mean"] < 1.0:
+                assert r["R_success"]["low"] < r["R_success"]["mean"] < r["R_success"]["high"]
+        assert summary["layouts"][layout][best]["vs_best_fixed"] is None  # no difference from itself
+        assert summary["layouts"][layout]["mvcm"]["vs_mvcm"] is None
+    # the two layouts were built so that each fixed reference is the better one once
+    assert {summary["layout_info"][x]["best_fixed"] for x in SUCCESS} == {"keep", "max-speed"}
+    assert summary["missing"] == []
+
+
+def test_pairing_removes_the_episodes_spread(tmp_path):
+    """A method exactly 0.1 better than max-speed on every episode: the paired interval has no width,
+    though the episodes' success varies from 0.2 to 0.9."""
+    b = LearnBench(layouts=("2lane",), methods=("ippo",), seeds=(0, 1), eval_episodes=8)
+    st, profile, cells = learn_cells(b)
+    base = [2, 9, 5, 3, 8, 4, 6, 7]  # arrived of 10, per episode
+    for c in cells:
+        arrived = {"keep": [max(a - 1, 0) for a in base], "max-speed": base,
+                   "ippo": [a + 1 for a in base]}.get(c.method, [10] * 8)
+        _write_result(tmp_path, c, arrived, [10] * 8)
+    got = summarize_learn(st, profile, tmp_path)["layouts"]["2lane"]["ippo"]["vs_best_fixed"]
+    assert got["reference"] == "max-speed"
+    assert (got["mean"], got["low"], got["high"]) == pytest.approx((0.1, 0.1, 0.1))
+
+
+def test_cells_evaluated_on_other_episodes_cannot_be_paired(tmp_path):
+    b = LearnBench(layouts=("2lane",), methods=("ippo",), seeds=(0,), eval_episodes=3)
+    st, profile, cells = learn_cells(b)
+    for c in cells:
+        _write_result(tmp_path, c, [1, 2, 3], [3, 3, 3], eval_seed=LEARN_EVAL_SEED + (c.method == "mvcm"))
+    with pytest.raises(ValueError, match="different episodes"):
+        summarize_learn(st, profile, tmp_path)
+
+
+def test_missing_cells_are_listed_and_the_rest_summarised(tmp_path):
+    b = LearnBench(layouts=("2lane",), methods=("ippo",), seeds=(0, 1), eval_episodes=3)
+    st, profile, cells = learn_cells(b)
+    for c in cells:
+        if not (c.method == "ippo" and c.seed == 1):
+            _write_result(tmp_path, c, [1, 2, 3], [3, 3, 3])
+    summary = summarize_learn(st, profile, tmp_path)
+    assert summary["missing"] == ["2lane/ippo/s1"] and summary["layouts"]["2lane"]["ippo"]["seeds"] == [0]
+
+
+# -- a real (tiny) benchmark through the command line --------------------------------------------------
+TINY_ARGS = ["--layouts", "2lane", "-m", "ippo", "--seeds", "0,1", "--steps", "1500", "--eval-episodes", "2",
+             "--workers", "1", *(x for k, v in TINY_ROAD.items() for x in (f"--{k.replace('_', '-')}", str(v)))]
+
+
+@pytest.fixture(scope="module")
+def tiny_bench(tmp_path_factory):
+    """One layout, IPPO with 2 seeds of 1,500 steps on a 300 m road with 3 AVs (about 20 s)."""
+    tmp = tmp_path_factory.mktemp("bench-learn")
+    result = CliRunner().invoke(app, ["bench", "learn", *TINY_ARGS, "--store", str(tmp / "store"),
+                                      "--json", str(tmp / "bench.json")], env={"COLUMNS": "250"})
+    assert result.exit_code == 0, result.output
+    return tmp, result.output
+
+
+def test_a_tiny_benchmark_prints_its_table_and_writes_the_json_contract(tiny_bench):
+    tmp, output = tiny_bench
+    data = json.loads((tmp / "bench.json").read_text())
+    assert list(data["layouts"]) == ["2lane"]
+    layout = data["layouts"]["2lane"]
+    assert list(layout) == [*REFS, "ippo"]
+    for method, e in layout.items():
+        for k in ("R_success", "V_avg", "T_travel", "J_acc"):
+            assert set(e[k]) == {"mean", "low", "high"}, (method, k)
+        assert 0.0 <= e["R_success"]["mean"] <= 1.0 and "degenerate" in e and e["av_trips"] >= 1
+    e = layout["ippo"]
+    assert e["seeds"] == [0, 1] and e["agent_steps"] >= 1500 and e["train_wall_s"] > 0
+    best = data["layout_info"]["2lane"]["best_fixed"]
+    assert best == ("keep" if layout["keep"]["R_success"]["mean"] >= layout["max-speed"]["R_success"]["mean"]
+                    else "max-speed")
+    for key, ref in (("vs_best_fixed", best), ("vs_mvcm", "mvcm")):
+        assert e[key]["reference"] == ref and e[key]["low"] <= e[key]["mean"] <= e[key]["high"]
+    assert data["settings"]["seeds"] == [0, 1] and data["settings"]["steps"] == 1500
+    assert data["settings"]["eval_seed"] == LEARN_EVAL_SEED and data["settings"]["overrides"] == TINY_ROAD
+    # the paired difference, recomputed from the store's per-episode rows
+    rows = _rows(tmp / "store" / "episodes.csv")
+    assert len({(r["eval_seed"], r["episode"]) for r in rows}) == 2
+    assert all(sorted((x["eval_seed"], x["episode"]) for x in rows if x["key"] == r["key"])
+               == [(str(LEARN_EVAL_SEED), "0"), (str(LEARN_EVAL_SEED), "1")] for r in rows)
+    share = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        share[r["method"]][r["episode"]].append(float(r["R_success"]))
+    d = [np.mean(share["ippo"][ep]) - share["mvcm"][ep][0] for ep in ("0", "1")]
+    assert e["vs_mvcm"]["mean"] == pytest.approx(float(np.mean(d)))
+    out = " ".join(output.split())
+    assert "2lane: 2 held-out episodes of traffic seed 2148483648" in out and f"Δ vs {best}" in out
+    assert "ippo (2 seeds)" in out and "mvcm (1 run)" in out
+
+
+def test_a_second_run_on_the_same_store_trains_and_evaluates_nothing(tiny_bench, monkeypatch):
+    import uamp.experiments.grid as grid
+
+    tmp, _ = tiny_bench
+    store = tmp / "store"
+    before = {p.name: (p / "result.json").stat().st_mtime_ns for p in (store / "cells").iterdir()}
+    assert len(before) == 6
+
+    def refuse(*_args, **_kwargs):
+        raise AssertionError("a finished cell was run again")
+
+    monkeypatch.setattr(grid, "Trainer", refuse)
+    monkeypatch.setattr(grid, "run_episodes", refuse)
+    result = CliRunner().invoke(app, ["bench", "learn", *TINY_ARGS, "--store", str(store),
+                                      "--json", str(tmp / "again.json")])
+    assert result.exit_code == 0, result.output
+    assert "6 cells" in result.output and "6 already done" in result.output
+    assert {p.name: (p / "result.json").stat().st_mtime_ns for p in (store / "cells").iterdir()} == before
+    first, again = (json.loads((tmp / f).read_text()) for f in ("bench.json", "again.json"))
+    assert again["layouts"] == first["layouts"]

@@ -1,4 +1,5 @@
-"""``uamp bench env | train | infer | learn``: speed and learning benchmarks, as ratios measured in one run.
+"""``uamp bench env | train | infer | learn``: speed benchmarks, as ratios measured in one run, and the
+learning benchmark (a resumable grid of cells in a results store).
 
 Each command's settings are a dataclass of :mod:`uamp.experiments.bench`; the
 options are derived from it (:mod:`uamp.cli.options`).
@@ -6,17 +7,20 @@ options are derived from it (:mod:`uamp.cli.options`).
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated, Optional
+import os
+import sys
+from typing import Any
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
-from uamp.cli.common import METRIC_COLUMNS, JsonOpt, console, format_metric, one_line_errors, progress_bar, save_json
+from uamp.cli.common import JsonOpt, console, err_console, one_line_errors, progress_bar, save_json
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ScenarioConfig
-from uamp.experiments.bench import (EnvBench, InferBench, LearnBench, TrainBench, bench_env, bench_inference,
-                                    bench_learn, bench_train)
+from uamp.experiments.bench import (LEARN_REFERENCES, EnvBench, InferBench, LearnBench, TrainBench, bench_env,
+                                    bench_inference, bench_learn, bench_train, learn_cells)
+from uamp.experiments.grid import is_done
 from uamp.scenarios import env_config_for
 
 bench_app = typer.Typer(no_args_is_help=True, help="Speed benchmarks (ratios measured in one run).")
@@ -97,41 +101,94 @@ def bench_infer_cmd(settings: Settings, json_path: JsonOpt = None) -> None:
         save_json(json_path, result)
 
 
-def bench_learn_cmd(
-    settings: Settings,
-    run_dir: Annotated[Optional[Path], typer.Option(help="keep the training run here")] = None,
-    json_path: JsonOpt = None,
-) -> None:
-    """Learning benchmark: train, then held-out success of the policy beside a random policy's."""
+def _ci(e: dict[str, Any] | None, fmt: str = "{:+.3f}") -> str:
+    """``mean [low, high]`` of an interval entry (``–`` if there is none)."""
+    if not e or e.get("mean") is None or e["mean"] != e["mean"]:
+        return "–"
+    text = fmt.format(e["mean"])
+    if e.get("low") is not None and e.get("high") is not None and e["low"] != e["high"]:
+        text += f" [{fmt.format(e['low'])}, {fmt.format(e['high'])}]"
+    return text
+
+
+def _learn_tables(summary: dict[str, Any]) -> list[Table]:
+    """One table per layout: each method's figures and its paired differences in R_success."""
+    s = summary["settings"]
+    tables = []
+    for layout, entries in summary["layouts"].items():
+        info = summary["layout_info"][layout]
+        best = info["best_fixed"]
+        title = (f"{layout}: {info['episodes']} held-out episodes of traffic seed "
+                 f"{', '.join(map(str, info['eval_seeds']))}; best fixed reference: {best or '–'}")
+        if s["overrides"]:
+            title += f"; overrides {s['overrides']}"
+        table = Table(title=escape(title))
+        for col in ("method", "R_success [95%]", "V_avg", "J_acc", "collided", "degenerate", "train min",
+                    "agent steps", f"Δ vs {best or 'best fixed'} [95%]", "Δ vs MVCM [95%]"):
+            table.add_column(escape(col), justify="left" if col in ("method", "degenerate") else "right")
+        for method, e in entries.items():
+            name = method + (f" ({len(e['seeds'])} seeds)" if e["learned"] else " (1 run)")
+            degenerate = e["degenerate"] or "–"  # over all the method's decisions; then seed by seed
+            flagged = [f for f in e["degenerate_per_seed"] if f]
+            if flagged:
+                degenerate += f" ({len(flagged)}/{len(e['degenerate_per_seed'])} seeds: {', '.join(sorted(set(flagged)))})"
+            table.add_row(escape(name), _ci(e["R_success"], "{:.3f}"), _ci(e["V_avg"], "{:.2f}"),
+                          _ci(e["J_acc"], "{:.2f}"), f"{e['collisions']}/{e['av_trips']}", escape(degenerate),
+                          "–" if e["train_wall_s"] is None else f"{e['train_wall_s'] / 60:.1f}",
+                          f"{e['agent_steps']:,.0f}" if e["learned"] else "–",
+                          _ci(e["vs_best_fixed"]), _ci(e["vs_mvcm"]))
+        tables.append(table)
+    return tables
+
+
+def bench_learn_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = None) -> None:
+    """Learning benchmark: rMAPPO and IPPO (several training seeds) beside keep, max-speed, safe-follow and
+    MVCM on each calibrated layout, all on the same held-out episodes; R_success over seeds and the paired
+    difference from the best fixed reference and from MVCM. The cells go to --store: a stopped run resumes."""
     b = settings.build(LearnBench)
-    method, scenario, steps, workers = b.method, b.scenario, b.steps, b.workers
+    scenario = overrides.overrides()
+    _, _, cells = learn_cells(b, scenario)  # bad input is refused before anything runs
+    unique = {c.key(): c for c in cells}
+    done_before = sum(is_done(b.store, c) for c in unique.values())
+    os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
+    console.print(f"bench learn: {len(unique)} cells ({', '.join(b.layouts)} x {', '.join(LEARN_REFERENCES)}, "
+                  f"{', '.join(b.methods)} x seeds {', '.join(map(str, b.seeds))}), {done_before} already done, "
+                  f"store {b.store}")
     with progress_bar() as progress:
-        task = progress.add_task(f"train {method}", total=steps)
-        result = bench_learn(method, scenario, steps=steps, workers=workers, seed=b.seed,
-                             eval_episodes=b.eval_episodes, eval_every=b.eval_every, run_dir=run_dir,
-                             progress=lambda row: progress.update(task, completed=min(row["agent_steps"], steps)))
-    curve = Table(title=f"learning curve: {method} on {scenario} (held-out success every {b.eval_every} iterations)")
-    for col in ("agent steps", "train success", "held-out success"):
-        curve.add_column(col, justify="right")
-    for point in result["curve"]:
-        if point["eval_success"] is not None:
-            curve.add_row(str(point["agent_steps"]), f"{point['rollout_success']:.3f}", f"{point['eval_success']:.3f}")
-    console.print(curve)
-    table = Table(title=f"after {result['budget_agent_steps']} agent steps ({result['train_wall_s'] / 60:.1f} min "
-                        f"on {workers} workers): {result['final']['episodes']} held-out episodes")
-    table.add_column("policy")
-    for _, header, _ in METRIC_COLUMNS:
-        table.add_column(header, justify="right")
-    table.add_column("collided", justify="right")
-    for name, s in ((method, result["final"]), ("random", result["random"])):
-        table.add_row(name, *(format_metric(s, k, f) for k, _, f in METRIC_COLUMNS), str(s["collisions"]))
-    console.print(table)
+        grid_task = progress.add_task("cells", total=len(unique), completed=done_before)
+        cell_task = progress.add_task("", total=1, visible=False)
+
+        def start(c: Any) -> None:
+            progress.update(cell_task, description=f"  {escape(c.label())}", total=max(c.steps, 1), completed=0,
+                            visible=c.learned)
+
+        def iteration(c: Any, row: dict[str, Any]) -> None:
+            progress.update(cell_task, completed=min(row["agent_steps"], c.steps))
+
+        def finished(c: Any, status: str) -> None:
+            if status != "skipped":
+                progress.advance(grid_task)
+                progress.console.print(f"{escape(c.label())}: {escape(status)}")
+
+        summary, report = bench_learn(b, scenario, on_start=start, on_iteration=iteration, on_cell=finished)
+    for table in _learn_tables(summary):
+        console.print(table)
+    console.print("R_success: a learned method's mean and 95% t-interval over its training seeds, a reference's "
+                  "(one run) with a bootstrap interval over the episodes. Δ: mean over the episodes of the "
+                  "method's success share (averaged over its seeds) minus the reference's on the same episode, "
+                  f"95% paired bootstrap ({summary['settings']['bootstrap']['resamples']} resamples of the episodes). "
+                  "train min: the iterations' wall time per training run.")
     if json_path:
-        save_json(json_path, result)
+        save_json(json_path, summary)
+    for c, error in report.failed:
+        err_console.print(f"[red]failed[/] {escape(c.label())}: {escape(error)}")
+    if report.failed:
+        raise typer.Exit(1)
 
 
 bench_app.command("env")(one_line_errors(with_settings(settings=Group(EnvBench),
                                                       overrides=Group(ScenarioConfig, override=True))(bench_env_cmd)))
 bench_app.command("train")(one_line_errors(with_settings(settings=Group(TrainBench))(bench_train_cmd)))
 bench_app.command("infer")(one_line_errors(with_settings(settings=Group(InferBench))(bench_infer_cmd)))
-bench_app.command("learn")(one_line_errors(with_settings(settings=Group(LearnBench))(bench_learn_cmd)))
+bench_app.command("learn")(one_line_errors(with_settings(
+    settings=Group(LearnBench), overrides=Group(ScenarioConfig, override=True, exclude=("lanes",)))(bench_learn_cmd)))

@@ -1,31 +1,46 @@
-"""Speed benchmarks, measured as ratios within one run (machines are shared and noisy).
+"""Speed benchmarks, measured as ratios within one run (machines are shared and noisy), and the
+learning benchmark.
 
 ``bench_env``: decisions per second of the env beside bare libsumo stepping the
 same scenario (same demand, same SUMO seed, same simulated span, same decision
 interval) with no queries at all.
+
+``bench_learn``: the learned methods (rMAPPO and IPPO by default, several training
+seeds) beside the reference policies ``keep``, ``max-speed``, ``safe-follow`` and
+``mvcm`` on each calibrated layout, every cell evaluated on the same held-out
+episodes. It is the grid of the study ``bench-learn`` (its profile ``bench``) run
+into a results store, so a stopped benchmark resumes; :func:`summarize_learn`
+reads the figures from the store only: R_success over training seeds, and the
+paired difference from the best fixed reference and from MVCM, episode by episode.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import math
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import torch
 
-from uamp.algos.checkpoint import LearnedPolicy
+from uamp import metrics
 from uamp.algos.ppo import PPOConfig, PPOLearner
-from uamp.algos.rule_based import MVCMPolicy, RandomPolicy
+from uamp.algos.registry import LEARNED_METHODS, PAPER_NAMES, RULE_BASED_METHODS
+from uamp.algos.rule_based import REFERENCES, MVCMPolicy
 from uamp.algos.variants import VARIANTS
 from uamp.config import ConfigError, EnvConfig
 from uamp.env import features as F
-from uamp.experiments.evaluate import run_episodes, summarize_runs
-from uamp.experiments.train import TrainConfig, Trainer, read_metrics
+from uamp.experiments.evaluate import degenerate_reference
+from uamp.experiments.grid import Cell, GridReport, cell_dir, run_grid
+from uamp.experiments.studies import Profile, Study, check_study, study
+from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics
 from uamp.primitives import N_PRIMITIVES
-from uamp.scenarios import DEFAULT_PRESET
+from uamp.scenarios import DEFAULT_PRESET, env_config_for
 from uamp.env import HighwayEnv
 from uamp.scenarios.build import build_scenario, generate_demand
 from uamp.sim.highway import HighwaySim
@@ -88,27 +103,93 @@ class InferBench:
         _at_least_one(self, "episodes", "repeats", "num_avs")
 
 
+LEARN_STUDY = "bench-learn"
+"""the study whose grid ``uamp bench learn`` runs (``uamp/experiments/studies/bench-learn.yaml``)"""
+LEARN_PROFILE = "bench"
+"""the study's own profile: the benchmark's seeds, budget and held-out episodes"""
+LEARN_EVAL_SEED = 2**31 + 1_000_000
+"""first traffic seed of the learning benchmark's held-out evaluation (training seeds are < 2**31);
+the ``eval_seed`` of the study's profile"""
+FIXED_REFERENCES: tuple[str, ...] = ("keep", "max-speed")
+"""the fixed references: a learned method is compared with the better of them (by R_success)"""
+SAFE_REFERENCE = "mvcm"
+"""the safe rule-based planner a learned method is also compared with"""
+BOOTSTRAP_SEED = 0
+"""seed of the numpy Generator that resamples the episodes of every bootstrap interval"""
+
+_STUDY: Study = study(LEARN_STUDY)
+_PROFILE: Profile = _STUDY.profile(LEARN_PROFILE)
+LEARN_LAYOUTS: tuple[str, ...] = tuple(label for label, _, _ in _STUDY.conditions)
+"""the layouts (the study's conditions, each a calibrated preset of that name)"""
+LEARN_REFERENCES: tuple[str, ...] = tuple(m for m in _STUDY.methods if m in RULE_BASED_METHODS)
+"""the reference policies evaluated beside the learned methods on every layout"""
+LEARN_METHODS: tuple[str, ...] = tuple(m for m in _STUDY.methods if m not in RULE_BASED_METHODS)
+"""the learned methods the benchmark trains unless told otherwise"""
+
+
+def _items(value: Any, name: str, allowed: str) -> tuple[str, ...]:
+    """The names of a repeatable option, each item possibly comma-separated."""
+    items = tuple(x.strip() for item in (value if isinstance(value, (tuple, list)) else (value,))
+                  for x in str(item).split(",") if x.strip())
+    if not items:
+        raise ConfigError(name, value, allowed)
+    for x in items:
+        if items.count(x) > 1:
+            raise ConfigError(name, x, f"given twice; {allowed}")
+    return items
+
+
 @dataclass(frozen=True)
 class LearnBench:
-    """``uamp bench learn``: held-out success after a fixed training budget."""
+    """``uamp bench learn``: learned methods beside the reference policies on the calibrated layouts."""
 
-    method: str = field(default=TrainConfig.method, metadata={"cli_short": "-m"})
-    """learning method"""
-    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
-    """scenario preset: 2lane, 3lane or 4lane"""
-    steps: int = 600_000
-    """training budget in agent decisions"""
+    layouts: tuple[str, ...] = LEARN_LAYOUTS
+    """layouts (calibrated presets) to run: 2lane, 3lane, 4lane; repeat the option or comma-separate"""
+    methods: tuple[str, ...] = field(default=LEARN_METHODS, metadata={"cli_short": "-m"})
+    """learned methods to train, beside keep, max-speed, safe-follow and mvcm; repeat the option or
+    comma-separate"""
+    seeds: tuple[int, ...] = field(default=_PROFILE.seeds, metadata={"cli_type": tuple[str, ...]})
+    """training seeds of every learned method; repeat the option or comma-separate"""
+    steps: int = _PROFILE.steps
+    """training budget of every learned cell in agent decisions"""
     workers: int = 2
-    """rollout workers"""
-    seed: int = 0
-    """root seed of the training run"""
-    eval_episodes: int = 20
-    """held-out episodes for the final evaluation"""
-    eval_every: int = TrainConfig.eval_every
-    """held-out evaluation every this many iterations (the learning curve)"""
+    """rollout worker processes of each training run"""
+    eval_episodes: int = _PROFILE.eval_episodes
+    """held-out episodes of every cell, the same traffic for every method of a layout"""
+    store: Path = Path("results/bench-learn-store")
+    """results store of the benchmark's cells (cells/, cells.csv, episodes.csv): a second run resumes it"""
 
     def __post_init__(self) -> None:
-        _at_least_one(self, "steps", "workers", "eval_episodes")
+        layouts_allowed = f"one or more of {', '.join(LEARN_LAYOUTS)}"
+        layouts = _items(self.layouts, "layouts", layouts_allowed)
+        for x in layouts:
+            if x not in LEARN_LAYOUTS:
+                raise ConfigError("layouts", x, layouts_allowed)
+        object.__setattr__(self, "layouts", tuple(x for x in LEARN_LAYOUTS if x in layouts))  # the study's order
+        allowed = f"one or more learned methods: {', '.join(LEARNED_METHODS)}"
+        methods = _items(self.methods, "methods", allowed)
+        for x in methods:
+            if x not in LEARNED_METHODS:
+                more = " (the references are always run)" if x in RULE_BASED_METHODS else ""
+                raise ConfigError("methods", x, allowed + more)
+        object.__setattr__(self, "methods", methods)
+        seeds_allowed = f"one or more distinct integers from 0 to {EVAL_SEED_BASE - 1}"
+        seeds = []
+        for x in _items(self.seeds, "seeds", seeds_allowed):
+            try:
+                seed = int(x)
+            except ValueError:
+                raise ConfigError("seeds", x, seeds_allowed) from None
+            if not 0 <= seed < EVAL_SEED_BASE:
+                raise ConfigError("seeds", seed, seeds_allowed)
+            seeds.append(seed)
+        if len(set(seeds)) != len(seeds):
+            raise ConfigError("seeds", self.seeds, seeds_allowed)
+        object.__setattr__(self, "seeds", tuple(seeds))
+        _at_least_one(self, "steps", "eval_episodes")
+        if not (isinstance(self.workers, int) and not isinstance(self.workers, bool) and 1 <= self.workers <= 64):
+            raise ConfigError("workers", self.workers, "an integer from 1 to 64")
+        object.__setattr__(self, "store", Path(self.store))
 
 
 def _at_least_one(settings: Any, *names: str) -> None:
@@ -240,43 +321,169 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
     return out
 
 
-LEARN_EVAL_SEED = 2**31 + 1_000_000
-"""first traffic seed of the learning benchmark's held-out evaluation (training seeds are < 2**31)"""
+def learn_cells(settings: LearnBench, overrides: Mapping[str, Any] | None = None, *,
+                episodes_per_iteration: int | None = None) -> tuple[Study, Profile, list[Cell]]:
+    """The study, profile and cells of one benchmark: the ``bench-learn`` study restricted to
+    ``settings.layouts`` and to the references plus ``settings.methods``, at its ``bench`` profile
+    with ``settings``' seeds, budget and held-out episodes. ``overrides`` (scenario settings)
+    apply to every layout; ``episodes_per_iteration`` (the profile's, TrainConfig's default,
+    unless given) is for tests that train a few thousand steps."""
+    overrides = dict(overrides or {})
+    if "lanes" in overrides:
+        raise ConfigError("lanes", overrides["lanes"], "each layout's own (choose the layouts with --layouts)")
+    for label, preset, cond in _STUDY.conditions:  # an error names the option, not the study's file
+        if label in settings.layouts:
+            env_config_for(preset, {**_PROFILE.overrides, **overrides, **cond})
+    profile = dataclasses.replace(
+        _PROFILE, steps=settings.steps, seeds=settings.seeds, eval_episodes=settings.eval_episodes,
+        overrides={**_PROFILE.overrides, **overrides},
+        episodes_per_iteration=episodes_per_iteration or _PROFILE.episodes_per_iteration)
+    st = dataclasses.replace(_STUDY, conditions=tuple(c for c in _STUDY.conditions if c[0] in settings.layouts),
+                             methods=(*LEARN_REFERENCES, *settings.methods), steps={})
+    check_study(st, profile)
+    return st, profile, st.cells(profile)
 
 
-def bench_learn(method: str = LearnBench.method, scenario: str = LearnBench.scenario, *,
-                steps: int = LearnBench.steps, workers: int = LearnBench.workers, seed: int = LearnBench.seed,
-                eval_episodes: int = LearnBench.eval_episodes, eval_every: int = LearnBench.eval_every, run_dir: Path | None = None,
-                overrides: dict[str, Any] | None = None,
-                progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
-    """Train ``method`` for ``steps`` agent decisions, then evaluate the final policy
-    and a uniformly random policy on the same held-out traffic; returns the
-    budget, the wall time, the learning curve (held-out success during training)
-    and the final figures of both."""
+def bench_learn(settings: LearnBench = LearnBench(), overrides: Mapping[str, Any] | None = None, *,
+                episodes_per_iteration: int | None = None,
+                on_start: Callable[[Cell], None] | None = None,
+                on_iteration: Callable[[Cell, dict[str, Any]], None] | None = None,
+                on_cell: Callable[[Cell, str], None] | None = None) -> tuple[dict[str, Any], GridReport]:
+    """Run every cell of the benchmark (:func:`learn_cells`) not yet in ``settings.store`` on the
+    grid (a finished cell is skipped, a stopped training resumes from its checkpoint), then
+    summarise the store (:func:`summarize_learn`). Returns the summary and the grid's report."""
+    st, profile, cells = learn_cells(settings, overrides, episodes_per_iteration=episodes_per_iteration)
+    report = run_grid(cells, settings.store, workers=settings.workers, on_cell=on_cell, on_start=on_start,
+                      on_iteration=on_iteration)
+    summary = summarize_learn(st, profile, settings.store)
+    summary["settings"]["workers"] = settings.workers
+    summary["failed"] = [{"cell": c.label(), "error": error} for c, error in report.failed]
+    return summary, report
 
-    cfg = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), total_steps=steps,
-                      workers=workers, seed=seed, eval_every=eval_every, eval_episodes=4)
-    with tempfile.TemporaryDirectory(prefix="uamp-bench-learn-") as tmp:
-        folder = Path(run_dir) if run_dir is not None else Path(tmp) / "run"
-        trainer = Trainer(cfg, folder)
-        t0 = time.perf_counter()
-        trainer.run(progress=progress)
-        train_s = time.perf_counter() - t0
-        rows = read_metrics(folder)
-    env_config = cfg.env_config()
-    policy = LearnedPolicy(trainer.learner, method, env_config)
-    final = summarize_runs({LEARN_EVAL_SEED: run_episodes(policy, env_config, episodes=eval_episodes,
-                                                          seed=LEARN_EVAL_SEED)})
-    random = summarize_runs({LEARN_EVAL_SEED: run_episodes(RandomPolicy(env_config), env_config,
-                                                           episodes=eval_episodes, seed=LEARN_EVAL_SEED)})
-    keys = ("V_avg", "T_travel", "J_acc", "R_success", "collisions", "timeouts", "av_trips", "episodes")
+
+def _interval(mean: float, low: float | None, high: float | None) -> dict[str, Any]:
+    return {"mean": mean, "low": low, "high": high}
+
+
+def _episode_success(result: Mapping[str, Any]) -> dict[tuple[int, int], tuple[float, int]]:
+    """(eval seed, episode) -> (the episode's R_success, its AV trips), from a cell's result."""
+    return {(int(e["eval_seed"]), int(e["episode"])):
+            (math.nan if e["R_success"] is None else float(e["R_success"]), int(e["av_trips"]))
+            for e in result["episodes"]}
+
+
+def _mean_over_runs(rows: Sequence[Sequence[float]]) -> np.ndarray:
+    """Per column, the mean of the rows' values that are not nan (nan where all are)."""
+    x = np.asarray(rows, dtype=np.float64)
+    n = np.sum(~np.isnan(x), axis=0)
+    total = np.nansum(x, axis=0)
+    return np.divide(total, n, out=np.full(x.shape[1], math.nan), where=n > 0)
+
+
+def summarize_learn(st: Study, profile: Profile, store: Path, *, bootstrap_seed: int = BOOTSTRAP_SEED,
+                    resamples: int = metrics.BOOTSTRAP_RESAMPLES) -> dict[str, Any]:
+    """The benchmark's figures, from the finished cells of ``st`` at ``profile`` in ``store`` only.
+
+    Per layout and method: R_success, V_avg, T_travel and J_acc as mean and 95% interval. For a
+    learned method the interval is over training seeds (Student t of each seed's pooled figure);
+    a rule-based one has one evaluation: its R_success gets a percentile-bootstrap interval over
+    the episodes (each weighted by its trips), the other figures none. Then the paired
+    difference in R_success from the better fixed reference (keep or max-speed, whichever has
+    the higher R_success on these episodes; a tie goes to keep) and from MVCM: per episode, the
+    method's success share (a learned method's averaged over its seeds) minus the reference's
+    on the same episode; the mean over the episodes with a paired-bootstrap interval (the
+    episodes resampled). Every cell of a layout must have been evaluated on the same episodes
+    (ValueError if not). Cells not in the store are listed under ``missing``."""
+    store = Path(store)
+    cells = st.cells(profile)
+    layouts: dict[str, Any] = {}
+    info: dict[str, Any] = {}
+    missing: list[str] = []
+    for label, _preset, _overrides in st.conditions:
+        results: dict[str, list[dict[str, Any]]] = {}
+        for c in cells:
+            if st.condition_of(c) != label:
+                continue
+            path = cell_dir(store, c) / "result.json"
+            if path.is_file():
+                results.setdefault(st.row_of(c, profile), []).append(json.loads(path.read_text()))
+            else:
+                missing.append(c.label())
+        episodes = {method: [_episode_success(r) for r in runs] for method, runs in results.items()}
+        evaluated = {tuple(sorted(e)) for runs in episodes.values() for e in runs}
+        if len(evaluated) > 1:
+            raise ValueError(f"{label}: the cells were evaluated on different episodes, so they cannot be paired")
+        order = list(next(iter(evaluated))) if evaluated else []
+        per_episode = {method: _mean_over_runs([[e[k][0] for k in order] for e in runs])
+                       for method, runs in episodes.items()}
+        entries = {method: _method_entry(method, results[method], episodes[method], bootstrap_seed, resamples)
+                   for method in st.methods if method in results}
+        best = None
+        if all(m in entries for m in FIXED_REFERENCES):  # max keeps the first of equals: a tie goes to keep
+            best = max(FIXED_REFERENCES, key=lambda m: entries[m]["R_success"]["mean"])
+        safe = SAFE_REFERENCE if SAFE_REFERENCE in entries else None
+        for method, entry in entries.items():
+            for key, ref in (("vs_best_fixed", best), ("vs_mvcm", safe)):
+                if ref is None or ref == method:
+                    entry[key] = None
+                    continue
+                mean, low, high = metrics.paired_bootstrap_ci95(per_episode[method], per_episode[ref],
+                                                                resamples=resamples, seed=bootstrap_seed)
+                pairs = int(np.sum(~np.isnan(per_episode[method] - per_episode[ref])))
+                entry[key] = {"reference": ref, **_interval(mean, low, high), "episodes": pairs}
+        layouts[label] = entries
+        info[label] = {"best_fixed": best, "episodes": len(order), "eval_seeds": sorted({k[0] for k in order})}
     return {
-        "method": method, "scenario": scenario, "seed": seed, "workers": workers,
-        "budget_agent_steps": trainer.agent_steps, "iterations": trainer.iteration, "train_wall_s": train_s,
-        "curve": [{"agent_steps": r["agent_steps"], "rollout_success": r["rollout/success"],
-                   "eval_success": r.get("eval/R_success")} for r in rows],
-        "final": {k: final[k] for k in keys}, "random": {k: random[k] for k in keys},
+        "benchmark": "uamp bench learn", "study": st.name, "profile": profile.name, "store": str(store),
+        "settings": {"layouts": [c[0] for c in st.conditions], "references": list(LEARN_REFERENCES),
+                     "methods": [m for m in st.methods if m not in RULE_BASED_METHODS], "seeds": list(profile.seeds),
+                     "steps": profile.steps, "episodes_per_iteration": profile.episodes_per_iteration,
+                     "eval_episodes": profile.eval_episodes, "eval_seed": profile.eval_seed,
+                     "overrides": dict(profile.overrides), "ppo": dict(profile.ppo),
+                     "bootstrap": {"resamples": resamples, "seed": bootstrap_seed}},
+        "layouts": layouts, "layout_info": info, "missing": missing,
     }
+
+
+def _method_entry(method: str, results: Sequence[Mapping[str, Any]],
+                  episodes: Sequence[Mapping[tuple[int, int], tuple[float, int]]], bootstrap_seed: int,
+                  resamples: int) -> dict[str, Any]:
+    """One method's figures on one layout, from its cells' results (one per training seed)."""
+    learned = method not in RULE_BASED_METHODS
+    entry: dict[str, Any] = {"name": PAPER_NAMES.get(method, method), "learned": learned,
+                             "seeds": sorted(r["cell"]["seed"] for r in results) if learned else [],
+                             "cells": len(results)}
+    if learned:
+        entry["interval"] = f"Student t over {len(results)} training seed(s)"
+        for k in ("R_success", "V_avg", "T_travel", "J_acc"):
+            entry[k] = _interval(*metrics.mean_ci95(r["metrics"][k] for r in results))
+    else:
+        (result,), (eps,) = results, episodes
+        entry["interval"] = "one evaluation: R_success bootstrapped over its episodes, no interval for the others"
+        _, low, high = metrics.bootstrap_ci95([v for v, _ in eps.values()], [n for _, n in eps.values()],
+                                              resamples=resamples, seed=bootstrap_seed)
+        entry["R_success"] = _interval(result["metrics"]["R_success"], low, high)
+        for k in ("V_avg", "T_travel", "J_acc"):
+            entry[k] = _interval(result["metrics"][k], None, None)
+    entry["collisions"] = sum(int(r["metrics"]["collisions"]) for r in results)
+    entry["av_trips"] = sum(int(r["metrics"]["av_trips"]) for r in results)
+    entry["collision_causes"] = {cause: sum((r.get("collision_causes") or {}).get(cause, 0) for r in results)
+                                 for cause in metrics.COLLISION_CAUSES}
+    behaviours = [r.get("behaviour") or {} for r in results]
+    decisions = sum(b.get("decisions", 0) for b in behaviours)
+    match = {ref: (sum(b["reference_match"][ref] * b["decisions"] for b in behaviours if b.get("decisions"))
+                   / decisions if decisions else math.nan) for ref in REFERENCES}
+    entry["decisions"] = decisions
+    entry["reference_match"] = match
+    entry["degenerate"] = degenerate_reference(match) if learned and decisions else None
+    entry["degenerate_per_seed"] = [b.get("degenerate") for b in behaviours] if learned else []
+    if learned:  # the iterations' wall time over every session (result.json's train_wall_s: the last one's)
+        entry["train_wall_s"] = float(np.mean([r["train"].get("wall_s", r["train_wall_s"]) for r in results]))
+        entry["agent_steps"] = float(np.mean([r["train"]["agent_steps"] for r in results]))
+    else:
+        entry["train_wall_s"] = None
+        entry["agent_steps"] = 0
+    return entry
 
 
 def bench_inference(config: EnvConfig, *, episodes: int = InferBench.episodes, seed: int = InferBench.seed,

@@ -16,6 +16,7 @@ paper's studies are files in ``uamp/experiments/studies/`` (``main.yaml``,
       uamp-literal: {method: uamp, ppo: {ucvl_target: literal}, name: UAMP (literal target)}
     profiles:                       # optional: budgets of the study's own, beside smoke/demo/paper
       quick: {steps: 5000, seeds: [0, 1], eval_episodes: 4, episodes_per_iteration: 2}
+      # a profile may also fix eval_seed: the held-out traffic seed (default the grid's, 2**31 + 2e6)
 
 and runs with ``uamp grid run my-study.yaml --profile smoke``. A file is checked
 in two steps, both before anything runs, each error one line naming the file and
@@ -43,22 +44,26 @@ import yaml
 from uamp.algos.registry import METHODS, PAPER_NAMES, RULE_BASED_METHODS, MethodError, check_method
 from uamp.algos.ppo import PPOConfig
 from uamp.config import ConfigError, build_env_config, from_dict, to_dict
-from uamp.experiments.grid import Cell
+from uamp.experiments.grid import GRID_EVAL_SEED, Cell
+from uamp.experiments.train import EVAL_SEED_BASE
 from uamp.scenarios import PRESETS, env_config_for
 
 CALIBRATED_STUDIES: tuple[str, ...] = ("main", "ablation", "density", "penetration", "styles", "demo", "ucvl",
                                        "ucvl-target")
 """the studies on the presets at the paper's operating point, in the paper's order (its five, then ours)"""
-BUILTIN_STUDIES: tuple[str, ...] = (*CALIBRATED_STUDIES, *(f"{name}-freeflow" for name in CALIBRATED_STUDIES))
+BENCHMARK_STUDIES: tuple[str, ...] = ("bench-learn",)
+"""studies that a benchmark command runs (``uamp bench learn``), each with a profile of its own"""
+BUILTIN_STUDIES: tuple[str, ...] = (*CALIBRATED_STUDIES, *(f"{name}-freeflow" for name in CALIBRATED_STUDIES),
+                                    *BENCHMARK_STUDIES)
 """the studies in ``uamp/experiments/studies/``: the calibrated ones, then the same on wave 1's free-flow
-traffic (whose cells are in the committed stores)"""
+traffic (whose cells are in the committed stores), then the benchmarks'"""
 
 STUDY_FIELDS = ("name", "title", "conditions", "methods", "steps", "variants", "profiles", "paper_table")
 PAPER_TABLES = ("main", "density", "styles")
 """the paper's printed tables a study can be shown beside (Table 1, Table 2, Table 3)"""
 CONDITION_FIELDS = ("label", "preset", "overrides")
 VARIANT_FIELDS = ("method", "ppo", "name")
-PROFILE_FIELDS = ("steps", "seeds", "eval_episodes", "episodes_per_iteration", "overrides", "ppo")
+PROFILE_FIELDS = ("steps", "seeds", "eval_episodes", "episodes_per_iteration", "overrides", "ppo", "eval_seed")
 MAX_SEED = 2**31 - 1
 """training seeds stay below 2**31, so that they never meet the evaluation's traffic seed"""
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
@@ -95,6 +100,8 @@ class Profile:
     """road settings applied to every cell (smoke: a short road, few AVs)"""
     ppo: dict[str, Any] = field(default_factory=dict)
     """PPOConfig overrides of every learned cell"""
+    eval_seed: int = GRID_EVAL_SEED
+    """traffic seed of every cell's held-out evaluation (the grid's, unless the profile fixes another)"""
 
 
 @dataclass(frozen=True)
@@ -134,7 +141,8 @@ class Study:
                 for seed in seeds:
                     out.append(Cell.of(preset, method, seed, cell_overrides, steps=steps,
                                        episodes_per_iteration=profile.episodes_per_iteration,
-                                       eval_episodes=profile.eval_episodes, ppo={**profile.ppo, **ppo}))
+                                       eval_episodes=profile.eval_episodes, eval_seed=profile.eval_seed,
+                                       ppo={**profile.ppo, **ppo}))
         return out
 
     def row_of(self, cell: Cell, profile: Profile) -> str:
@@ -176,7 +184,9 @@ def study(name_or_path: str | Path) -> Study:
     path = Path(text)
     if path.exists() or path.suffix in (".yaml", ".yml") or "/" in text:
         return load_study(path)
-    raise ConfigError("study", text, f"one of {', '.join(STUDIES)}, or the path of a study's YAML file")
+    # the benchmarks' studies (run by their `uamp bench` command) are accepted but not offered here
+    offered = [name for name in STUDIES if name not in BENCHMARK_STUDIES]
+    raise ConfigError("study", text, f"one of {', '.join(offered)}, or the path of a study's YAML file")
 
 
 def load_study(path: str | Path) -> Study:
@@ -327,11 +337,16 @@ def _profile(name: Any, value: Any, where: str, source: str) -> Profile:
         raise StudyError.invalid(source, f"{where}.seeds", seeds, f"a list of distinct integers from 0 to {MAX_SEED}")
     overrides = dict(_mapping(value.get("overrides", {}), f"{where}.overrides", source))
     _check_scenario(None, overrides, overrides, where, source)  # on the default road: a profile has no preset
+    eval_seed = value.get("eval_seed", GRID_EVAL_SEED)
+    if not (_is_int(eval_seed) and eval_seed >= EVAL_SEED_BASE):
+        raise StudyError.invalid(source, f"{where}.eval_seed", eval_seed,
+                                 f"an integer >= {EVAL_SEED_BASE} (held-out traffic: training seeds are below it)")
     return Profile(name, steps=_count(value["steps"], f"{where}.steps", source), seeds=tuple(seeds),
                    eval_episodes=_count(value["eval_episodes"], f"{where}.eval_episodes", source),
                    episodes_per_iteration=_count(value["episodes_per_iteration"], f"{where}.episodes_per_iteration",
                                                  source),
-                   overrides=overrides, ppo=dict(_mapping(value.get("ppo", {}), f"{where}.ppo", source)))
+                   overrides=overrides, ppo=dict(_mapping(value.get("ppo", {}), f"{where}.ppo", source)),
+                   eval_seed=eval_seed)
 
 
 # -- checking a study at a profile, before anything runs -----------------------------------------
