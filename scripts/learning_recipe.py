@@ -21,7 +21,7 @@ from uamp.algos.checkpoint import LearnedPolicy
 from uamp.config import to_dict
 from uamp.experiments.bench import LEARN_EVAL_SEED
 from uamp.experiments.evaluate import run_episodes, summarize_runs
-from uamp.experiments.train import Trainer, TrainConfig
+from uamp.experiments.train import TrainConfig, Trainer, read_metrics
 from uamp.algos.ppo_config import PPOConfig
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "results" / "learning-recipe" / "sweep.jsonl"
@@ -37,6 +37,11 @@ SETTINGS: dict[str, tuple[dict, dict, dict]] = {
     "ep4-nearest": ({"episodes_per_iteration": 4}, {}, {"neighbor_order": "nearest"}),
     "ep4-epochs10": ({"episodes_per_iteration": 4}, {"epochs": 10}, {}),
     "ep2": ({"episodes_per_iteration": 2}, {}, {}),
+    "col50": ({}, {}, {"reward.collision": 50.0}),
+    "col100": ({}, {}, {"reward.collision": 100.0}),
+    "col50-h64-mb2": ({}, {"hidden": (64, 64), "minibatches": 2}, {"reward.collision": 50.0}),
+    "col50-const-lr": ({}, {"lr_anneal": False, "lr": 3e-4}, {"reward.collision": 50.0}),
+    "col50-nearest": ({}, {}, {"reward.collision": 50.0, "neighbor_order": "nearest"}),
 }
 
 
@@ -56,6 +61,10 @@ def run_one(name: str, method: str, seed: int, steps: int, scenario: str, eval_e
         t0 = time.perf_counter()
         trainer.run()
         train_s = time.perf_counter() - t0
+        rows = read_metrics(Path(tmp) / "run")
+    # the training curve, every 10th iteration: stochastic-policy success and speed on its own rollouts
+    curve = [{"agent_steps": r["agent_steps"], "success": round(r["rollout/success"], 3),
+              "V_avg": round(r["rollout/V_avg"], 2)} for r in rows[9::10]]
     env_config = cfg.env_config()
     policy = LearnedPolicy(trainer.learner, method, env_config)
     t0 = time.perf_counter()
@@ -69,7 +78,8 @@ def run_one(name: str, method: str, seed: int, steps: int, scenario: str, eval_e
             **{k: s[k] for k in ("R_success", "V_avg", "T_travel", "J_acc", "collisions", "timeouts",
                                  "av_trips", "episodes")},
             "collision_causes": s.get("collision_causes"), "degenerate": s.get("degenerate"),
-            "action_histogram": s.get("action_histogram"), "reference_match": s.get("reference_match")}
+            "action_histogram": s.get("action_histogram"), "reference_match": s.get("reference_match"),
+            "curve": curve}
 
 
 def main(argv: list[str]) -> None:

@@ -525,6 +525,7 @@ def bench_inference(config: EnvConfig, *, episodes: int = InferBench.episodes, s
     learner = PPOLearner(VARIANTS["uamp"], VARIANTS["uamp"].obs_dim(config),
                          F.state_dim(sc.num_avs, sc.lanes, sc.length_m), N_PRIMITIVES, PPOConfig())
     augmenter = VARIANTS["uamp"].augmentation.make(config, learner.predictor)
+    acting = learner.acting()  # the numpy actor that rollouts and evaluation run
     predictor_s = policy_s = 0.0
     calls = 0
     for _ in range(repeats):
@@ -535,7 +536,7 @@ def bench_inference(config: EnvConfig, *, episodes: int = InferBench.episodes, s
             aug = augmenter(agents, np.stack([step_obs[a] for a in agents]), step_infos)
             t1 = time.perf_counter()
             mask = np.stack([step_infos[a]["action_mask"] for a in agents])
-            learner.act(aug, mask, learner.actor.initial_state(len(agents)), None, deterministic=True)
+            acting.act(aug, mask, acting.actor.initial_state(len(agents)), None, deterministic=True)
             t2 = time.perf_counter()
             predictor_s += t1 - t0
             policy_s += t2 - t1
