@@ -1,6 +1,7 @@
 """The learning-recipe sweep of issue 11 (docs/results/learning-recipe/): train, evaluate, record.
 
     python scripts/learning_recipe.py NAME [NAME ...] [--seeds 0 1] [--steps 200000] [--scenario 3lane]
+    python scripts/learning_recipe.py --table     # the runs so far, as the README's table
 
 Each NAME is a setting of ``SETTINGS`` below. A (setting, seed, steps, scenario) already in
 ``sweep.jsonl`` is skipped, so the sweep resumes. Every run trains from scratch with 2
@@ -19,6 +20,7 @@ from pathlib import Path
 
 from uamp.algos.checkpoint import LearnedPolicy
 from uamp.config import to_dict
+from uamp.provenance import git_revision
 from uamp.experiments.bench import LEARN_EVAL_SEED
 from uamp.experiments.evaluate import run_episodes, summarize_runs
 from uamp.experiments.train import TrainConfig, Trainer, read_metrics
@@ -79,10 +81,28 @@ def run_one(name: str, method: str, seed: int, steps: int, scenario: str, eval_e
                                  "av_trips", "episodes")},
             "collision_causes": s.get("collision_causes"), "degenerate": s.get("degenerate"),
             "action_histogram": s.get("action_histogram"), "reference_match": s.get("reference_match"),
-            "curve": curve}
+            "curve": curve, "code": git_revision()}
+
+
+def table() -> str:
+    """The sweep so far as a Markdown table, one row per run, in the order they ran."""
+    rows = [json.loads(line) for line in OUT.read_text().splitlines() if line.strip()] if OUT.exists() else []
+    out = ["| setting | method | scenario | seed | agent steps | train wall [s] | R_success | V_avg [m/s] | "
+           "collisions (rear-end / struck / own LC / cut-in) | timeouts | degenerate |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        c = r.get("collision_causes") or {}
+        causes = " / ".join(str(c.get(k, 0)) for k in ("rear-end", "struck-from-behind", "own-lane-change", "cut-in"))
+        out.append(f"| {r['setting']} | {r['method']} | {r['scenario']} | {r['seed']} | {r['agent_steps']} | "
+                   f"{r['train_wall_s']:.0f} | {r['R_success']:.3f} | {r['V_avg']:.2f} | {r['collisions']} ({causes}) | "
+                   f"{r['timeouts']} | {r['degenerate'] or '–'} |")
+    return "\n".join(out)
 
 
 def main(argv: list[str]) -> None:
+    if argv == ["--table"]:
+        print(table())
+        return
     p = argparse.ArgumentParser()
     p.add_argument("names", nargs="+", choices=sorted(SETTINGS))
     p.add_argument("--method", default="rmappo")
