@@ -353,3 +353,31 @@ def test_a_run_stopped_during_its_final_evaluation_evaluates_on_resume(small, tm
     assert len(rows) == 1 and rows[0]["iteration"] == 1
     assert {k: v for k, v in rows[0].items() if k.startswith("eval/")} == \
         {k: v for k, v in row.items() if k.startswith("eval/")}
+
+
+def test_a_worker_loads_each_iterations_weights_once_and_a_new_blob_always(small, monkeypatch):
+    from uamp.experiments import train as train_mod
+
+    cfg = build_env_config(None, {**load_preset("3lane"), **small})
+    sc = cfg.scenario
+    dims = [F.obs_dim(cfg.max_neighbors), F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5]
+    source = PPOLearner(VARIANTS["ippo"], *dims, SMALL_PPO)
+    args = {"env": to_dict(cfg), "variant": "ippo", "ppo": to_dict(SMALL_PPO), "dims": dims,
+            "weights": train_mod._weights_blob(source)}
+    monkeypatch.setattr(train_mod, "_CACHE", {})
+    loads = []
+    real_loads = train_mod.pickle.loads
+    monkeypatch.setattr(train_mod.pickle, "loads", lambda b: (loads.append(1), real_loads(b))[1])
+    try:
+        env, learner = train_mod._worker_env_and_learner(args)
+        train_mod._worker_env_and_learner(dict(args))  # the same iteration's next task: no second load
+        assert len(loads) == 1
+        for name, p in learner.actor.state_dict().items():
+            assert torch.equal(p, source.actor.state_dict()[name])
+        with torch.no_grad():
+            source.actor.head.bias.add_(1.0)  # the next iteration's weights
+        train_mod._worker_env_and_learner({**args, "weights": train_mod._weights_blob(source)})
+        assert len(loads) == 2
+        assert torch.equal(learner.actor.head.bias, source.actor.head.bias)
+    finally:
+        train_mod._CACHE.get("env") and train_mod._CACHE["env"].close()

@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import pickle
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -147,14 +148,23 @@ def _worker_env_and_learner(args: Mapping[str, Any]) -> tuple[HighwayEnv, PPOLea
         _CACHE["learner"] = PPOLearner(VARIANTS[args["variant"]], *args["dims"], from_dict(PPOConfig, args["ppo"]))
         _CACHE["learner_key"] = learner_key
     learner: PPOLearner = _CACHE["learner"]
-    weights = dict(args["weights"])
-    learner.actor.load_state_dict(weights["actor"])
-    learner.critic.load_state_dict(weights["critic"])
-    if learner.value_norm is not None:
-        learner.value_norm.load_state_dict(weights["value_norm"])
-    if learner.predictor is not None:
-        learner.predictor.load_state_dict(weights["predictor"])
+    blob = args["weights"]  # pickled once per iteration by the parent (:func:`_weights_blob`)
+    if _CACHE.get("weights") != blob or _CACHE.get("weights_learner") is not learner:
+        weights = pickle.loads(blob)  # an iteration's tasks share one blob: load it once per worker
+        learner.actor.load_state_dict(weights["actor"])
+        learner.critic.load_state_dict(weights["critic"])
+        if learner.value_norm is not None:
+            learner.value_norm.load_state_dict(weights["value_norm"])
+        if learner.predictor is not None:
+            learner.predictor.load_state_dict(weights["predictor"])
+        _CACHE["weights"], _CACHE["weights_learner"] = blob, learner
     return _CACHE["env"], learner
+
+
+def _weights_blob(learner: PPOLearner) -> bytes:
+    """The weights a worker needs, pickled once for all of an iteration's tasks (each task would
+    otherwise pickle, send and load its own copy, about 1 MB for rMAPPO)."""
+    return pickle.dumps(learner.weights(), protocol=pickle.HIGHEST_PROTOCOL)
 
 
 def rollout_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[EpisodeRollout]:
@@ -304,7 +314,7 @@ class Trainer:
         cfg = self.config
         it = self.iteration
         t0 = time.perf_counter()
-        weights = self.learner.weights()
+        weights = _weights_blob(self.learner)
         base = {"env": to_dict(self.env_config), "variant": cfg.method, "ppo": to_dict(cfg.ppo),
                 "dims": list(self.dims), "weights": weights, "iteration": it, "seed": cfg.seed}
         # One task per episode: free workers take the next one (load balancing), and each
@@ -399,7 +409,7 @@ class Trainer:
     def _evaluate(self, pool: WorkerPool) -> dict[str, Any]:
         cfg = self.config
         base = {"env": to_dict(self.env_config), "variant": cfg.method, "method": cfg.method,
-                "ppo": to_dict(cfg.ppo), "dims": list(self.dims), "weights": self.learner.weights()}
+                "ppo": to_dict(cfg.ppo), "dims": list(self.dims), "weights": _weights_blob(self.learner)}
         tasks, first = [], 0
         for n in _split(cfg.eval_episodes, cfg.workers):
             if n:
