@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Does this checkout still give the committed results? Runs the main study of the free-flow traffic
+# Does this checkout still give the committed results? (Learned cells: only at commit 980ed10 or
+# before -- since then rollouts sample with numpy, see docs/results/README.md.) Runs the main study of the free-flow traffic
 # (main-freeflow, whose cells the committed store holds) at the smoke profile
 # (18 cells, a few minutes on 2 cores) into a fresh store and compares every cell's metrics and
 # evaluated episodes with the committed smoke store, exactly. Exit code 0: identical.
