@@ -23,7 +23,7 @@ from uamp.experiments.bench import (LEARN_REFERENCES, EnvBench, InferBench, Lear
 from uamp.experiments.grid import is_done
 from uamp.scenarios import env_config_for
 
-bench_app = typer.Typer(no_args_is_help=True, help="Speed benchmarks (ratios measured in one run).")
+bench_app = typer.Typer(no_args_is_help=True, help="Speed benchmarks (ratios measured in one run) and the learning benchmark.")
 
 
 def _figures(title: str, header: tuple[str, str], rows: list[tuple[str, str]]) -> Table:
