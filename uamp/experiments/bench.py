@@ -71,8 +71,8 @@ class TrainBench:
     """learning method"""
     scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
     """scenario preset: 2lane, 3lane or 4lane"""
-    iterations: int = 4
-    """timed PPO iterations per worker count"""
+    iterations: int = 8
+    """timed PPO iterations per worker count (each a whole iteration: collection, batch, update)"""
     episodes_per_iteration: int = TrainConfig.episodes_per_iteration
     """episodes per iteration"""
     seed: int = 0
