@@ -39,6 +39,7 @@ SETTINGS: dict[str, tuple[dict, dict, dict]] = {
     "ep4-nearest": ({"episodes_per_iteration": 4}, {}, {"neighbor_order": "nearest"}),
     "ep4-epochs10": ({"episodes_per_iteration": 4}, {"epochs": 10}, {}),
     "ep2": ({"episodes_per_iteration": 2}, {}, {}),
+    "default": ({}, {}, {}),  # the same settings as wave2-default, at a later commit
     "col50": ({}, {}, {"reward.collision": 50.0}),
     "col100": ({}, {}, {"reward.collision": 100.0}),
     "col50-h64-mb2": ({}, {"hidden": (64, 64), "minibatches": 2}, {"reward.collision": 50.0}),
