@@ -43,11 +43,17 @@ def test_a_built_in_study_gives_the_cells_written_out_by_hand():
                                               "3lane[density_vph=800.0,num_avs=3]/keep/s0"]
     # ucvl-target at paper: the study's own budget (300k) and a row that is uamp with the literal target
     st = STUDIES["ucvl-target"]
+    # and its curve at paper: held-out checks every 20 iterations on 20 episodes
     expected = [Cell.of("3lane", "uamp", s, {}, steps=300_000, episodes_per_iteration=8, eval_episodes=20,
-                     eval_seed=GRID_EVAL_SEED, ppo=ppo)
+                     eval_seed=GRID_EVAL_SEED, ppo=ppo, curve=(20, 20))
                 for ppo in ({}, {"ucvl_target": "literal"}) for s in (0, 1, 2)]
     cells = st.cells(PROFILES["paper"])
     assert cells == expected
+    assert {(c.train.eval_every, c.train.eval_episodes) for c in cells} == {(20, 20)}
+    plain = Cell.of("3lane", "uamp", 0, {}, steps=300_000, episodes_per_iteration=8, eval_episodes=20)
+    assert plain.key() != cells[0].key()  # a cell with other checks is another cell
+    # at a profile the curve does not name, the checks are TrainConfig's (every 10 on 4 episodes)
+    assert {(c.train.eval_every, c.train.eval_episodes) for c in st.cells(PROFILES["smoke"])} == {(10, 4)}
     assert len({c.key() for c in cells}) == 6
     assert [st.row_of(c, PROFILES["paper"]) for c in cells] == ["uamp"] * 3 + ["uamp-literal"] * 3
     assert [st.display_name(r) for r in st.methods] == ["UAMP", "UAMP (literal target)"]
@@ -148,14 +154,14 @@ MALFORMED = [
      f"my-study.yaml: methods[2]: unknown method 'ppo': one of {', '.join(METHODS)}"),
     (_study(methods=None), "my-study.yaml: missing field 'methods'"),
     (_study(conditions=None, condition=[{"label": "A", "preset": "3lane"}]),
-     "my-study.yaml: unknown key 'condition' (allowed: name, title, conditions, methods, steps, variants, profiles, paper_table)"),
+     "my-study.yaml: unknown key 'condition' (allowed: name, title, conditions, methods, steps, variants, profiles, paper_table, curve)"),
     ("name: my-study\ntitle: t\nmethods: [mvcm\n",
      "my-study.yaml: line 4, column 1: not valid YAML: expected ',' or ']', but got '<stream end>' "
      "(while parsing a flow sequence at line 3, column 10)"),
     ("name: my-study\ntitle: a: b\n",
      "my-study.yaml: line 2, column 9: not valid YAML: mapping values are not allowed here"),
     ("", "my-study.yaml: a study is a mapping of name, title, conditions, methods, steps, variants, profiles, "
-         "paper_table, not an empty file"),
+         "paper_table, curve, not an empty file"),
     (_study(conditions=[{"label": "A", "preset": "5lane"}]),
      "my-study.yaml: conditions[0].preset: invalid scenario='5lane': one of 2lane, 3lane, 4lane, 2lane-freeflow, 3lane-freeflow, 4lane-freeflow"),
     (_study(conditions=[{"label": "A", "preset": "3lane", "overide": {}}]),
@@ -164,6 +170,12 @@ MALFORMED = [
      "my-study.yaml: invalid conditions[0].label=False: a non-empty string (quote it if YAML reads it as a number or "
      "a yes/no)"),
     (_study(steps={"paper": 0}), "my-study.yaml: invalid steps.paper=0: an integer >= 1"),
+    (_study(curve={"papr": {"every": 5}}), "my-study.yaml: curve.papr: unknown profile 'papr': one of smoke, demo, paper"),
+    (_study(curve={"paper": {"every": -1}}),
+     "my-study.yaml: invalid curve.paper.every=-1: an integer >= 0 (iterations; 0: no checks)"),
+    (_study(curve={"paper": {"episodes": 0}}), "my-study.yaml: invalid curve.paper.episodes=0: an integer >= 1"),
+    (_study(curve={"paper": {"every": 5, "episode": 3}}),
+     "my-study.yaml: curve.paper: unknown key 'episode' (allowed: every, episodes)"),
     (_study(steps={"papr": 300000}), "my-study.yaml: steps.papr: unknown profile 'papr': one of smoke, demo, paper"),
     (_study(profiles={"quick": {"steps": 10, "seeds": [0], "eval_episodes": 1}}),
      "my-study.yaml: profiles.quick: missing field 'episodes_per_iteration'"),

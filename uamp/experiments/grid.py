@@ -79,11 +79,13 @@ class Cell:
     @classmethod
     def of(cls, scenario: str, method: str, seed: int, overrides: Mapping[str, Any] | None = None, *,
            steps: int = TrainConfig.total_steps, episodes_per_iteration: int = TrainConfig.episodes_per_iteration,
-           eval_episodes: int = EVAL_EPISODES, eval_seed: int = GRID_EVAL_SEED, ppo: Mapping[str, Any] | None = None
-           ) -> "Cell":
-        """A cell from a study's terms: PPO settings as overrides of :class:`PPOConfig`'s defaults."""
+           eval_episodes: int = EVAL_EPISODES, eval_seed: int = GRID_EVAL_SEED, ppo: Mapping[str, Any] | None = None,
+           curve: tuple[int, int] = (TrainConfig.eval_every, TrainConfig.eval_episodes)) -> "Cell":
+        """A cell from a study's terms: PPO settings as overrides of :class:`PPOConfig`'s defaults;
+        ``curve`` = (every, episodes) of the held-out checks during training."""
         train = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), seed=seed,
                             total_steps=steps, episodes_per_iteration=episodes_per_iteration,
+                            eval_every=curve[0], eval_episodes=curve[1],
                             ppo=from_dict(PPOConfig, dict(ppo or {}), prefix="ppo."))
         return cls(train, eval_episodes=eval_episodes, eval_seed=eval_seed)
 

@@ -14,6 +14,8 @@ paper's studies are files in ``uamp/experiments/studies/`` (``main.yaml``,
     steps: {paper: 300000}          # optional: another training budget at a profile
     variants:                       # optional: a row that is a method with other PPO settings
       uamp-literal: {method: uamp, ppo: {ucvl_target: literal}, name: UAMP (literal target)}
+    curve: {paper: {every: 20, episodes: 20}}   # optional: held-out checks during training at a profile
+                                    # (default every 10 iterations on 4 episodes)
     profiles:                       # optional: budgets of the study's own, beside smoke/demo/paper
       quick: {steps: 5000, seeds: [0, 1], eval_episodes: 4, episodes_per_iteration: 2}
       # a profile may also fix eval_seed: the held-out traffic seed (default the grid's, 2**31 + 2e6)
@@ -45,7 +47,7 @@ from uamp.algos.registry import METHODS, PAPER_NAMES, RULE_BASED_METHODS, Method
 from uamp.algos.ppo import PPOConfig
 from uamp.config import ConfigError, build_env_config, from_dict, to_dict
 from uamp.experiments.grid import GRID_EVAL_SEED, Cell
-from uamp.experiments.train import EVAL_SEED_BASE
+from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig
 from uamp.scenarios import PRESETS, env_config_for
 
 CALIBRATED_STUDIES: tuple[str, ...] = ("main", "ablation", "density", "penetration", "styles", "demo", "ucvl",
@@ -58,7 +60,10 @@ BUILTIN_STUDIES: tuple[str, ...] = (*CALIBRATED_STUDIES, *(f"{name}-freeflow" fo
 """the studies in ``uamp/experiments/studies/``: the calibrated ones, then the same on wave 1's free-flow
 traffic (whose cells are in the committed stores), then the benchmarks'"""
 
-STUDY_FIELDS = ("name", "title", "conditions", "methods", "steps", "variants", "profiles", "paper_table")
+STUDY_FIELDS = ("name", "title", "conditions", "methods", "steps", "variants", "profiles", "paper_table", "curve")
+CURVE_FIELDS = ("every", "episodes")
+DEFAULT_CURVE: tuple[int, int] = (TrainConfig.eval_every, TrainConfig.eval_episodes)
+"""(every, episodes) of a cell's held-out checks during training unless its study's ``curve`` says otherwise"""
 PAPER_TABLES = ("main", "density", "styles")
 """the paper's printed tables a study can be shown beside (Table 1, Table 2, Table 3)"""
 CONDITION_FIELDS = ("label", "preset", "overrides")
@@ -124,6 +129,10 @@ class Study:
     """the file the study was read from, named by its errors ('' for a study made in code)"""
     paper_table: str = ""
     """the paper's table its report prints beside ours (one of PAPER_TABLES; '' for none)"""
+    curve: dict[str, tuple[int, int]] = field(default_factory=dict)
+    """profile name -> (every, episodes) of the held-out checks during training, the points of the
+    learning curves: every ``every`` iterations, on ``episodes`` episodes; a profile not named
+    here checks at :data:`DEFAULT_CURVE`"""
 
     def spec(self, label: str) -> tuple[str, dict[str, Any]]:
         """(method, PPOConfig overrides) of a row."""
@@ -142,7 +151,8 @@ class Study:
                     out.append(Cell.of(preset, method, seed, cell_overrides, steps=steps,
                                        episodes_per_iteration=profile.episodes_per_iteration,
                                        eval_episodes=profile.eval_episodes, eval_seed=profile.eval_seed,
-                                       ppo={**profile.ppo, **ppo}))
+                                       ppo={**profile.ppo, **ppo},
+                                       curve=self.curve.get(profile.name, DEFAULT_CURVE)))
         return out
 
     def row_of(self, cell: Cell, profile: Profile) -> str:
@@ -261,7 +271,21 @@ def parse_study(data: Any, source: str) -> Study:
     if paper_table not in ("", *PAPER_TABLES):
         raise StudyError.invalid(source, "paper_table", paper_table, f"one of {', '.join(PAPER_TABLES)}")
     return Study(name, title, conditions, methods, steps=steps, variants=variants, profiles=profiles,
-                 source=source, paper_table=paper_table)
+                 source=source, paper_table=paper_table, curve=_curves(data.get("curve", {}), profiles, source))
+
+
+def _curves(value: Any, profiles: Mapping[str, Profile], source: str) -> dict[str, tuple[int, int]]:
+    out: dict[str, tuple[int, int]] = {}
+    for p, spec in _mapping(value, "curve", source).items():
+        where = f"curve.{p}"
+        if p not in PROFILES and p not in profiles:
+            raise StudyError(source, where, f"unknown profile {p!r}: one of {', '.join([*PROFILES, *profiles])}")
+        _check_keys(spec, where, CURVE_FIELDS, (), source)
+        every = spec.get("every", DEFAULT_CURVE[0])
+        if not (_is_int(every) and every >= 0):
+            raise StudyError.invalid(source, f"{where}.every", every, "an integer >= 0 (iterations; 0: no checks)")
+        out[p] = (every, _count(spec.get("episodes", DEFAULT_CURVE[1]), f"{where}.episodes", source))
+    return out
 
 
 def _conditions(value: Any, source: str) -> tuple[tuple[str, str, dict[str, Any]], ...]:

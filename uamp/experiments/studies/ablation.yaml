@@ -7,3 +7,7 @@ conditions:
   - {label: 3-Lane, preset: 3lane}
   - {label: 4-Lane, preset: 4lane}
 methods: [uamp, uamp-no-intent, uamp-no-ucvl]
+curve:
+  # held-out checks during training at the paper profile: 20 episodes (200 AV trips: a point's 95%
+  # interval is within +-0.03 at a success of 0.955 or more) every 20 iterations (+12% time)
+  paper: {every: 20, episodes: 20}

@@ -8,3 +8,7 @@ conditions:
   - {label: 20 AVs, preset: 3lane, overrides: {num_avs: 20}}
 # keep, max-speed and safe-follow: the reference policies (cheap rule-based cells), beside MVCM
 methods: [mvcm, keep, max-speed, safe-follow, rmappo, uamp]
+curve:
+  # held-out checks during training at the paper profile: 20 episodes (200 AV trips: a point's 95%
+  # interval is within +-0.03 at a success of 0.955 or more) every 20 iterations (+12% time)
+  paper: {every: 20, episodes: 20}

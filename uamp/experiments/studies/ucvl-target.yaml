@@ -9,3 +9,7 @@ steps:
 variants:
   # a row that is a method with other PPO settings
   uamp-literal: {method: uamp, ppo: {ucvl_target: literal}, name: UAMP (literal target)}
+curve:
+  # held-out checks during training at the paper profile: 20 episodes (200 AV trips: a point's 95%
+  # interval is within +-0.03 at a success of 0.955 or more) every 20 iterations (+12% time)
+  paper: {every: 20, episodes: 20}

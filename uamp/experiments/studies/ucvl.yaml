@@ -6,3 +6,7 @@ conditions:
 methods: [uamp, uamp-no-ucvl, rmappo]
 steps:
   paper: 300000  # twice the paper profile's 150k
+curve:
+  # held-out checks during training at the paper profile: 20 episodes (200 AV trips: a point's 95%
+  # interval is within +-0.03 at a success of 0.955 or more) every 20 iterations (+12% time)
+  paper: {every: 20, episodes: 20}
