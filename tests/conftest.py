@@ -154,3 +154,21 @@ def masked_random_policy(seed: int) -> Policy:
 def random_policy() -> Callable[[int], Policy]:
     """A factory of seeded, mask-respecting random policies."""
     return masked_random_policy
+
+
+
+def _sigint_default() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.fixture
+def sigint_default() -> Callable[[], None]:
+    """``preexec_fn`` for a child that a test interrupts: SIGINT back to its default action.
+
+    A shell that starts a job in the background without job control (``nohup cmd &``)
+    ignores SIGINT for it; the child inherits that and Python then installs no
+    KeyboardInterrupt handler, so a test of Ctrl-C would hang instead of testing it.
+    """
+    return _sigint_default

@@ -19,11 +19,11 @@ ARGS = ["--method", "ippo", "--steps", "100000", "--workers", "1", "--seed", "2"
         "--eval-every", "0", "--length-m", "300", "--num-avs", "3"]
 
 
-def test_ctrl_c_saves_a_checkpoint_and_resume_continues(tmp_path):
+def test_ctrl_c_saves_a_checkpoint_and_resume_continues(tmp_path, sigint_default):
     run = tmp_path / "run"
     env = dict(os.environ, UAMP_CACHE_DIR=str(tmp_path / "cache"))
     proc = subprocess.Popen([sys.executable, "-m", "uamp.cli", "train", *ARGS, "--run-dir", str(run)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=sigint_default)
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and len(read_metrics(run)) < 2:

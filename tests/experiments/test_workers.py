@@ -267,10 +267,10 @@ PARENT = textwrap.dedent("""
 
 @pytest.mark.parametrize("signum, where", [(signal.SIGINT, "main"), (signal.SIGKILL, "main"),
                                            (signal.SIGKILL, "thread")])
-def test_no_worker_outlives_an_interrupted_or_killed_parent(signum, where):
+def test_no_worker_outlives_an_interrupted_or_killed_parent(signum, where, sigint_default):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]))
     parent = subprocess.Popen([sys.executable, "-c", PARENT, where], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True, env=env)
+                              stderr=subprocess.PIPE, text=True, env=env, preexec_fn=sigint_default)
     try:
         line = parent.stdout.readline()
         assert line, f"the parent ended before its workers ran: {parent.stderr.read()}"

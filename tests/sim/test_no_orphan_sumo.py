@@ -24,14 +24,14 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def test_sigint_closes_the_traci_sumo_child(tmp_path):
+def test_sigint_closes_the_traci_sumo_child(tmp_path, sigint_default):
     env = dict(os.environ, UAMP_CACHE_DIR=str(tmp_path))
     # stderr goes to a file: SUMO inherits the pipes, and reading a pipe to its end would
     # wait for an orphaned SUMO forever instead of failing the test.
     err_path = tmp_path / "stderr.txt"
     err_file = open(err_path, "w")
     proc = subprocess.Popen([sys.executable, "-c", SCRIPT], stdout=subprocess.PIPE, stderr=err_file,
-                            text=True, env=env)
+                            text=True, env=env, preexec_fn=sigint_default)
     sumo: list[psutil.Process] = []
     try:
         lines = []  # TraCI may print "Retrying in 1 seconds" while SUMO starts
