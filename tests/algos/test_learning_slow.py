@@ -26,6 +26,7 @@ def _success_per_episode(policy, env_config) -> np.ndarray:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)  # about a minute on a quiet machine; the default 300 s is for fast tests
 def test_ppo_beats_random_keep_and_max_speed_on_held_out_traffic(tmp_path):
     cfg = TrainConfig(method="ippo", scenario="3lane", overrides=SHORT, total_steps=60_000, workers=2, seed=0,
                       eval_every=0)

@@ -588,3 +588,16 @@ FROZEN_CELLS: dict[str, tuple[str, ...]] = {
         "8b1439beb41c3bbe 3lane/uamp/s2",
     ),
 }
+
+
+@pytest.mark.parametrize("profile", ["smoke", "demo", "paper"])
+def test_the_calibrated_studies_share_the_cells_they_have_in_common(profile):
+    # demo's cells are main's 3-Lane ones, and penetration's and density's medium
+    # conditions hold main's 3-Lane MVCM, rMAPPO and UAMP: each of these is trained once
+    main = {c.key() for c in STUDIES["main"].cells(STUDIES["main"].profile(profile))}
+    demo = STUDIES["demo"].cells(STUDIES["demo"].profile(profile))
+    assert {c.key() for c in demo} <= main, [c.label() for c in demo if c.key() not in main]
+    for name, label in (("density", "Medium"), ("styles", "Medium")):
+        st = STUDIES[name]
+        shared = [c for c in st.cells(st.profile(profile)) if st.condition_of(c) == label]
+        assert shared and {c.key() for c in shared} <= main, (name, [c.label() for c in shared if c.key() not in main])

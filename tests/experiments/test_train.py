@@ -379,5 +379,10 @@ def test_a_worker_loads_each_iterations_weights_once_and_a_new_blob_always(small
         train_mod._worker_env_and_learner({**args, "weights": train_mod._weights_blob(source)})
         assert len(loads) == 2
         assert torch.equal(learner.actor.head.bias, source.actor.head.bias)
+        # other PPO settings make a new learner in the worker: it loads the blob, even an unchanged one
+        other = {**args, "weights": train_mod._weights_blob(source), "ppo": to_dict(dataclasses.replace(SMALL_PPO, lr=1e-3))}
+        _, fresh = train_mod._worker_env_and_learner(other)
+        assert fresh is not learner and len(loads) == 3
+        assert torch.equal(fresh.actor.head.bias, source.actor.head.bias)
     finally:
         train_mod._CACHE.get("env") and train_mod._CACHE["env"].close()

@@ -321,6 +321,11 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
     return out
 
 
+def _or_minus_inf(value: float | None) -> float:
+    """A success rate to rank by: a reference without a trip (None or nan) ranks last."""
+    return -math.inf if value is None or math.isnan(value) else float(value)
+
+
 def learn_cells(settings: LearnBench, overrides: Mapping[str, Any] | None = None, *,
                 episodes_per_iteration: int | None = None) -> tuple[Study, Profile, list[Cell]]:
     """The study, profile and cells of one benchmark: the ``bench-learn`` study restricted to
@@ -420,7 +425,7 @@ def summarize_learn(st: Study, profile: Profile, store: Path, *, bootstrap_seed:
                    for method in st.methods if method in results}
         best = None
         if all(m in entries for m in FIXED_REFERENCES):  # max keeps the first of equals: a tie goes to keep
-            best = max(FIXED_REFERENCES, key=lambda m: entries[m]["R_success"]["mean"])
+            best = max(FIXED_REFERENCES, key=lambda m: _or_minus_inf(entries[m]["R_success"]["mean"]))
         safe = SAFE_REFERENCE if SAFE_REFERENCE in entries else None
         for method, entry in entries.items():
             for key, ref in (("vs_best_fixed", best), ("vs_mvcm", safe)):

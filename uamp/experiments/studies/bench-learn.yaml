@@ -13,5 +13,5 @@ profiles:
   # The benchmark's budget: 3 training seeds of 300k agent steps, at TrainConfig's and PPOConfig's
   # default settings otherwise (episodes_per_iteration is TrainConfig's default, checked by
   # tests/experiments/test_bench.py); 20 held-out episodes (200 AV trips) of traffic seed
-  # 2**31 + 1e6 (LEARN_EVAL_SEED of uamp/experiments/bench.py). About 1.5 h on 2 cores.
+  # 2**31 + 1e6 (LEARN_EVAL_SEED of uamp/experiments/bench.py). About an hour on 2 cores (54 min measured).
   bench: {steps: 300000, seeds: [0, 1, 2], eval_episodes: 20, episodes_per_iteration: 8, eval_seed: 2148483648}
