@@ -95,6 +95,25 @@ def alive(pid: int) -> bool:
 # ---------------------------------------------------------------- tests
 
 
+def doubled_tensor(args: dict[str, Any], attempt: int, skip: int) -> Iterator[Any]:
+    """Yields ``2 * args["x"]`` (a torch tensor) once."""
+    yield 2 * args["x"]
+
+
+def test_tensors_travel_by_value_without_multiprocessings_resource_sharer():
+    # Connection.send would share a tensor's storage through a file descriptor served by a
+    # helper thread of the sender (multiprocessing.resource_sharer); a worker killed before it
+    # collects one leaves that thread printing a traceback (a Ctrl-C in the middle of a task).
+    import torch
+    from multiprocessing import resource_sharer
+
+    x = torch.arange(6, dtype=torch.float32)
+    with WorkerPool(1) as pool:
+        [result] = pool.run([Task("test_workers:doubled_tensor", {"x": x}, 1)])
+    assert torch.equal(result.items[0], 2 * x)
+    assert resource_sharer._resource_sharer._listener is None  # no descriptor was ever served
+
+
 def test_two_workers_return_every_item_in_task_order_and_reproduce():
     # Task 0 is the slowest, so units arrive in another order than the tasks'.
     tasks = [tagged(0, 3, delay_s=0.1), tagged(1, 1), tagged(2, 2, delay_s=0.02), tagged(3, 4)]
