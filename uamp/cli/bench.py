@@ -15,7 +15,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from uamp.cli.common import JsonOpt, console, err_console, one_line_errors, progress_bar, save_json
+from uamp.cli.common import JsonOpt, cell_progress, console, exit_if_failed, one_line_errors, progress_bar, save_json
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ScenarioConfig
 from uamp.experiments.bench import (LEARN_REFERENCES, EnvBench, InferBench, LearnBench, TrainBench, bench_env,
@@ -154,23 +154,8 @@ def bench_learn_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt 
     console.print(f"bench learn: {len(unique)} cells ({', '.join(b.layouts)} x {', '.join(LEARN_REFERENCES)}, "
                   f"{', '.join(b.methods)} x seeds {', '.join(map(str, b.seeds))}), {done_before} already done, "
                   f"store {b.store}")
-    with progress_bar() as progress:
-        grid_task = progress.add_task("cells", total=len(unique), completed=done_before)
-        cell_task = progress.add_task("", total=1, visible=False)
-
-        def start(c: Any) -> None:
-            progress.update(cell_task, description=f"  {escape(c.label())}", total=max(c.steps, 1), completed=0,
-                            visible=c.learned)
-
-        def iteration(c: Any, row: dict[str, Any]) -> None:
-            progress.update(cell_task, completed=min(row["agent_steps"], c.steps))
-
-        def finished(c: Any, status: str) -> None:
-            if status != "skipped":
-                progress.advance(grid_task)
-                progress.console.print(f"{escape(c.label())}: {escape(status)}")
-
-        summary, report = bench_learn(b, scenario, on_start=start, on_iteration=iteration, on_cell=finished)
+    with cell_progress(len(unique), done_before) as hooks:
+        summary, report = bench_learn(b, scenario, **hooks)
     for table in _learn_tables(summary):
         console.print(table)
     console.print("R_success: a learned method's mean and 95% t-interval over its training seeds, a reference's "
@@ -180,10 +165,7 @@ def bench_learn_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt 
                   "train min: the iterations' wall time per training run.")
     if json_path:
         save_json(json_path, summary)
-    for c, error in report.failed:
-        err_console.print(f"[red]failed[/] {escape(c.label())}: {escape(error)}")
-    if report.failed:
-        raise typer.Exit(1)
+    exit_if_failed(report)
 
 
 bench_app.command("env")(one_line_errors(with_settings(settings=Group(EnvBench),

@@ -7,10 +7,11 @@ traceback (a config field's name in the message is the option the user typed:
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 from pathlib import Path
-from typing import Annotated, Any, Callable, Optional
+from typing import Annotated, Any, Callable, Iterator, Optional
 
 import typer
 from rich.console import Console
@@ -63,6 +64,39 @@ def save_json(path: Path, data: Any) -> None:
 def progress_bar() -> Progress:
     return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                     TextColumn("eta"), TimeRemainingColumn(), console=err_console, transient=True)
+
+
+@contextlib.contextmanager
+def cell_progress(total: int, done_before: int) -> Iterator[dict[str, Callable[..., None]]]:
+    """Progress of a grid of cells: a bar of cells, one of the current cell's training steps, and a
+    line per cell that ran. Yields the ``on_start``, ``on_iteration`` and ``on_cell`` hooks of
+    :func:`uamp.experiments.grid.run_grid` (and of what runs a grid through it)."""
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=err_console) as progress:
+        grid_task = progress.add_task("cells", total=total, completed=done_before)
+        cell_task = progress.add_task("", total=1, visible=False)
+
+        def on_start(c: Any) -> None:
+            progress.update(cell_task, description=f"  {escape(c.label())}", total=max(c.steps, 1), completed=0,
+                            visible=c.learned)
+
+        def on_iteration(c: Any, row: dict[str, Any]) -> None:
+            progress.update(cell_task, completed=min(row["agent_steps"], c.steps))
+
+        def on_cell(c: Any, status: str) -> None:
+            if status != "skipped":
+                progress.advance(grid_task)
+                progress.console.print(f"{escape(c.label())}: {escape(status)}")
+
+        yield {"on_start": on_start, "on_iteration": on_iteration, "on_cell": on_cell}
+
+
+def exit_if_failed(report: Any) -> None:
+    """Print each failed cell of a grid's report and exit with 1 if there is one."""
+    for c, error in report.failed:
+        err_console.print(f"[red]failed[/] {escape(c.label())}: {escape(error)}")
+    if report.failed:
+        raise typer.Exit(1)
 
 
 METRIC_COLUMNS = (("V_avg", "V_avg ↑", "{:.3f}"), ("T_travel", "T_travel ↓", "{:.3f}"),

@@ -17,11 +17,11 @@ from typing import Annotated, Any, Optional
 
 import typer
 from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import Progress, TextColumn
 from rich.table import Table
 
 from uamp.algos.registry import PAPER_NAMES, check_method, make_policy
-from uamp.cli.common import JsonOpt, console, err_console, one_line_errors, save_json
+from uamp.cli.common import JsonOpt, cell_progress, console, err_console, exit_if_failed, one_line_errors, save_json
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ConfigError, ScenarioConfig, build_env_config
 from uamp.experiments.grid import BackendSettings, compare_stores, is_done, run_grid
@@ -89,31 +89,11 @@ def _grid_run(name: str, profile_name: str, store: Path, workers: int, backend: 
     done_before = sum(is_done(store, c) for c in unique.values())
     console.print(f"study {st.name} ({st.title}), profile {pr.name}: {len(unique)} cells, {done_before} already "
                   f"done, store {store}")
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=err_console) as progress:
-        grid_task = progress.add_task("cells", total=len(unique), completed=done_before)
-        cell_task = progress.add_task("", total=1, visible=False)
-
-        def start(c: Any) -> None:
-            progress.update(cell_task, description=f"  {escape(c.label())}", total=max(c.steps, 1), completed=0,
-                            visible=c.learned)
-
-        def iteration(c: Any, row: dict[str, Any]) -> None:
-            progress.update(cell_task, completed=min(row["agent_steps"], c.steps))
-
-        def finished(c: Any, status: str) -> None:
-            if status != "skipped":
-                progress.advance(grid_task)
-                progress.console.print(f"{escape(c.label())}: {escape(status)}")
-
-        report = run_grid(cells, store, workers=workers, backend=backend, address=address, on_cell=finished,
-                          on_start=start, on_iteration=iteration)
+    with cell_progress(len(unique), done_before) as hooks:
+        report = run_grid(cells, store, workers=workers, backend=backend, address=address, **hooks)
     console.print(f"{len(report.done)} cells run, {len(report.skipped)} skipped (done before), "
                   f"{len(report.failed)} failed; tables: {store / 'cells.csv'}, {store / 'episodes.csv'}")
-    for c, error in report.failed:
-        err_console.print(f"[red]failed[/] {escape(c.label())}: {escape(error)}")
-    if report.failed:
-        raise typer.Exit(1)
+    exit_if_failed(report)
 
 
 def grid_status(where: Settings) -> None:
