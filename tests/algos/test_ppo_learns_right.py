@@ -22,7 +22,6 @@ import copy
 import math
 
 import numpy as np
-import pytest
 import torch
 
 from uamp.algos.ppo import Batch, PPOConfig, PPOLearner, Trajectory, build_batch
@@ -238,18 +237,18 @@ def test_build_batch_padding_leaves_the_update_unchanged() -> None:
 
 def _recurrent_rollout(learner: PPOLearner, T: int, seed: int) -> Trajectory:
     """A trip acted by the recurrent actor itself, recording the hidden state before each step."""
-    gen = torch.Generator().manual_seed(seed)
     rng = np.random.default_rng(seed)
     obs = rng.normal(size=(T, OBS_DIM)).astype(np.float32)
     critic_in = rng.normal(size=(T, learner.critic_dim)).astype(np.float32)
     mask = np.ones((T, N_ACTIONS), np.int8)
-    ha, hc = learner.actor.initial_state(1), learner.critic.initial_state(1)
+    acting = learner.acting()
+    ha, hc = acting.actor.initial_state(1), acting.critic.initial_state(1)
     actor_h, critic_h, actions, logps, values = [], [], [], [], []
     for t in range(T):
-        actor_h.append(ha[0].numpy().copy())
-        critic_h.append(hc[0].numpy().copy())
-        a, lp, ha = learner.act(obs[t:t + 1], mask[t:t + 1], ha, gen)
-        v, hc = learner.value(critic_in[t:t + 1], hc)
+        actor_h.append(ha[0].copy())
+        critic_h.append(hc[0].copy())
+        a, lp, ha = acting.act(obs[t:t + 1], mask[t:t + 1], ha, rng)
+        v, hc = acting.value(critic_in[t:t + 1], hc)
         actions.append(int(a[0]))
         logps.append(float(lp[0]))
         values.append(float(v[0]))
@@ -333,32 +332,22 @@ def test_build_batch_advantages_have_mean_zero_and_unit_std_over_real_steps() ->
 
 BIAS = [5.0, 4.0, 0.0, 1.0, 2.0]
 
-ACTING = ["torch", "numpy"]
-"""the learner's own torch path and its numpy copy (:class:`~uamp.algos.ppo.Acting`), which rollouts
-and evaluation use: both must respect the mask and be greedy"""
-
-
-def _act(kind: str, learner: PPOLearner, obs: np.ndarray, mask: np.ndarray, seed: int | None,
+def _act(learner: PPOLearner, obs: np.ndarray, mask: np.ndarray, seed: int | None,
          deterministic: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    n = len(obs)
-    if kind == "torch":
-        gen = None if seed is None else torch.Generator().manual_seed(seed)
-        actions, logp, _ = learner.act(obs, mask, learner.actor.initial_state(n), gen, deterministic)
-    else:
-        acting = learner.acting()
-        rng = None if seed is None else np.random.default_rng(seed)
-        actions, logp, _ = acting.act(obs, mask, acting.actor.initial_state(n), rng, deterministic)
+    """Act as rollouts and evaluation do: through the learner's numpy copy (:class:`~uamp.algos.ppo.Acting`)."""
+    acting = learner.acting()
+    rng = None if seed is None else np.random.default_rng(seed)
+    actions, logp, _ = acting.act(obs, mask, acting.actor.initial_state(len(obs)), rng, deterministic)
     return np.asarray(actions), np.asarray(logp)
 
 
-@pytest.mark.parametrize("kind", ACTING)
-def test_acting_never_picks_a_masked_action_and_samples_the_renormalised_softmax(kind: str) -> None:
+def test_acting_never_picks_a_masked_action_and_samples_the_renormalised_softmax() -> None:
     learner = _learner()
     _set_head(learner, BIAS)  # logits (5, 4, 0, 1, 2) for every observation
     n = 6000
     obs = np.random.default_rng(11).normal(size=(n, OBS_DIM)).astype(np.float32)
     mask = np.tile(np.array([0, 0, 1, 1, 1], np.int8), (n, 1))  # the two likeliest are forbidden
-    actions, logp = _act(kind, learner, obs, mask, seed=0)
+    actions, logp = _act(learner, obs, mask, seed=0)
     assert set(actions.tolist()) <= {2, 3, 4}
     # Over the allowed actions: p = e^z / (e^0 + e^1 + e^2) with z = 0, 1, 2.
     z = np.array([0.0, 1.0, 2.0])
@@ -367,33 +356,31 @@ def test_acting_never_picks_a_masked_action_and_samples_the_renormalised_softmax
     assert np.all(np.abs(freq - p) < 4 * np.sqrt(p * (1 - p) / n) + 1e-3)
     np.testing.assert_allclose(logp, np.log(p)[actions - 2], atol=1e-5)
     # Greedy acting respects the mask too: the most probable allowed action is 4.
-    greedy, glogp = _act(kind, learner, obs[:5], mask[:5], seed=None, deterministic=True)
+    greedy, glogp = _act(learner, obs[:5], mask[:5], seed=None, deterministic=True)
     assert greedy.tolist() == [4] * 5
     np.testing.assert_allclose(glogp, np.full(5, np.log(p[2])), atol=1e-5)
 
 
-@pytest.mark.parametrize("kind", ACTING)
-def test_a_per_agent_mask_is_respected_for_each_agent(kind: str) -> None:
+def test_a_per_agent_mask_is_respected_for_each_agent() -> None:
     learner = _learner()
     _set_head(learner, BIAS)
     masks = np.array([[1, 0, 0, 0, 0], [0, 0, 1, 0, 0], [0, 0, 0, 1, 1], [0, 1, 1, 1, 1]], np.int8)
     obs = np.zeros((4, OBS_DIM), np.float32)
     for seed in range(20):
-        actions, _ = _act(kind, learner, obs, masks, seed=seed)
+        actions, _ = _act(learner, obs, masks, seed=seed)
         assert actions[0] == 0 and actions[1] == 2
         assert actions[2] in (3, 4) and actions[3] in (1, 2, 3, 4)
-    greedy, _ = _act(kind, learner, obs, masks, seed=None, deterministic=True)
+    greedy, _ = _act(learner, obs, masks, seed=None, deterministic=True)
     # most probable allowed action of each row, read off the biases (5, 4, 0, 1, 2)
     assert greedy.tolist() == [0, 2, 4, 1]
 
 
-@pytest.mark.parametrize("kind", ACTING)
-def test_greedy_acting_picks_the_most_probable_action(kind: str) -> None:
+def test_greedy_acting_picks_the_most_probable_action() -> None:
     learner = _learner()
     _set_head(learner, [0.0, 3.0, 1.0, 2.0, -1.0])
     obs = np.random.default_rng(12).normal(size=(8, OBS_DIM)).astype(np.float32)
     mask = np.ones((8, N_ACTIONS), np.int8)
-    actions, logp = _act(kind, learner, obs, mask, seed=None, deterministic=True)
+    actions, logp = _act(learner, obs, mask, seed=None, deterministic=True)
     assert actions.tolist() == [1] * 8
     # log pi(1) = 3 - log(e^0 + e^3 + e^1 + e^2 + e^-1)
     hand = 3.0 - math.log(sum(math.exp(z) for z in (0.0, 3.0, 1.0, 2.0, -1.0)))

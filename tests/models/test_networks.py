@@ -9,7 +9,7 @@ import torch
 from uamp.algos.ppo import PPOLearner
 from uamp.algos.ppo_config import PPOConfig
 from uamp.algos.variants import VARIANTS
-from uamp.models.networks import NumpySequenceNet, SequenceNet
+from uamp.models.networks import NumpySequenceNet, SequenceNet, masked_logits
 
 
 def _randomised(net: SequenceNet, seed: int) -> SequenceNet:
@@ -61,10 +61,13 @@ def test_acting_agrees_with_the_learner_and_respects_the_mask(method):
     obs = rng.normal(size=(4, 6)).astype(np.float32)
     mask = np.array([[1, 1, 1, 1, 1], [1, 0, 1, 0, 1], [0, 0, 1, 0, 0], [1, 1, 0, 1, 1]], np.int8)
     h = rng.normal(size=(4, learner.actor.hidden_dim)).astype(np.float32)
-    want_a, want_logp, want_h = learner.act(obs, mask, torch.from_numpy(h), None, deterministic=True)
+    # what PPO's update computes in torch: the actor's masked log-softmax
+    with torch.no_grad():
+        logits, want_h = learner.actor(torch.from_numpy(obs)[None], torch.from_numpy(h), torch.zeros(1, 4))
+        want_logp_all = torch.log_softmax(masked_logits(logits[0], torch.from_numpy(mask)), -1).numpy()
     got_a, got_logp, got_h = acting.act(obs, mask, h, None, deterministic=True)
-    np.testing.assert_array_equal(got_a, want_a)
-    np.testing.assert_allclose(got_logp, want_logp, rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(got_a, want_logp_all.argmax(-1))
+    np.testing.assert_allclose(got_logp, want_logp_all[np.arange(4), got_a], rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(got_h, want_h.numpy(), rtol=1e-5, atol=1e-5)
     c = rng.normal(size=(4, learner.critic_dim)).astype(np.float32)
     ch = rng.normal(size=(4, learner.critic.hidden_dim)).astype(np.float32)
@@ -74,9 +77,7 @@ def test_acting_agrees_with_the_learner_and_respects_the_mask(method):
     # Sampling: never a masked action, and the frequencies follow the probabilities.
     draws = np.stack([acting.act(obs, mask, h, rng)[0] for _ in range(4000)])
     assert mask[np.arange(4)[None, :].repeat(len(draws), 0), draws].all()
-    with torch.no_grad():
-        logits, _ = learner.actor(torch.from_numpy(obs)[None], torch.from_numpy(h), torch.zeros(1, 4))
-        probs = torch.softmax(logits[0].masked_fill(torch.from_numpy(mask) == 0, -1e9), -1).numpy()
+    probs = np.exp(want_logp_all)
     freq = np.stack([np.bincount(draws[:, i], minlength=5) / len(draws) for i in range(4)])
     np.testing.assert_allclose(freq, probs, atol=0.03)
     _, logp, _ = acting.act(obs, mask, h, np.random.default_rng(5))

@@ -69,9 +69,9 @@ class Batch(NamedTuple):
 class Acting:
     """The learner's actor and critic frozen for acting, in numpy (:class:`NumpySequenceNet`).
 
-    Rollouts and evaluation act one decision of a few AVs at a time, millions of times;
-    :meth:`PPOLearner.act` and :meth:`PPOLearner.value` compute the same in torch, and
-    these agree with them to float32 rounding. Take a new one after the weights change.
+    Rollouts and evaluation act one decision of a few AVs at a time, millions of times, and
+    do it here; the update recomputes the same log-probabilities and values in torch, to
+    float32 rounding (tests/models/test_networks.py). Take a new one after the weights change.
     """
 
     def __init__(self, learner: PPOLearner) -> None:
@@ -132,23 +132,6 @@ class PPOLearner:
     def acting(self) -> Acting:
         """A numpy copy of the current actor and critic for rollouts and evaluation (:class:`Acting`)."""
         return Acting(self)
-
-    @torch.inference_mode()
-    def act(self, obs: np.ndarray, action_mask: np.ndarray, actor_h: Tensor, generator: torch.Generator | None,
-            deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, Tensor]:
-        """Actions and their log-probabilities for ``N`` agents; ``obs [N, D]``,
-        ``action_mask [N, A]``, ``actor_h [N, Ha]`` -> (actions [N], logp [N], new hidden)."""
-        x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
-        starts = torch.zeros(1, x.shape[1])
-        logits, h = self.actor(x, actor_h, starts)
-        logits = masked_logits(logits[0], torch.as_tensor(action_mask))
-        if deterministic:
-            actions = logits.argmax(dim=-1)
-        else:
-            probs = torch.softmax(logits, dim=-1)
-            actions = torch.multinomial(probs, 1, generator=generator).squeeze(-1)
-        logp = torch.log_softmax(logits, dim=-1).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
-        return actions.numpy(), logp.numpy(), h
 
     @torch.inference_mode()
     def value(self, critic_in: np.ndarray, critic_h: Tensor) -> tuple[np.ndarray, Tensor]:

@@ -69,7 +69,7 @@ def run_episode(env: HighwayEnv, learner: PPOLearner, seed: int, rng: np.random.
     """One training episode of traffic seed ``seed``, actions sampled with ``rng``; ``augmenter``
     builds the method's observation from the env's (default: the variant's own)."""
     variant = learner.variant
-    nets = learner.acting()  # numpy copies: a decision costs about a third of torch's
+    nets = learner.acting()  # numpy copies: cheaper per decision than torch (docs/design.md)
     augmenter = augmenter or variant.augmentation.make(env.config, learner.predictor)
     augmenter.reset()
     rows = IntentRowRecorder(env.config) if isinstance(augmenter, PredictedIntents) else None

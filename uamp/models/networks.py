@@ -82,7 +82,8 @@ class NumpySequenceNet:
 
     Acting runs one step of a few agents per call, where torch's per-call overhead
     (dispatch, autograd bookkeeping, module hooks) costs more than the arithmetic: this copy
-    is about three times cheaper per call and agrees with the module to float32 rounding
+    is much cheaper per call (``uamp bench train``: inference share 0.30 -> 0.13) and agrees with
+    the module to float32 rounding
     (tests/models/test_networks.py). It holds copies, so later updates of the module do not
     reach it: take a new one after changing the weights.
     """
