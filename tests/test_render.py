@@ -106,17 +106,13 @@ def test_collisions_are_recorded_where_they_happened_and_stay_marked(small, tmp_
 
 
 def test_uamp_frames_carry_each_avs_epsilon_and_the_cli_writes_the_files(small, tmp_path):
-    from uamp.algos.augment import augmented_obs_dim
     from uamp.algos.checkpoint import save_checkpoint
     from uamp.algos.ppo import PPOConfig, PPOLearner
     from uamp.algos.variants import VARIANTS
     from uamp.config import to_dict
-    from uamp.env import features as F
 
     cfg = build_env_config(None, {**load_preset("3lane"), **small})
-    sc = cfg.scenario
-    learner = PPOLearner(VARIANTS["uamp"], augmented_obs_dim("intent", cfg),
-                         F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPOConfig(hidden=(16, 16)))
+    learner = PPOLearner.for_env(VARIANTS["uamp"], cfg, PPOConfig(hidden=(16, 16)))
     ckpt = save_checkpoint(tmp_path / "u.pt", learner, method="uamp", env_config=to_dict(cfg), iteration=0,
                            agent_steps=0)
     result = CliRunner().invoke(app, ["render", "-m", "uamp", "--checkpoint", str(ckpt), "--length-m", "300",

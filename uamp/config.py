@@ -38,6 +38,13 @@ DENSITIES_VPH: dict[str, float] = {"low": 800.0, "medium": 1200.0, "high": 1600.
 
 SPEED_FACTOR_MIN, SPEED_FACTOR_MAX = 0.2, 2.0
 """SUMO's default cut of a vehicle's speed factor: draws outside [0.2, 2] are redrawn [-]."""
+AV_LANE_CHANGE_S = 0.8
+"""how long an AV's lane change takes when lane changes have a duration (``ScenarioConfig.
+lane_change_duration_s`` > 0): an agent's lane change is one primitive, done before the next
+decision (so decisions are at least this long), hence a lateral speed of 3.2 m / 0.8 s = 4 m/s.
+Written as the vType's ``maxSpeedLat``, which SUMO prefers to the global duration (measured on
+1.28: 8 steps of 0.1 s; ``vehicle.setMaxSpeedLat`` instead falls back to 1 m/s after the lane
+index switches)."""
 
 ROLE_SLOTS: tuple[str, ...] = ("leader", "follower", "left_leader", "left_follower", "right_leader",
                                "right_follower")
@@ -154,6 +161,10 @@ class ScenarioConfig:
     hdv_speed_dev: float = 0.1
     """standard deviation across HDVs of that multiple [-] (SUMO speedDev; 0.1 is SUMO's default),
     normal, redrawn outside [0.2, 2]"""
+    lane_change_duration_s: float = 4.0
+    """how long an HDV's lane change takes, moving sideways at lane width / duration [s] (SUMO
+    --lanechange.duration; drivers take 3 to 6 s, docs/design.md, 'Lane changes that show'); 0 =
+    instantaneous, SUMO's default and wave 1's. The lane index switches halfway through."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "style_mix", resolve_style_mix(self.style_mix))
@@ -180,6 +191,9 @@ class ScenarioConfig:
                  f"(SUMO's cut of the speed factor)")
         _require(_is_number(self.hdv_speed_dev) and 0.0 <= self.hdv_speed_dev <= 1.0,
                  "hdv_speed_dev", self.hdv_speed_dev, "a standard deviation from 0 to 1 (a multiple of the limit)")
+        _require(_is_number(self.lane_change_duration_s) and 0.0 <= self.lane_change_duration_s <= 10.0,
+                 "lane_change_duration_s", self.lane_change_duration_s,
+                 "a duration from 0 (instantaneous) to 10 s")
         _require(is_integer(self.num_avs) and self.num_avs >= 1,
                  "num_avs", self.num_avs, "an integer >= 1")
         _require(self.num_avs <= self.max_avs, "num_avs", self.num_avs,
@@ -252,6 +266,10 @@ class EnvConfig:
     max_neighbors: int = 8
     """K, the observed neighbour slots (padded and masked); which vehicle sits in which slot is
     neighbor_order's"""
+    lateral_obs: bool = True
+    """each neighbour block ends with the vehicle's lateral offset in its lane, its lateral speed
+    and its blinker (uamp.env.features.LATERAL_FEATURES), so a lane change shows before the lane
+    index switches; False: wave 1's blocks, without them"""
     neighbor_order: str = "roles"
     """'roles': slots 0-5 hold the leader and follower in the ego's lane, the left lane and the right
     lane (each empty when absent, beyond the perception radius or when the lane does not exist),
@@ -286,6 +304,11 @@ class EnvConfig:
                  "perception_radius_m", self.perception_radius_m, "a positive distance in m")
         _require(is_integer(self.max_neighbors) and 1 <= self.max_neighbors <= 64,
                  "max_neighbors", self.max_neighbors, "an integer from 1 to 64")
+        _require(isinstance(self.lateral_obs, bool), "lateral_obs", self.lateral_obs, "True or False")
+        _require(self.scenario.lane_change_duration_s == 0 or self.decision_interval_s >= AV_LANE_CHANGE_S - 1e-9,
+                 "decision_interval_s", self.decision_interval_s,
+                 f"at least {AV_LANE_CHANGE_S:g} s when lane changes last (scenario.lane_change_duration_s > 0): "
+                 f"an AV's lane change takes {AV_LANE_CHANGE_S:g} s and must end before the next decision")
         _require(self.neighbor_order in NEIGHBOR_ORDERS, "neighbor_order", self.neighbor_order,
                  " or ".join(repr(o) for o in NEIGHBOR_ORDERS))
         _require(self.neighbor_order != "roles" or self.max_neighbors >= len(ROLE_SLOTS),

@@ -28,10 +28,11 @@ def _cfg(small):
 def test_pdrl_observation_carries_the_physics_intents_of_its_neighbours(small):
     cfg = _cfg(small)
     k = cfg.max_neighbors
-    base = F.obs_dim(k)
+    base = F.obs_dim(k, lateral=True)
+    assert base == 4 + 10 * k
     assert augmented_obs_dim("none", cfg) == base and augmented_obs_dim("physics", cfg) == base + 5 * k
-    sc = cfg.scenario
-    learner = PPOLearner(VARIANTS["pdrl"], base + 5 * k, F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPO)
+    learner = PPOLearner.for_env(VARIANTS["pdrl"], cfg, PPO)
+    assert learner.obs_dim == base + 5 * k
     env = HighwayEnv(cfg)
     try:
         rollout = run_episode(env, learner, seed=2, rng=np.random.default_rng(0))
@@ -60,9 +61,7 @@ def test_unknown_augmentation_is_refused(small):
 
 def test_a_pdrl_checkpoint_evaluates_through_the_cli(small, tmp_path):
     cfg = _cfg(small)
-    sc = cfg.scenario
-    learner = PPOLearner(VARIANTS["pdrl"], augmented_obs_dim("physics", cfg),
-                         F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPO)
+    learner = PPOLearner.for_env(VARIANTS["pdrl"], cfg, PPO)
     path = save_checkpoint(tmp_path / "pdrl.pt", learner, method="pdrl", env_config=to_dict(cfg), iteration=0,
                            agent_steps=0)
     result = CliRunner().invoke(app, ["eval", "-m", "pdrl", "--checkpoint", str(path), "--episodes", "1",
@@ -72,15 +71,13 @@ def test_a_pdrl_checkpoint_evaluates_through_the_cli(small, tmp_path):
 
 
 def _predictor_learner(method, cfg):
-    sc = cfg.scenario
     torch.manual_seed(0)
-    return PPOLearner(VARIANTS[method], VARIANTS[method].obs_dim(cfg),
-                      F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPO)
+    return PPOLearner.for_env(VARIANTS[method], cfg, PPO)
 
 
 def test_uamp_observation_carries_the_predictors_distributions_and_records_its_training_rows(small):
     cfg = _cfg(small)
-    k, base = cfg.max_neighbors, F.obs_dim(cfg.max_neighbors)
+    k, base = cfg.max_neighbors, F.obs_dim(cfg.max_neighbors, cfg.lateral_obs)
     learner = _predictor_learner("uamp", cfg)
     env = HighwayEnv(cfg)
     try:
@@ -93,7 +90,7 @@ def test_uamp_observation_carries_the_predictors_distributions_and_records_its_t
     for tr in rollout.trajectories:
         assert tr.obs.shape == (tr.length, base + 5 * k) and tr.intents.shape == (tr.length, k, 5)
         np.testing.assert_array_equal(tr.obs[:, base:].reshape(tr.length, k, 5), tr.intents)
-        mask = hdv_mask(tr.obs[:, :base])
+        mask = hdv_mask(tr.obs[:, :base], cfg.lateral_obs)
         np.testing.assert_allclose(tr.intents.sum(-1)[mask], 1.0, atol=1e-5)
         assert (tr.intents[~mask] == 0).all()
         hdv_rows += int(mask.sum())
@@ -117,7 +114,7 @@ def test_hidden_intents_stay_out_of_the_observation_but_reach_the_trajectory(sma
     finally:
         env.close()
     tr = rollout.trajectories[0]
-    assert tr.obs.shape[1] == F.obs_dim(cfg.max_neighbors) and tr.intents.shape[1:] == (cfg.max_neighbors, 5)
+    assert tr.obs.shape[1] == F.obs_dim(cfg.max_neighbors, cfg.lateral_obs) and tr.intents.shape[1:] == (cfg.max_neighbors, 5)
     assert tr.intents.sum() > 0
 
 
@@ -147,7 +144,7 @@ def test_pis_shows_each_av_neighbour_the_primitive_it_then_takes(small):
     policy = LearnedPolicy(learner, "mappo-pis", cfg)
     policy.tracer = seen = _Seen()
     probe = make_augmenter("intent", cfg, learner.predictor)
-    base = F.obs_dim(cfg.max_neighbors)
+    base = F.obs_dim(cfg.max_neighbors, cfg.lateral_obs)
     env = HighwayEnv(cfg)
     shared_slots = changed = unsettled = 0
     previous: dict[str, int] = {}
@@ -221,7 +218,7 @@ def test_pis_intentions_settle_on_a_fixed_point_or_stop_after_the_last_round(sma
     cfg = _pis_config(small)
     learner = _predictor_learner("mappo-pis", cfg)
     aug = make_augmenter("pis", cfg, learner.predictor)
-    base = F.obs_dim(cfg.max_neighbors)
+    base = F.obs_dim(cfg.max_neighbors, cfg.lateral_obs)
     env = HighwayEnv(cfg)
     try:
         obs, infos = env.reset(seed=4)

@@ -14,7 +14,7 @@ from uamp.config import EnvConfig
 from uamp.env import features as F
 from uamp.primitives import N_PRIMITIVES, Primitive
 
-CFG = EnvConfig(neighbor_order="nearest")  # 3 lanes, 20 m/s, R = 100 m, K = 8, +2 / -3 m/s^2, 1 s, 0.1 s steps
+CFG = EnvConfig(neighbor_order="nearest", lateral_obs=False)  # wave 1's blocks; 3 lanes, 20 m/s, R = 100 m, K = 8, +2 / -3 m/s^2, 1 s, 0.1 s steps
 KW = transition_kwargs(CFG)
 """the hand-computed kinematics below are checked on wave 1's distance-sorted slots; the role
 slots have their own tests (the ``ROLES`` ones)"""
@@ -238,8 +238,9 @@ def test_bad_inputs_are_refused_and_padding_intents_ignored() -> None:
 def test_transition_kwargs_take_the_env_config() -> None:
     assert KW == dict(lanes=3, speed_limit_mps=20.0, radius_m=100.0, interval_s=1.0, accel_mps2=2.0,
                       decel_mps2=3.0, hdv_accel_mps2=HDV_ACCEL_MPS2, hdv_decel_mps2=HDV_DECEL_MPS2, step_s=0.1,
-                      neighbor_order="nearest", horizon_s=None)
+                      neighbor_order="nearest", horizon_s=None, lateral=False)
     assert transition_kwargs(EnvConfig())["neighbor_order"] == "roles"  # the env's default
+    assert transition_kwargs(EnvConfig())["lateral"] is True
     assert transition_kwargs(EnvConfig(), horizon_s=3.0)["horizon_s"] == 3.0
     assert (HDV_ACCEL_MPS2, HDV_DECEL_MPS2) == (0.9, 1.2)
 
@@ -310,6 +311,7 @@ def test_predicted_dx_matches_sumo_for_the_hdvs_actual_intents() -> None:
     with the labelled intents, 0.067 m assuming constant speed (every intent 'keep')."""
     env = uamp.make_env("3lane", seed=0)
     kw = transition_kwargs(env.config)
+    layout = F.ObservationLayout.for_env(env.config)
     policy = MVCMPolicy(env.config)
     errors: dict[str, list[float]] = {"labelled": [], "constant_speed": []}
     try:
@@ -323,11 +325,11 @@ def test_predicted_dx_matches_sumo_for_the_hdvs_actual_intents() -> None:
                     continue
                 labels = np.array(infos[agent]["intent_labels"])
                 prev_ids, next_ids = prev_infos[agent]["neighbor_ids"], infos[agent]["neighbor_ids"]
-                real = blocks(obs[agent])
+                real = layout.blocks(obs[agent])
                 for name, joint in (("labelled", np.maximum(labels, 0)), ("constant_speed", np.zeros(K, int))):
                     cf = counterfactual_transition(prev_obs[agent][None], np.array([Primitive.KEEP]),
                                                    joint[None, None], **kw)
-                    pred = blocks(cf.obs)[0, 0]
+                    pred = layout.blocks(cf.obs)[0, 0]
                     for slot, src in enumerate(cf.source_slot[0, 0]):
                         if src >= 0 and labels[src] >= 0 and prev_ids[src] in next_ids:
                             seen = real[next_ids.index(prev_ids[src])]

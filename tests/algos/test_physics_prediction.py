@@ -21,7 +21,7 @@ from uamp.scenarios.build import build_scenario, generate_demand
 from uamp.scenarios.styles import DRIVING_STYLES
 from uamp.sim.highway import HighwaySim
 
-CFG = EnvConfig()  # 3 lanes, 20 m/s, R = 100 m, K = 8, threshold 0.5 m/s^2, SUMO's speed factors (1, 0.1)
+CFG = EnvConfig(lateral_obs=False)  # blocks without lateral features; 3 lanes, 20 m/s, R = 100 m, K = 8, threshold 0.5 m/s^2, SUMO's speed factors (1, 0.1)
 K = CFG.max_neighbors
 V_LIM = CFG.scenario.speed_limit_mps
 R = CFG.perception_radius_m
@@ -191,7 +191,7 @@ def test_acceleration_rises_no_faster_than_the_jerk_bound() -> None:
 
 
 def test_a_stopped_hdv_cannot_decelerate_and_one_lane_roads_work() -> None:
-    one_lane = EnvConfig(scenario=ScenarioConfig(lanes=1))
+    one_lane = EnvConfig(scenario=ScenarioConfig(lanes=1), lateral_obs=False)
     obs = observe([(500.0, 0, 0.0, 0.0, True), (494.0, 0, 0.0, -3.0, False)], lanes=1)
     labels, accels = predict(obs, P, one_lane)
     assert labels[0] == Primitive.KEEP and accels[0] == pytest.approx(0.0)

@@ -17,7 +17,7 @@ from uamp.env import EXITS
 from uamp.env import features as F
 from uamp.primitives import Primitive
 
-CFG = EnvConfig()  # 3 lanes, 20 m/s, R = 100 m, K = 8, +2 / -3 m/s^2, 1 s decisions
+CFG = EnvConfig(lateral_obs=False)  # blocks without lateral features; 3 lanes, 20 m/s, R = 100 m, K = 8, +2 / -3 m/s^2, 1 s decisions
 V_LIM = CFG.scenario.speed_limit_mps
 R = CFG.perception_radius_m
 T25 = math.tanh(2.5)  # tanh(s_c / w) with s_c = 25 m, w = 10 m

@@ -25,10 +25,8 @@ from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.algos.variants import VARIANTS
 from uamp.cli import app
 from uamp.config import ConfigError, EnvConfig, RewardConfig, ScenarioConfig, to_dict
-from uamp.env import features as F
 from uamp.experiments.ray_backend import check_reachable
 from uamp.experiments.train import TrainConfig, Trainer
-from uamp.primitives import N_PRIMITIVES
 from uamp.scenarios import env_config_for
 
 SMALL_ARGS = ["--length-m", "300", "--num-avs", "3", "--warmup-s", "20", "--max-episode-s", "60",
@@ -226,10 +224,8 @@ def two_checkpoints(tmp_path_factory) -> dict[str, Path]:
     cfg = env_config_for("3lane", {"length_m": 300.0, "num_avs": 3})
     ppo = PPOConfig(hidden=(16,))
     out = {}
-    sc = cfg.scenario
     for method in ("ippo", "rmappo"):
-        dims = (VARIANTS[method].obs_dim(cfg), F.state_dim(sc.num_avs, sc.lanes, sc.length_m), N_PRIMITIVES)
-        out[method] = save_checkpoint(folder / f"{method}.pt", PPOLearner(VARIANTS[method], *dims, ppo),
+        out[method] = save_checkpoint(folder / f"{method}.pt", PPOLearner.for_env(VARIANTS[method], cfg, ppo),
                                       method=method, env_config=to_dict(cfg), iteration=1, agent_steps=10)
     return out
 

@@ -208,7 +208,10 @@ CASES = {
 @pytest.mark.parametrize("case", list(CASES))
 def test_each_cause_forced_in_a_scripted_episode(case, small, episode_runner):
     lanes, beside, offset_m, script, cause, (first, last), roles = CASES[case]
-    env = uamp.make_env("3lane", seed=1, lanes=lanes, **small)
+    # The scripts time their crashes in decisions for lane changes that happen at once (a staged
+    # HDV's 4 s lane change switches lanes 2 s in): the causes are classified on the lane
+    # index either way.
+    env = uamp.make_env("3lane", seed=1, lanes=lanes, lane_change_duration_s=0.0, **small)
     try:
         ep, st, records = staged_crash(env, episode_runner, beside=beside, offset_m=offset_m, script=script)
     finally:

@@ -112,8 +112,8 @@ def test_intent_labels_are_the_manoeuvre_each_hdv_neighbour_performed(small, epi
     that rose is a change to the *left* (3), one that fell to the right (4) -- and the
     vehicle's lateral position confirms it: the road runs along +x, so its left is +y.
     Otherwise the mean acceleration over the interval against +-0.5 m/s^2."""
-    env = uamp.make_env("3lane", seed=9, density_vph=3600, style_mix="aggressive",
-                        **{**small, "length_m": 600.0, "max_episode_s": 90.0})
+    env = uamp.make_env("3lane", seed=3, density_vph=3600, style_mix="aggressive",
+                        **{**small, "length_m": 600.0, "max_episode_s": 150.0})
     cfg = env.config
     before: dict[str, tuple[int, float, float]] = {}
     clock = {"before": 0.0}
@@ -147,11 +147,13 @@ def test_intent_labels_are_the_manoeuvre_each_hdv_neighbour_performed(small, epi
                         continue
                     (lane0, v0, y0), (lane1, v1, y1) = before[vid], now[vid]
                     if lane1 > lane0:
-                        assert y1 > y0 + 2.0  # moved one 3.2 m lane towards +y: to its left
+                        # moved towards +y, its left: 0.8 m in the interval of a 4 s lane change
+                        # (3.2 m / 4 s), a whole 3.2 m lane when lane changes are instantaneous
+                        assert y1 > y0 + 0.5
                         expected = Primitive.LEFT
                         tally["left"] += 1
                     elif lane1 < lane0:
-                        assert y1 < y0 - 2.0
+                        assert y1 < y0 - 0.5
                         expected = Primitive.RIGHT
                         tally["right"] += 1
                     elif (v1 - v0) / interval_s > 0.5:

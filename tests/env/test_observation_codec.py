@@ -116,8 +116,11 @@ def test_layout_is_the_envs_and_refuses_bad_settings_and_widths() -> None:
     assert (layout.max_neighbors, layout.lanes, layout.lane_scale) == (5, 4, 3)
     assert (layout.speed_limit_mps, layout.radius_m) == (env.config.scenario.speed_limit_mps,
                                                          env.config.perception_radius_m)
-    assert env.observation_space(env.possible_agents[0]).shape == (layout.dim,) == (4 + 5 * 7,)
-    assert F.EGO_COLUMN["density"] == 3 and F.NEIGHBOR_COLUMN["is_av"] == 6
+    assert env.observation_space(env.possible_agents[0]).shape == (layout.dim,) == (4 + 5 * 10,)
+    assert layout.lateral and layout.features[-3:] == ("dlat", "vlat", "blinker")
+    assert F.EGO_COLUMN["density"] == 3 and F.NEIGHBOR_COLUMN["is_av"] == 6 and F.NEIGHBOR_COLUMN["blinker"] == 9
+    assert F.ObservationLayout.for_obs(np.zeros((2, 4 + 3 * 10)), lanes=3, speed_limit_mps=V_LIM, radius_m=R_M,
+                                       lateral=True).max_neighbors == 3
     assert F.ObservationLayout.for_obs(np.zeros((2, 4 + 3 * 7)), lanes=3, speed_limit_mps=V_LIM,
                                        radius_m=R_M).max_neighbors == 3
     with pytest.raises(ValueError, match=r"obs has shape \(2, 10\): expected \[N, 4 \+ K \* 7\]"):

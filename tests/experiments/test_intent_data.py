@@ -14,14 +14,12 @@ import torch
 from typer.testing import CliRunner
 
 import uamp.cli.intent as C
-from uamp.algos.augment import augmented_obs_dim
 from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.algos.rollout import run_episode
 from uamp.algos.rule_based import MVCMPolicy
 from uamp.algos.variants import VARIANTS
 from uamp.config import build_env_config
 from uamp.env import HighwayEnv
-from uamp.env import features as F
 from uamp.experiments import intent as I
 from uamp.models import intent_rows as rows_module
 from uamp.models.intent import IntentTracker, PredictorConfig
@@ -201,10 +199,8 @@ def test_the_rollout_records_the_rows_the_offline_recording_of_its_actions_gives
     """run_episode (UAMP, the predictor's own graph inputs) and record_episodes replaying its
     actions (inputs recomputed from the observations) write the same rows, bit for bit."""
     cfg = small_config()
-    sc = cfg.scenario
     torch.manual_seed(0)
-    learner = PPOLearner(VARIANTS["uamp"], augmented_obs_dim("intent", cfg),
-                         F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPOConfig(hidden=(32, 32)))
+    learner = PPOLearner.for_env(VARIANTS["uamp"], cfg, PPOConfig(hidden=(32, 32)))
     env = HighwayEnv(cfg)
     played: list[dict[str, int]] = []
     step = env.step

@@ -13,7 +13,6 @@ from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.algos.variants import VARIANTS
 from uamp.cli import app
 from uamp.config import build_env_config, to_dict
-from uamp.env import features as F
 from uamp.scenarios import load_preset
 
 ARGS = ["--episodes", "2", "--length-m", "300", "--num-avs", "3"]
@@ -21,10 +20,8 @@ ARGS = ["--episodes", "2", "--length-m", "300", "--num-avs", "3"]
 
 def _checkpoint(small, tmp_path, method):
     cfg = build_env_config(None, {**load_preset("3lane"), **small})
-    sc = cfg.scenario
     torch.manual_seed(0)
-    learner = PPOLearner(VARIANTS[method], VARIANTS[method].obs_dim(cfg),
-                         F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5, PPOConfig(hidden=(32, 32)))
+    learner = PPOLearner.for_env(VARIANTS[method], cfg, PPOConfig(hidden=(32, 32)))
     return save_checkpoint(tmp_path / f"{method}.pt", learner, method=method, env_config=to_dict(cfg), iteration=0,
                            agent_steps=0)
 

@@ -56,7 +56,7 @@ def test_centralised_critic_receives_state_and_decentralised_one_does_not(small,
     env = RecordingEnv(cfg)
     env.states = []
     sc = cfg.scenario
-    obs_dim, state_dim = F.obs_dim(cfg.max_neighbors), F.state_dim(sc.num_avs, sc.lanes, sc.length_m)
+    obs_dim, state_dim = F.obs_dim(cfg.max_neighbors, cfg.lateral_obs), F.state_dim(sc.num_avs, sc.lanes, sc.length_m)
     learner = PPOLearner(VARIANTS[method], obs_dim, state_dim, 5, SMALL_PPO)
     try:
         rollout = run_episode(env, learner, seed=1, rng=np.random.default_rng(0))
@@ -164,7 +164,7 @@ def test_corrupted_or_mismatched_checkpoints_are_refused(small, tmp_path):
         load_checkpoint(tmp_path / "missing.pt")
     cfg = build_env_config(None, {**load_preset("3lane"), **small})
     sc = cfg.scenario
-    dims = (F.obs_dim(cfg.max_neighbors), F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5)
+    dims = (F.obs_dim(cfg.max_neighbors, cfg.lateral_obs), F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5)
     good = save_checkpoint(tmp_path / "ippo.pt", PPOLearner(VARIANTS["ippo"], *dims, SMALL_PPO), method="ippo",
                            env_config=to_dict(cfg), iteration=1, agent_steps=10)
     truncated = tmp_path / "truncated.pt"
@@ -382,9 +382,8 @@ def test_a_worker_loads_each_iterations_weights_once_and_a_new_blob_always(small
     from uamp.experiments import train as train_mod
 
     cfg = build_env_config(None, {**load_preset("3lane"), **small})
-    sc = cfg.scenario
-    dims = [F.obs_dim(cfg.max_neighbors), F.state_dim(sc.num_avs, sc.lanes, sc.length_m), 5]
-    source = PPOLearner(VARIANTS["ippo"], *dims, SMALL_PPO)
+    source = PPOLearner.for_env(VARIANTS["ippo"], cfg, SMALL_PPO)
+    dims = [source.obs_dim, source.state_dim, source.n_actions, source.predictor_features]
     args = {"env": to_dict(cfg), "variant": "ippo", "ppo": to_dict(SMALL_PPO), "dims": dims,
             "weights": train_mod._weights_blob(source)}
     monkeypatch.setattr(train_mod, "_CACHE", {})

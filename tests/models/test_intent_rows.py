@@ -17,7 +17,8 @@ from uamp.scenarios import load_preset
 from uamp.scenarios.build import LANE_WIDTH_M
 
 K, R_M, V_LIM = 3, 100.0, 20.0
-CFG = build_env_config(None, {**load_preset("3lane"), "max_neighbors": K, "neighbor_order": "nearest"})
+CFG = build_env_config(None, {**load_preset("3lane"), "max_neighbors": K, "neighbor_order": "nearest",
+                                "lateral_obs": False})  # hand-built observations without lateral features
 LW = LANE_WIDTH_M
 
 

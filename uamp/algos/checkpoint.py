@@ -19,6 +19,7 @@ from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.algos.variants import VARIANTS
 from uamp.atomic import plain, read_torch_payload, write_torch_payload
 from uamp.config import EnvConfig, from_dict, to_dict
+from uamp.models.intent import FEATURE_DIM
 
 FORMAT = "uamp-checkpoint"
 VERSION = 1
@@ -35,6 +36,7 @@ def save_checkpoint(path: Path, learner: PPOLearner, *, method: str, env_config:
     payload = {
         "format": FORMAT, "version": VERSION, "method": method, "variant": learner.variant.name,
         "obs_dim": learner.obs_dim, "state_dim": learner.state_dim, "n_actions": learner.n_actions,
+        "predictor_features": learner.predictor_features,
         "ppo": plain(to_dict(learner.config)), "env_config": plain(dict(env_config)),
         "learner": learner.state_dict(), "iteration": int(iteration), "agent_steps": int(agent_steps),
         "rng": {"torch": torch.get_rng_state()}, "extra": plain(dict(extra or {})),
@@ -63,12 +65,14 @@ def learner_from_checkpoint(payload: Mapping[str, Any], *, method: str | None = 
         raise CheckpointError(f"checkpoint was trained with method {payload['method']!r}, not {method!r}")
     if obs_dim is not None and payload["obs_dim"] != obs_dim:
         raise CheckpointError(f"checkpoint expects observations of size {payload['obs_dim']}, but this "
-                              f"scenario gives {obs_dim} (max_neighbors differs?)")
+                              f"scenario gives {obs_dim} (max_neighbors or lateral_obs differ?)")
     if state_dim is not None and VARIANTS[payload["variant"]].centralized_critic and payload["state_dim"] != state_dim:
         raise CheckpointError(f"checkpoint expects a global state of size {payload['state_dim']}, but this "
                               f"scenario gives {state_dim} (lanes, length or AV count differ?)")
+    # A checkpoint from before lateral observations has no predictor_features: its predictor read 7.
     learner = PPOLearner(VARIANTS[payload["variant"]], payload["obs_dim"], payload["state_dim"],
-                         payload["n_actions"], from_dict(PPOConfig, payload["ppo"]))
+                         payload["n_actions"], from_dict(PPOConfig, payload["ppo"]),
+                         payload.get("predictor_features", FEATURE_DIM))
     try:
         learner.load_state_dict(payload["learner"])
     except (RuntimeError, KeyError) as exc:

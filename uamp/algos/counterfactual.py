@@ -76,6 +76,12 @@ Assumptions (this is the model the paper left open):
    be seen from the observation either.
 8. **Local density** (ego feature 3) is kept: it counts vehicles the
    observation does not hold.
+10. **Lateral features** (``lateral``, :data:`uamp.env.features.LATERAL_FEATURES`). f's
+   lane changes stay instantaneous (the label of a lane change is the switch of the lane
+   index, which a 4 s manoeuvre makes halfway through), so a neighbour whose sampled intent
+   changes lane ends the horizon on its new lane's centre line, with no lateral speed and its
+   blinker off; every other neighbour keeps its offset, lateral speed and blinker, as it
+   keeps its lane. The crash check reads lanes, not offsets.
 """
 
 from __future__ import annotations
@@ -119,7 +125,8 @@ def transition_kwargs(config: EnvConfig, *, hdv_accel_mps2: float = HDV_ACCEL_MP
                 radius_m=config.perception_radius_m, interval_s=config.decision_interval_s,
                 accel_mps2=config.accel_mps2, decel_mps2=config.decel_mps2,
                 hdv_accel_mps2=hdv_accel_mps2, hdv_decel_mps2=hdv_decel_mps2,
-                step_s=config.step_length_s, neighbor_order=config.neighbor_order, horizon_s=horizon_s)
+                step_s=config.step_length_s, neighbor_order=config.neighbor_order, horizon_s=horizon_s,
+                lateral=config.lateral_obs)
 
 
 def euler_distance_m(speed_mps: np.ndarray, rate_mps2: np.ndarray, *, interval_s: float,
@@ -158,13 +165,15 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
                               decel_mps2: float, hdv_accel_mps2: float, hdv_decel_mps2: float,
                               step_s: float = 0.0,
                               neighbor_order: str = EnvConfig.neighbor_order, horizon_s: float | None = None,
-                              vehicle_length_m: float = VEHICLE_LENGTH_M) -> Counterfactual:
+                              vehicle_length_m: float = VEHICLE_LENGTH_M, lateral: bool = False) -> Counterfactual:
     """Next observations [N, S, D], where each neighbour went and whether the ego crashed, for
     each of the S joint intents ``hdv_intents`` [N, S, K] (primitive per neighbour slot; ignored
     for padding and AV slots) and the egos' primitives ``ego_actions`` [N]; ``neighbor_order`` is
     the env's (``EnvConfig.neighbor_order``), the slots of ``obs`` and of the result; ``horizon_s``
-    (None: ``interval_s``) how far f looks ahead. Module docstring."""
-    layout = F.ObservationLayout.for_obs(obs, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m)
+    (None: ``interval_s``) how far f looks ahead; ``lateral``: the observations' blocks carry the
+    lateral features (``EnvConfig.lateral_obs``). Module docstring."""
+    layout = F.ObservationLayout.for_obs(obs, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m,
+                                         lateral=lateral)
     ego_actions = np.asarray(ego_actions)
     hdv_intents = np.asarray(hdv_intents)
     n, k = len(obs), layout.max_neighbors
@@ -242,11 +251,17 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     # the vehicles in distance order, as wave 1 did, so that 'nearest' is its result bit for bit.
     order = np.where(filled, source, np.argsort(seen_dist, axis=2, kind="stable"))
     take = lambda arr: np.take_along_axis(arr, order, axis=2)  # noqa: E731
+    side = {}
+    if lateral:  # assumption 10: a lane change is done at the horizon, everything else held
+        changing = shift != 0
+        held = lambda arr: np.where(changing, 0, arr[:, None, :])  # noqa: E731
+        side = dict(dlat_m=take(held(now.dlat_m)), vlat_mps=take(held(now.vlat_mps)),
+                    blinker=take(held(now.blinker)))
     out = layout.encode(
         ego_speed_mps=ego_v_next[:, None], ego_accel_mps2=ego_rate[:, None], ego_lane=ego_lane_next[:, None],
         density=now.density[:, None], present=filled, dx_m=take(x_next), dlane=take(dlane_next),
         dspeed_mps=take(v_next) - ego_v_next[:, None, None], daccel_mps2=take(rate) - ego_rate[:, None, None],
-        lane=take(lane_next), is_av=take(np.broadcast_to(is_av[:, None, :], (n, s, k))))
+        lane=take(lane_next), is_av=take(np.broadcast_to(is_av[:, None, :], (n, s, k))), **side)
     return Counterfactual(out, source, crash)
 
 
@@ -254,10 +269,11 @@ def counterfactual_next_obs(obs: np.ndarray, ego_actions: np.ndarray, hdv_intent
                             speed_limit_mps: float, radius_m: float, interval_s: float, accel_mps2: float,
                             decel_mps2: float, hdv_accel_mps2: float, hdv_decel_mps2: float,
                             step_s: float = 0.0, neighbor_order: str = EnvConfig.neighbor_order,
-                            horizon_s: float | None = None) -> np.ndarray:
+                            horizon_s: float | None = None, lateral: bool = False) -> np.ndarray:
     """õ(t+1) = f(o_t, a_auto, a_hdv) (paper eq. 14): [N, S, D] float32 for
     ``obs`` [N, D], ``ego_actions`` [N] and ``hdv_intents`` [N, S, K] (module docstring)."""
     return counterfactual_transition(
         obs, ego_actions, hdv_intents, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m,
         interval_s=interval_s, accel_mps2=accel_mps2, decel_mps2=decel_mps2, hdv_accel_mps2=hdv_accel_mps2,
-        hdv_decel_mps2=hdv_decel_mps2, step_s=step_s, neighbor_order=neighbor_order, horizon_s=horizon_s).obs
+        hdv_decel_mps2=hdv_decel_mps2, step_s=step_s, neighbor_order=neighbor_order, horizon_s=horizon_s,
+        lateral=lateral).obs

@@ -63,6 +63,12 @@ what the env labels: the manoeuvre performed over the next decision interval
   least 5 s of a free right lane), so none is predicted. LC2013's condition
   of 20 s of road ahead is not checked (the observation holds no position on
   the road).
+* **A lane change under way** (observations with lateral features,
+  ``EnvConfig.lateral_obs``): kinematics, not behaviour. SUMO switches a
+  vehicle's lane index when its offset from the lane's centre passes half a
+  lane, so an HDV moving away from its centre line (offset and lateral speed
+  of one sign) whose offset + lateral speed x interval reaches 1.6 m changes
+  lane in the interval, to that side. This wins over everything else.
 
 From accelerations to primitives, as the env labels what HDVs did: a
 predicted lane change wins; else accelerate if the predicted mean acceleration
@@ -126,6 +132,7 @@ from uamp.config import SPEED_FACTOR_MAX, SPEED_FACTOR_MIN, STYLES, EnvConfig, S
 from uamp.env import features as F
 from uamp.primitives import N_PRIMITIVES, Primitive
 from uamp.scenarios.styles import DRIVING_STYLES
+from uamp.scenarios.build import LANE_WIDTH_M
 
 EMERGENCY_DECEL_MPS2 = 9.0
 """hardest braking a prediction may ask for [m/s^2] (SUMO passenger emergencyDecel)"""
@@ -269,7 +276,7 @@ def _predict(obs: np.ndarray, config: EnvConfig, params: PhysicsParams) -> tuple
     HDV slots)."""
     sc = config.scenario
     layout = F.ObservationLayout.for_obs(obs, lanes=sc.lanes, speed_limit_mps=sc.speed_limit_mps,
-                                         radius_m=config.perception_radius_m)
+                                         radius_m=config.perception_radius_m, lateral=config.lateral_obs)
     seen = layout.decode(obs)
     n, k = seen.present.shape
     m = k + 1  # vehicle 0 is the ego, 1..K the neighbour slots
@@ -335,6 +342,12 @@ def _predict(obs: np.ndarray, config: EnvConfig, params: PhysicsParams) -> tuple
     safe = ((new_lead < 0) | (front_gap >= secure_gap_m(v, _gather(v, jl), p) / p.lc_assertive)) & \
            ((new_follow < 0) | (back_gap >= secure_gap_m(_gather(v, jf), v, p) / p.lc_assertive))
     labels = np.where(wants & safe, Primitive.LEFT, labels)
+    if layout.lateral:  # a lane change under way (module docstring)
+        dlat, vlat = seen.dlat_m, seen.vlat_mps
+        leaving = (dlat * vlat > 0) & (np.abs(dlat + vlat * config.decision_interval_s) >= LANE_WIDTH_M / 2)
+        under_way = np.where(leaving, np.where(vlat > 0, Primitive.LEFT, Primitive.RIGHT), -1)
+        under_way = np.concatenate([np.full((n, 1), -1), under_way], axis=1)
+        labels = np.where(under_way >= 0, under_way, labels)
     return np.where(hdv, labels, -1)[:, 1:], np.where(hdv, accel, 0.0)[:, 1:]
 
 

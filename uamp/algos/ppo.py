@@ -23,8 +23,11 @@ from uamp.algos.ppo_core import (TDTarget, ValueNorm, compute_advantages_and_ret
 from uamp.algos.ppo_config import PPOConfig
 from uamp.algos.ucvl import UCVLContext
 from uamp.algos.variants import Variant
-from uamp.models.intent import IntentPredictor
+from uamp.config import EnvConfig
+from uamp.env import features as F
+from uamp.models.intent import FEATURE_DIM, IntentPredictor, feature_dim
 from uamp.models.networks import NumpySequenceNet, SequenceNet, masked_logits
+from uamp.primitives import N_PRIMITIVES
 
 
 class Trajectory(NamedTuple):
@@ -109,8 +112,12 @@ class Acting:
 class PPOLearner:
     """Shared actor and critic for all AVs, with their optimiser and value normaliser."""
 
-    def __init__(self, variant: Variant, obs_dim: int, state_dim: int, n_actions: int, config: PPOConfig) -> None:
+    def __init__(self, variant: Variant, obs_dim: int, state_dim: int, n_actions: int, config: PPOConfig,
+                 predictor_features: int = FEATURE_DIM) -> None:
+        """``predictor_features``: the width of the intent predictor's per-HDV input
+        (:func:`uamp.models.intent.feature_dim` of the env's ``lateral_obs``)."""
         self.variant = variant
+        self.predictor_features = predictor_features
         self.config = config
         self.obs_dim, self.state_dim, self.n_actions = obs_dim, state_dim, n_actions
         self.critic_dim = variant.critic.dim(obs_dim, state_dim)
@@ -122,8 +129,16 @@ class PPOLearner:
         self.predictor: IntentPredictor | None = None
         self.predictor_optimizer: torch.optim.Optimizer | None = None
         if variant.uses_predictor:
-            self.predictor = IntentPredictor(hidden=config.predictor_hidden).eval()
+            self.predictor = IntentPredictor(predictor_features, hidden=config.predictor_hidden).eval()
             self.predictor_optimizer = torch.optim.Adam(self.predictor.parameters(), lr=config.predictor_lr)
+
+    @classmethod
+    def for_env(cls, variant: Variant, env_config: EnvConfig, config: PPOConfig) -> "PPOLearner":
+        """The learner of ``variant`` for envs built from ``env_config``: its observation (the
+        variant's augmentation), global state, primitives and intent-predictor input widths."""
+        sc = env_config.scenario
+        return cls(variant, variant.obs_dim(env_config), F.state_dim(sc.num_avs, sc.lanes, sc.length_m),
+                   N_PRIMITIVES, config, feature_dim(env_config.lateral_obs))
 
     @property
     def td_target(self) -> TDTarget:

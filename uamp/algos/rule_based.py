@@ -281,7 +281,7 @@ def sight_distance_m(observation: np.ndarray, layout: F.ObservationLayout) -> fl
     # difference of seen.distance_m: the same on 2, 3 and 5 lanes, but on 4 and 6 lanes
     # 1/3 and 1/5 are inexact in float32 and the two differ in the last bits. Kept as
     # MVCM has always computed it.
-    stored_dlane = F.neighbor_blocks(np.asarray(observation, dtype=np.float64))[:, F.NEIGHBOR_COLUMN["dlane"]]
+    stored_dlane = layout.blocks(np.asarray(observation, dtype=np.float64))[:, F.NEIGHBOR_COLUMN["dlane"]]
     lateral_m = stored_dlane * layout.lane_scale * LANE_WIDTH_M
     return float(min(np.hypot(seen.dx_m, lateral_m).max(), layout.radius_m))
 

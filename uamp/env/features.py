@@ -11,7 +11,11 @@ Observation layout (paper section 2; docs/design.md, 'Observation'), float32,
 every feature scaled to about [-1, 1]:
 
     ego (4):        speed / v_lim, accel / 3 m/s^2, lane / (lanes-1), local density
-    per neighbour:  present, dx / R, dlane / (lanes-1) ... see NEIGHBOR_FEATURES
+    per neighbour:  present, dx / R, dlane / (lanes-1) ... see NEIGHBOR_FEATURES,
+                    then, with ``EnvConfig.lateral_obs``, the LATERAL_FEATURES:
+                    dlat / 1.6 m (the vehicle's offset from its lane's centre line,
+                    + = left), vlat / 1 m/s (its lateral speed, + = left) and its
+                    blinker (+1 left, -1 right, 0 off)
 
 ``R`` is the perception radius, ``v_lim`` the speed limit. Which vehicle sits
 in which slot is :func:`select_slots`' (``EnvConfig.neighbor_order``), among the
@@ -41,7 +45,13 @@ from uamp.primitives import Primitive
 from uamp.scenarios.build import LANE_WIDTH_M
 
 EGO_FEATURES: tuple[str, ...] = ("speed", "accel", "lane", "density")
-NEIGHBOR_FEATURES: tuple[str, ...] = ("present", "dx", "dlane", "dspeed", "daccel", "lane", "is_av")
+BASE_NEIGHBOR_FEATURES: tuple[str, ...] = ("present", "dx", "dlane", "dspeed", "daccel", "lane", "is_av")
+"""the features of every neighbour block (wave 1's whole block)"""
+LATERAL_FEATURES: tuple[str, ...] = ("dlat", "vlat", "blinker")
+"""the features a block ends with under ``EnvConfig.lateral_obs``: how a lane change shows
+before the lane index switches (docs/design.md, 'Observation')"""
+NEIGHBOR_FEATURES: tuple[str, ...] = BASE_NEIGHBOR_FEATURES + LATERAL_FEATURES
+"""the columns of a neighbour block with lateral features; without, its first 7"""
 EGO_COLUMN: Mapping[str, int] = MappingProxyType({name: i for i, name in enumerate(EGO_FEATURES)})
 """index of each ego feature in the observation"""
 NEIGHBOR_COLUMN: Mapping[str, int] = MappingProxyType({name: i for i, name in enumerate(NEIGHBOR_FEATURES)})
@@ -52,6 +62,11 @@ _ROLE_GEOMETRY: Mapping[str, tuple[int, bool]] = MappingProxyType({
     "leader": (0, True), "follower": (0, False), "left_leader": (1, True), "left_follower": (1, False),
     "right_leader": (-1, True), "right_follower": (-1, False)})
 """per role: (lane offset, ahead); index + 1 is the lane to the left (SUMO lane 0 is the rightmost)"""
+LATERAL_OFFSET_SCALE_M = LANE_WIDTH_M / 2.0
+"""lateral offset from the lane's centre that maps to 1.0: half a lane [m]"""
+LATERAL_SPEED_SCALE_MPS = 1.0
+"""lateral speed that maps to 1.0 [m/s] (an HDV changing lane moves sideways at 3.2 m / the
+manoeuvre's duration, 0.8 m/s for 4 s)"""
 ACCEL_SCALE_MPS2 = 3.0
 """acceleration that maps to 1.0 in observations and reward terms [m/s^2]"""
 JAM_SPACING_M = 7.5
@@ -60,11 +75,16 @@ STATE_CELL_M = 50.0
 """length of one cell of the global state's HDV occupancy grid [m]"""
 
 _N_EGO = len(EGO_FEATURES)
-_N_NB = len(NEIGHBOR_FEATURES)
+_N_NB = len(BASE_NEIGHBOR_FEATURES)
 
 
-def obs_dim(max_neighbors: int) -> int:
-    return _N_EGO + max_neighbors * _N_NB
+def block_width(lateral: bool = False) -> int:
+    """Columns of one neighbour block: 7, or 10 with the lateral features."""
+    return _N_NB + (len(LATERAL_FEATURES) if lateral else 0)
+
+
+def obs_dim(max_neighbors: int, lateral: bool = False) -> int:
+    return _N_EGO + max_neighbors * block_width(lateral)
 
 
 def slot_distance_m(dx_m: np.ndarray, dlane: np.ndarray) -> np.ndarray:
@@ -74,16 +94,17 @@ def slot_distance_m(dx_m: np.ndarray, dlane: np.ndarray) -> np.ndarray:
     return np.hypot(dx_m, dlane * LANE_WIDTH_M)
 
 
-def neighbor_blocks(obs: np.ndarray, max_neighbors: int | None = None) -> np.ndarray:
-    """The neighbour blocks ``[..., K, len(NEIGHBOR_FEATURES)]`` of observations
-    ``[..., D]``, as they are stored (scaled, same dtype); K from the width, or
-    checked against ``max_neighbors``."""
+def neighbor_blocks(obs: np.ndarray, max_neighbors: int | None = None, *, lateral: bool = False) -> np.ndarray:
+    """The neighbour blocks ``[..., K, block_width(lateral)]`` of observations ``[..., D]``, as
+    they are stored (scaled, same dtype); K from the width, or checked against ``max_neighbors``."""
     obs = np.asarray(obs)
-    k, rest = divmod((obs.shape[-1] if obs.ndim else 0) - _N_EGO, _N_NB)
+    width = block_width(lateral)
+    k, rest = divmod((obs.shape[-1] if obs.ndim else 0) - _N_EGO, width)
     if obs.ndim < 1 or rest or k < 0 or (max_neighbors is not None and k != max_neighbors):
-        raise ValueError(f"obs has shape {obs.shape}: expected [..., {_N_EGO} + K * {_N_NB}]"
+        raise ValueError(f"obs has shape {obs.shape}: expected [..., {_N_EGO} + K * {width}]"
+                         + (" (neighbour blocks with the lateral features)" if lateral else "")
                          + (f" with K = max_neighbors = {max_neighbors}" if max_neighbors is not None else ""))
-    return obs[..., _N_EGO:].reshape(*obs.shape[:-1], k, _N_NB)
+    return obs[..., _N_EGO:].reshape(*obs.shape[:-1], k, width)
 
 
 class DecodedObs(NamedTuple):
@@ -123,6 +144,12 @@ class DecodedObs(NamedTuple):
     the last bit (the transition model of ``uamp.algos.counterfactual`` reads it so)"""
     distance_m: np.ndarray
     """[..., K] Euclidean distance from the ego (:func:`slot_distance_m`) [m], inf for padding"""
+    dlat_m: np.ndarray
+    """[..., K] the vehicle's offset from its lane's centre line [m], + = left (0 without lateral features)"""
+    vlat_mps: np.ndarray
+    """[..., K] the vehicle's lateral speed [m/s], + = left (0 without lateral features)"""
+    blinker: np.ndarray
+    """[..., K] int64 its blinker: +1 left, -1 right, 0 off (0 without lateral features)"""
 
     @property
     def hdv(self) -> np.ndarray:
@@ -150,12 +177,15 @@ class ObservationLayout:
     """v_lim, the scale of speeds [m/s]"""
     radius_m: float
     """R, the perception radius and the scale of dx [m]"""
+    lateral: bool = False
+    """the blocks end with the :data:`LATERAL_FEATURES` (``EnvConfig.lateral_obs``)"""
 
     def __post_init__(self) -> None:
         checks = (("max_neighbors", _is_int(self.max_neighbors) and self.max_neighbors >= 0, "an integer >= 0"),
                   ("lanes", _is_int(self.lanes) and self.lanes >= 1, "an integer >= 1"),
                   ("speed_limit_mps", self.speed_limit_mps > 0, "a positive speed in m/s"),
-                  ("radius_m", self.radius_m > 0, "a positive distance in m"))
+                  ("radius_m", self.radius_m > 0, "a positive distance in m"),
+                  ("lateral", isinstance(self.lateral, (bool, np.bool_)), "True or False"))
         for name, ok, allowed in checks:
             if not ok:
                 raise ValueError(f"invalid {name}={getattr(self, name)!r}: {allowed}")
@@ -164,20 +194,33 @@ class ObservationLayout:
     def for_env(cls, config: EnvConfig) -> ObservationLayout:
         """The layout of the env's observations."""
         sc = config.scenario
-        return cls(config.max_neighbors, sc.lanes, sc.speed_limit_mps, config.perception_radius_m)
+        return cls(config.max_neighbors, sc.lanes, sc.speed_limit_mps, config.perception_radius_m,
+                   config.lateral_obs)
 
     @classmethod
-    def for_obs(cls, obs: np.ndarray, *, lanes: int, speed_limit_mps: float, radius_m: float) -> ObservationLayout:
+    def for_obs(cls, obs: np.ndarray, *, lanes: int, speed_limit_mps: float, radius_m: float,
+                lateral: bool = False) -> ObservationLayout:
         """The layout of an observation batch ``[N, D]``, K from its width."""
         shape = np.shape(obs)
-        if len(shape) != 2 or shape[1] < _N_EGO or (shape[1] - _N_EGO) % _N_NB:
-            raise ValueError(f"obs has shape {shape}: expected [N, {_N_EGO} + K * {_N_NB}]")
-        return cls((shape[1] - _N_EGO) // _N_NB, lanes, speed_limit_mps, radius_m)
+        width = block_width(lateral)
+        if len(shape) != 2 or shape[1] < _N_EGO or (shape[1] - _N_EGO) % width:
+            raise ValueError(f"obs has shape {shape}: expected [N, {_N_EGO} + K * {width}]"
+                             + (" (neighbour blocks with the lateral features)" if lateral else ""))
+        return cls((shape[1] - _N_EGO) // width, lanes, speed_limit_mps, radius_m, lateral)
 
     @property
     def dim(self) -> int:
         """D, the width of one observation."""
-        return obs_dim(self.max_neighbors)
+        return obs_dim(self.max_neighbors, self.lateral)
+
+    @property
+    def features(self) -> tuple[str, ...]:
+        """The columns of one neighbour block."""
+        return NEIGHBOR_FEATURES[:block_width(self.lateral)]
+
+    def blocks(self, obs: np.ndarray) -> np.ndarray:
+        """The stored neighbour blocks ``[..., K, len(features)]`` of observations ``[..., D]``."""
+        return neighbor_blocks(obs, self.max_neighbors, lateral=self.lateral)
 
     @property
     def lane_scale(self) -> int:
@@ -187,10 +230,18 @@ class ObservationLayout:
     def encode(self, *, ego_speed_mps: np.ndarray, ego_accel_mps2: np.ndarray, ego_lane: np.ndarray,
                density: np.ndarray, present: np.ndarray, dx_m: np.ndarray, dlane: np.ndarray,
                dspeed_mps: np.ndarray, daccel_mps2: np.ndarray, lane: np.ndarray,
-               is_av: np.ndarray) -> np.ndarray:
+               is_av: np.ndarray, dlat_m: np.ndarray | None = None, vlat_mps: np.ndarray | None = None,
+               blinker: np.ndarray | None = None) -> np.ndarray:
         """Observations ``[..., D]`` float32 from the fields of :class:`DecodedObs`: the slot
         fields ``[..., K]``, the ego fields broadcast against their leading shape ``[...]``.
-        Slots that are not ``present`` are stored as zeros."""
+        Slots that are not ``present`` are stored as zeros. The lateral fields are required
+        with ``lateral`` and refused without it."""
+        given = [name for name, value in (("dlat_m", dlat_m), ("vlat_mps", vlat_mps), ("blinker", blinker))
+                 if value is not None]
+        if self.lateral and len(given) < 3:
+            raise ValueError("a layout with lateral features needs dlat_m, vlat_mps and blinker")
+        if not self.lateral and given:
+            raise ValueError(f"{', '.join(given)} given to a layout without lateral features (lateral=False)")
         present = np.asarray(present, dtype=bool)
         if present.shape[-1:] != (self.max_neighbors,):
             raise ValueError(f"present has shape {present.shape}: expected [..., {self.max_neighbors}]")
@@ -203,7 +254,10 @@ class ObservationLayout:
         slot = {"present": present.astype(np.float64), "dx": dx_m / self.radius_m, "dlane": dlane / self.lane_scale,
                 "dspeed": dspeed_mps / self.speed_limit_mps, "daccel": daccel_mps2 / ACCEL_SCALE_MPS2,
                 "lane": lane / self.lane_scale, "is_av": np.asarray(is_av).astype(np.float64)}
-        block = np.stack([np.broadcast_to(slot[name], present.shape) for name in NEIGHBOR_FEATURES],
+        if self.lateral:
+            slot.update(dlat=dlat_m / LATERAL_OFFSET_SCALE_M, vlat=vlat_mps / LATERAL_SPEED_SCALE_MPS,
+                        blinker=np.asarray(blinker).astype(np.float64))
+        block = np.stack([np.broadcast_to(slot[name], present.shape) for name in self.features],
                          axis=-1) * present[..., None]
         obs[..., _N_EGO:] = block.reshape(*lead, -1)
         return obs
@@ -211,9 +265,11 @@ class ObservationLayout:
     def decode(self, obs: np.ndarray) -> DecodedObs:
         """The physical fields of observations ``[..., D]`` (computed in float64)."""
         obs = np.asarray(obs, dtype=np.float64)
-        nb = neighbor_blocks(obs, self.max_neighbors)
+        nb = self.blocks(obs)
         ego = {name: obs[..., i] for name, i in EGO_COLUMN.items()}
-        slot = {name: nb[..., i] for name, i in NEIGHBOR_COLUMN.items()}
+        slot = {name: nb[..., i] for i, name in enumerate(self.features)}
+        if not self.lateral:
+            slot.update({name: np.zeros(nb.shape[:-1]) for name in LATERAL_FEATURES})
         v_lim, scale = self.speed_limit_mps, self.lane_scale
         ego_speed = ego["speed"] * v_lim
         present = slot["present"] > 0.5
@@ -235,6 +291,9 @@ class ObservationLayout:
             speed_mps=ego_speed[..., None] + dspeed,
             accel_mps2=(ego["accel"][..., None] + slot["daccel"]) * ACCEL_SCALE_MPS2,
             distance_m=np.where(present, slot_distance_m(dx_m, dlane), np.inf),
+            dlat_m=slot["dlat"] * LATERAL_OFFSET_SCALE_M,
+            vlat_mps=slot["vlat"] * LATERAL_SPEED_SCALE_MPS,
+            blinker=np.rint(slot["blinker"]).astype(np.int64),
         )
 
 
@@ -335,16 +394,24 @@ def neighborhood(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, ego_r
 
 def observations(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,
                  is_av: np.ndarray, ego_rows: np.ndarray, neighbor_rows: np.ndarray, density: np.ndarray, *,
-                 lanes: int, speed_limit_mps: float, radius_m: float) -> np.ndarray:
-    """Observation vectors [A, obs_dim] for the ego rows (module docstring)."""
-    layout = ObservationLayout(neighbor_rows.shape[1], lanes, speed_limit_mps, radius_m)
+                 lanes: int, speed_limit_mps: float, radius_m: float, lat_m: np.ndarray | None = None,
+                 lat_speed_mps: np.ndarray | None = None, blinker: np.ndarray | None = None) -> np.ndarray:
+    """Observation vectors [A, obs_dim] for the ego rows (module docstring); with the per-vehicle
+    ``lat_m``, ``lat_speed_mps`` and ``blinker`` (:class:`~uamp.sim.highway.Snapshot`) the blocks
+    carry the lateral features."""
+    lateral = lat_m is not None
+    layout = ObservationLayout(neighbor_rows.shape[1], lanes, speed_limit_mps, radius_m, lateral)
     present = neighbor_rows >= 0
     rows = np.where(present, neighbor_rows, 0)
     ego = ego_rows[:, None]
+    side = {}
+    if lateral:
+        side = dict(dlat_m=lat_m[rows], vlat_mps=lat_speed_mps[rows], blinker=blinker[rows])
     return layout.encode(ego_speed_mps=speed_mps[ego_rows], ego_accel_mps2=accel_mps2[ego_rows],
                          ego_lane=lane[ego_rows], density=density, present=present, dx_m=x_m[rows] - x_m[ego],
                          dlane=lane[rows] - lane[ego], dspeed_mps=speed_mps[rows] - speed_mps[ego],
-                         daccel_mps2=accel_mps2[rows] - accel_mps2[ego], lane=lane[rows], is_av=is_av[rows])
+                         daccel_mps2=accel_mps2[rows] - accel_mps2[ego], lane=lane[rows], is_av=is_av[rows],
+                         **side)
 
 
 def intent_labels(lane_before: np.ndarray, lane_after: np.ndarray, speed_before_mps: np.ndarray,

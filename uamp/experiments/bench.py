@@ -33,12 +33,10 @@ from uamp.algos.registry import LEARNED_METHODS, PAPER_NAMES, RULE_BASED_METHODS
 from uamp.algos.rule_based import REFERENCES, MVCMPolicy
 from uamp.algos.variants import VARIANTS
 from uamp.config import ConfigError, EnvConfig, check_seed
-from uamp.env import features as F
 from uamp.experiments.evaluate import degenerate_reference
 from uamp.experiments.grid import Cell, GridReport, UnreadableResult, cell_dir, read_result, run_grid
 from uamp.experiments.studies import Profile, Study, check_study, study
 from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics
-from uamp.primitives import N_PRIMITIVES
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
 from uamp.env import HighwayEnv
 from uamp.scenarios.build import build_scenario, generate_demand
@@ -542,8 +540,7 @@ def bench_inference(config: EnvConfig, *, episodes: int = InferBench.episodes, s
     threshold = int(np.ceil(0.9 * most)) if min_live is None else min_live
     chosen = [r for r in recorded if r[0] >= threshold]
     sc = config.scenario
-    learner = PPOLearner(VARIANTS["uamp"], VARIANTS["uamp"].obs_dim(config),
-                         F.state_dim(sc.num_avs, sc.lanes, sc.length_m), N_PRIMITIVES, PPOConfig())
+    learner = PPOLearner.for_env(VARIANTS["uamp"], config, PPOConfig())
     augmenter = VARIANTS["uamp"].augmentation.make(config, learner.predictor)
     acting = learner.acting()  # the numpy actor that rollouts and evaluation run
     predictor_s = policy_s = 0.0

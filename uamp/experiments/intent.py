@@ -43,7 +43,8 @@ from uamp.config import SEED_ALLOWED, EnvConfig, build_env_config, from_dict, is
 from uamp.primitives import ACTIONS, N_PRIMITIVES, Primitive
 from uamp.uncertainty import DEFAULT_ALPHA_PER_M, epsilon
 from uamp.env import HighwayEnv
-from uamp.models.intent import HIDDEN, INTENT_FEATURES, IntentPredictor, PredictorConfig, intent_probs
+from uamp.models.intent import (HIDDEN, INTENT_FEATURES, LATERAL_INTENT_FEATURES, IntentPredictor, PredictorConfig,
+                                feature_dim, intent_probs)
 # The row layout and its container live with the recorder; they stay importable from here.
 from uamp.models.intent_rows import (ARRAYS, DATA_FORMAT, DATA_VERSION, STYLE_CODE, IntentDataset,
                                      IntentRowRecorder)
@@ -98,9 +99,10 @@ def load_dataset(path: Path) -> IntentDataset:
                 or (name == "adjacency" and a.shape[2] != k):
             raise IntentDataError(f"dataset {path}: array {name} has dtype {a.dtype} and shape {a.shape}, "
                                   f"expected {np.dtype(dtype)} with {ndim} dims, {n} rows and {k} slots")
-    if stored["features"].shape[2] != len(INTENT_FEATURES):
+    if stored["features"].shape[2] not in (feature_dim(False), feature_dim(True)):
         raise IntentDataError(f"dataset {path} has {stored['features'].shape[2]} features per slot, this uamp uses "
-                              f"{len(INTENT_FEATURES)} ({', '.join(INTENT_FEATURES)})")
+                              f"{feature_dim(False)} ({', '.join(INTENT_FEATURES)}) or, with lateral observations, "
+                              f"{feature_dim(True)} (also {', '.join(LATERAL_INTENT_FEATURES)})")
     labels = stored["labels"]
     if labels.size and (labels.min() < -1 or labels.max() >= N_PRIMITIVES):
         raise IntentDataError(f"dataset {path}: labels outside -1..{N_PRIMITIVES - 1}")
@@ -115,7 +117,8 @@ def concat_datasets(datasets: Sequence[IntentDataset]) -> IntentDataset:
         raise IntentDataError("no dataset given")
     geometry = {_geometry(d.meta) for d in datasets}
     if len(geometry) > 1:
-        raise IntentDataError(f"datasets of different perception (radius_m, lanes, max_neighbors) {sorted(geometry)} "
+        raise IntentDataError(f"datasets of different perception (radius_m, lanes, max_neighbors, lateral_obs) "
+                              f"{sorted(geometry)} "
                               f"cannot be pooled: one predictor reads one observation scaling")
     offset, episodes = 0, []
     for d in datasets:
@@ -134,10 +137,10 @@ def _same(values: list[Any]) -> Any:
     return values[0] if all(v == values[0] for v in values) else None
 
 
-def _geometry(meta: Mapping[str, Any]) -> tuple[float, int, int]:
+def _geometry(meta: Mapping[str, Any]) -> tuple[float, int, int, bool]:
     env = meta.get("env_config") or {}
     return (float(env.get("perception_radius_m", -1.0)), int(env.get("scenario", {}).get("lanes", -1)),
-            int(env.get("max_neighbors", -1)))
+            int(env.get("max_neighbors", -1)), bool(env.get("lateral_obs", False)))
 
 
 RECORD_POLICY = "mvcm"
@@ -365,7 +368,11 @@ def _train(dataset: IntentDataset, cfg: IntentTrainConfig, progress: Callable[[i
         raise IntentDataError("the dataset has no labelled HDV slot to train on (record more episodes)")
     if "env_config" not in dataset.meta:
         raise IntentDataError("the dataset's metadata has no env_config (record it with 'uamp intent record')")
-    pcfg = PredictorConfig.for_env(from_dict(EnvConfig, dataset.meta["env_config"]), hidden=cfg.hidden)
+    # A recording made before lateral observations has no lateral_obs in its env config: its
+    # features say which inputs it holds.
+    env_config = dataclasses.replace(from_dict(EnvConfig, dataset.meta["env_config"]),
+                                     lateral_obs=dataset.features.shape[2] == feature_dim(True))
+    pcfg = PredictorConfig.for_env(env_config, hidden=cfg.hidden)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(_seed(cfg.seed, 1))
         model = pcfg.build()

@@ -82,8 +82,9 @@ class Tracer:
             if not variant.centralized_critic and not variant.recurrent:
                 cf = counterfactuals(learner_critic_value(learner), critic_in, act, probs, ctx, self.rng)
                 nominal, robust = cf.nominal_and_robust()
-            mask = hdv_mask(base)
-            dist = slot_distances_m(base, radius_m=cfg.perception_radius_m, lanes=cfg.scenario.lanes)
+            mask = hdv_mask(base, cfg.lateral_obs)
+            dist = slot_distances_m(base, radius_m=cfg.perception_radius_m, lanes=cfg.scenario.lanes,
+                                    lateral=cfg.lateral_obs)
         for i, a in enumerate(agents):
             info = infos[a]
             row: dict[str, Any] = {

@@ -63,7 +63,7 @@ from uamp.experiments.evaluate import EpisodeResult, run_episodes, summarize_beh
 from uamp.experiments.intent import (IntentTrainConfig, accuracy, concat_datasets, fit_epochs,
                                      negative_log_likelihood)
 from uamp.experiments.workers import HANG_TIMEOUT_S, Task, WorkerPool
-from uamp.models.intent import PredictorConfig, load_predictor
+from uamp.models.intent import PredictorConfig, feature_dim, load_predictor
 from uamp.models.intent_rows import rows_dataset
 from uamp.primitives import N_PRIMITIVES
 from uamp.provenance import versions
@@ -219,7 +219,9 @@ def _worker_env_and_learner(args: Mapping[str, Any]) -> tuple[HighwayEnv, PPOLea
         _CACHE["env_key"] = env_key
     learner_key = json.dumps([args["variant"], args["dims"], args["ppo"]], sort_keys=True)
     if _CACHE.get("learner_key") != learner_key:
-        _CACHE["learner"] = PPOLearner(VARIANTS[args["variant"]], *args["dims"], from_dict(PPOConfig, args["ppo"]))
+        obs_dim, state_dim, n_actions, predictor_features = args["dims"]
+        _CACHE["learner"] = PPOLearner(VARIANTS[args["variant"]], obs_dim, state_dim, n_actions,
+                                       from_dict(PPOConfig, args["ppo"]), predictor_features)
         _CACHE["learner_key"] = learner_key
     learner: PPOLearner = _CACHE["learner"]
     blob = args["weights"]  # pickled once per iteration by the parent (:func:`_weights_blob`)
@@ -288,8 +290,10 @@ class Trainer:
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.env_config = config.env_config()
         sc = self.env_config.scenario
+        # (observation, global state, primitives, intent-predictor input): the widths of the learner
         self.dims = (VARIANTS[config.method].obs_dim(self.env_config),
-                     F.state_dim(sc.num_avs, sc.lanes, sc.length_m), N_PRIMITIVES)
+                     F.state_dim(sc.num_avs, sc.lanes, sc.length_m), N_PRIMITIVES,
+                     feature_dim(self.env_config.lateral_obs))
         self.iteration = 0
         self.agent_steps = 0
         self.metrics_path = self.run_dir / "metrics.jsonl"
@@ -318,7 +322,7 @@ class Trainer:
             budget = config.total_steps if total_steps is None else total_steps  # 0 is refused, not the default
             self.config = dataclasses.replace(config, total_steps=budget)
             torch.manual_seed(int(np.random.SeedSequence([config.seed, 3]).generate_state(1)[0]))
-            self.learner = PPOLearner(VARIANTS[config.method], *self.dims, config.ppo)
+            self.learner = PPOLearner.for_env(VARIANTS[config.method], self.env_config, config.ppo)
             if config.predictor is not None:
                 _warm_start_predictor(self.learner, Path(config.predictor), self.env_config)
             self._lock = lock_run_folder(self.run_dir)  # creates the folder: only once the settings are good

@@ -36,14 +36,17 @@ from torch import Tensor, nn
 
 from uamp.atomic import plain, read_torch_payload, write_torch_payload
 from uamp.config import EnvConfig, from_dict
-from uamp.env.features import EGO_COLUMN, NEIGHBOR_COLUMN, DecodedObs, ObservationLayout, neighbor_blocks
+from uamp.env.features import EGO_COLUMN, LATERAL_FEATURES, NEIGHBOR_COLUMN, DecodedObs, ObservationLayout, neighbor_blocks
 from uamp.primitives import N_PRIMITIVES
 from uamp.scenarios.build import LANE_WIDTH_M
 
 INTENT_FEATURES: tuple[str, ...] = ("dx", "dlane", "dspeed", "daccel", "lane", "speed", "accel")
 """Per-HDV input u_t^v of eq. 2: the observation's relative block, plus the
 vehicle's own speed (ego speed + dspeed, / v_lim) and own acceleration (ego
-accel + daccel, / 3 m/s^2) -- both already in the observation's units."""
+accel + daccel, / 3 m/s^2) -- both already in the observation's units; with lateral
+observations (``EnvConfig.lateral_obs``) also its :data:`LATERAL_INTENT_FEATURES`."""
+LATERAL_INTENT_FEATURES: tuple[str, ...] = LATERAL_FEATURES
+"""lateral offset in the lane, lateral speed and blinker, as the observation holds them"""
 FEATURE_DIM = len(INTENT_FEATURES)
 N_INTENTS = N_PRIMITIVES
 HIDDEN = 32
@@ -56,52 +59,60 @@ LANE_REACH = 1
 
 
 # -- observation -> graph inputs (pure) ------------------------------------------
-def _blocks(obs: np.ndarray, max_neighbors: int | None = None) -> np.ndarray:
-    """The neighbour blocks ``[N, K, len(NEIGHBOR_FEATURES)]`` of a float32 observation batch ``[N, D]``."""
+def feature_dim(lateral: bool) -> int:
+    """Width of u_t^v: 7, or 10 with the lateral features."""
+    return FEATURE_DIM + (len(LATERAL_INTENT_FEATURES) if lateral else 0)
+
+
+def _blocks(obs: np.ndarray, max_neighbors: int | None = None, lateral: bool = False) -> np.ndarray:
+    """The neighbour blocks ``[N, K, block width]`` of a float32 observation batch ``[N, D]``."""
     if obs.ndim != 2:
         raise ValueError(f"observations must be [N, D], got shape {obs.shape}")
-    nb = neighbor_blocks(obs, max_neighbors)
+    nb = neighbor_blocks(obs, max_neighbors, lateral=lateral)
     if nb.shape[1] < 1:
         raise ValueError(f"obs has shape {obs.shape}: expected at least one neighbour slot")
     return nb
 
 
-def _decode(obs: np.ndarray, *, radius_m: float = 1.0, lanes: int = 1) -> DecodedObs:
+def _decode(obs: np.ndarray, *, radius_m: float = 1.0, lanes: int = 1, lateral: bool = False) -> DecodedObs:
     """A float32 observation batch ``[N, D]`` decoded by the env's codec. No function
     here reads a speed, so speeds stay in units of the limit (speed_limit_mps = 1);
     ``hdv_mask`` reads no scale at all."""
     obs = np.asarray(obs, dtype=np.float32)
-    k = _blocks(obs).shape[1]
-    return ObservationLayout(k, lanes, speed_limit_mps=1.0, radius_m=radius_m).decode(obs)
+    k = _blocks(obs, lateral=lateral).shape[1]
+    return ObservationLayout(k, lanes, speed_limit_mps=1.0, radius_m=radius_m, lateral=lateral).decode(obs)
 
 
-def neighbor_features(obs: np.ndarray, max_neighbors: int) -> np.ndarray:
-    """Per neighbour slot the :data:`INTENT_FEATURES` ``[N, K, F]``, float32; zeros for padding.
-    In the observation's own (scaled) units: these are the network's inputs."""
+def neighbor_features(obs: np.ndarray, max_neighbors: int, lateral: bool = False) -> np.ndarray:
+    """Per neighbour slot the :data:`INTENT_FEATURES` (then, with ``lateral``, the
+    :data:`LATERAL_INTENT_FEATURES`) ``[N, K, F]``, float32; zeros for padding. In the
+    observation's own (scaled) units: these are the network's inputs."""
     obs = np.asarray(obs, dtype=np.float32)
-    nb = _blocks(obs, max_neighbors)
+    nb = _blocks(obs, max_neighbors, lateral)
     present = nb[..., NEIGHBOR_COLUMN["present"]:NEIGHBOR_COLUMN["present"] + 1]
     own_speed = obs[:, None, EGO_COLUMN["speed"]] + nb[..., NEIGHBOR_COLUMN["dspeed"]]
     own_accel = obs[:, None, EGO_COLUMN["accel"]] + nb[..., NEIGHBOR_COLUMN["daccel"]]
-    out = np.concatenate([nb[..., [NEIGHBOR_COLUMN[n] for n in INTENT_FEATURES[:5]]], own_speed[..., None],
-                          own_accel[..., None]], axis=-1)
+    parts = [nb[..., [NEIGHBOR_COLUMN[n] for n in INTENT_FEATURES[:5]]], own_speed[..., None], own_accel[..., None]]
+    if lateral:
+        parts.append(nb[..., [NEIGHBOR_COLUMN[n] for n in LATERAL_INTENT_FEATURES]])
+    out = np.concatenate(parts, axis=-1)
     return (out * present).astype(np.float32)
 
 
-def hdv_mask(obs: np.ndarray) -> np.ndarray:
+def hdv_mask(obs: np.ndarray, lateral: bool = False) -> np.ndarray:
     """``[N, K]`` bool: slots holding a present HDV (the graph's nodes)."""
-    return _decode(obs).hdv
+    return _decode(obs, lateral=lateral).hdv
 
 
 def interaction_graph(obs: np.ndarray, *, radius_m: float, lanes: int, proximity_m: float = PROXIMITY_M,
-                      lane_reach: int = LANE_REACH) -> np.ndarray:
+                      lane_reach: int = LANE_REACH, lateral: bool = False) -> np.ndarray:
     """Ego-centric interaction graph ``[N, K, K]`` bool (symmetric, no self loops):
     ``v``--``u`` when both are present HDVs, ``|dx_v - dx_u| <= proximity_m`` and
     their lanes differ by at most ``lane_reach``.
 
     ``radius_m`` and ``lanes`` undo the observation's scaling (dx / R, lane / (lanes-1)).
     """
-    seen = _decode(obs, radius_m=radius_m, lanes=lanes)
+    seen = _decode(obs, radius_m=radius_m, lanes=lanes, lateral=lateral)
     node, x_m, lane = seen.hdv, seen.dx_m, seen.lane
     near = np.abs(x_m[:, :, None] - x_m[:, None, :]) <= proximity_m + 1e-6  # float32 obs: 40 m stays 40 m
     relevant = np.abs(lane[:, :, None] - lane[:, None, :]) <= lane_reach
@@ -109,10 +120,10 @@ def interaction_graph(obs: np.ndarray, *, radius_m: float, lanes: int, proximity
     return near & relevant & node[:, :, None] & node[:, None, :] & ~np.eye(k, dtype=bool)[None]
 
 
-def slot_distances_m(obs: np.ndarray, *, radius_m: float, lanes: int) -> np.ndarray:
+def slot_distances_m(obs: np.ndarray, *, radius_m: float, lanes: int, lateral: bool = False) -> np.ndarray:
     """Euclidean ego-to-slot distance ``[N, K]`` [m] float32 (lateral = lane difference x
     lane width); inf for padding. The input of the proximity weights of ε."""
-    seen = _decode(obs, radius_m=radius_m, lanes=lanes)
+    seen = _decode(obs, radius_m=radius_m, lanes=lanes, lateral=lateral)
     # The lateral offset is taken in float32 (the lane difference times a float32 3.2 m),
     # where seen.distance_m, the env's own distance, takes it in float64: the two can
     # differ by one float32 step. Kept so that ε stays as it has always been computed.
@@ -205,20 +216,23 @@ class PredictorConfig:
     """graph edge: longitudinal distance [m]"""
     lane_reach: int = LANE_REACH
     """graph edge: lane difference [lanes]"""
+    lateral: bool = False
+    """the observation's blocks carry the lateral features, and u_t^v them too (``EnvConfig.lateral_obs``)"""
 
     @classmethod
     def for_env(cls, env_config: EnvConfig, hidden: int = HIDDEN) -> "PredictorConfig":
-        return cls(hidden=hidden, max_neighbors=env_config.max_neighbors, radius_m=env_config.perception_radius_m,
-                   lanes=env_config.scenario.lanes)
+        return cls(feature_dim=feature_dim(env_config.lateral_obs), hidden=hidden,
+                   max_neighbors=env_config.max_neighbors, radius_m=env_config.perception_radius_m,
+                   lanes=env_config.scenario.lanes, lateral=env_config.lateral_obs)
 
     def build(self) -> IntentPredictor:
         return IntentPredictor(self.feature_dim, self.hidden, self.n_intents)
 
     def graph_inputs(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(features [N, K, F], hdv mask [N, K], adjacency [N, K, K]) of an observation batch."""
-        return (neighbor_features(obs, self.max_neighbors), hdv_mask(obs),
+        return (neighbor_features(obs, self.max_neighbors, self.lateral), hdv_mask(obs, self.lateral),
                 interaction_graph(obs, radius_m=self.radius_m, lanes=self.lanes, proximity_m=self.proximity_m,
-                                  lane_reach=self.lane_reach))
+                                  lane_reach=self.lane_reach, lateral=self.lateral))
 
 
 # -- online tracking -------------------------------------------------------------------

@@ -106,7 +106,7 @@ def _vtypes_xml(cfg: ScenarioConfig) -> ET.Element:
     for style in STYLES:
         ET.SubElement(add, "vType", attrib=DRIVING_STYLES[style].vtype_attributes(
             speed_factor=cfg.hdv_speed_factor, speed_dev=cfg.hdv_speed_dev))
-    ET.SubElement(add, "vType", attrib=av_vtype_attributes(cfg.speed_limit_mps))
+    ET.SubElement(add, "vType", attrib=av_vtype_attributes(cfg.speed_limit_mps, cfg.lane_change_duration_s, LANE_WIDTH_M))
     ET.SubElement(add, "route", id=ROUTE_ID, edges=EDGE_ID)
     return _indent(add)
 

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from uamp.config import SPEED_FACTOR_MAX, SPEED_FACTOR_MIN, STYLES
+from uamp.config import AV_LANE_CHANGE_S, SPEED_FACTOR_MAX, SPEED_FACTOR_MIN, STYLES
 
 
 @dataclass(frozen=True)
@@ -93,10 +93,13 @@ assert tuple(DRIVING_STYLES) == STYLES
 AV_VTYPE_ID = "av"
 
 
-def av_vtype_attributes(speed_limit_mps: float) -> dict[str, str]:
+def av_vtype_attributes(speed_limit_mps: float, lane_change_duration_s: float = 0.0,
+                        lane_width_m: float = 3.2) -> dict[str, str]:
     """The AV vType. Under agent control its speed and lane are set by the env with
     SUMO's checks off; under ``av_control='sumo'`` SUMO's IDM and LC2013 drive it
-    (the "human-like AV" reference)."""
+    (the "human-like AV" reference). With lane changes that last, its own take
+    :data:`AV_LANE_CHANGE_S`, under either control."""
+    fast_lane_change = {"maxSpeedLat": f"{lane_width_m / AV_LANE_CHANGE_S:g}"} if lane_change_duration_s > 0 else {}
     return {
         "id": AV_VTYPE_ID,
         "vClass": "passenger",
@@ -111,4 +114,5 @@ def av_vtype_attributes(speed_limit_mps: float) -> dict[str, str]:
         "maxSpeed": f"{speed_limit_mps:g}",
         "laneChangeModel": "LC2013",
         "color": "0.85,0.1,0.1",
+        **fast_lane_change,
     }

@@ -45,7 +45,12 @@ def sumo_args(cfg: EnvConfig, built: BuiltScenario, sumo_seed: int) -> list[str]
         "--duration-log.disable", "true",
         "--quit-on-end", "true" if cfg.gui else "false",
         *(["--start", "true", "--delay", "50"] if cfg.gui else []),
+        # Lane changes with lateral motion (ScenarioConfig.lane_change_duration_s); 0 keeps
+        # SUMO's instantaneous ones and wave 1's command line.
+        *(["--lanechange.duration", f"{cfg.scenario.lane_change_duration_s:g}"]
+          if cfg.scenario.lane_change_duration_s > 0 else []),
     ]
+
 
 
 @dataclass
@@ -62,6 +67,12 @@ class Snapshot:
     accel_mps2: np.ndarray
     is_av: np.ndarray
     row_of: dict[str, int] = field(default_factory=dict)
+    lat_m: np.ndarray | None = None
+    """offset from the lane's centre line, + = left [m] (``EnvConfig.lateral_obs``, else None)"""
+    lat_speed_mps: np.ndarray | None = None
+    """lateral speed, + = left [m/s] (``EnvConfig.lateral_obs``, else None)"""
+    blinker: np.ndarray | None = None
+    """int64 blinker: +1 left, -1 right, 0 off (``EnvConfig.lateral_obs``, else None)"""
 
     def __post_init__(self) -> None:
         if not self.row_of:
@@ -209,8 +220,9 @@ class HighwaySim:
         return events
 
     def snapshot(self) -> Snapshot:
-        """Positions, lanes, speeds and accelerations of every vehicle on the road:
-        four getters per vehicle, queried once per decision only."""
+        """Positions, lanes, speeds and accelerations of every vehicle on the road: four getters
+        per vehicle, queried once per decision only; with ``EnvConfig.lateral_obs`` three more,
+        the lateral offset, lateral speed and blinker (SUMO signal bits 0 right, 1 left)."""
         v = self.api.vehicle
         ids = list(v.getIDList())
         n = len(ids)
@@ -224,7 +236,17 @@ class HighwaySim:
             speed[i] = v.getSpeed(vid)
             accel[i] = v.getAcceleration(vid)
         is_av = np.fromiter((vid.startswith("av_") for vid in ids), dtype=bool, count=n)
-        return Snapshot(self.time_s, ids, x, lane, speed, accel, is_av)
+        snap = Snapshot(self.time_s, ids, x, lane, speed, accel, is_av)
+        if self.cfg.lateral_obs:
+            lat, lat_speed = np.empty(n), np.empty(n)
+            blinker = np.empty(n, dtype=np.int64)
+            for i, vid in enumerate(ids):
+                lat[i] = v.getLateralLanePosition(vid)
+                lat_speed[i] = v.getLateralSpeed(vid)
+                signals = v.getSignals(vid)
+                blinker[i] = ((signals >> 1) & 1) - (signals & 1)
+            snap.lat_m, snap.lat_speed_mps, snap.blinker = lat, lat_speed, blinker
+        return snap
 
     def close(self) -> None:
         self.session.close()

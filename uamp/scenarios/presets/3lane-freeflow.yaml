@@ -9,8 +9,10 @@ scenario:
   speed_limit_mps: 20.0
   hdv_speed_factor: 1.0
   hdv_speed_dev: 0.1
+  lane_change_duration_s: 0.0
 env:
   neighbor_order: nearest
+  lateral_obs: false
 reward:
   efficiency_exponent: 1.0
   arrival: 5.0
