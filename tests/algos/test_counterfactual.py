@@ -10,7 +10,7 @@ import uamp
 from uamp.algos.counterfactual import (HDV_ACCEL_MPS2, HDV_DECEL_MPS2, counterfactual_next_obs,
                                        counterfactual_transition, ego_motion, transition_kwargs)
 from uamp.algos.rule_based import MVCMPolicy, primitive_motion
-from uamp.config import EnvConfig
+from uamp.config import EnvConfig, ScenarioConfig
 from uamp.env import features as F
 from uamp.primitives import N_PRIMITIVES, Primitive
 
@@ -238,9 +238,14 @@ def test_bad_inputs_are_refused_and_padding_intents_ignored() -> None:
 def test_transition_kwargs_take_the_env_config() -> None:
     assert KW == dict(lanes=3, speed_limit_mps=20.0, radius_m=100.0, interval_s=1.0, accel_mps2=2.0,
                       decel_mps2=3.0, hdv_accel_mps2=HDV_ACCEL_MPS2, hdv_decel_mps2=HDV_DECEL_MPS2, step_s=0.1,
-                      neighbor_order="nearest", horizon_s=None, lateral=False)
+                      neighbor_order="nearest", horizon_s=None, lateral=False,
+                      lane_change_speed_mps=None)
     assert transition_kwargs(EnvConfig())["neighbor_order"] == "roles"  # the env's default
     assert transition_kwargs(EnvConfig())["lateral"] is True
+    # 4 s lane changes across 3.2 m lanes: 0.8 m/s sideways; instantaneous ones have no speed.
+    assert transition_kwargs(EnvConfig())["lane_change_speed_mps"] == pytest.approx(0.8)
+    instant = EnvConfig(scenario=ScenarioConfig(lane_change_duration_s=0.0))
+    assert transition_kwargs(instant)["lane_change_speed_mps"] is None
     assert transition_kwargs(EnvConfig(), horizon_s=3.0)["horizon_s"] == 3.0
     assert (HDV_ACCEL_MPS2, HDV_DECEL_MPS2) == (0.9, 1.2)
 

@@ -5,6 +5,7 @@ observations on 3 lanes, 20 m/s, R = 100 m, K = 8."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from uamp.algos.counterfactual import counterfactual_transition, transition_kwargs
 from uamp.algos.physics_prediction import predicted_labels
@@ -17,16 +18,16 @@ K = CFG.max_neighbors
 LAYOUT = F.ObservationLayout.for_env(CFG)
 
 
-def observe(dlat_m: float, vlat_mps: float, blinker: int) -> np.ndarray:
-    """Ego on lane 1 at 15 m/s; one HDV on lane 0, 40 m ahead, at 15 m/s, with the given
+def observe(dlat_m: float, vlat_mps: float, blinker: int, hdv_lane: int = 0) -> np.ndarray:
+    """Ego at 15 m/s one lane left of an HDV on ``hdv_lane``, 40 m ahead, at 15 m/s, with the given
     lateral offset, lateral speed and blinker; the other slots empty."""
     present = np.zeros((1, K), bool)
     present[0, 0] = True
     z = np.zeros((1, K))
     one = lambda v: np.where(present, v, 0.0)  # noqa: E731
-    return LAYOUT.encode(ego_speed_mps=np.array([15.0]), ego_accel_mps2=np.array([0.0]), ego_lane=np.array([1]),
+    return LAYOUT.encode(ego_speed_mps=np.array([15.0]), ego_accel_mps2=np.array([0.0]), ego_lane=np.array([hdv_lane + 1]),
                          density=np.array([0.1]), present=present, dx_m=one(40.0), dlane=one(-1).astype(int),
-                         dspeed_mps=z, daccel_mps2=z, lane=np.zeros((1, K), int), is_av=np.zeros((1, K), bool),
+                         dspeed_mps=z, daccel_mps2=z, lane=np.full((1, K), hdv_lane), is_av=np.zeros((1, K), bool),
                          dlat_m=one(dlat_m), vlat_mps=one(vlat_mps), blinker=one(blinker).astype(int))
 
 
@@ -42,17 +43,84 @@ def test_physics_predicts_a_lane_change_under_way_and_only_that():
     assert predicted_labels(observe(-1.2, -0.8, -1), CFG)[0, 0] == Primitive.RIGHT
 
 
-def test_f_holds_the_lateral_features_and_ends_a_predicted_lane_change_on_the_new_centre():
+def successors(obs: np.ndarray, intents: list[int], ego: int = Primitive.KEEP, **kw) -> tuple:
+    """f's successors of ``obs`` for each intent of slot 0 (one sample each): decoded
+    observations, the slot the HDV ended in (-1: gone) and the crash flags."""
+    joint = np.zeros((1, len(intents), K), dtype=np.int64)
+    joint[0, :, 0] = intents
+    cf = counterfactual_transition(obs, np.array([ego]), joint, **{**transition_kwargs(CFG), **kw})
+    where = [int(np.flatnonzero(cf.source_slot[0, i] == 0)[0]) if (cf.source_slot[0, i] == 0).any() else -1
+             for i in range(len(intents))]
+    return LAYOUT.decode(cf.obs[0]), where, cf.crash[0]
+
+
+def test_f_moves_a_lane_change_under_way_at_its_speed_and_switches_the_lane_halfway():
+    # Lane 1, 1.0 m left of its centre, moving left at 0.8 m/s, blinker left (the first half of a
+    # left change). Keep (longitudinal keep: the lateral motion goes on) and left: 1.8 m after 1 s,
+    # past the 1.6 m of half a lane, so on lane 2 at 1.8 - 3.2 = -1.4 m, still moving, blinker on.
+    # Right reverses it at 0.8 m/s: back to 0.2 m, on lane 1, blinker right.
+    succ, slot, _ = successors(observe(1.0, 0.8, 1, hdv_lane=1), [Primitive.KEEP, Primitive.LEFT, Primitive.RIGHT])
+    for i in (0, 1):
+        assert succ.lane[i, slot[i]] == 2 and succ.dlat_m[i, slot[i]] == pytest.approx(-1.4, abs=1e-5)
+        assert succ.vlat_mps[i, slot[i]] == pytest.approx(0.8, abs=1e-6) and succ.blinker[i, slot[i]] == 1
+    assert succ.lane[2, slot[2]] == 1 and succ.dlat_m[2, slot[2]] == pytest.approx(0.2, abs=1e-5)
+    assert succ.vlat_mps[2, slot[2]] == pytest.approx(-0.8, abs=1e-6) and succ.blinker[2, slot[2]] == -1
+    assert LAYOUT.decode(observe(1.0, 0.8, 1)).dlat_m[0, 0] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_f_starts_a_lane_change_from_rest_and_ends_it_on_the_new_centre_line():
+    # On its centre, no lateral motion. Keep holds it; left starts a change at 3.2 m / 4 s = 0.8 m/s:
+    # 0.8 m after 1 s (lane 0); 2.4 m after 3 s (lane 1, at -0.8 m); done after 4 s (lane 1's
+    # centre, lateral speed 0, blinker off) and still there after 5 s.
+    for horizon, lane, dlat, vlat, blinker in ((1.0, 0, 0.8, 0.8, 1), (3.0, 1, -0.8, 0.8, 1),
+                                               (5.0, 1, 0.0, 0.0, 0)):
+        succ, slot, _ = successors(observe(0.0, 0.0, 0), [Primitive.KEEP, Primitive.LEFT], horizon_s=horizon)
+        assert succ.lane[0, slot[0]] == 0 and succ.dlat_m[0, slot[0]] == 0.0 and succ.blinker[0, slot[0]] == 0
+        assert succ.vlat_mps[0, slot[0]] == 0.0
+        assert succ.lane[1, slot[1]] == lane and succ.dlat_m[1, slot[1]] == pytest.approx(dlat, abs=1e-5)
+        assert succ.vlat_mps[1, slot[1]] == pytest.approx(vlat, abs=1e-6) and succ.blinker[1, slot[1]] == blinker
+    # No lane right of lane 0: a sampled right is no lane change, so nothing moves sideways, and a
+    # change under way goes on.
+    succ, slot, _ = successors(observe(0.0, 0.0, 0), [Primitive.RIGHT])
+    assert succ.lane[0, slot[0]] == 0 and succ.dlat_m[0, slot[0]] == 0.0 and succ.vlat_mps[0, slot[0]] == 0.0
+    succ, slot, _ = successors(observe(1.0, 0.8, 1), [Primitive.RIGHT])
+    assert succ.lane[0, slot[0]] == 1 and succ.dlat_m[0, slot[0]] == pytest.approx(-1.4, abs=1e-5)
+
+
+def test_f_with_instantaneous_lane_changes_ends_them_on_the_new_centre_at_once():
+    # Without a lane-change speed (SUMO's instantaneous changes) a sampled left is on lane 1's
+    # centre after one interval, with no lateral speed and blinker off; keep holds the features.
     obs = observe(-0.9, -0.8, -1)
-    kw = transition_kwargs(CFG)
-    assert kw["lateral"] is True
-    joint = np.zeros((1, 2, K), dtype=np.int64)
-    joint[0, 1, 0] = Primitive.LEFT  # sample 0: the HDV keeps; sample 1: it changes to lane 1
-    cf = counterfactual_transition(obs, np.array([Primitive.KEEP]), joint, **kw)
-    succ = LAYOUT.decode(cf.obs[0])
-    kept, changed = (int(np.flatnonzero(cf.source_slot[0, i] == 0)[0]) for i in (0, 1))
-    assert succ.lane[0, kept] == 0 and succ.lane[1, changed] == 1
-    assert np.isclose(succ.dlat_m[0, kept], -0.9, atol=1e-6) and np.isclose(succ.vlat_mps[0, kept], -0.8, atol=1e-6)
-    assert succ.blinker[0, kept] == -1
-    assert succ.dlat_m[1, changed] == 0.0 and succ.vlat_mps[1, changed] == 0.0 and succ.blinker[1, changed] == 0
-    assert cf.obs.shape[-1] == LAYOUT.dim == 4 + 10 * K
+    succ, slot, _ = successors(obs, [Primitive.KEEP, Primitive.LEFT], lane_change_speed_mps=None)
+    assert succ.lane[0, slot[0]] == 0 and succ.lane[1, slot[1]] == 1
+    assert np.isclose(succ.dlat_m[0, slot[0]], -0.9, atol=1e-6) and np.isclose(succ.vlat_mps[0, slot[0]], -0.8, atol=1e-6)
+    assert succ.blinker[0, slot[0]] == -1
+    assert succ.dlat_m[1, slot[1]] == 0.0 and succ.vlat_mps[1, slot[1]] == 0.0 and succ.blinker[1, slot[1]] == 0
+    assert LAYOUT.dim == 4 + 10 * K
+
+
+def beside(dlat_m: float, vlat_mps: float, blinker: int, dx_m: float = 2.0) -> np.ndarray:
+    """Ego on lane 2 at 15 m/s; one HDV on lane 1, ``dx_m`` ahead (front bumpers), at 15 m/s."""
+    obs = observe(dlat_m, vlat_mps, blinker, hdv_lane=1)
+    block = LAYOUT.blocks(obs)[0, 0]
+    block[F.NEIGHBOR_COLUMN["dx"]] = dx_m / CFG.perception_radius_m
+    return obs
+
+
+def test_f_counts_a_cut_in_as_a_crash_only_once_the_bodies_overlap_sideways():
+    # Alongside (2 m ahead), centres 3.2 m apart. Bodies 1.8 m wide touch when the HDV is 1.4 m
+    # towards the ego, the rule SUMO applies (module docstring). From its centre a left at 0.8 m/s
+    # gets there after 1.75 s: no crash within 1 s, a crash within 2 s.
+    _, _, crash = successors(beside(0.0, 0.0, 0), [Primitive.KEEP, Primitive.LEFT])
+    assert crash.tolist() == [False, False]
+    _, _, crash = successors(beside(0.0, 0.0, 0), [Primitive.KEEP, Primitive.LEFT], horizon_s=2.0)
+    assert crash.tolist() == [False, True]
+    # 0.7 m over already, moving in at 0.8 m/s: the overlap starts after (1.4 - 0.7) / 0.8 = 0.875 s.
+    # Its body already crosses the marking (0.7 + 0.9 = 1.6 m), which is not yet a crash: 0.6 s is.
+    _, _, crash = successors(beside(0.7, 0.8, 1), [Primitive.KEEP, Primitive.RIGHT, Primitive.LEFT])
+    assert crash.tolist() == [True, False, True]  # a sampled right reverses the manoeuvre
+    _, _, crash = successors(beside(0.7, 0.8, 1), [Primitive.KEEP], horizon_s=0.8)
+    assert crash.tolist() == [False]
+    # The same lateral state 10 m ahead never overlaps the ego along the road.
+    _, _, crash = successors(beside(0.7, 0.8, 1, dx_m=10.0), [Primitive.KEEP, Primitive.LEFT], horizon_s=3.0)
+    assert crash.tolist() == [False, False]

@@ -239,3 +239,61 @@ def test_each_cause_forced_in_a_scripted_episode(case, small, episode_runner):
     trip = next(t for t in recorder.trips() if t.agent == "av_0")
     assert trip.exit == "collided" and trip.collision_cause == cause
 
+
+
+def test_f_sees_a_staged_4s_cut_in_crash_when_sumo_does(small, episode_runner):
+    """Under 4 s lane changes (0.8 m/s sideways) the staged HDV, 3 m ahead beside av_0, starts
+    changing into av_0's lane at staging + 1. SUMO counts the collision once the bodies overlap
+    sideways, 1.4 m in (docs/design.md, 'Counterfactual transition model'): 1.75 s in, in the
+    interval of the decision at staging + 2. f (uamp/algos/counterfactual.py) must agree from the
+    observations alone: at staging + 2 the HDV shows ~0.8 m in, moving in, and the lane change
+    under way reaches av_0 within one interval whatever its longitudinal intent; at staging + 1
+    it is still on its centre line, so even a sampled lane change towards av_0 reaches it only
+    within 2 s."""
+    from uamp.algos.counterfactual import counterfactual_transition, transition_kwargs
+    from uamp.env import features as F
+
+    def slow_cut_in(api, st) -> None:
+        hold(api, st)
+        api.vehicle.changeLane(STAGED, st["lane"], 10.0)
+
+    env = uamp.make_env("3lane", seed=1, lanes=2, **small)
+    try:
+        ep, st, records = staged_crash(env, episode_runner, beside=True, offset_m=3.0,
+                                       script={1: (None, slow_cut_in)})
+    finally:
+        env.close()
+    assert env.config.scenario.lane_change_duration_s == 4.0 and env.config.lateral_obs
+    assert "t0" in st, "the crash could not be staged"
+    t0 = st["t0"]
+    assert ep.exit_of("av_0") == "collided"
+    (t_hit, _), = ep.exits["av_0"]
+    assert t_hit == t0 + 2  # the step taken at the decision two after staging
+    mine = [r for r in records if "av_0" in (r.collider, r.victim)]
+    assert {mine[0].collider, mine[0].victim} == {"av_0", STAGED}
+    assert ep.steps[t_hit][4]["av_0"]["collision_cause"] == "cut-in"
+
+    kw = transition_kwargs(env.config)
+    layout = F.ObservationLayout.for_env(env.config)
+    k = env.config.max_neighbors
+    toward = Primitive.LEFT if st["lane"] > st["other"] else Primitive.RIGHT
+
+    def f_crash(t: int, intent: int, **extra) -> bool:
+        """f's crash flag from av_0's observation at the decision of step ``t``, every HDV keeping
+        but the staged one, which has ``intent``; av_0 keeps, as the script has it."""
+        obs, info = ep.steps[t - 1][0]["av_0"], ep.steps[t - 1][4]["av_0"]
+        slot = info["neighbor_ids"].index(STAGED)
+        side = layout.decode(obs[None])
+        joint = np.zeros((1, 1, k), dtype=np.int64)
+        joint[0, 0, slot] = intent
+        crash = counterfactual_transition(obs[None], np.array([Primitive.KEEP]), joint, **{**kw, **extra}).crash
+        return bool(crash[0, 0]), float(side.dlat_m[0, slot]), float(side.vlat_mps[0, slot])
+
+    crash, dlat, vlat = f_crash(t0 + 2, Primitive.KEEP)
+    towards_ego = 1.0 if toward == Primitive.LEFT else -1.0
+    assert 0.6 <= dlat * towards_ego <= 1.0 and vlat * towards_ego == pytest.approx(0.8, abs=0.05)
+    assert crash and f_crash(t0 + 2, Primitive.DECELERATE)[0]
+    crash, dlat, vlat = f_crash(t0 + 1, toward)
+    assert abs(dlat) < 0.05 and abs(vlat) < 0.05  # the command comes before this step: not yet moving
+    assert not crash and not f_crash(t0 + 1, Primitive.KEEP)[0]
+    assert f_crash(t0 + 1, toward, horizon_s=2.0)[0]

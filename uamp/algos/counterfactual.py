@@ -76,12 +76,28 @@ Assumptions (this is the model the paper left open):
    be seen from the observation either.
 8. **Local density** (ego feature 3) is kept: it counts vehicles the
    observation does not hold.
-10. **Lateral features** (``lateral``, :data:`uamp.env.features.LATERAL_FEATURES`). f's
-   lane changes stay instantaneous (the label of a lane change is the switch of the lane
-   index, which a 4 s manoeuvre makes halfway through), so a neighbour whose sampled intent
+10. **Lateral features and lane changes that take time** (``lateral``,
+   :data:`uamp.env.features.LATERAL_FEATURES`). With ``lane_change_speed_mps`` None (SUMO's
+   instantaneous lane changes, ``lane_change_duration_s = 0``) a neighbour whose sampled intent
    changes lane ends the horizon on its new lane's centre line, with no lateral speed and its
-   blinker off; every other neighbour keeps its offset, lateral speed and blinker, as it
-   keeps its lane. The crash check reads lanes, not offsets.
+   blinker off; every other neighbour keeps its offset, lateral speed and blinker, and the crash
+   check reads lanes. With a speed (lane width / ``ScenarioConfig.lane_change_duration_s``, the
+   0.8 m/s of a 4 s change, :func:`transition_kwargs`), an HDV's lateral motion is kinematic, as
+   SUMO drives it: every HDV moves sideways at its observed lateral speed; a sampled ``left`` /
+   ``right`` continues a lane change already under way that way, or starts one at that speed
+   (blinker on) from the offset it has; the lane index switches when the offset crosses half a
+   lane (1.6 m), and a lane change ends on the new lane's centre line (lateral speed 0, blinker
+   off). The crash check of assumption 5 then asks what SUMO asks of a continuous lane change:
+   that the two bodies overlap along the road, as before, and sideways, their centres closer than
+   a vehicle's width (``vehicle_width_m``, 1.8 m). Measured on SUMO 1.28 (a vehicle forced into
+   the lane beside another at 0.8 m/s): the collision is reported at an offset of 1.44 m, the
+   first 0.1 s step past 3.2 - 1.8 = 1.4 m; not when the manoeuvre starts, nor when its body
+   crosses the marking (0.7 m), and a vehicle driving past a body that sticks into its lane does
+   not collide with it. So a deviation only reaches the ego within the horizon if it is close
+   enough sideways: from its lane's centre, 0.8 m/s takes 1.75 s to touch a vehicle on the centre
+   of the next lane. AV neighbours and the ego stay on their centre lines: an AV's lane change
+   ends within its decision (0.8 s, docs/design.md 'Lane changes that show'), and the ego's, as
+   in assumption 1, is instantaneous.
 """
 
 from __future__ import annotations
@@ -115,18 +131,22 @@ class Counterfactual(NamedTuple):
 
 VEHICLE_LENGTH_M = 5.0
 """length of every vehicle [m]: SUMO's passenger default, which no vType of the scenarios changes"""
+VEHICLE_WIDTH_M = 1.8
+"""width of every vehicle [m]: SUMO's passenger default, likewise"""
 
 
 def transition_kwargs(config: EnvConfig, *, hdv_accel_mps2: float = HDV_ACCEL_MPS2,
                       hdv_decel_mps2: float = HDV_DECEL_MPS2, horizon_s: float | None = None) -> dict[str, Any]:
     """The keyword arguments of :func:`counterfactual_transition` for an env config
     (``horizon_s``: None = one decision interval)."""
+    duration = config.scenario.lane_change_duration_s
     return dict(lanes=config.scenario.lanes, speed_limit_mps=config.scenario.speed_limit_mps,
                 radius_m=config.perception_radius_m, interval_s=config.decision_interval_s,
                 accel_mps2=config.accel_mps2, decel_mps2=config.decel_mps2,
                 hdv_accel_mps2=hdv_accel_mps2, hdv_decel_mps2=hdv_decel_mps2,
                 step_s=config.step_length_s, neighbor_order=config.neighbor_order, horizon_s=horizon_s,
-                lateral=config.lateral_obs)
+                lateral=config.lateral_obs,
+                lane_change_speed_mps=F.LANE_WIDTH_M / duration if config.lateral_obs and duration > 0 else None)
 
 
 def euler_distance_m(speed_mps: np.ndarray, rate_mps2: np.ndarray, *, interval_s: float,
@@ -165,13 +185,16 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
                               decel_mps2: float, hdv_accel_mps2: float, hdv_decel_mps2: float,
                               step_s: float = 0.0,
                               neighbor_order: str = EnvConfig.neighbor_order, horizon_s: float | None = None,
-                              vehicle_length_m: float = VEHICLE_LENGTH_M, lateral: bool = False) -> Counterfactual:
+                              vehicle_length_m: float = VEHICLE_LENGTH_M, lateral: bool = False,
+                              lane_change_speed_mps: float | None = None,
+                              vehicle_width_m: float = VEHICLE_WIDTH_M) -> Counterfactual:
     """Next observations [N, S, D], where each neighbour went and whether the ego crashed, for
     each of the S joint intents ``hdv_intents`` [N, S, K] (primitive per neighbour slot; ignored
     for padding and AV slots) and the egos' primitives ``ego_actions`` [N]; ``neighbor_order`` is
     the env's (``EnvConfig.neighbor_order``), the slots of ``obs`` and of the result; ``horizon_s``
     (None: ``interval_s``) how far f looks ahead; ``lateral``: the observations' blocks carry the
-    lateral features (``EnvConfig.lateral_obs``). Module docstring."""
+    lateral features (``EnvConfig.lateral_obs``); ``lane_change_speed_mps``: HDVs change lanes at
+    this lateral speed [m/s] (None: instantaneously; needs ``lateral``). Module docstring."""
     layout = F.ObservationLayout.for_obs(obs, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m,
                                          lateral=lateral)
     ego_actions = np.asarray(ego_actions)
@@ -191,6 +214,10 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     horizon = interval_s if horizon_s is None else float(horizon_s)
     if not (np.isfinite(horizon) and horizon > 0.0):
         raise ValueError(f"horizon_s = {horizon_s!r} must be a positive number of seconds (or None: one interval)")
+    kinematic = lane_change_speed_mps is not None
+    if kinematic and not (lateral and np.isfinite(lane_change_speed_mps) and lane_change_speed_mps > 0.0):
+        raise ValueError(f"lane_change_speed_mps = {lane_change_speed_mps!r} must be a positive speed [m/s] "
+                         "of observations with lateral features (lateral=True), or None: instantaneous lane changes")
 
     # Current states, ego frame (x = 0 at the ego).
     now = layout.decode(obs)
@@ -220,25 +247,38 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     v_next = v3 + rate * horizon
     shift = np.where(is_hdv[:, None, :], (hdv_intents == Primitive.LEFT).astype(np.int64)
                      - (hdv_intents == Primitive.RIGHT), 0)
-    lane_next = np.clip(lane[:, None, :] + shift, 0, top_lane)
+    shift = np.where((lane[:, None, :] + shift < 0) | (lane[:, None, :] + shift > top_lane), 0, shift)  # no lane there
+    if kinematic:  # assumption 10: lateral motion at the observed speed, or a lane change at lane_change_speed_mps
+        lat = _LateralMotion(now.dlat_m, now.vlat_mps, now.blinker, lane, shift, is_hdv,
+                             speed_mps=lane_change_speed_mps, top_lane=top_lane)
+        lane_next, dlat_next, vlat_next, blinker_next = lat.at(horizon)
+    else:
+        lane_next = lane[:, None, :] + shift
 
-    # Crashes with the ego (assumption 5): lanes change at once, so a neighbour shares the ego's
-    # lane over the whole horizon or not at all; check the overlap at every step of it.
+    # Crashes with the ego (assumption 5): the neighbour and the ego share a lane (the ego's, at
+    # once) and overlap along the road, checked at every step of the horizon.
     ego_speed = now.ego_speed_mps
     ego_held = (ego_rate == 0.0)  # keep / lane change / a clipped primitive: min(v, limit) held
     ego_v0 = np.where(ego_held, np.minimum(ego_speed, speed_limit_mps), ego_speed)
     n_checks = max(1, int(round(horizon / step_s))) if step_s > 0 else 10
     times = horizon * np.arange(1, n_checks + 1) / n_checks  # [C]
-    same_lane = present[:, None, :] & (lane_next == ego_lane_next[:, None, None])  # [N, S, K]
+    ego_lane3 = ego_lane_next[:, None, None]
     # A follower that stays behind the ego in the lane both keep would brake: it is not hit by
     # the ego, and f's open-loop follower running into a braking ego is f's assumption, not a risk.
-    kept = (lane_next == lane[:, None, :]) & (ego_lane_next == now.ego_lane)[:, None, None]  # [N, S, K]
+    behind_in_lane = (lane == now.ego_lane[:, None]) & (x_m < 0.0) & (ego_lane_next == now.ego_lane)[:, None]
     crash = np.zeros((n, s), dtype=bool)
     for tau in times:
+        if kinematic:  # the bodies overlap sideways: centres closer than a vehicle's width
+            lane_tau, dlat_tau, _, _ = lat.at(tau)
+            beside = np.abs((lane_tau - ego_lane3) * F.LANE_WIDTH_M + dlat_tau) < vehicle_width_m
+        else:
+            lane_tau = lane_next  # instantaneous: the new lane over the whole horizon
+            beside = lane_tau == ego_lane3
+        follower = behind_in_lane[:, None, :] & (lane_tau == lane[:, None, :])
         ego_x = euler_distance_m(ego_v0, ego_rate, interval_s=tau, step_s=step_s)  # [N]
         dx = x_m[:, None, :] + euler_distance_m(v3, rate, interval_s=tau, step_s=step_s) - ego_x[:, None, None]
-        follower = kept & (x_m[:, None, :] < 0.0)
-        crash |= (same_lane & ~follower & (dx > -vehicle_length_m) & (dx < vehicle_length_m)).any(axis=2)
+        crash |= (present[:, None, :] & beside & ~follower
+                  & (dx > -vehicle_length_m) & (dx < vehicle_length_m)).any(axis=2)
 
     # Rebuild the observation (assumptions 6-8).
     dlane_next = lane_next - ego_lane_next[:, None, None]
@@ -252,7 +292,9 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     order = np.where(filled, source, np.argsort(seen_dist, axis=2, kind="stable"))
     take = lambda arr: np.take_along_axis(arr, order, axis=2)  # noqa: E731
     side = {}
-    if lateral:  # assumption 10: a lane change is done at the horizon, everything else held
+    if kinematic:
+        side = dict(dlat_m=take(dlat_next), vlat_mps=take(vlat_next), blinker=take(blinker_next))
+    elif lateral:  # assumption 10: a lane change is done at the horizon, everything else held
         changing = shift != 0
         held = lambda arr: np.where(changing, 0, arr[:, None, :])  # noqa: E731
         side = dict(dlat_m=take(held(now.dlat_m)), vlat_mps=take(held(now.vlat_mps)),
@@ -265,15 +307,49 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     return Counterfactual(out, source, crash)
 
 
-def counterfactual_next_obs(obs: np.ndarray, ego_actions: np.ndarray, hdv_intents: np.ndarray, *, lanes: int,
-                            speed_limit_mps: float, radius_m: float, interval_s: float, accel_mps2: float,
-                            decel_mps2: float, hdv_accel_mps2: float, hdv_decel_mps2: float,
-                            step_s: float = 0.0, neighbor_order: str = EnvConfig.neighbor_order,
-                            horizon_s: float | None = None, lateral: bool = False) -> np.ndarray:
-    """õ(t+1) = f(o_t, a_auto, a_hdv) (paper eq. 14): [N, S, D] float32 for
-    ``obs`` [N, D], ``ego_actions`` [N] and ``hdv_intents`` [N, S, K] (module docstring)."""
-    return counterfactual_transition(
-        obs, ego_actions, hdv_intents, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m,
-        interval_s=interval_s, accel_mps2=accel_mps2, decel_mps2=decel_mps2, hdv_accel_mps2=hdv_accel_mps2,
-        hdv_decel_mps2=hdv_decel_mps2, step_s=step_s, neighbor_order=neighbor_order, horizon_s=horizon_s,
-        lateral=lateral).obs
+class _LateralMotion:
+    """Kinematic lateral motion of the neighbours over the horizon (assumption 10): offsets
+    [N, K] from the lane centre, lateral speeds and blinkers now, lanes now, and the sampled lane
+    change [N, S, K] (+1 left, -1 right, 0 none, already 0 where there is no lane)."""
+
+    def __init__(self, dlat_m: np.ndarray, vlat_mps: np.ndarray, blinker: np.ndarray, lane: np.ndarray,
+                 shift: np.ndarray, is_hdv: np.ndarray, *, speed_mps: float, top_lane: int) -> None:
+        dlat, vlat = dlat_m[:, None, :], vlat_mps[:, None, :]
+        hdv = is_hdv[:, None, :]
+        changing = hdv & (shift != 0)
+        # A sampled change continues one under way that way (at its speed) or starts one now.
+        self.vlat = np.where(changing, shift * np.maximum(shift * vlat, speed_mps), np.where(hdv, vlat, 0.0))
+        self.blinker = np.where(changing, shift, np.broadcast_to(blinker[:, None, :], shift.shape))
+        # Where the manoeuvre ends, as an offset from the current lane's centre: the next lane's
+        # centre while it is in its first half (moving away from its centre line, or starting),
+        # its own centre in the second half, after the switch (moving back towards it).
+        heading = np.sign(self.vlat)
+        first_half = heading * dlat >= 0.0
+        target = np.where(first_half, heading * F.LANE_WIDTH_M, 0.0)
+        # No lane beyond the road's edge: a motion towards it stops on the centre line.
+        edge = ((heading > 0) & (lane[:, None, :] >= top_lane)) | ((heading < 0) & (lane[:, None, :] <= 0))
+        target = np.where(first_half & edge, 0.0, target)
+        self.dlat0, self.lane0, self.target = np.broadcast_to(dlat, shift.shape), lane[:, None, :], target
+        moving = self.vlat != 0.0
+        self.end_s = np.where(moving, (target - self.dlat0) / np.where(moving, self.vlat, 1.0), np.inf)
+        self.end_s = np.maximum(self.end_s, 0.0)
+
+    def at(self, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Lane, offset from that lane's centre [m], lateral speed [m/s] and blinker [N, S, K] at ``tau``."""
+        done = tau >= self.end_s
+        y = np.where(done, np.where(np.isfinite(self.end_s), self.target, self.dlat0),
+                     self.dlat0 + self.vlat * tau)  # offset from the current lane's centre
+        half = F.LANE_WIDTH_M / 2.0
+        step = (y > half).astype(np.int64) - (y < -half)  # the lane index switches halfway
+        lane = self.lane0 + step
+        dlat = y - step * F.LANE_WIDTH_M
+        finished = done & np.isfinite(self.end_s)
+        return lane, dlat, np.where(done, 0.0, self.vlat), np.where(finished, 0, self.blinker)
+
+
+def counterfactual_next_obs(obs: np.ndarray, ego_actions: np.ndarray, hdv_intents: np.ndarray,
+                            **model: Any) -> np.ndarray:
+    """õ(t+1) = f(o_t, a_auto, a_hdv) (paper eq. 14): [N, S, D] float32 for ``obs`` [N, D],
+    ``ego_actions`` [N] and ``hdv_intents`` [N, S, K]; ``model``: the keywords of
+    :func:`counterfactual_transition` (module docstring)."""
+    return counterfactual_transition(obs, ego_actions, hdv_intents, **model).obs
