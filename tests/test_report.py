@@ -441,3 +441,31 @@ def test_a_report_with_uamp_gives_each_methods_paired_difference_from_it(tmp_pat
     assert rows[1][4] == "+0.000 [+0.000, +0.000]"  # equal R_success on every pair: no †
     tex = (tmp_path / "out" / "report.tex").read_text()
     assert r"$\Delta$V\_avg" in tex and r"$^\dagger$" in tex and tex.isascii()
+
+
+def test_a_report_says_where_the_robustness_gap_sits_for_the_ucvl_cells(tmp_path):
+    study = Study("gaps", "Gaps", (("A", "3lane", {}),), ("mvcm", "uamp", "rmappo"))
+    profile = PROFILES["paper"]  # seeds 0, 1, 2
+    near = {0: 0.05, 1: 0.07, 2: 0.09}  # UAMP's three seeds: mean 0.07, t-interval 0.07 ± 4.303 * 0.02 / sqrt(3)
+    for c in study.cells(profile):
+        train = {}
+        if c.method == "uamp":
+            train = {"ucvl_gaps": {"gap_rel_near": near[c.seed], "gap_rel_far": 0.01,
+                                   "gap_crash_auc": float("nan") if c.seed == 2 else 0.7 + 0.1 * c.seed}}
+        write_json(cell_dir(tmp_path, c) / "result.json", {
+            "format": "uamp-grid-cell", "key": c.key(), "cell": c.record(), "versions": {}, "train": train,
+            "train_wall_s": 0.0, "episodes": [],
+            "metrics": {"V_avg": 10.0, "T_travel": 20.0, "J_acc": 0.5, "R_success": 0.5, "collisions": 10,
+                        "teleports": 0, "timeouts": 0, "av_trips": 20}})
+    data = write_report(study, tmp_path, tmp_path / "out", profile=profile)
+    md = (tmp_path / "out" / "report.md").read_text()
+    section = md.split("## Where the robustness gap sits")[1].split("## ")[0]
+    (header, rows), = _md_tables(section)
+    assert header[:3] == ["Condition", "Method", "seeds"] and header[3] == "relative gap, TTC < 5 s"
+    assert len(rows) == 1 and rows[0][:3] == ["A", "UAMP", str(len(profile.seeds))]
+    half = 4.302653 * 0.02 / 3 ** 0.5
+    assert rows[0][3] == f"0.070 [{0.07 - half:.3f}, {0.07 + half:.3f}]"
+    assert rows[0][4] == "0.010 [0.010, 0.010]"
+    assert rows[0][5].startswith("0.750 [")  # seeds 0 and 1; the NaN of seed 2 is left out
+    assert data["table"]["A|uamp"]["ucvl_gaps"][1]["gap_rel_near"] == 0.07
+    assert data["table"]["A|rmappo"]["ucvl_gaps"] is None

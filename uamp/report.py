@@ -106,6 +106,9 @@ class Entry:
     """per metric, the value of each seed's cell (nan where it has none)"""
     episodes: dict[int, dict[tuple[int, int], dict[str, float]]] = field(default_factory=dict)
     """training seed -> (eval seed, episode) -> that held-out episode's metrics (nan where none)"""
+    ucvl_gaps: list[dict[str, float]] = field(default_factory=list)
+    """per seed whose cell has them, where its robustness gap sat over the last half of training
+    (:func:`uamp.algos.ucvl.training_gap_summary`)"""
 
 
 def paper_name(method: str, study: Study | None = None) -> str:
@@ -139,8 +142,35 @@ def collect(study: Study, store: Path, profile: Profile | str) -> dict[tuple[str
                              sum(int(r["metrics"]["collisions"]) for r in results),
                              sum(int(r["metrics"]["av_trips"]) for r in results),
                              **_behaviour(results), learned=results[0]["cell"]["method"] not in RULE_BASED_METHODS,
-                             values=values, episodes={int(r["cell"]["seed"]): _episodes(r) for r in results})
+                             values=values, episodes={int(r["cell"]["seed"]): _episodes(r) for r in results},
+                             ucvl_gaps=[g for r in results if (g := (r.get("train") or {}).get("ucvl_gaps"))])
     return table
+
+
+GAP_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("gap_rel_near", "relative gap, TTC < 5 s"), ("gap_rel_far", "relative gap, otherwise"),
+    ("gap_crash_auc", "crash-within-3-decisions AUC of the gap"))
+"""the columns of the report's UCVL section: keys of training_gap_summary and their headers"""
+
+
+def _gap_rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[str], list[list[str]]] | None:
+    """Where the robustness gap sat, per (condition, method) with UCVL: mean over seeds and t-interval."""
+    rows = []
+    for (label, method), e in sorted(table.items()):
+        if not e.ucvl_gaps:
+            continue
+        cells = []
+        for key, _ in GAP_COLUMNS:
+            values = [g[key] for g in e.ucvl_gaps if g.get(key) is not None and math.isfinite(g[key])]
+            if not values:
+                cells.append("–")
+                continue
+            mu, lo, hi = mean_ci95(values)
+            cells.append(f"{mu:.3f}" + (f" [{lo:.3f}, {hi:.3f}]" if len(values) > 1 else ""))
+        rows.append([label, paper_name(method, study), str(len(e.ucvl_gaps)), *cells])
+    if not rows:
+        return None
+    return ["Condition", "Method", "seeds", *(header for _, header in GAP_COLUMNS)], rows
 
 
 def _episodes(result: Mapping[str, Any]) -> dict[tuple[int, int], dict[str, float]]:
@@ -673,6 +703,17 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                  "rule-based methods are never flagged. Counts are summed over seeds; \"not recorded\": the cell was "
                  "stored before causes and flags were."),
             Table(behaviour_header, behaviour_rows)]
+    gap_rows = _gap_rows(study, table)
+    if gap_rows is not None:
+        doc += [Heading("Where the robustness gap sits"),
+                Para("For every cell that trains with UCVL, over the last half of its training iterations "
+                     "(docs/design.md, 'Calibrated targets'): the robustness gap (nominal minus robust expected "
+                     "value of the counterfactual successors) relative to the value, the sum of the gaps over the sum "
+                     "of |V|, on the steps whose time-to-collision with the leader is under 5 s and on the others, "
+                     "pooled over the iterations; and the ROC AUC "
+                     "of the gap as a score for a collision of the AV within its next 3 decisions, each iteration's "
+                     "weighted by its steps before a crash. Mean over seeds [95% t-interval]."),
+                Table(*gap_rows)]
     doc += [Heading("Budgets and learning curves"), Table(budget_header, budget_rows)]
     doc += [Figure(caption, path) for caption, path in figures]
     doc += [Heading("Provenance"),
@@ -688,6 +729,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                                    "per_seed": e.values, "budget": e.budget, "flattened": e.flattened,
                                    "collision_causes": e.collision_causes, "degenerate": e.degenerate,
                                    "reference_match": e.reference_match, "action_histogram": e.action_histogram,
+                                   "ucvl_gaps": e.ucvl_gaps or None,
                                    "paired_vs": {"base": PAIRED_BASE, **paired[(c, m)]} if (c, m) in paired else None}
                       for (c, m), e in table.items()}}
     write_json(out / "table.json", data)

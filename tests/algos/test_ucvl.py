@@ -349,3 +349,38 @@ def test_the_gap_diagnostics_split_by_time_to_collision_and_score_the_steps_befo
     assert out["ucvl/gap_crash_auc"] == pytest.approx(1.0)
     gap[4] = 2.0  # one step far from any crash now outranks two of the three before it
     assert gap_diagnostics(gap, nominal, sel, ttc, soon)["ucvl/gap_crash_auc"] == pytest.approx(7 / 9)
+    # the ratio's sums, which a run pools over iterations
+    assert (out["ucvl/gap_sum_near"], out["ucvl/value_sum_near"]) == (pytest.approx(4.6), pytest.approx(50.0))
+    assert (out["ucvl/gap_sum_far"], out["ucvl/value_sum_far"]) == (pytest.approx(0.2), pytest.approx(50.0))
+
+
+def test_a_training_runs_gap_summary_pools_its_last_half():
+    from uamp.algos.ucvl import training_gap_summary
+
+    def row(it, gap_near, value_near, auc, before, steps=10.0):
+        return {"iteration": it, "ucvl/gap_sum_near": gap_near, "ucvl/value_sum_near": value_near,
+                "ucvl/gap_sum_far": 1.0, "ucvl/value_sum_far": 100.0, "ucvl/steps_near": steps,
+                "ucvl/steps_far": 2 * steps, "ucvl/gap_crash_auc": auc, "ucvl/steps_before_crash": before}
+
+    # Four iterations; the first two (untrained) are left out. Near: (3 + 1) / (20 + 60) = 0.05,
+    # not the mean of the ratios (0.15 and 0.0167); the AUC weighs 0.9 by 3 steps and 0.5 by 1:
+    # (2.7 + 0.5) / 4 = 0.8. A NaN AUC (no crash in an iteration) and rows without UCVL are skipped.
+    rows = [row(1, 50.0, 10.0, 0.1, 5), row(2, 50.0, 10.0, 0.1, 5), {"iteration": 2.5},
+            row(3, 3.0, 20.0, 0.9, 3), row(4, 1.0, 60.0, 0.5, 1)]
+    out = training_gap_summary(rows)
+    assert out["gap_rel_near"] == pytest.approx(0.05) and out["gap_rel_far"] == pytest.approx(0.01)
+    assert out["gap_crash_auc"] == pytest.approx(0.8) and out["steps_before_crash"] == 4.0
+    assert (out["first_iteration"], out["last_iteration"], out["iterations"]) == (3, 4, 2)
+    assert (out["steps_near"], out["steps_far"]) == (20.0, 40.0)
+    rows.append(row(5, 0.0, 10.0, float("nan"), 0))
+    rows.append(row(6, 0.0, 10.0, 0.7, 2))
+    # six now: the last three, 4 to 6; the AUC of iteration 5 is not a number and weighs nothing
+    later = training_gap_summary(rows)
+    assert later["first_iteration"] == 4 and later["gap_crash_auc"] == pytest.approx((0.5 + 1.4) / 3)
+    assert training_gap_summary(rows, last_fraction=1.0)["first_iteration"] == 1
+    assert training_gap_summary([{"iteration": 1}]) is None
+    # nothing to score: None (JSON's null), not NaN
+    empty = training_gap_summary([row(1, 0.0, 0.0, float("nan"), 0)])
+    assert empty["gap_rel_near"] is None and empty["gap_crash_auc"] is None and empty["gap_rel_far"] == 0.01
+    with pytest.raises(ValueError, match="last_fraction"):
+        training_gap_summary(rows, last_fraction=0.0)

@@ -69,6 +69,12 @@ def test_a_finished_cell_is_skipped_and_the_tables_hold_every_episode(small, tmp
     learned = [r for r in load_results(tmp_path) if r["cell"]["method"] == "uamp"][0]
     assert learned["train"]["agent_steps"] >= 200 and learned["episodes"][0]["av_trips"] == 3
     assert (cell_dir(tmp_path, cells[2]) / "run" / "checkpoints" / "final.pt").is_file()
+    # UAMP's cell keeps where its robustness gap sat, from its own training log; IPPO's has none
+    from uamp.algos.ucvl import training_gap_summary
+    from uamp.experiments.train import read_metrics
+    assert learned["train"]["ucvl_gaps"] == training_gap_summary(read_metrics(cell_dir(tmp_path, cells[2]) / "run"))
+    assert learned["train"]["ucvl_gaps"]["iterations"] >= 1
+    assert [r for r in load_results(tmp_path) if r["cell"]["method"] == "ippo"][0]["train"]["ucvl_gaps"] is None
     # beside store format 1's keys, unchanged: the collision causes and what the policy did
     for r in load_results(tmp_path):
         assert set(r) == {"format", "version", "key", "cell", "label", "versions", "train", "train_wall_s",
@@ -183,6 +189,17 @@ def test_a_failing_cell_is_reported_and_the_others_run(small, tmp_path):
     assert len(report.failed) == 1 and "invalid episodes=0" in report.failed[0][1]
     assert not (cell_dir(tmp_path, bad) / "result.json").exists() and not (cell_dir(tmp_path, bad) / "lock").exists()
     assert len(read_csv(tmp_path / "cells.csv")) == 1
+
+
+def test_cells_run_seed_major_so_a_stopped_grid_has_every_method_at_its_seeds(tmp_path, monkeypatch):
+    import uamp.experiments.grid as grid
+
+    ran: list[tuple[str, int]] = []
+    monkeypatch.setattr(grid, "run_cell", lambda cell, store, workers, **_: ran.append(
+        (cell["train"]["method"], cell["train"]["seed"])))
+    cells = [Cell.of("3lane", m, s) for m in ("ippo", "rmappo") for s in (0, 1, 2)] + [Cell.of("3lane", "mvcm", 0)]
+    run_grid(cells, tmp_path, workers=1)
+    assert ran == [("ippo", 0), ("rmappo", 0), ("mvcm", 0), ("ippo", 1), ("rmappo", 1), ("ippo", 2), ("rmappo", 2)]
 
 
 def test_a_cell_held_by_a_live_grid_is_not_run_twice_and_a_stale_lock_is_taken_over(small, tmp_path):

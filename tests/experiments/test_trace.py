@@ -81,3 +81,28 @@ def test_trace_needs_exactly_one_learned_method(small, tmp_path):
     result = CliRunner().invoke(app, ["eval", "-m", "mvcm", *ARGS, "--trace", str(tmp_path / "t.jsonl")])
     assert result.exit_code == 2 and "--trace records one learned method's decisions; got 0" in result.output
     assert not (tmp_path / "t.jsonl").exists()
+
+
+def test_uamp_train_ends_with_the_gap_summary_of_its_last_half(tmp_path):
+    from uamp.algos.ucvl import training_gap_summary
+    from uamp.experiments.train import read_metrics
+
+    run = tmp_path / "run"
+    args = ["--steps", "150", "--workers", "1", "--episodes-per-iteration", "1", "--eval-every", "0",
+            "--eval-episodes", "1", "--length-m", "300", "--num-avs", "3", "--hidden", "16", "--hidden", "16", "--epochs", "1",
+            "--minibatches", "1", "--seed", "4"]
+    result = CliRunner().invoke(app, ["train", "-m", "uamp", *args, "--run-dir", str(run)],
+                                env={"COLUMNS": "400"})
+    assert result.exit_code == 0, result.output
+    rows = read_metrics(run)
+    assert len(rows) >= 2 and all("ucvl/gap_sum_near" in r for r in rows)
+    gaps = training_gap_summary(rows)
+    out = " ".join(result.output.split())
+    near = "–" if gaps["gap_rel_near"] is None else f"{gaps['gap_rel_near']:.4f}"
+    assert (f"UCVL over the last half of training (iterations {gaps['first_iteration']:.0f}-"
+            f"{gaps['last_iteration']:.0f}): gap / |V| {near} at TTC < 5 s") in out
+    assert gaps["last_iteration"] == rows[-1]["iteration"] and gaps["iterations"] == len(rows) - len(rows) // 2
+    # a method without UCVL has no such line
+    plain = CliRunner().invoke(app, ["train", "-m", "ippo", *args, "--run-dir", str(tmp_path / "ippo")])
+    assert plain.exit_code == 0, plain.output
+    assert "UCVL over" not in plain.output

@@ -279,6 +279,38 @@ def gap_diagnostics(gap: np.ndarray, nominal: np.ndarray, sel: np.ndarray, ttc_s
         scale = float(np.abs(nominal[on]).sum())
         out[f"ucvl/gap_rel_{name}"] = float(gap[on].sum()) / scale if scale > 0 else math.nan
         out[f"ucvl/steps_{name}"] = float(on.sum())
+        out[f"ucvl/gap_sum_{name}"] = float(gap[on].sum())  # the ratio's two sums, so that runs pool them
+        out[f"ucvl/value_sum_{name}"] = scale
     out["ucvl/gap_crash_auc"] = metrics.roc_auc(gap[sel], soon[sel]) if sel.any() else math.nan
     out["ucvl/steps_before_crash"] = float((sel & soon).sum())
+    return out
+
+
+def training_gap_summary(rows: list[dict[str, Any]], last_fraction: float = 0.5) -> dict[str, float | None] | None:
+    """The gap diagnostics of a training run, from its metrics rows (``metrics.jsonl``), over the
+    last ``last_fraction`` of its iterations (the critic and the policy of the first ones are
+    untrained): the gap relative to the value at TTC < 5 s and otherwise, pooled over those
+    iterations (the sum of the gaps over the sum of |E_P V(õ)|), and the crash AUC of the gap, the
+    mean of each iteration's (an AUC ranks steps of one critic) weighted by its steps before a
+    crash. A figure without steps to score is None; the whole summary is None for a run without
+    UCVL diagnostics."""
+    if not 0.0 < last_fraction <= 1.0:
+        raise ValueError(f"last_fraction = {last_fraction!r} must be in (0, 1]")
+    rows = [r for r in rows if "ucvl/gap_sum_near" in r]
+    if not rows:
+        return None
+    first = int(math.floor(len(rows) * (1.0 - last_fraction)))
+    part = rows[first:]
+    out: dict[str, float | None] = {"iterations": float(len(part)), "first_iteration": float(part[0].get("iteration", 0)),
+                             "last_iteration": float(part[-1].get("iteration", 0))}
+    for name in ("near", "far"):
+        value = sum(r[f"ucvl/value_sum_{name}"] for r in part)
+        out[f"gap_rel_{name}"] = sum(r[f"ucvl/gap_sum_{name}"] for r in part) / value if value > 0 else None
+        out[f"steps_{name}"] = float(sum(r[f"ucvl/steps_{name}"] for r in part))
+    scored = [(r["ucvl/gap_crash_auc"], r["ucvl/steps_before_crash"]) for r in part
+              if r.get("ucvl/gap_crash_auc") is not None and math.isfinite(r["ucvl/gap_crash_auc"])
+              and r["ucvl/steps_before_crash"] > 0]
+    weight = sum(w for _, w in scored)
+    out["gap_crash_auc"] = sum(a * w for a, w in scored) / weight if weight > 0 else None
+    out["steps_before_crash"] = float(weight)
     return out

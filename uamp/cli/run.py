@@ -21,13 +21,14 @@ from rich.table import Table
 from uamp.algos.ppo import PPOConfig
 from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS, check_method, make_policy
 from uamp.algos.rule_based import REFERENCES
+from uamp.algos.ucvl import training_gap_summary
 from uamp.cli.common import (METRIC_COLUMNS, JsonOpt, TrainProgress, UsageError, console, err_console,
                              format_metric, one_line_errors, progress_bar, save_json)
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import STYLES, ScenarioConfig, check_seed, to_dict
 from uamp.experiments.evaluate import DEGENERATE_SHARE, EvalConfig, evaluate_policies
 from uamp.experiments.trace import Tracer
-from uamp.experiments.train import TrainConfig, Trainer, default_run_dir
+from uamp.experiments.train import TrainConfig, Trainer, default_run_dir, read_metrics
 from uamp.metrics import COLLISION_CAUSES
 from uamp.primitives import ACTIONS
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
@@ -273,6 +274,16 @@ def train(
             f"{format_share(last[f'eval/match/{r}'])} ({r})" for r in REFERENCES) + " of its decisions: "
             + (f"[bold yellow]degenerate[/] (acts as {last['eval/degenerate']})" if last["eval/degenerate"]
                else f"not degenerate (below {DEGENERATE_SHARE:.0%} for every reference)"))
+    gaps = training_gap_summary(read_metrics(folder))
+    if gaps is not None:
+        text = {k: "–" if gaps[k] is None else f"{gaps[k]:{'.2f' if k == 'gap_crash_auc' else '.4f'}}"
+                for k in ("gap_rel_near", "gap_rel_far", "gap_crash_auc")}
+        console.print(
+            f"UCVL over the last half of training (iterations {gaps['first_iteration']:.0f}-"
+            f"{gaps['last_iteration']:.0f}): gap / |V| {text['gap_rel_near']} at TTC < 5 s "
+            f"({gaps['steps_near']:.0f} steps), {text['gap_rel_far']} otherwise ({gaps['steps_far']:.0f}); "
+            f"crash-within-3-decisions AUC of the gap {text['gap_crash_auc']} (mean over iterations, "
+            f"weighted by their {gaps['steps_before_crash']:.0f} steps before a crash)")
     console.print(f"checkpoint: {folder / 'checkpoints' / 'final.pt'}")
 
 

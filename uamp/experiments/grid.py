@@ -52,6 +52,7 @@ from uamp.algos.checkpoint import LearnedPolicy
 from uamp.algos.ppo import PPOConfig
 from uamp.algos.registry import RULE_BASED_METHODS, make_policy
 from uamp.algos.variants import VARIANTS
+from uamp.algos.ucvl import training_gap_summary
 from uamp.atomic import write_atomic, write_json
 from uamp.config import ConfigError, EnvConfig, from_dict, is_integer, to_dict
 from uamp.experiments.evaluate import run_episodes, summarize_behaviour
@@ -362,7 +363,10 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
                  "flattened": flattened(curve),
                  # added after store format 1: the wall time of every iteration of the run, over all the
                  # sessions it took (train_wall_s below is this session's only), held-out checks excluded
-                 "wall_s": iterations_wall_s(rows)}
+                 "wall_s": iterations_wall_s(rows),
+                 # added after store format 1: where the robustness gap sits over the last half of
+                 # training (uamp.algos.ucvl.training_gap_summary), None without UCVL
+                 "ucvl_gaps": training_gap_summary(rows)}
     else:
         env_config = cell.env_config()
         policy = make_policy(cell.method, env_config)
@@ -492,7 +496,7 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
              on_start: Callable[[Cell], None] | None = None,
              on_iteration: Callable[[Cell, dict[str, Any]], None] | None = None,
              on_episode: Callable[[Cell, int], None] | None = None) -> GridReport:
-    """Run every cell not yet done; ``on_cell(cell, status)`` after each ('done', 'skipped',
+    """Run every cell not yet done, seed-major; ``on_cell(cell, status)`` after each ('done', 'skipped',
     'failed: ...'); locally also ``on_start(cell)``, ``on_iteration(cell, metrics row)`` and
     ``on_episode(cell, agent steps)`` as each training episode arrives. A cell whose
     ``result.json`` does not read is not done: it runs again, and its status says why
@@ -511,6 +515,9 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
         if problem is not None:
             unreadable[c.key()] = problem
         (skipped if done else todo).append(c)
+    # Seed-major: every cell of seed 0 first, then of seed 1, and so on (stable within a seed), so
+    # that a grid stopped part-way holds every method at the seeds it reached, ready to be paired.
+    todo.sort(key=lambda c: c.train.seed)
     for c in skipped:
         if on_cell:
             on_cell(c, "skipped")
