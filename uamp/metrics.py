@@ -263,12 +263,18 @@ def bootstrap_ci95(values: Iterable[float], weights: Iterable[float] | None = No
     mean = float(np.sum(w * x) / np.sum(w))
     if x.size == 1:
         return mean, mean, mean
-    idx = np.random.default_rng(seed).integers(0, x.size, size=(resamples, x.size))
+    idx = _resample_indices(x.size, resamples, seed)
     wi = w[idx]
     with np.errstate(invalid="ignore", divide="ignore"):  # a resample of zero weights has no mean
         means = np.sum(wi * x[idx], axis=1) / np.sum(wi, axis=1)
     low, high = np.nanquantile(means, [0.025, 0.975])
     return mean, float(low), float(high)
+
+
+def _resample_indices(n: int, resamples: int, seed: int) -> np.ndarray:
+    """``resamples`` rows of ``n`` indices drawn with replacement from ``range(n)`` by
+    ``numpy.random.default_rng(seed)``: the resamples of every bootstrap here."""
+    return np.random.default_rng(seed).integers(0, n, size=(resamples, n))
 
 
 def paired_bootstrap_ci95(a: Iterable[float], b: Iterable[float], *, resamples: int = BOOTSTRAP_RESAMPLES,
@@ -281,6 +287,34 @@ def paired_bootstrap_ci95(a: Iterable[float], b: Iterable[float], *, resamples: 
     if x.shape != y.shape:
         raise ValueError(f"paired values need equal lengths, not {x.size} and {y.size}")
     return bootstrap_ci95(x - y, resamples=resamples, seed=seed)
+
+
+def paired_relative_bootstrap_ci95(a: Iterable[float], b: Iterable[float], *, resamples: int = BOOTSTRAP_RESAMPLES,
+                                   seed: int = 0) -> tuple[float, float, float]:
+    """Relative change ``(mean(a) - mean(b)) / mean(b)`` of paired values (a fraction: -0.2 is "a is
+    20% below b") and its percentile-bootstrap 95% interval: the pairs are resampled as by
+    :func:`paired_bootstrap_ci95` (the same draws for the same seed), each resample giving the
+    ratio of its two means. A pair with a nan is dropped; with one pair low = high = the change,
+    with none (or mean(b) = 0) all three are nan."""
+    x, y = np.asarray(list(a), dtype=np.float64), np.asarray(list(b), dtype=np.float64)
+    if x.shape != y.shape:
+        raise ValueError(f"paired values need equal lengths, not {x.size} and {y.size}")
+    if not (isinstance(resamples, int) and resamples >= 1):
+        raise ValueError(f"invalid resamples={resamples!r}: an integer >= 1")
+    keep = ~(np.isnan(x) | np.isnan(y))
+    x, y = x[keep], y[keep]
+    if x.size == 0 or np.mean(y) == 0:
+        return math.nan, math.nan, math.nan
+    change = float((np.mean(x) - np.mean(y)) / np.mean(y))
+    if x.size == 1:
+        return change, change, change
+    idx = _resample_indices(x.size, resamples, seed)
+    with np.errstate(invalid="ignore", divide="ignore"):  # a resample whose b's mean is 0 has no ratio
+        mean_y = np.mean(y[idx], axis=1)
+        changes = (np.mean(x[idx], axis=1) - mean_y) / mean_y
+    changes[~np.isfinite(changes)] = np.nan
+    low, high = np.nanquantile(changes, [0.025, 0.975])
+    return change, float(low), float(high)
 
 
 __all__ = [
@@ -297,6 +331,7 @@ __all__ = [
     "mean_ci95",
     "min_ttc",
     "paired_bootstrap_ci95",
+    "paired_relative_bootstrap_ci95",
     "r_success",
     "roc_auc",
     "student_t_critical",

@@ -185,6 +185,26 @@ PAIRED_SEED = 0
 """seed of the numpy Generator that resamples the (seed, episode) pairs"""
 
 
+Pair = tuple[dict[str, float], dict[str, float]]
+"""one held-out episode's metrics under two methods (the same traffic)"""
+
+
+def paired_episodes(a: Entry, b: Entry) -> list[Pair]:
+    """The held-out episodes ``a`` and ``b`` both played, as (a's metrics, b's metrics), ordered by
+    training seed, then (eval seed, episode).
+
+    Two learned methods meet seed by seed (a's seed s against b's seed s, the seeds both have); a
+    rule-based method has one cell, which meets every seed of the other (two rule-based methods:
+    their one cell each)."""
+    if a.learned and b.learned:
+        cells = [(a.episodes[s], b.episodes[s]) for s in sorted(a.episodes.keys() & b.episodes.keys())]
+    elif b.learned:
+        cells = [(a_eps, b.episodes[s]) for a_eps in list(a.episodes.values())[:1] for s in sorted(b.episodes)]
+    else:
+        cells = [(a.episodes[s], b_eps) for b_eps in list(b.episodes.values())[:1] for s in sorted(a.episodes)]
+    return [(mine[k], theirs[k]) for mine, theirs in cells for k in sorted(mine.keys() & theirs.keys())]
+
+
 def paired_differences(study: Study, table: Mapping[tuple[str, str], Entry], base: str = PAIRED_BASE, *,
                        resamples: int = BOOTSTRAP_RESAMPLES, seed: int = PAIRED_SEED
                        ) -> dict[tuple[str, str], dict[str, dict[str, float]]]:
@@ -206,12 +226,7 @@ def paired_differences(study: Study, table: Mapping[tuple[str, str], Entry], bas
             e = table.get((label, method))
             if method == base or e is None:
                 continue
-            pairs: list[tuple[dict[str, float], dict[str, float]]] = []
-            for s, ref_eps in sorted(ref.episodes.items()):
-                mine = e.episodes.get(s) if e.learned else next(iter(e.episodes.values()), None)
-                if mine is None:
-                    continue
-                pairs += [(mine[k], ref_eps[k]) for k in sorted(ref_eps.keys() & mine.keys())]
+            pairs = paired_episodes(e, ref)
             if not pairs:
                 continue
             diffs = {}

@@ -8,7 +8,7 @@ help text lives in one place, the dataclass field.
 
 ``scenario``, ``eval``, ``train`` (:mod:`uamp.cli.run`); ``bench ...``
 (:mod:`uamp.cli.bench`); ``intent ...`` (:mod:`uamp.cli.intent`); ``grid ...``,
-``report``, ``render`` (:mod:`uamp.cli.grid`).
+``report``, ``claims``, ``render`` (:mod:`uamp.cli.grid`).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""``uamp grid run | status``, ``uamp report``, ``uamp render``: studies as resumable grids, their reports,
-and episodes drawn.
+"""``uamp grid run | status``, ``uamp report``, ``uamp claims``, ``uamp render``: studies as resumable grids,
+their reports, the paper's claims measured on a store, and episodes drawn.
 
 A study is a built-in name or a user's YAML file (:mod:`uamp.experiments.studies`);
 its cells run as resumable grids (:mod:`uamp.experiments.grid`). Options are
@@ -21,6 +21,7 @@ from rich.progress import Progress, TextColumn
 from rich.table import Table
 
 from uamp.algos.registry import PAPER_NAMES, check_method, make_policy
+from uamp.claims import VERDICTS, ClaimsSettings, write_claims
 from uamp.cli.common import JsonOpt, cell_progress, console, err_console, exit_if_failed, one_line_errors, save_json
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ConfigError, ScenarioConfig, build_env_config, check_seed, is_integer
@@ -190,6 +191,25 @@ def report_cmd(
                   + (f" ({len(data['missing'])} entries not yet in the store)" if data["missing"] else ""))
 
 
+def claims_cmd(
+    where: Settings,
+    out: Annotated[Optional[Path], typer.Option(
+        help="the Markdown file, claims.json beside it (default docs/results/claims.md, with --traffic freeflow "
+             "docs/results/claims-freeflow.md)")] = None,
+    claims: Annotated[Optional[Path], typer.Option(
+        help="a claims file of the form of uamp/experiments/claims.yaml (default that file)")] = None,
+) -> None:
+    """Measure the paper's claims on the results store: one row per claim (the paper's number, ours with
+    a 95% interval, the verdict) and what the paper's own tables contradict."""
+    c = where.build(ClaimsSettings)
+    target = out or Path("docs") / "results" / ("claims.md" if c.traffic == "calibrated" else f"claims-{c.traffic}.md")
+    data = write_claims(c.store, target, claims_path=claims, traffic=c.traffic, profile=c.profile)
+    counts = {v: sum(row["verdict"] == v for row in data["claims"]) for v in VERDICTS}
+    console.print(", ".join(f"{n} {v}" for v, n in counts.items()) + f" ({len(data['claims'])} claims, "
+                  f"{len(data['inconsistencies'])} checks of the paper against itself): {target} and "
+                  f"{target.with_suffix('.json')}")
+
+
 def render_cmd(
     settings: Settings, overrides: Settings,
     checkpoint: Annotated[Optional[Path], typer.Option(help="trained policy of a learning method")] = None,
@@ -240,5 +260,6 @@ grid_app.command("compare")(one_line_errors(grid_compare))
 def register(app: typer.Typer) -> None:
     app.add_typer(grid_app, name="grid", help="The paper's studies as resumable grids of cells.")
     app.command("report")(one_line_errors(with_settings(where=GRID)(report_cmd)))
+    app.command("claims")(one_line_errors(with_settings(where=Group(ClaimsSettings))(claims_cmd)))
     app.command("render")(one_line_errors(with_settings(settings=Group(RenderSettings),
                                                         overrides=Group(ScenarioConfig, override=True))(render_cmd)))

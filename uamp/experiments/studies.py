@@ -217,7 +217,7 @@ def load_study(path: str | Path) -> Study:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise StudyError(source, "", f"cannot be read: {exc}") from None
-    return parse_study(_yaml(text, source), source)
+    return parse_study(read_yaml(text, source), source)
 
 
 class _StrictLoader(yaml.SafeLoader):
@@ -234,7 +234,9 @@ class _StrictLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
-def _yaml(text: str, source: str) -> Any:
+def read_yaml(text: str, source: str) -> Any:
+    """The YAML document ``text`` (a key given twice refused); an error is a :class:`StudyError` naming
+    ``source`` and the line and column."""
     try:
         return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 (a SafeLoader)
     except yaml.MarkedYAMLError as exc:
@@ -498,7 +500,7 @@ def _kind(value: Any) -> str:
 def _package_file(name: str) -> Any:
     """The contents of ``uamp/experiments/studies/<name>.yaml``."""
     text = resources.files("uamp.experiments").joinpath("studies", f"{name}.yaml").read_text()
-    return _yaml(text, f"{name}.yaml")
+    return read_yaml(text, f"{name}.yaml")
 
 
 PROFILES: dict[str, Profile] = {name: _profile(name, value, name, "profiles.yaml")

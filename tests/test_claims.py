@@ -1,0 +1,310 @@
+"""The claims table: the paper's claims measured on a store, each expected figure worked out by hand here."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from uamp.atomic import write_json
+from uamp.claims import (CONFIRMED, INCONCLUSIVE, NOT_MEASURED, NOT_TESTED, REFUTED, Claim, judge, load_claims,
+                         verdict, write_claims)
+from uamp.cli import app
+from uamp.experiments.grid import cell_dir
+from uamp.experiments.studies import PROFILES, STUDIES
+from uamp.report import PAPER_MAIN, PAPER_TRAVEL_JACC
+
+STUDY_FILES = Path(__file__).resolve().parents[1] / "uamp" / "experiments" / "studies"
+
+# The paper's tables, typed from the paper: (condition, method) -> value, per metric.
+T1 = {  # Table 1: V_avg, T_travel, J_acc, R_success
+    "mvcm": {"2-Lane": (13.236, 38.400, 0.551, 1.000), "3-Lane": (14.739, 34.700, 0.368, 1.000),
+             "4-Lane": (20.529, 25.500, 0.617, 1.000)},
+    "rmappo": {"2-Lane": (7.993, 58.900, 0.299, 0.850), "3-Lane": (15.135, 49.400, 0.658, 0.910),
+               "4-Lane": (21.443, 24.400, 0.855, 1.000)},
+    "ippo": {"2-Lane": (14.514, 41.200, 0.243, 1.000), "3-Lane": (13.373, 45.400, 0.306, 0.960),
+             "4-Lane": (22.579, 23.500, 0.869, 1.000)},
+    "pdrl": {"2-Lane": (11.894, 53.333, 0.516, 0.940), "3-Lane": (14.505, 38.200, 0.273, 0.980),
+             "4-Lane": (18.955, 24.200, 0.832, 0.980)},
+    "mappo-pis": {"2-Lane": (11.840, 62.500, 0.422, 0.910), "3-Lane": (12.301, 55.200, 0.209, 0.960),
+                  "4-Lane": (20.623, 27.800, 0.632, 1.000)},
+    "uamp": {"2-Lane": (15.242, 38.400, 0.143, 1.000), "3-Lane": (17.472, 31.600, 0.203, 1.000),
+             "4-Lane": (20.286, 21.300, 0.567, 1.000)},
+}
+T1_COLUMNS = ("V_avg", "T_travel", "J_acc", "R_success")
+T2 = {  # Table 2: T_travel, J_acc of MVCM, rMAPPO, UAMP
+    "Low": {"mvcm": (18.220, 0.668), "rmappo": (15.80, 0.982), "uamp": (15.500, 0.099)},
+    "Medium": {"mvcm": (14.827, 0.885), "rmappo": (14.70, 0.787), "uamp": (14.000, 0.454)},
+    "High": {"mvcm": (22.300, 0.897), "rmappo": (21.88, 0.522), "uamp": (19.500, 0.399)},
+}
+T3 = {  # Table 3
+    "Cautious": {"mvcm": (14.611, 0.901), "rmappo": (12.90, 0.819), "uamp": (11.400, 0.164)},
+    "Medium": {"mvcm": (14.827, 0.885), "rmappo": (14.70, 0.787), "uamp": (14.000, 0.454)},
+    "Aggressive": {"mvcm": (19.500, 1.042), "rmappo": (18.200, 0.762), "uamp": (20.900, 0.174)},
+}
+
+
+def _table_value(study: str, condition: str, method: str, metric: str) -> float | None:
+    """The paper's printed number of a cell of its tables, from the tables typed above."""
+    if study == "main":
+        return T1[method][condition][T1_COLUMNS.index(metric)]
+    table = {"density": T2, "styles": T3}.get(study)
+    if table is None or metric not in ("T_travel", "J_acc"):
+        return None
+    return table[condition][method][("T_travel", "J_acc").index(metric)]
+
+
+# -- a synthetic store ----------------------------------------------------------------------------
+# The main study at the paper profile (seeds 0, 1, 2), 2-Lane only, two held-out episodes per cell.
+# Per (method, seed): the metrics of episodes 0 and 1.
+EPISODES = {
+    "uamp": {s: ({"V_avg": 10.0, "T_travel": t[0], "J_acc": 0.3, "R_success": 1.0},
+                 {"V_avg": 12.0, "T_travel": t[1], "J_acc": 0.3, "R_success": 1.0})
+             for s, t in {0: (30.0, 32.0), 1: (31.0, 29.0), 2: (30.0, 30.0)}.items()},
+    "rmappo": {s: ({"V_avg": 9.0, "T_travel": t[0], "J_acc": 0.5, "R_success": 0.5},
+                   {"V_avg": 9.0, "T_travel": t[1], "J_acc": 0.5, "R_success": 1.0})
+               for s, t in {0: (40.0, 42.0), 1: (41.0, 39.0), 2: (40.0, 40.0)}.items()},
+    "ippo": {s: ({"V_avg": 9.0, "T_travel": 35.0, "J_acc": 0.2, "R_success": 1.0},
+                 {"V_avg": 9.0, "T_travel": 35.0, "J_acc": 0.25, "R_success": 1.0}) for s in (0, 1, 2)},
+    "mvcm": {0: ({"V_avg": 11.0, "T_travel": 36.0, "J_acc": 0.6, "R_success": 1.0},
+                 {"V_avg": 11.0, "T_travel": 36.0, "J_acc": 0.6, "R_success": 1.0})},
+}
+
+
+def _store(root: Path, episodes=EPISODES, condition: str = "2-Lane") -> Path:
+    study, profile = STUDIES["main"], PROFILES["paper"]
+    for c in study.cells(profile):
+        mine = episodes.get(c.method, {}).get(c.seed)
+        if study.condition_of(c) != condition or mine is None:
+            continue
+        write_json(cell_dir(root, c) / "result.json", {
+            "format": "uamp-grid-cell", "key": c.key(), "cell": c.record(), "versions": {"uamp": "test"},
+            "train": {}, "train_wall_s": 0.0,
+            "episodes": [{"episode": e, "eval_seed": 99, **m} for e, m in enumerate(mine)],
+            "metrics": {**mine[0], "collisions": 0, "teleports": 0, "timeouts": 0, "av_trips": 20}})
+    return root
+
+
+def _claim(id_: str, kind: str, metric: str, methods: tuple[str, ...], paper, condition: str = "2-Lane") -> Claim:
+    return Claim(id_, id_, "§4.2", kind, paper, study="main", condition=condition, metric=metric, methods=methods,
+                 profile="paper")
+
+
+def test_a_claimed_reduction_is_confirmed_refuted_or_inconclusive_as_the_hand_computed_interval_says(tmp_path):
+    store = _store(tmp_path / "store")
+    claims = [
+        _claim("travel", "relative_change", "T_travel", ("uamp", "rmappo"), -34.8),
+        _claim("comfort", "relative_change", "J_acc", ("uamp", "ippo"), -41.2),
+        _claim("speed", "ordering", "V_avg", ("uamp", "mvcm"), (15.242, 13.236)),
+        _claim("calmer", "ordering", "J_acc", ("uamp", "mvcm"), (0.143, 0.551)),
+        _claim("quicker", "ordering", "T_travel", ("rmappo", "uamp"), "qualitative"),
+        _claim("success", "level", "R_success", ("mvcm",), 1.0),
+        _claim("elsewhere", "ordering", "T_travel", ("uamp", "rmappo"), "qualitative", condition="3-Lane"),
+    ]
+    rows = {r.claim.id: r for r in judge(claims, store, resamples=4000)}
+
+    # T_travel: UAMP's six episodes sum to 182, rMAPPO's to 242 (seed s against seed s): (182 - 242) / 242.
+    # Every pair differs by exactly -10 and rMAPPO's episodes lie in [39, 42], so every resample's change lies
+    # in [-10/39, -10/42]: below 0, as claimed, and far from the paper's -34.8%.
+    travel = rows["travel"]
+    assert travel.measure.value == pytest.approx(100 * (182 - 242) / 242)  # -24.79%
+    assert -100 * 10 / 39 - 1e-9 <= travel.measure.low <= travel.measure.high <= -100 * 10 / 42 + 1e-9
+    assert (travel.verdict, travel.paper_inside, travel.measure.pairs) == (CONFIRMED, False, 6)
+
+    # J_acc: UAMP 0.3 on every episode, IPPO 0.2 and 0.25: (0.3 - 0.225) / 0.225 = +33.3%, every resample
+    # between (0.3 - 0.25) / 0.25 = +20% and (0.3 - 0.2) / 0.2 = +50%: above 0, against a claimed reduction.
+    comfort = rows["comfort"]
+    assert comfort.measure.value == pytest.approx(100 * 0.075 / 0.225)
+    assert 20.0 - 1e-9 <= comfort.measure.low <= comfort.measure.high <= 50.0 + 1e-9
+    assert comfort.verdict == REFUTED
+
+    # V_avg: MVCM's one cell (11, 11) meets each of UAMP's three seeds (10, 12): differences -1, +1 three
+    # times, mean 0; the interval holds 0.
+    speed = rows["speed"]
+    assert (speed.measure.value, speed.measure.pairs) == (0.0, 6)
+    assert speed.measure.low < 0 < speed.measure.high and speed.verdict == INCONCLUSIVE
+    assert speed.paper_inside is False  # the table's +2.006 is outside [-1, 1]
+
+    # orderings carry the metric's direction: J_acc 0.3 - 0.6 on every pair, lower is better: as claimed;
+    # T_travel rMAPPO - UAMP = +10 on every pair, lower is better: rMAPPO is not the quicker one
+    assert rows["calmer"].measure.value == pytest.approx(-0.3) and rows["calmer"].verdict == CONFIRMED
+    assert rows["calmer"].paper_inside is False  # the table's 0.143 - 0.551 = -0.408
+    assert rows["quicker"].measure.value == pytest.approx(10.0) and rows["quicker"].verdict == REFUTED
+    assert rows["quicker"].paper_inside is None  # qualitative: no value to compare
+
+    assert rows["success"].verdict == CONFIRMED and rows["success"].measure.value == 1.0
+
+    # no 3-Lane cell in the store: named, not guessed
+    gone = rows["elsewhere"]
+    assert gone.verdict == NOT_MEASURED and gone.measure is None
+    assert gone.note == "missing in main / 3-Lane: UAMP (3 of 3 cells), rMAPPO (3 of 3 cells)"
+
+
+def test_a_partial_store_is_measured_on_the_seeds_it_has_and_says_which_cells_are_missing(tmp_path):
+    partial = {**EPISODES, "uamp": {s: e for s, e in EPISODES["uamp"].items() if s != 2}}
+    rows = judge([_claim("travel", "relative_change", "T_travel", ("uamp", "rmappo"), -34.8)],
+                 _store(tmp_path / "store", partial), resamples=1000)
+    # seeds 0 and 1: UAMP 30 + 32 + 31 + 29 = 122, rMAPPO 40 + 42 + 41 + 39 = 162
+    assert rows[0].measure.value == pytest.approx(100 * (122 - 162) / 162) and rows[0].measure.pairs == 4
+    assert rows[0].note == "missing in main / 2-Lane: UAMP (1 of 3 cells)" and rows[0].verdict == CONFIRMED
+
+
+def test_the_verdict_rules():
+    assert verdict(-1, -0.3, -0.1) == CONFIRMED and verdict(+1, 0.1, 0.3) == CONFIRMED
+    assert verdict(-1, 0.1, 0.3) == REFUTED and verdict(+1, -0.3, -0.1) == REFUTED
+    assert verdict(-1, -0.3, 0.1) == INCONCLUSIVE and verdict(+1, 0.0, 0.2) == INCONCLUSIVE
+    assert verdict(+1, float("nan"), float("nan")) == INCONCLUSIVE
+
+
+def test_the_claims_file_names_existing_studies_conditions_methods_and_metrics():
+    parsed = load_claims()
+    assert parsed.profile == "paper" and len({c.id for c in parsed.claims}) == len(parsed.claims)
+    for c in parsed.claims:
+        if c.kind == "untested":
+            assert c.reason
+            continue
+        for name in (c.study, f"{c.study}-freeflow"):  # measured on either traffic
+            data = yaml.safe_load((STUDY_FILES / f"{name}.yaml").read_text())  # read here, not by the loader
+            assert c.condition in [cond["label"] for cond in data["conditions"]], (c.id, name)
+            assert set(c.methods) <= set(data["methods"]), (c.id, name)
+        assert c.metric in T1_COLUMNS and c.profile in yaml.safe_load((STUDY_FILES / "profiles.yaml").read_text())
+        assert len(c.methods) == (1 if c.kind == "level" else 2)
+    ids = {c.id for c in parsed.claims}
+    assert all(x.claim in ids for x in parsed.inconsistencies if x.claim)
+
+
+def test_the_claims_paper_values_are_the_tables_numbers():
+    # the report's copy of the tables agrees with the one typed here
+    assert PAPER_MAIN == T1 and PAPER_TRAVEL_JACC == {"density": T2, "styles": T3}
+    for c in load_claims().claims:
+        if c.kind == "ordering" and isinstance(c.paper, tuple):
+            assert c.paper == tuple(_table_value(c.study, c.condition, m, c.metric) for m in c.methods), c.id
+        if c.kind == "level":
+            assert c.paper == _table_value(c.study, c.condition, c.methods[0], c.metric), c.id
+
+
+def test_every_percentage_of_the_text_is_checked_against_the_table_with_its_arithmetic():
+    parsed = load_claims()
+    claims = {c.id: c for c in parsed.claims}
+    checked = {x.claim: x for x in parsed.inconsistencies if x.claim and claims[x.claim].kind == "relative_change"}
+    assert set(checked) == {c.id for c in parsed.claims if c.kind == "relative_change"}  # all twelve
+    assert len(checked) == 12
+    for claim_id, x in checked.items():
+        c = claims[claim_id]
+        a, b = (_table_value(c.study, c.condition, m, c.metric) for m in c.methods)
+        pct = 100 * (a - b) / b
+        assert f"({a:.3f} - {b:.3f}) / {b:.3f} = {a - b:+.3f}".replace("+", "") in x.arithmetic, claim_id
+        assert x.arithmetic.endswith(f"{pct:+.2f}%".lstrip("+") if pct < 0 else f"{pct:+.2f}%"), claim_id
+        expected = ("consistent" if round(pct, 1) == c.paper else
+                    "rounding" if abs(pct - c.paper) < 0.1 else "inconsistent")
+        assert x.verdict == expected, (claim_id, pct, c.paper)
+    # the one the text cuts instead of rounding: 0.302 / 0.869 = 34.75%, printed 34.7
+    assert checked["rl-4lane-jacc-ippo"].verdict == "rounding"
+
+
+def test_the_inconsistencies_arithmetic_follows_from_the_tables():
+    found = {x.id: x for x in load_claims().inconsistencies}
+
+    def numbers(text: str) -> list[float]:
+        return [float(n) for n in re.findall(r"-?\d+\.\d+", text)]
+
+    # the Medium rows of Tables 2 and 3 agree with each other, not with Table 1's 3-Lane column
+    assert T2["Medium"] == T3["Medium"]
+    medium = [T2["Medium"][m][0] for m in ("mvcm", "rmappo", "uamp")]
+    lane3 = [T1[m]["3-Lane"][1] for m in ("mvcm", "rmappo", "uamp")]
+    ratios = [round(x / y, 2) for x, y in zip(lane3, medium)]
+    assert ratios == [2.34, 3.36, 2.26] and all(r in numbers(found["medium-ttravel-vs-table1"].arithmetic)
+                                                 for r in ratios)
+    assert f"{T1['mvcm']['3-Lane'][0] * medium[0]:.1f} m" in found["medium-ttravel-vs-table1"].finding  # 218.5 m
+    jacc = [round(T1[m]["3-Lane"][2] / T2["Medium"][m][1], 2) for m in ("mvcm", "rmappo", "uamp")]
+    assert jacc == [0.42, 0.84, 0.45] and all(r in numbers(found["medium-jacc-vs-table1"].arithmetic) for r in jacc)
+    # the order of MVCM and rMAPPO flips between the two: on T_travel and on J_acc
+    assert T1["mvcm"]["3-Lane"][1] < T1["rmappo"]["3-Lane"][1] and T2["Medium"]["rmappo"][0] < T2["Medium"]["mvcm"][0]
+    assert T1["mvcm"]["3-Lane"][2] < T1["rmappo"]["3-Lane"][2] and T2["Medium"]["rmappo"][1] < T2["Medium"]["mvcm"][1]
+    # "all methods achieve a success rate of 1.0" in 2-Lane: three do not
+    assert sorted(m for m in T1 if T1[m]["2-Lane"][3] < 1.0) == ["mappo-pis", "pdrl", "rmappo"]
+    # "the same success rate" as rMAPPO in 3-Lane: +9.89%
+    assert found["same-success-3lane-rmappo"].arithmetic.endswith(
+        f"{100 * (T1['uamp']['3-Lane'][3] / T1['rmappo']['3-Lane'][3] - 1):+.2f}%")
+    # 4-Lane V_avg: UAMP against each of the others
+    text = found["vavg-comparable-4lane"].arithmetic
+    for m in ("ippo", "rmappo", "mappo-pis", "mvcm", "pdrl"):
+        assert f"{100 * (T1['uamp']['4-Lane'][0] / T1[m]['4-Lane'][0] - 1):+.2f}%".lstrip("+") in text, m
+    assert T1["mvcm"]["4-Lane"][0] > T1["uamp"]["4-Lane"][0] and T1["mappo-pis"]["4-Lane"][3] == T1["uamp"]["4-Lane"][3]
+    # aggressive traffic: UAMP's trips are longer than rMAPPO's and MVCM's
+    text = found["styles-aggressive-ttravel"].arithmetic
+    assert f"{100 * (T3['Aggressive']['uamp'][0] / T3['Aggressive']['rmappo'][0] - 1):+.2f}%" in text  # +14.84%
+    assert f"{100 * (T3['Aggressive']['uamp'][0] / T3['Aggressive']['mvcm'][0] - 1):+.2f}%" in text  # +7.18%
+
+
+def test_the_command_writes_the_table_and_its_json_with_store_profile_and_command(tmp_path):
+    store = _store(tmp_path / "store")
+    out = tmp_path / "docs" / "claims.md"
+    result = CliRunner().invoke(app, ["claims", "--store", str(store), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    md, data = out.read_text(), json.loads(out.with_suffix(".json").read_text())
+    assert f"Built from the store `{store}`, traffic `calibrated`" in md and "profile `paper`" in md
+    assert f"Regenerate: `uamp claims --store {store} --traffic calibrated --out {out}`" in md
+    assert "## What the paper itself gets inconsistent" in md
+    rows = {c["id"]: c for c in data["claims"]}
+    assert len(rows) == len(load_claims().claims) and data["profile"] == "paper"
+    assert rows["rl-2lane-ttravel-rmappo"]["verdict"] == CONFIRMED  # the synthetic 2-Lane cells above
+    assert rows["rl-3lane-ttravel-rmappo"]["verdict"] == NOT_MEASURED and rows["rl-vavg-comparable"]["verdict"] == NOT_TESTED
+    line = next(line for line in md.splitlines() if line.startswith("| `rl-2lane-ttravel-rmappo`"))
+    assert "| -34.8% | -24.8% [" in line and "| **confirmed** | no | 6 |" in line
+    assert "confirmed" in result.output and str(out) in result.output
+
+
+@pytest.mark.parametrize("case", ["no store", "unknown study", "unknown condition", "unknown traffic", "json is a folder"])
+def test_bad_input_is_one_line_naming_it_and_writes_nothing(tmp_path, case):
+    store = _store(tmp_path / "store")
+    out = tmp_path / "claims.md"
+    args = ["claims", "--store", str(store), "--out", str(out)]
+    claim = {"id": "a", "text": "t", "where": "§4.2", "kind": "ordering", "study": "main", "condition": "2-Lane",
+             "metric": "V_avg", "methods": ["uamp", "mvcm"], "paper": "qualitative"}
+    expected = {"no store": "invalid --store=", "unknown study": "invalid claims[0].study='mian': one of main,",
+                "unknown condition": "invalid claims[0].condition='5-Lane': a condition of study main: 2-Lane, 3-Lane",
+                "unknown traffic": "invalid --traffic='jam': calibrated or freeflow",
+                "json is a folder": "claims.json: it is a directory"}[case]
+    if case == "no store":
+        args[2] = str(tmp_path / "nowhere")
+    elif case in ("unknown study", "unknown condition"):
+        claim.update({"study": "mian"} if case == "unknown study" else {"condition": "5-Lane"})
+        (tmp_path / "bad.yaml").write_text(yaml.safe_dump({"claims": [claim]}))
+        args += ["--claims", str(tmp_path / "bad.yaml")]
+    elif case == "unknown traffic":
+        args += ["--traffic", "jam"]
+    else:
+        out.with_suffix(".json").mkdir()
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert expected in result.output and len(result.output.strip().splitlines()) == 1, result.output
+    assert not out.exists() and [p.name for p in tmp_path.iterdir() if p.name.startswith(".claims")] == []
+
+
+def test_the_claims_are_measured_on_the_free_flow_twins_with_the_same_labels(tmp_path):
+    rows = judge(load_claims().claims, _store(tmp_path / "store"), traffic="freeflow", resamples=200)
+    # nothing of the twins is in this store (its cells are the calibrated main study's): every row says so
+    assert {r.verdict for r in rows} == {NOT_MEASURED, NOT_TESTED}
+    assert any(r.note.startswith("missing in main-freeflow / 2-Lane:") for r in rows)
+
+
+def test_a_written_table_is_complete_even_when_every_cell_is_missing(tmp_path):
+    (tmp_path / "empty" / "cells").mkdir(parents=True)
+    data = write_claims(tmp_path / "empty", tmp_path / "claims.md", resamples=10)
+    assert {c["verdict"] for c in data["claims"]} == {NOT_MEASURED, NOT_TESTED}
+    assert data["cells"]["in_store"] == 0 and data["cells"]["of_studies"] > 0
+
+
+def test_the_relative_change_leaves_out_pairs_with_a_nan_and_has_no_value_over_a_zero_mean():
+    from uamp.metrics import paired_relative_bootstrap_ci95
+
+    nan = float("nan")
+    # the third pair has no T_travel (no trip arrived): (1 + 2) / 2 = 1.5 against (2 + 2) / 2 = 2, -25%
+    assert paired_relative_bootstrap_ci95([1.0, 2.0, nan], [2.0, 2.0, 5.0], resamples=500)[0] == pytest.approx(-0.25)
+    assert paired_relative_bootstrap_ci95([3.0], [2.0]) == (0.5, 0.5, 0.5)
+    assert all(v != v for v in paired_relative_bootstrap_ci95([1.0, 2.0], [0.0, 0.0]))
