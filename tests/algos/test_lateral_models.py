@@ -79,12 +79,29 @@ def test_f_starts_a_lane_change_from_rest_and_ends_it_on_the_new_centre_line():
         assert succ.vlat_mps[0, slot[0]] == 0.0
         assert succ.lane[1, slot[1]] == lane and succ.dlat_m[1, slot[1]] == pytest.approx(dlat, abs=1e-5)
         assert succ.vlat_mps[1, slot[1]] == pytest.approx(vlat, abs=1e-6) and succ.blinker[1, slot[1]] == blinker
-    # No lane right of lane 0: a sampled right is no lane change, so nothing moves sideways, and a
-    # change under way goes on.
+    # No lane right of lane 0: a sampled right is no lane change, so nothing moves sideways. But on
+    # lane 0, as on lane 1, a right reverses a left change in its first half: it heads back to its
+    # own centre line, which is there (0.2 m after 1 s), whatever the lane index.
     succ, slot, _ = successors(observe(0.0, 0.0, 0), [Primitive.RIGHT])
     assert succ.lane[0, slot[0]] == 0 and succ.dlat_m[0, slot[0]] == 0.0 and succ.vlat_mps[0, slot[0]] == 0.0
     succ, slot, _ = successors(observe(1.0, 0.8, 1), [Primitive.RIGHT])
-    assert succ.lane[0, slot[0]] == 1 and succ.dlat_m[0, slot[0]] == pytest.approx(-1.4, abs=1e-5)
+    assert succ.lane[0, slot[0]] == 0 and succ.dlat_m[0, slot[0]] == pytest.approx(0.2, abs=1e-5)
+    assert succ.vlat_mps[0, slot[0]] == pytest.approx(-0.8, abs=1e-6) and succ.blinker[0, slot[0]] == -1
+    # A change under way faster than 0.8 m/s keeps its speed when sampled: 0.2 + 1.2 = 1.4 m.
+    succ, slot, _ = successors(observe(0.2, 1.2, 1), [Primitive.LEFT])
+    assert succ.lane[0, slot[0]] == 0 and succ.dlat_m[0, slot[0]] == pytest.approx(1.4, abs=1e-5)
+    assert succ.vlat_mps[0, slot[0]] == pytest.approx(1.2, abs=1e-6)
+
+
+def test_f_does_not_move_an_av_neighbour_sideways():
+    # An AV's lane change ends within its decision, so f holds its offset and blinker and gives it
+    # no lateral speed, whatever the observation says and whatever its slot's intent.
+    obs = observe(1.0, 0.8, 1)
+    LAYOUT.blocks(obs)[0, 0, F.NEIGHBOR_COLUMN["is_av"]] = 1.0
+    succ, slot, _ = successors(obs, [Primitive.KEEP, Primitive.LEFT])
+    for i in (0, 1):
+        assert succ.is_av[i, slot[i]] and succ.lane[i, slot[i]] == 0
+        assert succ.dlat_m[i, slot[i]] == pytest.approx(1.0, abs=1e-5) and succ.vlat_mps[i, slot[i]] == 0.0
 
 
 def test_f_with_instantaneous_lane_changes_ends_them_on_the_new_centre_at_once():
@@ -124,3 +141,41 @@ def test_f_counts_a_cut_in_as_a_crash_only_once_the_bodies_overlap_sideways():
     # The same lateral state 10 m ahead never overlaps the ego along the road.
     _, _, crash = successors(beside(0.7, 0.8, 1, dx_m=10.0), [Primitive.KEEP, Primitive.LEFT], horizon_s=3.0)
     assert crash.tolist() == [False, False]
+
+
+def around(dx_m: float, dspeed_mps: float, hdv_lane: int, dlat_m: float, vlat_mps: float) -> np.ndarray:
+    """Ego on lane 1 at 15 m/s; one HDV on ``hdv_lane``, ``dx_m`` ahead, ``dspeed_mps`` faster,
+    with the given offset and lateral speed, blinker that way."""
+    present = np.zeros((1, K), bool)
+    present[0, 0] = True
+    z = np.zeros((1, K))
+    one = lambda v: np.where(present, v, 0.0)  # noqa: E731
+    return LAYOUT.encode(ego_speed_mps=np.array([15.0]), ego_accel_mps2=np.array([0.0]), ego_lane=np.array([1]),
+                         density=np.array([0.1]), present=present, dx_m=one(dx_m),
+                         dlane=one(hdv_lane - 1).astype(int), dspeed_mps=one(dspeed_mps), daccel_mps2=z,
+                         lane=one(hdv_lane).astype(int), is_av=np.zeros((1, K), bool), dlat_m=one(dlat_m),
+                         vlat_mps=one(vlat_mps), blinker=one(np.sign(vlat_mps)).astype(int))
+
+
+def test_a_follower_leaving_the_egos_lane_is_not_a_crash_but_one_cutting_in_from_behind_is():
+    # 6 m behind in the ego's lane, 5 m/s faster, 1.0 m over to the left and moving on at 0.8 m/s:
+    # after 0.75 s it is past 1.6 m (on lane 2) with its centre 1.6-1.8 m from the ego's while
+    # dx = -6 + 5 t > -5: bodies that touch. But a follower brakes for the ego it follows, in SUMO
+    # while it leaves the lane too, so f's open-loop follower running into it is no crash.
+    _, _, crash = successors(around(-6.0, 5.0, 1, 1.0, 0.8), [Primitive.KEEP, Primitive.LEFT])
+    assert crash.tolist() == [False, False]
+    # The same vehicle on lane 2 moving into the ego's lane (-1.0 m, -0.8 m/s) is a cut-in from
+    # behind: its centre is 3.2 - 1.0 - 0.8 t from the ego's, under 1.8 m after 0.5 s, at dx = -3.5 m.
+    _, _, crash = successors(around(-6.0, 5.0, 2, -1.0, -0.8), [Primitive.KEEP, Primitive.RIGHT, Primitive.LEFT])
+    assert crash.tolist() == [True, True, False]  # a sampled left reverses it
+
+
+def test_f_needs_both_overlaps_at_the_same_time():
+    # On lane 0, 2 m ahead and 10 m/s faster, 0.5 m over towards the ego and moving in at 0.8 m/s:
+    # sideways it touches the ego after (1.4 - 0.5) / 0.8 = 1.125 s, but by then it is
+    # 2 + 11.25 = 13.25 m ahead, past the ego's front: no crash within 2 s. 1 m ahead at the ego's
+    # speed it is still alongside then: a crash.
+    _, _, crash = successors(around(2.0, 10.0, 0, 0.5, 0.8), [Primitive.KEEP], horizon_s=2.0)
+    assert crash.tolist() == [False]
+    _, _, crash = successors(around(1.0, 0.0, 0, 0.5, 0.8), [Primitive.KEEP], horizon_s=2.0)
+    assert crash.tolist() == [True]

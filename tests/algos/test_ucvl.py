@@ -372,9 +372,9 @@ def test_a_training_runs_gap_summary_pools_its_last_half():
     assert out["gap_crash_auc"] == pytest.approx(0.8) and out["steps_before_crash"] == 4.0
     assert (out["first_iteration"], out["last_iteration"], out["iterations"]) == (3, 4, 2)
     assert (out["steps_near"], out["steps_far"]) == (20.0, 40.0)
-    rows.append(row(5, 0.0, 10.0, float("nan"), 0))
+    rows.append(row(5, 0.0, 10.0, None, 0))  # metrics.jsonl stores a NaN AUC as null
     rows.append(row(6, 0.0, 10.0, 0.7, 2))
-    # six now: the last three, 4 to 6; the AUC of iteration 5 is not a number and weighs nothing
+    # six now: the last three, 4 to 6; iteration 5 has no AUC and weighs nothing
     later = training_gap_summary(rows)
     assert later["first_iteration"] == 4 and later["gap_crash_auc"] == pytest.approx((0.5 + 1.4) / 3)
     assert training_gap_summary(rows, last_fraction=1.0)["first_iteration"] == 1

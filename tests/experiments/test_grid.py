@@ -301,3 +301,16 @@ def test_ucvl_settings_key_the_cells_they_shape_and_no_others():
         keys = {Cell.of("3lane", method, 0, ppo=p).key()
                 for p in ({}, wave1, {**wave1, "ucvl_crashes": True}, {"ucvl_horizon_s": 3.0})}
         assert len(keys) == 4, method
+
+
+def test_the_version_of_fs_lane_change_model_keys_the_cells_whose_counterfactuals_use_it(monkeypatch):
+    import uamp.experiments.grid as grid
+
+    cells = {"uamp": Cell.of("3lane", "uamp", 0), "uamp-no-intent": Cell.of("3lane", "uamp-no-intent", 0),
+             "rmappo": Cell.of("3lane", "rmappo", 0), "uamp-no-ucvl": Cell.of("3lane", "uamp-no-ucvl", 0),
+             "freeflow uamp": Cell.of("3lane-freeflow", "uamp", 0),  # instantaneous lane changes
+             "instant uamp": Cell.of("3lane", "uamp", 0, {"lane_change_duration_s": 0.0})}
+    before = {name: c.key() for name, c in cells.items()}
+    monkeypatch.setattr(grid, "LANE_CHANGE_MODEL", grid.LANE_CHANGE_MODEL + 1)
+    after = {name: c.key() for name, c in cells.items()}
+    assert {name for name in cells if before[name] != after[name]} == {"uamp", "uamp-no-intent"}

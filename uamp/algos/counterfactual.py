@@ -22,7 +22,8 @@ Assumptions (this is the model the paper left open):
    ``keep`` constant speed; ``accelerate`` +``hdv_accel_mps2``; ``decelerate``
    -``hdv_decel_mps2``, clipped so the speed ends at >= 0 (no reversing);
    ``left`` / ``right`` change lane by one, clipped to the road (a right on
-   lane 0 stays), instantaneous and at constant speed. There is no upper speed
+   lane 0 stays), at constant speed, instantaneous or moving sideways as in SUMO
+   when lane changes take time (assumption 10). There is no upper speed
    clip: SUMO's HDVs drive at up to their ``speedFactor`` times the limit. Their
    next acceleration feature is the rate applied. The rates are the *mean*
    accelerations of HDV intervals labelled accelerate / decelerate (about
@@ -41,14 +42,16 @@ Assumptions (this is the model the paper left open):
    This is the "open-loop intent" reading of eq. 14. But a successor in which
    the ego and a neighbour overlap is a crash (:attr:`Counterfactual.crash`):
    at any SUMO step of the horizon (every ``step_s``; 10 points for
-   ``step_s = 0``) the two are in the same lane with ``-L < dx < L``
+   ``step_s = 0``) the two are in the same lane (under lane changes that take
+   time: their bodies overlap sideways, assumption 10) with ``-L < dx < L``
    (``dx`` between front bumpers, ``L`` = ``vehicle_length_m``, SUMO's 5 m
    passenger default), the overlap SUMO itself counts with
    ``--collision.mingap-factor 0``. A cut-in right in front of the ego, or a
    lane change into a vehicle alongside, is therefore a crash, not an ordinary
    state. Two overlaps are not crashes: a follower that was behind the ego in
-   the lane both keep (it would brake; that f's open-loop follower runs into a
-   braking ego is this model's assumption, not a risk of braking), and crashes
+   its lane, the ego keeping it, even while the follower leaves that lane (it
+   would brake; that f's open-loop follower runs into a braking ego is this
+   model's assumption, not a risk of braking), and crashes
    between two neighbours (not the ego's).
 9. **Horizon.** Everyone holds their primitive (the ego its own, HDVs their
    sampled intents, AVs their acceleration) for ``horizon_s`` (default: one
@@ -92,12 +95,16 @@ Assumptions (this is the model the paper left open):
    a vehicle's width (``vehicle_width_m``, 1.8 m). Measured on SUMO 1.28 (a vehicle forced into
    the lane beside another at 0.8 m/s): the collision is reported at an offset of 1.44 m, the
    first 0.1 s step past 3.2 - 1.8 = 1.4 m; not when the manoeuvre starts, nor when its body
-   crosses the marking (0.7 m), and a vehicle driving past a body that sticks into its lane does
-   not collide with it. So a deviation only reaches the ego within the horizon if it is close
-   enough sideways: from its lane's centre, 0.8 m/s takes 1.75 s to touch a vehicle on the centre
-   of the next lane. AV neighbours and the ego stay on their centre lines: an AV's lane change
-   ends within its decision (0.8 s, docs/design.md 'Lane changes that show'), and the ego's, as
-   in assumption 1, is instantaneous.
+   crosses the marking (0.7 m), and a vehicle driving past a body that sticks 0.4 m into its
+   lane does not collide with it. So a deviation only reaches the ego within the horizon if it is
+   close enough sideways: from its lane's centre, 0.8 m/s takes 1.75 s to touch a vehicle on the
+   centre of the next lane. A sampled change the other way reverses a change under way: in its
+   first half back to the vehicle's own centre line, in its second half back to the lane it came
+   from. A sampled change towards no lane (beyond the road's edge) is no change.
+   AV neighbours do not move sideways (lateral speed 0; they keep their observed offset and
+   blinker): an AV's lane change ends within its decision (0.8 s, docs/design.md 'Lane changes
+   that show'), so at an observation it is on its centre line. The ego, as in assumption 1,
+   is on its new lane's centre line from the start.
 """
 
 from __future__ import annotations
@@ -128,6 +135,12 @@ class Counterfactual(NamedTuple):
     crash: np.ndarray
     """[N, S] bool: the ego overlaps a neighbour at some step of the horizon (assumption 5)"""
 
+
+LANE_CHANGE_MODEL = 2
+"""version of f's model of lane changes that take time (assumption 10), in the grid key of every cell
+whose counterfactuals use it, so that a cell computed with another model is not passed off as this
+one's: 1 (no key entry) held the lateral features and changed lanes at once; 2 moves vehicles
+sideways and asks for the bodies' overlap"""
 
 VEHICLE_LENGTH_M = 5.0
 """length of every vehicle [m]: SUMO's passenger default, which no vType of the scenarios changes"""
@@ -247,12 +260,12 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     v_next = v3 + rate * horizon
     shift = np.where(is_hdv[:, None, :], (hdv_intents == Primitive.LEFT).astype(np.int64)
                      - (hdv_intents == Primitive.RIGHT), 0)
-    shift = np.where((lane[:, None, :] + shift < 0) | (lane[:, None, :] + shift > top_lane), 0, shift)  # no lane there
     if kinematic:  # assumption 10: lateral motion at the observed speed, or a lane change at lane_change_speed_mps
         lat = _LateralMotion(now.dlat_m, now.vlat_mps, now.blinker, lane, shift, is_hdv,
                              speed_mps=lane_change_speed_mps, top_lane=top_lane)
         lane_next, dlat_next, vlat_next, blinker_next = lat.at(horizon)
     else:
+        shift = np.where((lane[:, None, :] + shift < 0) | (lane[:, None, :] + shift > top_lane), 0, shift)  # no lane
         lane_next = lane[:, None, :] + shift
 
     # Crashes with the ego (assumption 5): the neighbour and the ego share a lane (the ego's, at
@@ -263,9 +276,11 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     n_checks = max(1, int(round(horizon / step_s))) if step_s > 0 else 10
     times = horizon * np.arange(1, n_checks + 1) / n_checks  # [C]
     ego_lane3 = ego_lane_next[:, None, None]
-    # A follower that stays behind the ego in the lane both keep would brake: it is not hit by
+    # A follower behind the ego in its lane, the ego keeping that lane, would brake: it is not hit by
     # the ego, and f's open-loop follower running into a braking ego is f's assumption, not a risk.
-    behind_in_lane = (lane == now.ego_lane[:, None]) & (x_m < 0.0) & (ego_lane_next == now.ego_lane)[:, None]
+    # That holds while it leaves the lane too (SUMO's follower still follows the ego then), and under
+    # instantaneous lane changes one that left shares no lane with the ego.
+    follower = ((lane == now.ego_lane[:, None]) & (x_m < 0.0) & (ego_lane_next == now.ego_lane)[:, None])[:, None, :]
     crash = np.zeros((n, s), dtype=bool)
     for tau in times:
         if kinematic:  # the bodies overlap sideways: centres closer than a vehicle's width
@@ -274,7 +289,6 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
         else:
             lane_tau = lane_next  # instantaneous: the new lane over the whole horizon
             beside = lane_tau == ego_lane3
-        follower = behind_in_lane[:, None, :] & (lane_tau == lane[:, None, :])
         ego_x = euler_distance_m(ego_v0, ego_rate, interval_s=tau, step_s=step_s)  # [N]
         dx = x_m[:, None, :] + euler_distance_m(v3, rate, interval_s=tau, step_s=step_s) - ego_x[:, None, None]
         crash |= (present[:, None, :] & beside & ~follower
@@ -310,14 +324,17 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
 class _LateralMotion:
     """Kinematic lateral motion of the neighbours over the horizon (assumption 10): offsets
     [N, K] from the lane centre, lateral speeds and blinkers now, lanes now, and the sampled lane
-    change [N, S, K] (+1 left, -1 right, 0 none, already 0 where there is no lane)."""
+    change [N, S, K] (+1 left, -1 right, 0 none)."""
 
     def __init__(self, dlat_m: np.ndarray, vlat_mps: np.ndarray, blinker: np.ndarray, lane: np.ndarray,
                  shift: np.ndarray, is_hdv: np.ndarray, *, speed_mps: float, top_lane: int) -> None:
         dlat, vlat = dlat_m[:, None, :], vlat_mps[:, None, :]
         hdv = is_hdv[:, None, :]
-        changing = hdv & (shift != 0)
-        # A sampled change continues one under way that way (at its speed) or starts one now.
+        # A sampled change continues one under way that way (at its speed) or starts one now; against
+        # one under way it reverses it (first half: back to its own centre; second half: back to the
+        # lane it came from). It is no change when it heads for a lane beyond the road's edge.
+        beyond = (lane[:, None, :] + shift < 0) | (lane[:, None, :] + shift > top_lane)
+        changing = hdv & (shift != 0) & ~((shift * dlat >= 0.0) & beyond)
         self.vlat = np.where(changing, shift * np.maximum(shift * vlat, speed_mps), np.where(hdv, vlat, 0.0))
         self.blinker = np.where(changing, shift, np.broadcast_to(blinker[:, None, :], shift.shape))
         # Where the manoeuvre ends, as an offset from the current lane's centre: the next lane's

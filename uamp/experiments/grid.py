@@ -49,6 +49,7 @@ import psutil
 
 from uamp import metrics
 from uamp.algos.checkpoint import LearnedPolicy
+from uamp.algos.counterfactual import LANE_CHANGE_MODEL, transition_kwargs
 from uamp.algos.ppo import PPOConfig
 from uamp.algos.registry import RULE_BASED_METHODS, make_policy
 from uamp.algos.variants import VARIANTS
@@ -152,7 +153,8 @@ class Cell:
         equal to the preset's value names the same cell), the method, seeds, budgets and the
         whole resolved PPOConfig. New or changed PPO defaults therefore re-key every learned
         cell they apply to (it runs again rather than pass off a result of other settings); the
-        code version is not part of the key, but every result records it.
+        code version is not part of the key, but every result records it, and a counterfactual
+        target's model of lane changes that take time is (``LANE_CHANGE_MODEL``).
 
         The layout is that of store format 1, so stores written before cells wrapped a
         TrainConfig keep their keys; training settings that format did not vary enter the
@@ -168,6 +170,9 @@ class Cell:
                 if not counterfactual or ppo[name] == value:
                     del ppo[name]
             d["ppo"] = ppo
+            env = self.env_config()
+            if counterfactual and transition_kwargs(env)["lane_change_speed_mps"] is not None:
+                d["counterfactual.lane_change_model"] = LANE_CHANGE_MODEL  # f's code, which the settings miss
             d.update({f"train.{k}": getattr(self.train, k) for k, v in FORMAT1_TRAINING.items()
                       if getattr(self.train, k) != v})
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
