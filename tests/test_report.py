@@ -466,6 +466,6 @@ def test_a_report_says_where_the_robustness_gap_sits_for_the_ucvl_cells(tmp_path
     half = 4.302653 * 0.02 / 3 ** 0.5
     assert rows[0][3] == f"0.070 [{0.07 - half:.3f}, {0.07 + half:.3f}]"
     assert rows[0][4] == "0.010 [0.010, 0.010]"
-    assert rows[0][5].startswith("0.750 [")  # seeds 0 and 1; the NaN of seed 2 is left out
-    assert data["table"]["A|uamp"]["ucvl_gaps"][1]["gap_rel_near"] == 0.07
+    assert rows[0][5].startswith("0.750 [") and rows[0][5].endswith("] (2 seeds)")  # seed 2's NaN is left out
+    assert [(g["seed"], g["gap_rel_near"]) for g in data["table"]["A|uamp"]["ucvl_gaps"]] == sorted(near.items())
     assert data["table"]["A|rmappo"]["ucvl_gaps"] is None

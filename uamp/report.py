@@ -107,8 +107,8 @@ class Entry:
     episodes: dict[int, dict[tuple[int, int], dict[str, float]]] = field(default_factory=dict)
     """training seed -> (eval seed, episode) -> that held-out episode's metrics (nan where none)"""
     ucvl_gaps: list[dict[str, float]] = field(default_factory=list)
-    """per seed whose cell has them, where its robustness gap sat over the last half of training
-    (:func:`uamp.algos.ucvl.training_gap_summary`)"""
+    """per seed whose cell has them, in seed order, where its robustness gap sat over the last half
+    of training (:func:`uamp.algos.ucvl.training_gap_summary`, with the cell's ``seed``)"""
 
 
 def paper_name(method: str, study: Study | None = None) -> str:
@@ -143,7 +143,9 @@ def collect(study: Study, store: Path, profile: Profile | str) -> dict[tuple[str
                              sum(int(r["metrics"]["av_trips"]) for r in results),
                              **_behaviour(results), learned=results[0]["cell"]["method"] not in RULE_BASED_METHODS,
                              values=values, episodes={int(r["cell"]["seed"]): _episodes(r) for r in results},
-                             ucvl_gaps=[g for r in results if (g := (r.get("train") or {}).get("ucvl_gaps"))])
+                             ucvl_gaps=sorted(({"seed": int(r["cell"]["seed"]), **g} for r in results
+                                               if (g := (r.get("train") or {}).get("ucvl_gaps"))),
+                                              key=lambda g: g["seed"]))
     return table
 
 
@@ -166,7 +168,8 @@ def _gap_rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[lis
                 cells.append("–")
                 continue
             mu, lo, hi = mean_ci95(values)
-            cells.append(f"{mu:.3f}" + (f" [{lo:.3f}, {hi:.3f}]" if len(values) > 1 else ""))
+            cells.append(f"{mu:.3f}" + (f" [{lo:.3f}, {hi:.3f}]" if len(values) > 1 else "")
+                         + (f" ({len(values)} seeds)" if len(values) < len(e.ucvl_gaps) else ""))
         rows.append([label, paper_name(method, study), str(len(e.ucvl_gaps)), *cells])
     if not rows:
         return None
