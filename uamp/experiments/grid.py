@@ -162,7 +162,8 @@ class Cell:
         :data:`FORMAT1_PPO`)."""
         d = self.record()
         d.pop("scenario")
-        d["overrides"] = _without_format1_values(to_dict(self.env_config()), FORMAT1_ENV)
+        env = self.env_config()
+        d["overrides"] = _without_format1_values(to_dict(env), FORMAT1_ENV)
         if self.learned:
             ppo = to_dict(self.train.ppo)
             counterfactual = VARIANTS[self.method].target.counterfactual
@@ -170,7 +171,6 @@ class Cell:
                 if not counterfactual or ppo[name] == value:
                     del ppo[name]
             d["ppo"] = ppo
-            env = self.env_config()
             if counterfactual and transition_kwargs(env)["lane_change_speed_mps"] is not None:
                 d["counterfactual.lane_change_model"] = LANE_CHANGE_MODEL  # f's code, which the settings miss
             d.update({f"train.{k}": getattr(self.train, k) for k, v in FORMAT1_TRAINING.items()
