@@ -25,10 +25,13 @@ def test_ctrl_c_saves_a_checkpoint_and_resume_continues(tmp_path, sigint_default
     proc = subprocess.Popen([sys.executable, "-m", "uamp.cli", "train", *ARGS, "--run-dir", str(run)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=sigint_default)
     try:
+        # Three rows: an iteration logs its row before it saves its checkpoint, so only the third
+        # row says the second checkpoint is on disk (Ctrl-C in between keeps the first, and cuts
+        # the log back to it).
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and len(read_metrics(run)) < 2:
+        while time.monotonic() < deadline and len(read_metrics(run)) < 3:
             time.sleep(0.2)
-        assert len(read_metrics(run)) >= 2, proc.stderr.read() if proc.poll() is not None else "no progress"
+        assert len(read_metrics(run)) >= 3, proc.stderr.read() if proc.poll() is not None else "no progress"
         children = psutil.Process(proc.pid).children(recursive=True)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
