@@ -75,9 +75,10 @@ def test_the_benchmark_is_the_bench_learn_study_at_the_default_training_settings
     assert profile.episodes_per_iteration == TrainConfig.episodes_per_iteration  # TrainConfig's default, as asked
     for c in cells:
         assert (c.eval_seed, c.eval_episodes, c.overrides) == (LEARN_EVAL_SEED, 20, {})
-        if c.learned:  # TrainConfig's and PPOConfig's defaults but for the method, layout, seed and budget
+        if c.learned:  # TrainConfig's and PPOConfig's defaults but for the method, layout, seed, budget and the
+            # calibrated studies' learning curve (held-out checks every 20 iterations on 20 episodes)
             assert c.train == dataclasses.replace(TrainConfig(), method=c.method, scenario=c.scenario, seed=c.seed,
-                                                  total_steps=b.steps)
+                                                  total_steps=b.steps, eval_every=20, eval_episodes=20)
             assert c.train.ppo == PPOConfig()
     assert {(c.scenario, c.method) for c in cells if not c.learned} == {(x, r) for x in b.layouts for r in REFS}
     # options narrow the grid, comma-separated or repeated

@@ -11,7 +11,8 @@ from typer.testing import CliRunner
 
 from uamp.algos.registry import METHODS
 from uamp.cli import app
-from uamp.experiments.grid import GRID_EVAL_SEED, Cell, load_results
+from uamp.experiments.bench import LEARN_EVAL_SEED
+from uamp.experiments.grid import Cell, load_results
 from uamp.algos.rule_based import REFERENCES
 from uamp.experiments.studies import (BUILTIN_STUDIES, CALIBRATED_STUDIES, PROFILES, STUDIES, Profile, Study, StudyError, check_study,
                                       load_study, study)
@@ -24,7 +25,9 @@ def test_the_shared_profiles_are_the_papers_budgets():
         "smoke": Profile("smoke", steps=1_500, seeds=(0,), eval_episodes=2, episodes_per_iteration=2,
                          overrides=SMOKE_ROAD),
         "demo": Profile("demo", steps=100_000, seeds=(0,), eval_episodes=10, episodes_per_iteration=8),
-        "paper": Profile("paper", steps=150_000, seeds=(0, 1, 2), eval_episodes=20, episodes_per_iteration=8)}
+        "paper": Profile("paper", steps=300_000, seeds=(0, 1, 2), eval_episodes=20, episodes_per_iteration=8,
+                         eval_seed=2**31 + 1_000_000)}
+    assert PROFILES["paper"].eval_seed == LEARN_EVAL_SEED  # the benchmarks' held-out traffic
 
 
 def test_a_built_in_study_gives_the_cells_written_out_by_hand():
@@ -45,7 +48,7 @@ def test_a_built_in_study_gives_the_cells_written_out_by_hand():
     st = STUDIES["ucvl-target"]
     # and its curve at paper: held-out checks every 20 iterations on 20 episodes
     expected = [Cell.of("3lane", "uamp", s, {}, steps=300_000, episodes_per_iteration=8, eval_episodes=20,
-                     eval_seed=GRID_EVAL_SEED, ppo=ppo, curve=(20, 20))
+                     eval_seed=LEARN_EVAL_SEED, ppo=ppo, curve=(20, 20))
                 for ppo in ({}, {"ucvl_target": "literal"}) for s in (0, 1, 2)]
     cells = st.cells(PROFILES["paper"])
     assert cells == expected
@@ -154,18 +157,19 @@ MALFORMED = [
      f"my-study.yaml: methods[2]: unknown method 'ppo': one of {', '.join(METHODS)}"),
     (_study(methods=None), "my-study.yaml: missing field 'methods'"),
     (_study(conditions=None, condition=[{"label": "A", "preset": "3lane"}]),
-     "my-study.yaml: unknown key 'condition' (allowed: name, title, conditions, methods, steps, variants, profiles, paper_table, curve, ppo)"),
+     "my-study.yaml: unknown key 'condition' (allowed: name, title, conditions, methods, steps, eval_seed, variants, profiles, "
+     "paper_table, curve, ppo)"),
     ("name: my-study\ntitle: t\nmethods: [mvcm\n",
      "my-study.yaml: line 4, column 1: not valid YAML: expected ',' or ']', but got '<stream end>' "
      "(while parsing a flow sequence at line 3, column 10)"),
     ("name: my-study\ntitle: a: b\n",
      "my-study.yaml: line 2, column 9: not valid YAML: mapping values are not allowed here"),
-    ("", "my-study.yaml: a study is a mapping of name, title, conditions, methods, steps, variants, profiles, "
-         "paper_table, curve, ppo, not an empty file"),
+    ("", "my-study.yaml: a study is a mapping of name, title, conditions, methods, steps, eval_seed, variants, "
+         "profiles, paper_table, curve, ppo, not an empty file"),
     (_study(conditions=[{"label": "A", "preset": "5lane"}]),
      "my-study.yaml: conditions[0].preset: invalid scenario='5lane': one of 2lane, 3lane, 4lane, 2lane-freeflow, 3lane-freeflow, 4lane-freeflow"),
     (_study(conditions=[{"label": "A", "preset": "3lane", "overide": {}}]),
-     "my-study.yaml: conditions[0]: unknown key 'overide' (allowed: label, preset, overrides)"),
+     "my-study.yaml: conditions[0]: unknown key 'overide' (allowed: label, preset, overrides, seeds)"),
     (_study(conditions=[{"label": False, "preset": "3lane"}]),
      "my-study.yaml: invalid conditions[0].label=False: a non-empty string (quote it if YAML reads it as a number or "
      "a yes/no)"),
@@ -177,6 +181,15 @@ MALFORMED = [
     (_study(curve={"paper": {"every": 5, "episode": 3}}),
      "my-study.yaml: curve.paper: unknown key 'episode' (allowed: every, episodes)"),
     (_study(steps={"papr": 300000}), "my-study.yaml: steps.papr: unknown profile 'papr': one of smoke, demo, paper"),
+    (_study(eval_seed={"papr": 2**31}), "my-study.yaml: eval_seed.papr: unknown profile 'papr': one of smoke, demo, "
+                                        "paper"),
+    (_study(eval_seed={"paper": 7}),
+     "my-study.yaml: invalid eval_seed.paper=7: an integer >= 2147483648 (held-out traffic: training seeds are below "
+     "it)"),
+    (_study(conditions=[{"label": "A", "preset": "3lane", "seeds": {"paper": [0, 0]}}]),
+     "my-study.yaml: invalid conditions[0].seeds.paper=[0, 0]: a list of distinct integers from 0 to 2147483647"),
+    (_study(conditions=[{"label": "A", "preset": "3lane", "seeds": {"papr": [0]}}]),
+     "my-study.yaml: conditions[0].seeds.papr: unknown profile 'papr': one of smoke, demo, paper"),
     (_study(profiles={"quick": {"steps": 10, "seeds": [0], "eval_episodes": 1}}),
      "my-study.yaml: profiles.quick: missing field 'episodes_per_iteration'"),
     (_study(profiles={"smoke": {"steps": 10, "seeds": [0], "eval_episodes": 1, "episodes_per_iteration": 1}}),
@@ -601,3 +614,36 @@ def test_the_calibrated_studies_share_the_cells_they_have_in_common(profile):
         st = STUDIES[name]
         shared = [c for c in st.cells(st.profile(profile)) if st.condition_of(c) == label]
         assert shared and {c.key() for c in shared} <= main, (name, [c.label() for c in shared if c.key() not in main])
+
+
+def test_the_paper_profile_trains_the_benchmarks_and_checks_cells_once():
+    # the paper profile has the learning benchmark's budget and held-out traffic, and the same in-training
+    # checks: every cell of `uamp bench learn` is one of main's, and ucvl-check's cells at seeds 0-2 are
+    # styles' Aggressive and density's High ones
+    def keys(name: str, profile: str) -> dict[str, Cell]:
+        st = STUDIES[name]
+        return {c.key(): c for c in st.cells(st.profile(profile))}
+
+    main, styles, density = keys("main", "paper"), keys("styles", "paper"), keys("density", "paper")
+    bench = keys("bench-learn", "bench")
+    assert len(bench) == 3 * 4 + 3 * 2 * 3 and set(bench) <= set(main)
+    check = keys("ucvl-check", "check")
+    for label, study_keys in (("Aggressive", styles), ("High density", density)):
+        st = STUDIES["ucvl-check"]
+        shared = [c for c in check.values() if st.condition_of(c) == label and c.method in ("mvcm", "rmappo", "uamp")
+                  and c.seed <= 2]
+        assert len(shared) == 1 + 2 * 3 and {c.key() for c in shared} <= set(study_keys), label
+    assert all(c.steps == 300_000 and c.eval_seed == LEARN_EVAL_SEED for c in main.values() if c.learned)
+
+
+def test_a_condition_may_train_more_seeds_than_its_profile():
+    st = STUDIES["ablation"]
+    cells = st.cells(st.profile("paper"))
+    seeds = {(st.condition_of(c), c.method): set() for c in cells}
+    for c in cells:
+        seeds[(st.condition_of(c), c.method)].add(c.seed)
+    assert seeds == {(cond, m): ({0, 1, 2, 3, 4} if cond == "3-Lane" else {0, 1, 2})
+                     for cond in ("2-Lane", "3-Lane", "4-Lane") for m in ("uamp", "uamp-no-intent", "uamp-no-ucvl")}
+    assert st.seeds("3-Lane", st.profile("smoke")) == (0,)  # the profile's seeds where the condition names none
+    main = {c.key() for c in STUDIES["main"].cells(PROFILES["paper"])}
+    assert {c.key() for c in cells if c.method == "uamp" and c.seed <= 2} <= main

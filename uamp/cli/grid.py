@@ -1,4 +1,4 @@
-"""``uamp grid run | status``, ``uamp report``, ``uamp claims``, ``uamp render``: studies as resumable grids,
+"""``uamp grid run | status | plan``, ``uamp report``, ``uamp claims``, ``uamp render``: studies as resumable grids,
 their reports, the paper's claims measured on a store, and episodes drawn.
 
 A study is a built-in name or a user's YAML file (:mod:`uamp.experiments.studies`);
@@ -9,6 +9,7 @@ derived from :class:`GridSettings`, :class:`BackendSettings`,
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 from dataclasses import dataclass, field
@@ -25,6 +26,7 @@ from uamp.claims import VERDICTS, ClaimsSettings, write_claims
 from uamp.cli.common import JsonOpt, cell_progress, console, err_console, exit_if_failed, one_line_errors, save_json
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ConfigError, ScenarioConfig, build_env_config, check_seed, is_integer
+from uamp.experiments.compute import plan, rates_from as rates_from_stores
 from uamp.experiments.grid import BackendSettings, check_backend, compare_stores, is_done, result_problem, run_grid
 from uamp.experiments.studies import check_study, study
 from uamp.render import FPS, record_episode, write_animation, write_time_space, write_trace
@@ -166,6 +168,63 @@ def grid_compare(
         raise typer.Exit(1)
 
 
+PAPER_STUDIES = ("main", "ablation", "density", "penetration", "styles")
+"""the paper's five studies, in its order: ``uamp grid plan``'s default"""
+
+
+def grid_plan(
+    studies: Annotated[Optional[list[str]], typer.Argument(
+        help="studies, built-in names or YAML files (default the paper's five: main ablation density penetration "
+             "styles); a cell two of them share is counted under the first")] = None,
+    profile: Annotated[str, typer.Option(help="budget profile")] = "paper",
+    store: Annotated[Path, typer.Option(help="results store the studies run into")] = Path("results"),
+    rates_from: Annotated[Optional[list[Path]], typer.Option(
+        help="stores whose finished cells give each method's seconds per agent step (default --store); "
+             "repeat for several")] = None,
+    json_path: JsonOpt = None,
+) -> None:
+    """What the studies cost: cells, measured hours of those done, estimated hours of the rest."""
+    names = list(studies or PAPER_STUDIES)
+    plans = []
+    for name in names:
+        st = study(name)
+        pr = st.profile(profile)
+        check_study(st, pr)
+        plans.append((st.name, st.cells(pr)))
+    sources = list(rates_from or [store])
+    for s in sources:
+        if not (s / "cells").is_dir():
+            raise ConfigError("rates-from", str(s), "a results store (a folder with cells/) with finished cells")
+    rates = rates_from_stores(sources)
+    rows = plan(plans, store, rates)
+    table = Table(title=f"compute of {', '.join(names)} at profile {profile}, store {store}")
+    for col in ("study", "cells (learned)", "new (learned)", "done", "done [h]", "to do [h]", "note"):
+        table.add_column(col, justify="left" if col in ("study", "note") else "right")
+    for r in rows:
+        note = []
+        if r.unrated:
+            note.append(f"no rate for {', '.join(r.unrated)}")
+        if r.rough:
+            note.append(f"{r.rough} from another AV count")
+        table.add_row(r.study, f"{r.cells} ({r.learned})", f"{r.new} ({r.new_learned})", f"{r.done}/{r.new}",
+                      f"{r.done_s / 3600:.2f}", f"{r.todo_s / 3600:.2f}", escape("; ".join(note)))
+    console.print(table)
+    total_new, total_done = sum(r.new for r in rows), sum(r.done for r in rows)
+    done_h, todo_h = sum(r.done_s for r in rows) / 3600, sum(r.todo_s for r in rows) / 3600
+    console.print(f"{total_new} distinct cells ({sum(r.new_learned for r in rows)} learned), {total_done} done in "
+                  f"{done_h:.2f} h; {total_new - total_done} to do, about {todo_h:.2f} h more, one cell after "
+                  f"another at the rates of {', '.join(map(str, sources))}")
+    unrated = sorted({m for r in rows for m in r.unrated})
+    if unrated:
+        console.print(f"no rate for {', '.join(unrated)}: no finished cell of theirs in the rate stores, so their "
+                      "cells are left out of the hours to do")
+    if json_path:
+        save_json(json_path, {"profile": profile, "store": str(store), "rates_from": [str(s) for s in sources],
+                              "studies": [dataclasses.asdict(r) for r in rows],
+                              "rates": {m: dataclasses.asdict(v) for m, v in sorted(rates.by_method.items())},
+                              "total": {"cells": total_new, "done": total_done, "done_h": done_h, "todo_h": todo_h}})
+
+
 def report_cmd(
     where: Settings,
     out: Annotated[Optional[Path], typer.Option(help="output folder (default docs/results/STUDY-PROFILE)")] = None,
@@ -255,6 +314,7 @@ GRID = Group(GridSettings)
 grid_app.command("run")(one_line_errors(with_settings(where=GRID, backend=Group(BackendSettings))(grid_run)))
 grid_app.command("status")(one_line_errors(with_settings(where=GRID)(grid_status)))
 grid_app.command("compare")(one_line_errors(grid_compare))
+grid_app.command("plan")(one_line_errors(grid_plan))
 
 
 def register(app: typer.Typer) -> None:

@@ -9,9 +9,11 @@ paper's studies are files in ``uamp/experiments/studies/`` (``main.yaml``,
     name: my-study
     title: MVCM and UAMP on a short 3-lane road
     conditions:
-      - {label: short, preset: 3lane, overrides: {length_m: 300.0, num_avs: 3}}
+      - {label: short, preset: 3lane, overrides: {length_m: 300.0, num_avs: 3},
+         seeds: {paper: [0, 1, 2, 3, 4]}}   # optional: this condition's training seeds at a profile
     methods: [mvcm, uamp]
     steps: {paper: 300000}          # optional: another training budget at a profile
+    eval_seed: {paper: 2149483648}  # optional: another held-out traffic seed at a profile
     variants:                       # optional: a row that is a method with other PPO settings
       uamp-literal: {method: uamp, ppo: {ucvl_target: literal}, name: UAMP (literal target)}
     curve: {paper: {every: 20, episodes: 20}}   # optional: held-out checks during training at a profile
@@ -63,14 +65,14 @@ BUILTIN_STUDIES: tuple[str, ...] = (*CALIBRATED_STUDIES, *(f"{name}-freeflow" fo
 """the studies in ``uamp/experiments/studies/``: the calibrated ones, then the same on wave 1's free-flow
 traffic (whose cells are in the committed stores), then the benchmarks' and the checks'"""
 
-STUDY_FIELDS = ("name", "title", "conditions", "methods", "steps", "variants", "profiles", "paper_table", "curve",
-                "ppo")
+STUDY_FIELDS = ("name", "title", "conditions", "methods", "steps", "eval_seed", "variants", "profiles", "paper_table",
+                "curve", "ppo")
 CURVE_FIELDS = ("every", "episodes")
 DEFAULT_CURVE: tuple[int, int] = (TrainConfig.eval_every, TrainConfig.eval_episodes)
 """(every, episodes) of a cell's held-out checks during training unless its study's ``curve`` says otherwise"""
 PAPER_TABLES = ("main", "density", "styles")
 """the paper's printed tables a study can be shown beside (Table 1, Table 2, Table 3)"""
-CONDITION_FIELDS = ("label", "preset", "overrides")
+CONDITION_FIELDS = ("label", "preset", "overrides", "seeds")
 VARIANT_FIELDS = ("method", "ppo", "name")
 PROFILE_FIELDS = ("steps", "seeds", "eval_episodes", "episodes_per_iteration", "overrides", "ppo", "eval_seed")
 MAX_SEED = 2**31 - 1
@@ -125,6 +127,11 @@ class Study:
     """the rows: method names, or labels of ``variants``"""
     steps: dict[str, int] = field(default_factory=dict)
     """profile name -> budget, where the study departs from the profile's"""
+    eval_seed: dict[str, int] = field(default_factory=dict)
+    """profile name -> held-out traffic seed, where the study departs from the profile's"""
+    condition_seeds: dict[str, dict[str, tuple[int, ...]]] = field(default_factory=dict)
+    """condition label -> profile name -> training seeds, where a condition trains more (or other)
+    seeds than the profile's"""
     variants: dict[str, tuple[str, dict[str, Any], str]] = field(default_factory=dict)
     """row label -> (method, PPOConfig overrides, display name) for rows that are a method with other settings"""
     profiles: dict[str, Profile] = field(default_factory=dict)
@@ -145,18 +152,23 @@ class Study:
         method, ppo, _ = self.variants.get(label, (label, {}, ""))
         return method, {**self.ppo, **ppo}
 
+    def seeds(self, condition: str, profile: Profile) -> tuple[int, ...]:
+        """The training seeds of a learned row under ``condition`` at ``profile``."""
+        return self.condition_seeds.get(condition, {}).get(profile.name, profile.seeds)
+
     def cells(self, profile: Profile) -> list[Cell]:
         out: list[Cell] = []
         steps = self.steps.get(profile.name, profile.steps)
-        for _label, preset, overrides in self.conditions:
+        eval_seed = self.eval_seed.get(profile.name, profile.eval_seed)
+        for label, preset, overrides in self.conditions:
             for row in self.methods:
                 method, ppo = self.spec(row)
                 cell_overrides = {**profile.overrides, **overrides}
-                seeds = profile.seeds if method not in RULE_BASED_METHODS else (0,)
+                seeds = self.seeds(label, profile) if method not in RULE_BASED_METHODS else (0,)
                 for seed in seeds:
                     out.append(Cell.of(preset, method, seed, cell_overrides, steps=steps,
                                        episodes_per_iteration=profile.episodes_per_iteration,
-                                       eval_episodes=profile.eval_episodes, eval_seed=profile.eval_seed,
+                                       eval_episodes=profile.eval_episodes, eval_seed=eval_seed,
                                        ppo={**profile.ppo, **ppo},
                                        curve=self.curve.get(profile.name, DEFAULT_CURVE)))
         return out
@@ -260,7 +272,7 @@ def parse_study(data: Any, source: str) -> Study:
     _check_keys(data, "", STUDY_FIELDS, ("name", "title", "conditions", "methods"), source)
     name = _name(data["name"], "name", source)
     title = _text(data["title"], "title", source)
-    conditions = _conditions(data["conditions"], source)
+    conditions, condition_seeds = _conditions(data["conditions"], source)
     profiles: dict[str, Profile] = {}
     for p, spec in _mapping(data.get("profiles", {}), "profiles", source).items():
         if p in PROFILES:
@@ -275,12 +287,21 @@ def parse_study(data: Any, source: str) -> Study:
             raise StudyError(source, f"steps.{p}", f"unknown profile {p!r}: one of "
                                                    f"{', '.join([*PROFILES, *profiles])}")
         steps[p] = _count(n, f"steps.{p}", source)
+    eval_seed: dict[str, int] = {}
+    for p, n in _mapping(data.get("eval_seed", {}), "eval_seed", source).items():
+        _known_profile(p, profiles, f"eval_seed.{p}", source)
+        eval_seed[p] = _eval_seed(n, f"eval_seed.{p}", source)
+    for label, per_profile in condition_seeds.items():
+        where = f"conditions[{[c[0] for c in conditions].index(label)}].seeds"
+        for p in per_profile:
+            _known_profile(p, profiles, f"{where}.{p}", source)
     paper_table = data.get("paper_table", "")
     if paper_table not in ("", *PAPER_TABLES):
         raise StudyError.invalid(source, "paper_table", paper_table, f"one of {', '.join(PAPER_TABLES)}")
     ppo = dict(_mapping(data.get("ppo", {}), "ppo", source))
     _check_ppo(ppo, "ppo", source)
-    return Study(name, title, conditions, methods, steps=steps, variants=variants, profiles=profiles,
+    return Study(name, title, conditions, methods, steps=steps, eval_seed=eval_seed, condition_seeds=condition_seeds,
+                 variants=variants, profiles=profiles,
                  source=source, paper_table=paper_table, curve=_curves(data.get("curve", {}), profiles, source),
                  ppo=ppo)
 
@@ -299,11 +320,33 @@ def _curves(value: Any, profiles: Mapping[str, Profile], source: str) -> dict[st
     return out
 
 
-def _conditions(value: Any, source: str) -> tuple[tuple[str, str, dict[str, Any]], ...]:
+def _known_profile(name: Any, profiles: Mapping[str, Profile], where: str, source: str) -> None:
+    if name not in PROFILES and name not in profiles:
+        raise StudyError(source, where, f"unknown profile {name!r}: one of {', '.join([*PROFILES, *profiles])}")
+
+
+def _seed_list(value: Any, where: str, source: str) -> tuple[int, ...]:
+    if (not isinstance(value, list) or not value or not all(_is_int(s) and 0 <= s <= MAX_SEED for s in value)
+            or len(set(value)) != len(value)):
+        raise StudyError.invalid(source, where, value, f"a list of distinct integers from 0 to {MAX_SEED}")
+    return tuple(value)
+
+
+def _eval_seed(value: Any, where: str, source: str) -> int:
+    if not (_is_int(value) and value >= EVAL_SEED_BASE):
+        raise StudyError.invalid(source, where, value,
+                                 f"an integer >= {EVAL_SEED_BASE} (held-out traffic: training seeds are below it)")
+    return value
+
+
+def _conditions(value: Any, source: str) -> tuple[tuple[tuple[str, str, dict[str, Any]], ...],
+                                                  dict[str, dict[str, tuple[int, ...]]]]:
+    """The conditions, and the training seeds of those that name their own (label -> profile -> seeds)."""
     if not isinstance(value, list) or not value:
         raise StudyError.invalid(source, "conditions", value, "a list of conditions, each "
                                                               "{label: ..., preset: ..., overrides: {...}}")
     out: list[tuple[str, str, dict[str, Any]]] = []
+    seeds: dict[str, dict[str, tuple[int, ...]]] = {}
     for i, cond in enumerate(value):
         where = f"conditions[{i}]"
         _check_keys(cond, where, CONDITION_FIELDS, ("label", "preset"), source)
@@ -318,7 +361,10 @@ def _conditions(value: Any, source: str) -> tuple[tuple[str, str, dict[str, Any]
         overrides = dict(_mapping(cond.get("overrides", {}), f"{where}.overrides", source))
         _check_scenario(preset, overrides, overrides, where, source)
         out.append((label, preset, overrides))
-    return tuple(out)
+        if "seeds" in cond:
+            seeds[label] = {p: _seed_list(s, f"{where}.seeds.{p}", source)
+                            for p, s in _mapping(cond["seeds"], f"{where}.seeds", source).items()}
+    return tuple(out), seeds
 
 
 def _variants(value: Any, source: str) -> dict[str, tuple[str, dict[str, Any], str]]:
@@ -366,17 +412,11 @@ def _methods(value: Any, variants: Mapping[str, Any], source: str) -> tuple[str,
 def _profile(name: Any, value: Any, where: str, source: str) -> Profile:
     name = _name(name, where, source)
     _check_keys(value, where, PROFILE_FIELDS, PROFILE_FIELDS[:4], source)
-    seeds = value["seeds"]
-    if (not isinstance(seeds, list) or not seeds or not all(_is_int(s) and 0 <= s <= MAX_SEED for s in seeds)
-            or len(set(seeds)) != len(seeds)):
-        raise StudyError.invalid(source, f"{where}.seeds", seeds, f"a list of distinct integers from 0 to {MAX_SEED}")
+    seeds = _seed_list(value["seeds"], f"{where}.seeds", source)
     overrides = dict(_mapping(value.get("overrides", {}), f"{where}.overrides", source))
     _check_scenario(None, overrides, overrides, where, source)  # on the default road: a profile has no preset
-    eval_seed = value.get("eval_seed", GRID_EVAL_SEED)
-    if not (_is_int(eval_seed) and eval_seed >= EVAL_SEED_BASE):
-        raise StudyError.invalid(source, f"{where}.eval_seed", eval_seed,
-                                 f"an integer >= {EVAL_SEED_BASE} (held-out traffic: training seeds are below it)")
-    return Profile(name, steps=_count(value["steps"], f"{where}.steps", source), seeds=tuple(seeds),
+    eval_seed = _eval_seed(value.get("eval_seed", GRID_EVAL_SEED), f"{where}.eval_seed", source)
+    return Profile(name, steps=_count(value["steps"], f"{where}.steps", source), seeds=seeds,
                    eval_episodes=_count(value["eval_episodes"], f"{where}.eval_episodes", source),
                    episodes_per_iteration=_count(value["episodes_per_iteration"], f"{where}.episodes_per_iteration",
                                                  source),

@@ -4,7 +4,8 @@ name: ablation
 title: "Ablation: UAMP and its two variants"
 conditions:
   - {label: 2-Lane, preset: 2lane}
-  - {label: 3-Lane, preset: 3lane}
+  # 5 training seeds on 3 lanes at the paper profile: the ablation's comparison with the most power
+  - {label: 3-Lane, preset: 3lane, seeds: {paper: [0, 1, 2, 3, 4]}}
   - {label: 4-Lane, preset: 4lane}
 methods: [uamp, uamp-no-intent, uamp-no-ucvl]
 curve:

@@ -13,5 +13,10 @@ profiles:
   # The benchmark's budget: 3 training seeds of 300k agent steps, at TrainConfig's and PPOConfig's
   # default settings otherwise (episodes_per_iteration is TrainConfig's default, checked by
   # tests/experiments/test_bench.py); 20 held-out episodes (200 AV trips) of traffic seed
-  # 2**31 + 1e6 (LEARN_EVAL_SEED of uamp/experiments/bench.py). About an hour on 2 cores (54 min measured).
+  # 2**31 + 1e6 (LEARN_EVAL_SEED of uamp/experiments/bench.py). About an hour on 2 cores (54 min
+  # measured with 4-episode checks every 10 iterations; the paper profile's, below, add an eighth).
   bench: {steps: 300000, seeds: [0, 1, 2], eval_episodes: 20, episodes_per_iteration: 8, eval_seed: 2148483648}
+curve:
+  # the paper profile's held-out checks (20 episodes every 20 iterations): with the budget and the
+  # held-out traffic, the learned cells are the main study's own at the paper profile
+  bench: {every: 20, episodes: 20}

@@ -7,5 +7,8 @@ title: "Demonstration: MVCM, rMAPPO and UAMP on 3-Lane (free-flow traffic of wav
 conditions:
   - {label: 3-Lane, preset: 3lane-freeflow}
 methods: [mvcm, rmappo, uamp]
+# wave 1's budget and held-out traffic at the paper profile (which the calibrated studies changed): the cells keep their keys
+steps: {paper: 150000}
+eval_seed: {paper: 2149483648}
 # wave 1's UCVL (the sampled support alone, crashes valued by the critic): the cells keep their keys
 ppo: {ucvl_support: samples, ucvl_crashes: false}

@@ -11,5 +11,8 @@ conditions:
   - {label: Medium, preset: 3lane-freeflow, overrides: {density_vph: 1200.0}}
   - {label: High, preset: 3lane-freeflow, overrides: {density_vph: 1600.0}}
 methods: [mvcm, rmappo, uamp]
+# wave 1's budget and held-out traffic at the paper profile (which the calibrated studies changed): the cells keep their keys
+steps: {paper: 150000}
+eval_seed: {paper: 2149483648}
 # wave 1's UCVL (the sampled support alone, crashes valued by the critic): the cells keep their keys
 ppo: {ucvl_support: samples, ucvl_crashes: false}

@@ -10,5 +10,8 @@ conditions:
   - {label: 10 AVs, preset: 3lane-freeflow, overrides: {num_avs: 10}}
   - {label: 20 AVs, preset: 3lane-freeflow, overrides: {num_avs: 20}}
 methods: [mvcm, rmappo, uamp]
+# wave 1's budget and held-out traffic at the paper profile (which the calibrated studies changed): the cells keep their keys
+steps: {paper: 150000}
+eval_seed: {paper: 2149483648}
 # wave 1's UCVL (the sampled support alone, crashes valued by the critic): the cells keep their keys
 ppo: {ucvl_support: samples, ucvl_crashes: false}

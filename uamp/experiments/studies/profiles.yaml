@@ -27,10 +27,13 @@ demo:
   eval_episodes: 10
   episodes_per_iteration: 8
 
-# The paper's setting: full road, 10 AVs, 3 training seeds, 20 held-out episodes. The budget
-# keeps the main table (45 training runs) near 2 hours on 2 cores.
+# The paper's setting: full road, 10 AVs, 3 training seeds, 20 held-out episodes, at the learning
+# recipe's budget of 300k agent steps (docs/results/learning-recipe/). The held-out traffic is the
+# benchmarks' (`uamp bench learn`, study ucvl-check: 2**31 + 1e6), so that their cells are the
+# studies' own and train once. The free-flow twins pin wave 1's 150k steps and 2**31 + 2e6.
 paper:
-  steps: 150000
+  steps: 300000
   seeds: [0, 1, 2]
   eval_episodes: 20
   episodes_per_iteration: 8
+  eval_seed: 2148483648

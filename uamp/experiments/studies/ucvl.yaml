@@ -5,7 +5,7 @@ conditions:
   - {label: 3-Lane, preset: 3lane}
 methods: [uamp, uamp-no-ucvl, rmappo]
 steps:
-  paper: 300000  # twice the paper profile's 150k
+  paper: 300000  # twice wave 1's paper profile (150k), as the paper profile is now
 curve:
   # held-out checks during training at the paper profile: 20 episodes (200 AV trips: a point's 95%
   # interval is within +-0.03 at a success of 0.955 or more) every 20 iterations (+12% time)
