@@ -36,6 +36,7 @@ from typing import Any, Mapping, Sequence, Union
 import numpy as np
 
 from uamp.atomic import write_atomic, write_json
+from uamp.experiments.compute import cell_compute_s
 from uamp.experiments.grid import FLATTENED_TOLERANCE, FLATTENED_WINDOW, METRICS, flattened, load_results
 from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS
 from uamp.algos.rule_based import REFERENCES
@@ -732,7 +733,14 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                      "of the gap as a score for a collision of the AV within its next 3 decisions, each iteration's "
                      "weighted by its steps before a crash. Mean over seeds [95% t-interval]."),
                 Table(*gap_rows)]
-    doc += [Heading("Budgets and learning curves"), Table(budget_header, budget_rows)]
+    compute = _compute_by_method(results)
+    order = list(study.methods)
+    compute = dict(sorted(compute.items(), key=lambda kv: (order.index(kv[0]) if kv[0] in order else len(order), kv[0])))
+    doc += [Heading("Budgets and learning curves"), Table(budget_header, budget_rows),
+            Para(f"Compute of the {len(results)} cells in the store: {sum(compute.values()) / 3600:.2f} h "
+                 "(training and final evaluation, as each cell's result records its wall time; by method: "
+                 + ", ".join(f"{paper_name(m, study)} {s / 3600:.2f} h" for m, s in compute.items())
+                 + "). `uamp grid plan` adds the cells not yet run.")]
     doc += [Figure(caption, path) for caption, path in figures]
     doc += [Heading("Provenance"),
             Code(json.dumps({"versions": versions, "profile": profile_name,
@@ -749,9 +757,19 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                                    "reference_match": e.reference_match, "action_histogram": e.action_histogram,
                                    "ucvl_gaps": e.ucvl_gaps or None,
                                    "paired_vs": {"base": PAIRED_BASE, **paired[(c, m)]} if (c, m) in paired else None}
-                      for (c, m), e in table.items()}}
+                      for (c, m), e in table.items()},
+            "compute_s": {"total": sum(compute.values()), "by_method": compute}}
     write_json(out / "table.json", data)
     return data
+
+
+def _compute_by_method(results: list[dict[str, Any]]) -> dict[str, float]:
+    """Wall time [s] of the finished cells by method (:func:`uamp.experiments.compute.cell_compute_s`)."""
+    out: dict[str, float] = {}
+    for r in results:
+        method = r["cell"]["method"]
+        out[method] = out.get(method, 0.0) + cell_compute_s(r)
+    return out
 
 
 def _profile(study: Study, p: Profile | str) -> Profile:

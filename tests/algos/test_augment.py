@@ -290,10 +290,10 @@ def test_a_final_observation_does_not_advance_the_trackers_state(small):
             aug(agents, np.stack([obs[a] for a in agents]), infos)
             obs, _, _, _, infos = env.step({a: 0 for a in agents})
         agents = list(env.agents)
-        before = {key: v.clone() for key, v in aug.tracker.states.items()}
+        before = {key: v.copy() for key, v in aug.tracker.states.items()}
         aug(agents[:1], np.stack([obs[agents[0]]]), infos, final=True)
         assert before.keys() == aug.tracker.states.keys() and len(before) > 0
-        assert all(torch.equal(before[key], aug.tracker.states[key]) for key in before)
+        assert all(np.array_equal(before[key], aug.tracker.states[key]) for key in before)
     finally:
         env.close()
 

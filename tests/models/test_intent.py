@@ -12,7 +12,7 @@ import torch
 
 from uamp.env import features as F
 from uamp.models.intent import (FEATURE_DIM, INTENT_FEATURES, GraphAttention, IntentPredictor, IntentTracker,
-                                PredictorConfig, PredictorError, hdv_mask, intent_probs, interaction_graph,
+                                NumpyIntentPredictor, PredictorConfig, PredictorError, hdv_mask, intent_probs, interaction_graph,
                                 load_predictor, neighbor_features, save_predictor, slot_distances_m)
 from uamp.scenarios.build import LANE_WIDTH_M
 
@@ -131,7 +131,7 @@ def test_tracker_keys_states_by_vehicle_identity():
     o1, i1 = _step_inputs([("A", a), ("B", b)])
     p1 = tracker.step({"av_0": o1, "av_1": o1}, {"av_0": i1, "av_1": i1})
     assert set(tracker.states) == {("av_0", "A"), ("av_0", "B"), ("av_1", "A"), ("av_1", "B")}
-    state_b = tracker.states[("av_0", "B")].clone()
+    state_b = tracker.states[("av_0", "B")].copy()
     assert p1["av_0"].shape == (K, 5) and np.all(p1["av_0"][2:] == 0)
 
     # Step 2: B moves to slot 0, A leaves, C enters in slot 1; av_1 has left the road.
@@ -140,7 +140,7 @@ def test_tracker_keys_states_by_vehicle_identity():
     assert set(tracker.states) == {("av_0", "B"), ("av_0", "C")}
     feats, mask, adj = _inputs(o2[None])
     carried = model.initial_state(1, K)
-    carried[0, 0] = state_b
+    carried[0, 0] = torch.from_numpy(state_b)
     with torch.no_grad():
         expect = intent_probs(model(feats, carried, mask, adj)[0], mask)[0].numpy()
         fresh = intent_probs(model(feats, model.initial_state(1, K), mask, adj)[0], mask)[0].numpy()
@@ -159,6 +159,48 @@ def test_tracker_keys_states_by_vehicle_identity():
     assert tracker.states == {}
     with pytest.raises(ValueError, match="neighbor_ids"):
         tracker.step({"av_0": o3}, {"av_0": {}})
+
+
+def test_the_numpy_copy_computes_what_the_module_computes():
+    """The tracker's numpy predictor against the torch module: distributions and states to float32
+    rounding, on random inputs with padding slots, edges to padding and a node without edges."""
+    torch.manual_seed(4)
+    model = IntentPredictor(10, hidden=16).eval()
+    rng = np.random.default_rng(4)
+    b, k = 5, 6
+    feats = rng.normal(size=(b, k, 10)).astype(np.float32)
+    hc = rng.normal(size=(b, k, 32)).astype(np.float32)
+    mask = rng.random((b, k)) < 0.7
+    mask[0] = [True, False, False, False, False, False]  # one node, no edges
+    adj = rng.random((b, k, k)) < 0.5
+    with torch.no_grad():
+        logits, hc_t = model(torch.from_numpy(feats), torch.from_numpy(hc), torch.from_numpy(mask), torch.from_numpy(adj))
+        probs_t = intent_probs(logits, torch.from_numpy(mask)).numpy()
+    probs, hc_np = NumpyIntentPredictor(model).step(feats, hc, mask, adj)
+    assert probs.dtype == hc_np.dtype == np.float32
+    np.testing.assert_allclose(probs, probs_t, atol=2e-6)
+    np.testing.assert_allclose(hc_np, hc_t.numpy(), atol=2e-6)
+    np.testing.assert_allclose(probs[mask].sum(-1), 1.0, atol=1e-5)
+    assert np.all(probs[~mask] == 0) and np.all(hc_np[~mask] == 0)
+
+
+def test_the_tracker_takes_new_weights_at_reset():
+    torch.manual_seed(5)
+    model = IntentPredictor(FEATURE_DIM, hidden=8).eval()
+    cfg = PredictorConfig(hidden=8, max_neighbors=K, radius_m=R_M, lanes=LANES)
+    tracker = IntentTracker(model, cfg)
+    o, i = _step_inputs([("A", (110.0, 1, 18.0, 1.5, False))])
+    before = tracker.step({"av_0": o}, {"av_0": i}, commit=False)["av_0"]
+    with torch.no_grad():
+        model.decoder[2].bias += torch.tensor([3.0, 0.0, 0.0, 0.0, 0.0])
+    assert np.array_equal(tracker.step({"av_0": o}, {"av_0": i}, commit=False)["av_0"], before)  # a frozen copy
+    tracker.reset()
+    after = tracker.step({"av_0": o}, {"av_0": i}, commit=False)["av_0"]
+    feats, mask, adj = _inputs(o[None])
+    with torch.no_grad():
+        expect = intent_probs(model(feats, model.initial_state(1, K), mask, adj)[0], mask)[0].numpy()
+    np.testing.assert_allclose(after, expect, atol=2e-6)
+    assert after[0, 0] > before[0, 0] + 0.1  # the raised keep logit shows
 
 
 def test_predictor_file_round_trip_and_refusals(tmp_path):

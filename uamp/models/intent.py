@@ -191,6 +191,66 @@ class IntentPredictor(nn.Module):
         return logits, torch.cat([h, c], dim=-1)
 
 
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))  # no overflow for large |x|
+
+
+class NumpyIntentPredictor:
+    """A frozen float32 numpy copy of an :class:`IntentPredictor`: one decision step, as its
+    ``forward`` computes it, then :func:`intent_probs`.
+
+    The tracker predicts a few egos' slots once per decision, where torch's per-call overhead
+    costs more than the arithmetic (about 5 ms of a 3-lane decision in torch). This copy agrees
+    with the module to float32 rounding (tests/models/test_intent.py). It holds copies: take a
+    new one after the weights change (:meth:`IntentTracker.reset` does).
+    """
+
+    def __init__(self, predictor: IntentPredictor) -> None:
+        def t(x: Tensor) -> np.ndarray:
+            return x.detach().numpy().astype(np.float32).T.copy()
+
+        def v(x: Tensor) -> np.ndarray:
+            return x.detach().numpy().astype(np.float32).copy()
+
+        cell, graph, dec = predictor.cell, predictor.graph, predictor.decoder
+        self.hidden = predictor.hidden
+        self.w_ih, self.w_hh = t(cell.weight_ih), t(cell.weight_hh)  # [F, 4H], [H, 4H], gates i | f | g | o
+        self.b = v(cell.bias_ih) + v(cell.bias_hh)
+        self.w_self, self.b_self, self.w_nbr = t(graph.w_self.weight), v(graph.w_self.bias), t(graph.w_nbr.weight)
+        self.att_self, self.att_nbr = t(graph.att_self.weight)[:, 0], t(graph.att_nbr.weight)[:, 0]  # [H]
+        self.w_d1, self.b_d1, self.w_d2, self.b_d2 = t(dec[0].weight), v(dec[0].bias), t(dec[2].weight), v(dec[2].bias)
+
+    def initial_state(self, batch: int, slots: int) -> np.ndarray:
+        return np.zeros((batch, slots, 2 * self.hidden), dtype=np.float32)
+
+    def step(self, features: np.ndarray, hc: np.ndarray, hdv_mask: np.ndarray,
+             adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``features [B, K, F]``, ``hc [B, K, 2H]``, ``hdv_mask [B, K]`` bool, ``adjacency [B, K, K]``
+        bool -> (intent distributions ``[B, K, A]``, zero outside the mask; new ``hc [B, K, 2H]``)."""
+        n = self.hidden
+        h, c = hc[..., :n], hc[..., n:]
+        gates = features @ self.w_ih + h @ self.w_hh + self.b  # eq. 2, LSTM cell
+        i, f = _sigmoid(gates[..., :n]), _sigmoid(gates[..., n:2 * n])
+        g, o = np.tanh(gates[..., 2 * n:3 * n]), _sigmoid(gates[..., 3 * n:])
+        keep = hdv_mask[..., None].astype(np.float32)
+        c = (f * c + i * g) * keep
+        h = o * np.tanh(c) * keep
+        k = features.shape[1]
+        edges = adjacency & hdv_mask[:, :, None] & hdv_mask[:, None, :] & ~np.eye(k, dtype=bool)[None]
+        s = h @ self.w_self + self.b_self  # eq. 3, graph attention
+        m = h @ self.w_nbr
+        score = (s @ self.att_self)[:, :, None] + (m @ self.att_nbr)[:, None, :]
+        score = np.where(score > 0, score, np.float32(0.2) * score)
+        score = np.where(edges, score, np.float32(-1e9))
+        e = np.exp(score - score.max(axis=-1, keepdims=True))
+        alpha = e / e.sum(axis=-1, keepdims=True) * edges
+        h_bar = np.tanh(s + alpha @ m)
+        logits = (np.tanh(h_bar @ self.w_d1 + self.b_d1) @ self.w_d2 + self.b_d2) * keep  # eq. 4
+        z = np.exp(logits - logits.max(axis=-1, keepdims=True))
+        probs = z / z.sum(axis=-1, keepdims=True) * keep
+        return probs.astype(np.float32), np.concatenate([h, c], axis=-1).astype(np.float32)
+
+
 def intent_probs(logits: Tensor, hdv_mask: Tensor) -> Tensor:
     """Softmax over the primitives, zero on slots outside ``hdv_mask`` ``[..., K, A]``."""
     return torch.softmax(logits, dim=-1) * hdv_mask.unsqueeze(-1).to(logits.dtype)
@@ -245,19 +305,24 @@ class IntentTracker:
     (the slots are sorted by distance) keeps its state. Call :meth:`step` once
     per decision with every active agent; the states of agents not passed are
     dropped (agents never return).
+
+    It predicts with a numpy copy of the predictor (:class:`NumpyIntentPredictor`), taken when
+    it is made and at every :meth:`reset`: reset after the predictor's weights change.
     """
 
     def __init__(self, predictor: IntentPredictor, config: PredictorConfig) -> None:
         self.predictor = predictor.eval()
         self.config = config
-        self.states: dict[tuple[str, str], Tensor] = {}
+        self.net = NumpyIntentPredictor(self.predictor)
+        self.states: dict[tuple[str, str], np.ndarray] = {}
         """(agent, vehicle id) -> [2H] LSTM state after the latest step"""
         self.last_inputs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         """(features, hdv mask, adjacency) of the latest step's observations"""
 
     def reset(self) -> None:
-        """Forget every state (call at the start of each episode)."""
+        """Forget every state and copy the predictor's weights afresh (call at the start of each episode)."""
         self.states = {}
+        self.net = NumpyIntentPredictor(self.predictor)
 
     def step(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]],
              commit: bool = True) -> dict[str, np.ndarray]:
@@ -274,7 +339,7 @@ class IntentTracker:
         feats, mask, adj = self.config.graph_inputs(obs)
         self.last_inputs = (feats, mask, adj)
         k = feats.shape[1]
-        hc = self.predictor.initial_state(len(agents), k)
+        hc = self.net.initial_state(len(agents), k)
         ids_of: list[tuple[str, ...]] = []
         for i, agent in enumerate(agents):
             info = infos.get(agent)
@@ -290,14 +355,11 @@ class IntentTracker:
                 state = self.states.get((agent, ids[slot]))
                 if state is not None:
                     hc[i, slot] = state
-        with torch.no_grad():
-            mask_t = torch.from_numpy(mask)
-            logits, hc_new = self.predictor(torch.from_numpy(feats), hc, mask_t, torch.from_numpy(adj))
-            probs = intent_probs(logits, mask_t).numpy()
+        probs, hc_new = self.net.step(feats, hc, mask, adj)
         if commit:
-            self.states = {(agent, ids_of[i][slot]): hc_new[i, slot].clone()
+            self.states = {(agent, ids_of[i][slot]): hc_new[i, slot]
                            for i, agent in enumerate(agents) for slot in np.flatnonzero(mask[i])}
-        return {agent: probs[i].astype(np.float32) for i, agent in enumerate(agents)}
+        return {agent: probs[i] for i, agent in enumerate(agents)}
 
 
 # -- checkpoints ---------------------------------------------------------------------------
