@@ -17,6 +17,7 @@ from uamp.cli import app
 from uamp.config import build_env_config, to_dict
 from uamp.experiments.grid import Cell, cell_dir, load_results, read_csv, run_grid
 from uamp.experiments.studies import PROFILES, STUDIES
+from uamp.experiments.studies import study as load_study
 from uamp.scenarios import load_preset
 
 
@@ -202,13 +203,28 @@ def test_cells_run_seed_major_so_a_stopped_grid_has_every_method_at_its_seeds(tm
     assert ran == [("ippo", 0), ("rmappo", 0), ("mvcm", 0), ("ippo", 1), ("rmappo", 1), ("ippo", 2), ("rmappo", 2)]
 
 
+def test_a_grid_leaves_a_cell_another_grid_is_running_and_does_not_fail(tmp_path):
+    """Two grids on one store run two cells at once: each leaves the other's cell to it."""
+    study = tmp_path / "one.yaml"
+    study.write_text("name: one\ntitle: One\nconditions:\n  - {label: A, preset: 3lane}\nmethods: [mvcm]\n")
+    (cell,) = load_study(str(study)).cells(PROFILES["smoke"])
+    lock = cell_dir(tmp_path / "s", cell) / "lock"
+    lock.parent.mkdir(parents=True)
+    lock.write_text(str(os.getppid()))  # a live process holds it
+    result = CliRunner().invoke(app, ["grid", "run", str(study), "--store", str(tmp_path / "s"), "--workers", "1"])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 0, result.output
+    assert "0 cells run" in text and "1 left to another grid running them, 0 failed" in text
+    assert not (cell_dir(tmp_path / "s", cell) / "result.json").exists() and lock.read_text() == str(os.getppid())
+
+
 def test_a_cell_held_by_a_live_grid_is_not_run_twice_and_a_stale_lock_is_taken_over(small, tmp_path):
     cell = _cells(small)[0]
     lock = cell_dir(tmp_path, cell) / "lock"
     lock.parent.mkdir(parents=True)
     lock.write_text(str(os.getppid()))  # a live process
     report = run_grid([cell], tmp_path, workers=1)
-    assert not report.done and "is being run by process" in report.failed[0][1]
+    assert not report.done and not report.failed and "is being run by process" in report.busy[0][1]
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
     lock.write_text(str(dead.pid))  # its grid was killed

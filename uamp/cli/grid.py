@@ -97,7 +97,8 @@ def _grid_run(name: str, profile_name: str, store: Path, workers: int, backend: 
                   f"done, store {store}")
     with cell_progress(todo, done_before) as hooks:
         report = run_grid(cells, store, workers=workers, backend=backend, address=address, **hooks)
-    console.print(f"{len(report.done)} cells run, {len(report.skipped)} skipped (done before), "
+    busy = f", {len(report.busy)} left to another grid running them" if report.busy else ""
+    console.print(f"{len(report.done)} cells run, {len(report.skipped)} skipped (done before){busy}, "
                   f"{len(report.failed)} failed; tables: {store / 'cells.csv'}, {store / 'episodes.csv'}")
     exit_if_failed(report)
 

@@ -374,6 +374,8 @@ def bench_learn(settings: LearnBench = LearnBench(), overrides: Mapping[str, Any
     st, profile, cells = learn_cells(settings, overrides, episodes_per_iteration=episodes_per_iteration)
     report = run_grid(cells, settings.store, workers=settings.workers, on_cell=on_cell, on_start=on_start,
                       on_iteration=on_iteration, on_episode=on_episode)
+    # a cell another grid is running is missing from this summary: the benchmark did not complete
+    report.failed += [(c, f"{error}; run the benchmark again when it is done") for c, error in report.busy]
     summary = summarize_learn(st, profile, settings.store)
     summary["settings"]["workers"] = settings.workers
     summary["failed"] = [{"cell": c.label(), "error": error} for c, error in report.failed]

@@ -494,6 +494,8 @@ class GridReport:
     failed: list[tuple[Cell, str]]
     unreadable: list[tuple[Cell, str]] = dataclasses.field(default_factory=list)
     """cells whose ``result.json`` did not read, with why: they were not done, so they ran again"""
+    busy: list[tuple[Cell, str]] = dataclasses.field(default_factory=list)
+    """cells another live grid on the store was running (:class:`CellBusy`): left to it, not failed"""
 
 
 def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettings.workers,
@@ -538,8 +540,8 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
                 run_cell(to_dict(c), str(store), workers,
                          progress=(lambda row, c=c: on_iteration(c, row)) if on_iteration else None,
                          on_episode=(lambda n, c=c: on_episode(c, n)) if on_episode else None)
-            except CellBusy as exc:
-                report.failed.append((c, str(exc)))
+            except CellBusy as exc:  # two grids on one store run two cells at once (docs/design.md, "Compute")
+                report.busy.append((c, str(exc)))
                 status = f"skipped: {exc}"
             except Exception as exc:  # one failing cell is reported; the others go on
                 report.failed.append((c, f"{type(exc).__name__}: {exc}"))
