@@ -473,18 +473,22 @@ def test_a_report_says_where_the_robustness_gap_sits_for_the_ucvl_cells(tmp_path
 
 def test_a_report_gives_the_compute_its_cells_took(tmp_path):
     """Each cell's wall time as its result records it (the longer training record plus the final
-    evaluation), summed by method: 3 rMAPPO seeds of 1790 s + 10 s is 1.50 h, MVCM's 360 s 0.10 h."""
-    study = Study("cmp", "Compute", (("3-Lane", "3lane", {}),), ("mvcm", "rmappo"))
+    evaluation), summed by row: 3 rMAPPO seeds of 1790 s + 10 s is 1.50 h, the low-lr variant's 3 of
+    890 s + 10 s 0.75 h (a row of its own), MVCM's 360 s 0.10 h."""
+    study = Study("cmp", "Compute", (("3-Lane", "3lane", {}),), ("mvcm", "rmappo", "rmappo-lr"),
+                  variants={"rmappo-lr": ("rmappo", {"lr": 1e-4}, "rMAPPO (low lr)")})
     profile = PROFILES["paper"]
     for c in study.cells(profile):
+        wall = 890.0 if c.train.ppo.lr == 1e-4 else 1790.0
         write_json(cell_dir(tmp_path, c) / "result.json", {
             "format": "uamp-grid-cell", "key": c.key(), "cell": c.record(), "versions": {},
-            "train": {"curve": [], "wall_s": 1790.0, "agent_steps": c.steps} if c.learned else {},
-            "train_wall_s": 1000.0 if c.learned else 0.0, "eval_wall_s": 10.0 if c.learned else 360.0,
+            "train": {"curve": [], "wall_s": wall, "agent_steps": c.steps} if c.learned else {},
+            "train_wall_s": 500.0 if c.learned else 0.0, "eval_wall_s": 10.0 if c.learned else 360.0,
             "episodes": [], "metrics": {"V_avg": 10.0, "T_travel": 30.0, "J_acc": 0.5, "R_success": 1.0,
                                         "collisions": 0, "teleports": 0, "timeouts": 0, "av_trips": 10}})
     data = write_report(study, tmp_path, tmp_path / "out", profile=profile)
-    assert data["compute_s"]["by_method"] == {"mvcm": 360.0, "rmappo": 5400.0}
-    assert data["compute_s"]["total"] == 5760.0
+    assert data["compute_s"]["by_row"] == {"mvcm": 360.0, "rmappo": 5400.0, "rmappo-lr": 2700.0}
+    assert data["compute_s"]["total"] == 8460.0
     md = " ".join((tmp_path / "out" / "report.md").read_text().split())
-    assert "Compute of the 4 cells in the store: 1.60 h" in md and "MVCM 0.10 h, rMAPPO 1.50 h" in md
+    assert "Compute of the 7 cells in the store: 2.35 h" in md
+    assert "MVCM 0.10 h, rMAPPO 1.50 h, rMAPPO (low lr) 0.75 h" in md

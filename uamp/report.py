@@ -733,9 +733,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                      "of the gap as a score for a collision of the AV within its next 3 decisions, each iteration's "
                      "weighted by its steps before a crash. Mean over seeds [95% t-interval]."),
                 Table(*gap_rows)]
-    compute = _compute_by_method(results)
-    order = list(study.methods)
-    compute = dict(sorted(compute.items(), key=lambda kv: (order.index(kv[0]) if kv[0] in order else len(order), kv[0])))
+    compute = _compute_by_row(study, _profile(study, profile), results)
     doc += [Heading("Budgets and learning curves"), Table(budget_header, budget_rows),
             Para(f"Compute of the {len(results)} cells in the store: {sum(compute.values()) / 3600:.2f} h "
                  "(training and final evaluation, as each cell's result records its wall time; by method: "
@@ -758,18 +756,20 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                                    "ucvl_gaps": e.ucvl_gaps or None,
                                    "paired_vs": {"base": PAIRED_BASE, **paired[(c, m)]} if (c, m) in paired else None}
                       for (c, m), e in table.items()},
-            "compute_s": {"total": sum(compute.values()), "by_method": compute}}
+            "compute_s": {"total": sum(compute.values()), "by_row": compute}}
     write_json(out / "table.json", data)
     return data
 
 
-def _compute_by_method(results: list[dict[str, Any]]) -> dict[str, float]:
-    """Wall time [s] of the finished cells by method (:func:`uamp.experiments.compute.cell_compute_s`)."""
-    out: dict[str, float] = {}
+def _compute_by_row(study: Study, profile: Profile, results: list[dict[str, Any]]) -> dict[str, float]:
+    """Wall time [s] of the study's finished cells by row, in the study's row order
+    (:func:`uamp.experiments.compute.cell_compute_s`); a variant is a row of its own."""
+    row_of = {c.key(): study.row_of(c, profile) for c in study.cells(profile)}
+    spent: dict[str, float] = {}
     for r in results:
-        method = r["cell"]["method"]
-        out[method] = out.get(method, 0.0) + cell_compute_s(r)
-    return out
+        row = row_of[r["key"]]
+        spent[row] = spent.get(row, 0.0) + cell_compute_s(r)
+    return {row: spent[row] for row in study.methods if row in spent}
 
 
 def _profile(study: Study, p: Profile | str) -> Profile:

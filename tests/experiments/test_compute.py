@@ -42,25 +42,33 @@ def test_a_cells_compute_is_its_longer_training_record_plus_its_evaluation():
 
 
 def test_rates_are_medians_per_agent_step_by_method_and_number_of_avs():
-    # rMAPPO with 10 AVs (the 3lane preset): 2, 4 and 9 ms per agent step -> median 4 ms; evaluation 10, 20, 30 s
-    tens = [(Cell.of("3lane", "rmappo", s, steps=1000), ms, ev) for s, ms, ev in ((0, 2, 10), (1, 4, 20), (2, 9, 30))]
-    five = Cell.of("3lane", "rmappo", 0, {"num_avs": 5}, steps=1000)
+    # rMAPPO with 10 AVs (the 3lane preset): 2, 4 and 9 ms per agent step -> median 4 ms; evaluation
+    # 10, 20, 30 s of 10 episodes -> median 2 s per episode
+    tens = [(Cell.of("3lane", "rmappo", s, steps=1000, eval_episodes=10), ms, ev)
+            for s, ms, ev in ((0, 2, 10), (1, 4, 20), (2, 9, 30))]
+    five = Cell.of("3lane", "rmappo", 0, {"num_avs": 5}, steps=1000, eval_episodes=10)
     results = [_result(c, wall_s=ms * 1.0, train_wall_s=0.0, eval_wall_s=ev, agent_steps=1000) for c, ms, ev in tens]
     results.append(_result(five, wall_s=20.0, train_wall_s=0.0, eval_wall_s=40.0, agent_steps=1000))  # 20 ms/step
-    results.append(_result(Cell.of("3lane", "mvcm", 0), wall_s=0.0, train_wall_s=0.0, eval_wall_s=12.0, agent_steps=0))
+    results.append(_result(Cell.of("3lane", "mvcm", 0, eval_episodes=10), wall_s=0.0, train_wall_s=0.0,
+                           eval_wall_s=12.0, agent_steps=0))
+    # a result that does not record every session's iterations gives no rate (it could be a resumed run's last)
+    old = _result(Cell.of("3lane", "rmappo", 3, steps=1000, eval_episodes=10), wall_s=0.0, train_wall_s=0.001,
+                  eval_wall_s=0.0, agent_steps=1000)
+    del old["train"]["wall_s"]
+    results.append(old)
     rates = Rates.measured(results)
     ten = rates.by_avs[("rmappo", 10)]
-    assert ten.train_s_per_step == pytest.approx(0.004) and ten.eval_s == 20.0 and ten.cells == 3
+    assert ten.train_s_per_step == pytest.approx(0.004) and ten.eval_s_per_episode == 2.0 and ten.cells == 3
     assert rates.by_avs[("rmappo", 5)].train_s_per_step == pytest.approx(0.020)
-    # the method alone: 2, 4, 9, 20 ms -> median 6.5 ms; evaluation 10, 20, 30, 40 -> 25
+    # the method alone: 2, 4, 9, 20 ms -> median 6.5 ms; evaluation 1, 2, 3, 4 s per episode -> 2.5
     assert rates.by_method["rmappo"].train_s_per_step == pytest.approx(0.0065)
-    assert rates.by_method["rmappo"].eval_s == 25.0
-    assert rates.by_method["mvcm"].train_s_per_step == 0.0 and rates.by_method["mvcm"].eval_s == 12.0
-    # a 300k cell of 10 AVs at 4 ms per step, plus 20 s of evaluation; 20 AVs falls back to the method
-    est, exact = rates.estimate_s(Cell.of("3lane", "rmappo", 7, steps=300_000))
-    assert est == pytest.approx(1220.0) and exact
-    est, exact = rates.estimate_s(Cell.of("3lane", "rmappo", 7, {"num_avs": 20}, steps=300_000))
-    assert est == pytest.approx(300_000 * 0.0065 + 25.0) and not exact
+    assert rates.by_method["rmappo"].eval_s_per_episode == 2.5 and rates.by_method["rmappo"].cells == 4
+    assert rates.by_method["mvcm"].train_s_per_step == 0.0 and rates.by_method["mvcm"].eval_s_per_episode == 1.2
+    # a 300k cell of 10 AVs at 4 ms per step, plus 20 episodes at 2 s; 20 AVs falls back to the method
+    est, exact = rates.estimate_s(Cell.of("3lane", "rmappo", 7, steps=300_000, eval_episodes=20))
+    assert est == pytest.approx(1240.0) and exact
+    est, exact = rates.estimate_s(Cell.of("3lane", "rmappo", 7, {"num_avs": 20}, steps=300_000, eval_episodes=20))
+    assert est == pytest.approx(300_000 * 0.0065 + 20 * 2.5) and not exact
     assert rates.estimate_s(Cell.of("3lane", "ippo", 0, steps=1000)) is None
 
 
@@ -129,14 +137,15 @@ def test_grid_plan_prints_and_writes_the_figures(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--rates-from", "{missing}"], "rates-from"),
+    (["--rates-from", "{missing}"], "error: invalid rates-from="),
+    ([], "error: invalid store="),  # no rates given and the store has no cells to take them from
     (["--profile", "nonesuch"], "profile"),
 ])
 def test_grid_plan_bad_input_is_one_clear_line(tmp_path, args, message):
     args = [a.format(missing=tmp_path / "nowhere") for a in args]
     out = tmp_path / "plan.json"
     result = CliRunner().invoke(app, ["grid", "plan", "demo", "--store", str(tmp_path), *args, "--json", str(out)])
-    assert result.exit_code != 0
+    assert result.exit_code == 2
     text = " ".join(result.output.split())
     assert message in text and "Traceback" not in result.output, result.output
     assert not out.exists()

@@ -15,7 +15,7 @@ from uamp.experiments.bench import LEARN_EVAL_SEED
 from uamp.experiments.grid import Cell, load_results
 from uamp.algos.rule_based import REFERENCES
 from uamp.experiments.studies import (BUILTIN_STUDIES, CALIBRATED_STUDIES, PROFILES, STUDIES, Profile, Study, StudyError, check_study,
-                                      load_study, study)
+                                      load_study, parse_study, study)
 
 SMOKE_ROAD = {"length_m": 300.0, "num_avs": 3, "warmup_s": 20.0, "max_episode_s": 100.0, "av_window_s": 60.0}
 
@@ -647,3 +647,7 @@ def test_a_condition_may_train_more_seeds_than_its_profile():
     assert st.seeds("3-Lane", st.profile("smoke")) == (0,)  # the profile's seeds where the condition names none
     main = {c.key() for c in STUDIES["main"].cells(PROFILES["paper"])}
     assert {c.key() for c in cells if c.method == "uamp" and c.seed <= 2} <= main
+    # a rule-based row keeps its one cell under a condition with seeds of its own
+    own = parse_study({"name": "own", "title": "t", "methods": ["mvcm", "ippo"],
+                       "conditions": [{"label": "A", "preset": "3lane", "seeds": {"smoke": [4, 7]}}]}, "own.yaml")
+    assert sorted((c.method, c.seed) for c in own.cells(PROFILES["smoke"])) == [("ippo", 4), ("ippo", 7), ("mvcm", 0)]

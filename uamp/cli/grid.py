@@ -195,7 +195,9 @@ def grid_plan(
     sources = list(rates_from or [store])
     for s in sources:
         if not (s / "cells").is_dir():
-            raise ConfigError("rates-from", str(s), "a results store (a folder with cells/) with finished cells")
+            raise ConfigError("rates-from" if rates_from else "store", str(s),
+                              "a results store (a folder with cells/) with finished cells"
+                              + ("" if rates_from else ", or --rates-from such a store"))
     rates = rates_from_stores(sources)
     rows = plan(plans, store, rates)
     table = Table(title=f"compute of {', '.join(names)} at profile {profile}, store {store}")

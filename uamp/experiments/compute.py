@@ -8,7 +8,11 @@ in-training checks, ``train_wall_s``, whichever is longer) plus the final evalua
 
 A cell not yet run is estimated from finished cells of the same method, and of the same number of
 AVs where there are some (an agent step of 5 AVs carries twice the simulation of one of 10): the
-median seconds of training per agent step times the cell's budget, plus the median evaluation.
+median seconds of training per agent step times the cell's budget, plus the median seconds of
+evaluation per held-out episode times its episodes. A learned cell whose result does not record
+every session's iterations (``train.wall_s``, absent from results written before it was) gives no
+rate: a resumed run would seem cheaper than it was. Rates do not know the road: give stores of the
+profile being planned (a smoke cell's 300 m road is no guide to a paper cell's).
 Cells run one after another, each on the grid's rollout workers, so the sum is the wall time of
 a grid on this kind of machine; rates measured on a busier or quieter machine carry over as they are,
 and so do those of cells that ran two at a time (two grids on one store), each its own longer wall time.
@@ -46,8 +50,8 @@ class Rate:
 
     train_s_per_step: float
     """median training wall time per agent step [s] (0 for a rule-based method)"""
-    eval_s: float
-    """median final-evaluation wall time [s]"""
+    eval_s_per_episode: float
+    """median final-evaluation wall time per held-out episode [s]"""
     cells: int
     """finished cells behind the medians"""
 
@@ -64,12 +68,14 @@ class Rates:
         groups: dict[Any, list[tuple[float, float]]] = {}
         for r in results:
             cell = r["cell"]
-            steps = float((r.get("train") or {}).get("agent_steps") or 0)
-            learned = bool(r.get("train"))
-            if learned and steps <= 0:
+            train = r.get("train") or {}
+            steps = float(train.get("agent_steps") or 0)
+            learned = bool(train)
+            if learned and (steps <= 0 or "wall_s" not in train):
                 continue
             eval_s = float(r.get("eval_wall_s") or 0.0)
             per_step = (cell_compute_s(r) - eval_s) / steps if learned else 0.0
+            eval_s /= max(int(cell.get("eval_episodes") or 1), 1)
             avs = _num_avs(cell["scenario"], cell["overrides"])
             for key in ((cell["method"], avs), cell["method"]):
                 groups.setdefault(key, []).append((per_step, eval_s))
@@ -87,7 +93,7 @@ class Rates:
         if rate is None:
             return None
         steps = cell.steps if cell.learned else 0
-        return steps * rate.train_s_per_step + rate.eval_s, exact is not None
+        return steps * rate.train_s_per_step + cell.eval_episodes * rate.eval_s_per_episode, exact is not None
 
 
 @dataclass(frozen=True)

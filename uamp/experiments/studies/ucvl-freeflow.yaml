@@ -8,8 +8,8 @@ conditions:
   - {label: 3-Lane, preset: 3lane-freeflow}
 methods: [uamp, uamp-no-ucvl, rmappo]
 steps:
-  paper: 300000  # twice wave 1's paper profile (150k), as the paper profile is now
-# wave 1's budget and held-out traffic at the paper profile (which the calibrated studies changed): the cells keep their keys
+  paper: 300000  # twice wave 1's paper profile (150k); the paper profile's own budget now
+# wave 1's held-out traffic at the paper profile (which the calibrated studies changed): the cells keep their keys
 eval_seed: {paper: 2149483648}
 # wave 1's UCVL (the sampled support alone, crashes valued by the critic): the cells keep their keys
 ppo: {ucvl_support: samples, ucvl_crashes: false}

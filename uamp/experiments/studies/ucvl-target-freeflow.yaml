@@ -12,7 +12,7 @@ steps:
 variants:
   # a row that is a method with other PPO settings
   uamp-literal: {method: uamp, ppo: {ucvl_target: literal}, name: UAMP (literal target)}
-# wave 1's budget and held-out traffic at the paper profile (which the calibrated studies changed): the cells keep their keys
+# wave 1's held-out traffic at the paper profile (which the calibrated studies changed): the cells keep their keys
 eval_seed: {paper: 2149483648}
 # wave 1's UCVL (the sampled support alone, crashes valued by the critic): the cells keep their keys
 ppo: {ucvl_support: samples, ucvl_crashes: false}
