@@ -357,7 +357,8 @@ def learn_cells(settings: LearnBench, overrides: Mapping[str, Any] | None = None
         overrides={**_PROFILE.overrides, **overrides},
         episodes_per_iteration=episodes_per_iteration or _PROFILE.episodes_per_iteration)
     st = dataclasses.replace(_STUDY, conditions=tuple(c for c in _STUDY.conditions if c[0] in settings.layouts),
-                             methods=(*LEARN_REFERENCES, *settings.methods), steps={})
+                             methods=(*LEARN_REFERENCES, *settings.methods), steps={}, eval_seed={},
+                             condition_seeds={})  # the options, not the study file, set budget and seeds
     check_study(st, profile)
     return st, profile, st.cells(profile)
 
