@@ -137,8 +137,8 @@ def test_grid_plan_prints_and_writes_the_figures(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--rates-from", "{missing}"], "error: invalid rates-from="),
-    ([], "error: invalid store="),  # no rates given and the store has no cells to take them from
+    (["--rates-from", "{missing}"], "error: invalid --rates-from="),
+    ([], "error: invalid --store="),  # no rates given and the store has no cells to take them from
     (["--profile", "nonesuch"], "profile"),
 ])
 def test_grid_plan_bad_input_is_one_clear_line(tmp_path, args, message):

@@ -173,31 +173,38 @@ PAPER_STUDIES = ("main", "ablation", "density", "penetration", "styles")
 """the paper's five studies, in its order: ``uamp grid plan``'s default"""
 
 
-def grid_plan(
-    studies: Annotated[Optional[list[str]], typer.Argument(
-        help="studies, built-in names or YAML files (default the paper's five: main ablation density penetration "
-             "styles); a cell two of them share is counted under the first")] = None,
-    profile: Annotated[str, typer.Option(help="budget profile")] = "paper",
-    store: Annotated[Path, typer.Option(help="results store the studies run into")] = Path("results"),
-    rates_from: Annotated[Optional[list[Path]], typer.Option(
-        help="stores whose finished cells give each method's seconds per agent step (default --store); "
-             "repeat for several")] = None,
-    json_path: JsonOpt = None,
-) -> None:
+@dataclass(frozen=True)
+class PlanSettings:
+    """Which studies ``uamp grid plan`` costs, at which profile, with whose rates."""
+
+    studies: tuple[str, ...] = field(default=PAPER_STUDIES, metadata={"cli_argument": True})
+    """studies, built-in names or YAML files (default the paper's five); a cell two of them share is
+    counted under the first"""
+    profile: str = "paper"
+    """budget profile"""
+    store: Path = Path("results")
+    """results store the studies run into"""
+    rates_from: tuple[Path, ...] = ()
+    """stores whose finished cells give each method's seconds per agent step (default --store); repeat
+    for several"""
+
+
+def grid_plan(where: Settings, json_path: JsonOpt = None) -> None:
     """What the studies cost: cells, measured hours of those done, estimated hours of the rest."""
-    names = list(studies or PAPER_STUDIES)
+    p = where.build(PlanSettings)
+    names, profile, store = list(p.studies), p.profile, p.store
     plans = []
     for name in names:
         st = study(name)
         pr = st.profile(profile)
         check_study(st, pr)
         plans.append((st.name, st.cells(pr)))
-    sources = list(rates_from or [store])
+    sources = list(p.rates_from or [store])
     for s in sources:
         if not (s / "cells").is_dir():
-            raise ConfigError("rates-from" if rates_from else "store", str(s),
+            raise ConfigError("rates_from" if p.rates_from else "store", str(s),
                               "a results store (a folder with cells/) with finished cells"
-                              + ("" if rates_from else ", or --rates-from such a store"))
+                              + ("" if p.rates_from else ", or --rates-from such a store"))
     rates = rates_from_stores(sources)
     rows = plan(plans, store, rates)
     table = Table(title=f"compute of {', '.join(names)} at profile {profile}, store {store}")
@@ -317,7 +324,7 @@ GRID = Group(GridSettings)
 grid_app.command("run")(one_line_errors(with_settings(where=GRID, backend=Group(BackendSettings))(grid_run)))
 grid_app.command("status")(one_line_errors(with_settings(where=GRID)(grid_status)))
 grid_app.command("compare")(one_line_errors(grid_compare))
-grid_app.command("plan")(one_line_errors(grid_plan))
+grid_app.command("plan")(one_line_errors(with_settings(where=Group(PlanSettings))(grid_plan)))
 
 
 def register(app: typer.Typer) -> None:
