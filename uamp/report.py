@@ -37,7 +37,7 @@ import numpy as np
 
 from uamp.atomic import write_atomic, write_json
 from uamp.experiments.compute import cell_compute_s
-from uamp.experiments.grid import FLATTENED_TOLERANCE, FLATTENED_WINDOW, METRICS, flattened, load_results
+from uamp.experiments.grid import Cell, FLATTENED_TOLERANCE, FLATTENED_WINDOW, METRICS, flattened, load_results
 from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS
 from uamp.algos.rule_based import REFERENCES
 from uamp.experiments.evaluate import DEGENERATE_SHARE
@@ -733,7 +733,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                      "of the gap as a score for a collision of the AV within its next 3 decisions, each iteration's "
                      "weighted by its steps before a crash. Mean over seeds [95% t-interval]."),
                 Table(*gap_rows)]
-    compute = _compute_by_row(study, _profile(study, profile), results)
+    compute = _compute_by_row(study, _profile(study, profile), all_cells, results)
     doc += [Heading("Budgets and learning curves"), Table(budget_header, budget_rows),
             Para(f"Compute of the {len(results)} cells in the store: {sum(compute.values()) / 3600:.2f} h "
                  "(training and final evaluation, as each cell's result records its wall time; by method: "
@@ -761,10 +761,11 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     return data
 
 
-def _compute_by_row(study: Study, profile: Profile, results: list[dict[str, Any]]) -> dict[str, float]:
-    """Wall time [s] of the study's finished cells by row, in the study's row order
+def _compute_by_row(study: Study, profile: Profile, cells: Sequence[Cell],
+                    results: list[dict[str, Any]]) -> dict[str, float]:
+    """Wall time [s] of the finished ones of the study's ``cells`` by row, in the study's row order
     (:func:`uamp.experiments.compute.cell_compute_s`); a variant is a row of its own."""
-    row_of = {c.key(): study.row_of(c, profile) for c in study.cells(profile)}
+    row_of = {c.key(): study.row_of(c, profile) for c in cells}
     spent: dict[str, float] = {}
     for r in results:
         row = row_of[r["key"]]

@@ -283,9 +283,7 @@ def parse_study(data: Any, source: str) -> Study:
     methods = _methods(data["methods"], variants, source)
     steps: dict[str, int] = {}
     for p, n in _mapping(data.get("steps", {}), "steps", source).items():
-        if p not in PROFILES and p not in profiles:
-            raise StudyError(source, f"steps.{p}", f"unknown profile {p!r}: one of "
-                                                   f"{', '.join([*PROFILES, *profiles])}")
+        _known_profile(p, profiles, f"steps.{p}", source)
         steps[p] = _count(n, f"steps.{p}", source)
     eval_seed: dict[str, int] = {}
     for p, n in _mapping(data.get("eval_seed", {}), "eval_seed", source).items():
@@ -310,8 +308,7 @@ def _curves(value: Any, profiles: Mapping[str, Profile], source: str) -> dict[st
     out: dict[str, tuple[int, int]] = {}
     for p, spec in _mapping(value, "curve", source).items():
         where = f"curve.{p}"
-        if p not in PROFILES and p not in profiles:
-            raise StudyError(source, where, f"unknown profile {p!r}: one of {', '.join([*PROFILES, *profiles])}")
+        _known_profile(p, profiles, where, source)
         _check_keys(spec, where, CURVE_FIELDS, (), source)
         every = spec.get("every", DEFAULT_CURVE[0])
         if not (_is_int(every) and every >= 0):
