@@ -12,6 +12,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 from typer.testing import CliRunner
 
@@ -350,12 +351,59 @@ def test_bench_train_splits_each_iteration_into_collection_and_the_serial_update
         wall = lines[w]["time/collect_s"] + lines[w]["time/update_s"] + lines[w]["time/predictor_s"]
         return [{}, {**row, "time/steps_per_s": 1000 / wall}, {**row, "time/steps_per_s": 1000 / wall}]
 
+    side: list[list[int]] = []
+
+    def side_by_side_runs(configs, iterations):  # two runs of 1 worker: 1800 + 1200 steps in 10 - 4 s
+        side.append([c.workers for c in configs])
+        return [(1800, 4.0, 10.0), (1200, 5.0, 9.0)]
+
     monkeypatch.setattr(bench, "Trainer", FakeTrainer)
     monkeypatch.setattr(bench, "read_metrics", read_metrics)
+    monkeypatch.setattr(bench, "side_by_side_runs", side_by_side_runs)
     out = bench.bench_train(iterations=2)
-    assert ran == [1, 2]
+    assert ran == [1, 2] and side == [[1, 1]]
+    assert out["agent_steps_per_s_side_by_side"] == pytest.approx(3000 / 6.0)
+    assert out["side_by_side_scaling"] == pytest.approx(500 / (1000 / 2.4))
     assert out["collect_s_1"] == pytest.approx(2.0) and out["collect_s_2"] == pytest.approx(1.25)
     assert out["update_s_1"] == pytest.approx(0.4) and out["update_s_2"] == pytest.approx(0.3)
     assert out["scaling"] == pytest.approx(2.4 / 1.55)  # 1000 steps in 2.4 s against 1000 in 1.55 s
     assert out["collect_scaling"] == pytest.approx(1.6)
     assert out["scaling_bound"] == pytest.approx(2.4 / (1.0 + 0.3))  # collection halved, update as it is
+
+
+def test_side_by_side_runs_are_rated_over_the_span_they_share_the_machine():
+    """All timed steps over first start to last end: a run that ends early does not make the pair faster."""
+    from uamp.experiments.bench import side_by_side_rate
+
+    assert side_by_side_rate([(600, 0.0, 3.0), (600, 1.0, 4.0)]) == pytest.approx(1200 / 4.0)
+    # The second run alone, 300 steps in 2 s, against both: never more than their shared rate.
+    assert side_by_side_rate([(300, 10.0, 12.0)]) == pytest.approx(150.0)
+    with pytest.raises(ValueError, match="no side-by-side run"):
+        side_by_side_rate([])
+
+
+def test_side_by_side_runs_train_in_two_processes_at_once(tmp_path):
+    """Two real 1-worker runs (a 300 m road, 1 episode per iteration): each reports its timed steps and
+    a span after its start-up iteration, and the two spans overlap (they ran at once, not in turn)."""
+    from uamp.experiments.bench import side_by_side_runs
+
+    cfg = TrainConfig(method="ippo", scenario="2lane", overrides=dict(TINY_ROAD), total_steps=10**9, workers=1,
+                      seed=0, episodes_per_iteration=1, eval_every=0)
+    runs = side_by_side_runs([cfg, cfg], 1)
+    assert len(runs) == 2
+    for steps, start, end in runs:
+        assert steps > 0 and end > start
+    (_, a0, a1), (_, b0, b1) = runs
+    assert max(a0, b0) < min(a1, b1)
+
+
+def test_a_side_by_side_run_that_fails_is_reported_and_none_is_left_running():
+    from uamp.experiments.bench import side_by_side_runs
+
+    cfg = TrainConfig(method="ippo", scenario="2lane", overrides=dict(TINY_ROAD), total_steps=10**9, workers=1,
+                      seed=0, episodes_per_iteration=1, eval_every=0)
+    bad = dataclasses.replace(cfg, method="mvcm")  # not learned: the Trainer refuses it in the child
+    before = {c.pid for c in psutil.Process().children(recursive=True)}
+    with pytest.raises(RuntimeError, match="side-by-side training run failed: .*mvcm"):
+        side_by_side_runs([bad, bad], 1)
+    assert {c.pid for c in psutil.Process().children(recursive=True)} <= before

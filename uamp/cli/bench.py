@@ -65,10 +65,10 @@ def bench_train_cmd(settings: Settings, json_path: JsonOpt = None) -> None:
     b = settings.build(TrainBench)
     method, scenario, iterations, episodes_per_iteration = b.method, b.scenario, b.iterations, b.episodes_per_iteration
     with progress_bar() as progress:
-        task = progress.add_task("bench train", total=2 * (iterations + 1))
+        task = progress.add_task("bench train", total=None)
         result = bench_train(method, scenario, iterations=iterations, episodes_per_iteration=episodes_per_iteration,
                              seed=b.seed,
-                             progress=lambda done, total: progress.update(task, completed=done))
+                             progress=lambda done, total: progress.update(task, completed=done, total=total))
     table = Table(title=f"training speed: {method} on {scenario}, {episodes_per_iteration} episodes per iteration")
     table.add_column("measure")
     table.add_column("1 worker", justify="right")
@@ -82,6 +82,9 @@ def bench_train_cmd(settings: Settings, json_path: JsonOpt = None) -> None:
     console.print(f"scaling 2 workers / 1 worker: {result['scaling']:.2f}x (collection alone "
                   f"{result['collect_scaling']:.2f}x; with the update serial, a collection exactly twice as "
                   f"fast would give {result['scaling_bound']:.2f}x)")
+    console.print(f"two 1-worker runs side by side (a grid's two cells at once): "
+                  f"{result['agent_steps_per_s_side_by_side']:.0f} agent steps/s, "
+                  f"{result['side_by_side_scaling']:.2f}x one 1-worker run")
     if json_path:
         save_json(json_path, result)
 

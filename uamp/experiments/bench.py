@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import multiprocessing as mp
+import queue
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -32,7 +34,7 @@ from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.algos.registry import LEARNED_METHODS, PAPER_NAMES, RULE_BASED_METHODS
 from uamp.algos.rule_based import REFERENCES, MVCMPolicy
 from uamp.algos.variants import VARIANTS
-from uamp.config import ConfigError, EnvConfig, check_seed
+from uamp.config import ConfigError, EnvConfig, check_seed, from_dict, to_dict
 from uamp.experiments.evaluate import degenerate_reference
 from uamp.experiments.grid import Cell, GridReport, UnreadableResult, cell_dir, read_result, run_grid
 from uamp.experiments.studies import Profile, Study, check_study, study
@@ -295,11 +297,17 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
     per-iteration wall time covers collection, batch building and the update.
     Shares of time are of the busy time: SUMO (env reset/step, summed over
     workers), policy and critic inference (summed over workers), and the update.
+
+    Then two 1-worker runs of the same settings side by side, each in its own
+    process, as a grid runs two cells at once (two grids on one store, or Ray):
+    their agent steps per second together (:func:`side_by_side_rate`), and that
+    over one 1-worker run's as ``side_by_side_scaling``.
     """
 
     out: dict[str, Any] = {"method": method, "scenario": scenario, "iterations_timed": iterations,
                            "episodes_per_iteration": episodes_per_iteration}
     done = 0
+    total = 3 * (iterations + 1)
     for workers in (1, 2):
         cfg = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), total_steps=10**12,
                           workers=workers, seed=seed, episodes_per_iteration=episodes_per_iteration, eval_every=0)
@@ -310,7 +318,7 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
                 nonlocal done
                 done += 1
                 if progress:
-                    progress(done, 2 * (iterations + 1))
+                    progress(done, total)
 
             trainer.run(progress=tick, stop_after_iterations=iterations + 1)
             rows = read_metrics(Path(tmp) / "run")[1:]
@@ -331,7 +339,79 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
                             / (out["collect_s_1"] / 2 + out["update_s_2"]))
     out["share_sim"], out["share_inference"], out["share_update"] = (out["shares_2"][k] for k in
                                                                       ("sim", "inference", "update"))
+    # What a grid does with the two cores instead: two 1-worker runs side by side (two grids on one
+    # store, or Ray), each one's update overlapping the other's collection.
+    one = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), total_steps=10**12,
+                      workers=1, seed=seed, episodes_per_iteration=episodes_per_iteration, eval_every=0)
+    runs = side_by_side_runs([one, one], iterations)
+    if progress:
+        progress(total, total)
+    out["side_by_side_runs"] = [{"agent_steps": n, "start_s": a, "end_s": b} for n, a, b in runs]
+    out["agent_steps_per_s_side_by_side"] = side_by_side_rate(runs)
+    out["side_by_side_scaling"] = out["agent_steps_per_s_side_by_side"] / out["agent_steps_per_s_1"]
     return out
+
+
+SideRun = tuple[int, float, float]
+"""one side-by-side run: (timed agent steps, the clock at the start and at the end of its timed iterations [s])"""
+
+
+def side_by_side_rate(runs: Sequence[SideRun]) -> float:
+    """Agent steps per second of runs sharing the machine: all their timed steps over the span from
+    the first timed start to the last end (a run that ends early leaves the other alone for a while,
+    which this counts against them, never for them)."""
+    if not runs:
+        raise ValueError("no side-by-side run to rate")
+    span = max(end for _, _, end in runs) - min(start for _, start, _ in runs)
+    if span <= 0:
+        raise ValueError(f"side-by-side runs span {span} s: their clocks do not follow each other")
+    return sum(steps for steps, _, _ in runs) / span
+
+
+def _timed_run(config: dict[str, Any], iterations: int, out: Any) -> None:
+    """One side-by-side run, in its own process: ``iterations + 1`` PPO iterations of a training run
+    (the first, start-up, untimed); puts its :data:`SideRun` on ``out`` (or ``("error", why)``).
+    ``time.monotonic`` is the system's one monotonic clock, so the runs' stamps compare."""
+    try:
+        stamps: list[float] = []
+        with tempfile.TemporaryDirectory(prefix="uamp-bench-side-") as tmp:
+            trainer = Trainer(from_dict(TrainConfig, config), Path(tmp) / "run")
+            trainer.run(progress=lambda _row: stamps.append(time.monotonic()), stop_after_iterations=iterations + 1)
+            steps = sum(r["rollout/agent_steps"] for r in read_metrics(Path(tmp) / "run")[1:])
+        out.put((int(steps), stamps[0], stamps[-1]))
+    except BaseException as exc:  # noqa: BLE001 - the parent reports it
+        out.put(("error", f"{type(exc).__name__}: {exc}"))
+
+
+def side_by_side_runs(configs: Sequence[TrainConfig], iterations: int) -> list[SideRun]:
+    """Run each of ``configs`` for ``iterations`` timed iterations, all at once, each in its own
+    process (one process's update would otherwise hold the others' up); their :data:`SideRun` tuples.
+    A run that fails or dies raises ``RuntimeError``; none is left running."""
+    ctx = mp.get_context("spawn")  # fork would copy this process's threads and libsumo state
+    results: Any = ctx.Queue()
+    procs = [ctx.Process(target=_timed_run, args=(to_dict(c), iterations, results), name=f"uamp-bench-side-{i}")
+             for i, c in enumerate(configs)]
+    runs: list[SideRun] = []
+    try:
+        for p in procs:
+            p.start()
+        while len(runs) < len(procs):
+            try:
+                got = results.get(timeout=1.0)
+            except queue.Empty:
+                dead = [p for p in procs if p.exitcode not in (None, 0)]
+                if dead:
+                    raise RuntimeError(f"a side-by-side training run died (exit code {dead[0].exitcode})") from None
+                continue
+            if got[0] == "error":
+                raise RuntimeError(f"a side-by-side training run failed: {got[1]}")
+            runs.append(got)
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+            p.join()
+    return runs
 
 
 def _or_minus_inf(value: float | None) -> float:
