@@ -133,3 +133,20 @@ def test_a_piped_grid_prints_a_line_per_iteration_and_per_finished_cell():
     assert [line.split(" (")[0] for line in lines[3:]] == ["[2/3] 3lane/rmappo/s0: done",
                                                            "[3/3] 3lane/mvcm/s0: failed: ValueError: x"]
     assert all(cell_len(line) <= 80 for line in lines)
+
+
+def test_cells_running_at_once_each_have_their_own_bar_and_an_ended_ones_is_reused():
+    out = Console(file=io.StringIO(), width=120, force_terminal=True)
+    a, b, c = FakeCell("rmappo", 200), FakeCell("ippo", 400), FakeCell("uamp", 300)
+    with cell_progress([a, b, c], done_before=0, live=True, out=out) as hooks:
+        hooks["on_start"](a)
+        hooks["on_start"](b)
+        hooks["on_episode"](a, 50)
+        hooks["on_episode"](b, 120)
+        hooks["on_cell"](a, "done")
+        hooks["on_start"](c)
+        hooks["on_episode"](c, 30)
+    last = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", out.file.getvalue()).split("\r")[-1]
+    bars = {line.split()[0]: line.split()[2] for line in last.splitlines() if line.startswith("  3lane/")}
+    # a ended (its line printed, its bar hidden and reused by c); b and c each count their own steps
+    assert bars == {"3lane/ippo/s0": "120/400", "3lane/uamp/s0": "30/300"}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
 import os
 import signal
 import subprocess
@@ -10,12 +11,13 @@ import sys
 import textwrap
 import time
 
+import psutil
 import pytest
 from typer.testing import CliRunner
 
 from uamp.cli import app
-from uamp.config import build_env_config, to_dict
-from uamp.experiments.grid import Cell, cell_dir, load_results, read_csv, run_grid
+from uamp.config import ConfigError, build_env_config, to_dict
+from uamp.experiments.grid import Cell, cell_dir, compare_stores, load_results, read_csv, run_grid
 from uamp.experiments.studies import PROFILES, STUDIES
 from uamp.experiments.studies import study as load_study
 from uamp.scenarios import load_preset
@@ -99,7 +101,7 @@ SCRIPT = textwrap.dedent("""
     from uamp.experiments.grid import Cell, run_grid
     if __name__ == "__main__":
         cells = [from_dict(Cell, c) for c in json.loads(sys.argv[2])]
-        r = run_grid(cells, sys.argv[1], workers=1)
+        r = run_grid(cells, sys.argv[1], workers=1, cells_at_once=int(sys.argv[3]) if len(sys.argv) > 3 else 1)
         print(json.dumps({"done": len(r.done), "skipped": len(r.skipped)}))
 """)
 
@@ -216,6 +218,87 @@ def test_a_grid_leaves_a_cell_another_grid_is_running_and_does_not_fail(tmp_path
     assert result.exit_code == 0, result.output
     assert "0 cells run" in text and "1 left to another grid running them, 0 failed" in text
     assert not (cell_dir(tmp_path / "s", cell) / "result.json").exists() and lock.read_text() == str(os.getppid())
+
+
+def test_cells_at_once_run_side_by_side_with_the_numbers_of_a_grid_running_them_in_turn(small, tmp_path):
+    """Two lanes: a second cell starts before the first ends, and every result equals the serial grid's."""
+    cells = _cells(small)
+    serial = run_grid(cells, tmp_path / "serial", workers=1)
+    events: list[tuple[str, str]] = []
+    report = run_grid(cells, tmp_path / "lanes", workers=1, cells_at_once=2,
+                      on_start=lambda c: events.append(("start", c.key())),
+                      on_cell=lambda c, status: events.append((status, c.key())))
+    assert len(serial.done) == len(report.done) == 3 and not report.failed
+    running, most = set(), 0
+    for what, key in events:
+        running = running | {key} if what == "start" else running - {key}
+        most = max(most, len(running))
+    assert most == 2  # two cells were running at one time, never three
+    assert [w for w, _ in events].count("done") == 3
+    cmp = compare_stores(tmp_path / "serial", tmp_path / "lanes")
+    assert cmp.identical and len(cmp.same) == 3
+    assert len(read_csv(tmp_path / "lanes" / "cells.csv")) == 3
+
+
+def test_a_lane_that_dies_fails_its_cell_the_other_lane_goes_on_and_its_workers_die_with_it(small, tmp_path):
+    cells = _cells(small)[1:]  # two learned cells, one per lane
+    started: list[str] = []
+    orphans: list[psutil.Process] = []
+
+    def on_episode(c, _steps):
+        # Once each lane runs a cell and one has sent an episode, kill a lane whose pool is up.
+        lanes = [p for p in mp.active_children() if p.name.startswith("uamp-grid-lane-")]
+        if len(started) == 2 and not orphans:
+            lane = next(p for p in lanes if psutil.Process(p.pid).children())
+            orphans.extend(psutil.Process(lane.pid).children(recursive=True))
+            os.kill(lane.pid, signal.SIGKILL)
+
+    report = run_grid(cells, tmp_path, workers=1, cells_at_once=2, on_start=lambda c: started.append(c.key()),
+                      on_episode=on_episode)
+    assert len(report.done) == 1 and len(report.failed) == 1
+    assert report.failed[0][1] == "LaneDied: the process running it ended with exit code -9"
+    assert orphans  # the lane had started its pool's worker
+    _, alive = psutil.wait_procs(orphans, timeout=10)
+    assert not alive
+    assert len(read_csv(tmp_path / "cells.csv")) == 1
+
+
+def test_a_grid_killed_while_its_lanes_run_leaves_no_process_behind_and_resumes(small, tmp_path):
+    """SIGKILL the grid's process alone (not its group): its lanes and their workers end with it."""
+    cells = _cells(small)
+    script = tmp_path / "grid_script.py"
+    script.write_text(SCRIPT)
+    arg = json.dumps([to_dict(c) for c in cells])
+    store = tmp_path / "store"
+    proc = subprocess.Popen([sys.executable, str(script), str(store), arg, "2"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 120
+    below: list[psutil.Process] = []
+    # until a cell is done and a lane's rollout worker runs (a process below a lane)
+    while time.time() < deadline and proc.poll() is None and not (list(store.glob("cells/*/result.json"))
+                                          and any(p.ppid() != proc.pid for p in below)):
+        time.sleep(0.05)
+        below = psutil.Process(proc.pid).children(recursive=True)
+    assert any(p.ppid() != proc.pid for p in below)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    _, alive = psutil.wait_procs(below, timeout=15)
+    assert not alive, [p.pid for p in alive]
+    finished = len(list(store.glob("cells/*/result.json")))
+    out = subprocess.run([sys.executable, str(script), str(store), arg, "2"], capture_output=True, text=True,
+                         timeout=240)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"done": 3 - finished, "skipped": finished}
+
+
+def test_cells_at_once_is_checked_and_only_for_the_local_backend(tmp_path):
+    with pytest.raises(ConfigError, match="invalid cells_at_once=0: 1 to 64"):
+        run_grid([], tmp_path / "a", cells_at_once=0)
+    result = CliRunner().invoke(app, ["grid", "run", "main", "--backend", "ray", "--cells-at-once", "2",
+                                      "--store", str(tmp_path / "s")])
+    assert result.exit_code == 2
+    assert "invalid --cells-at-once=2: 1 with --backend ray" in " ".join(result.output.split())
+    assert not (tmp_path / "s").exists()
 
 
 def test_a_cell_held_by_a_live_grid_is_not_run_twice_and_a_stale_lock_is_taken_over(small, tmp_path):

@@ -286,8 +286,8 @@ class GridEta:
 def cell_progress(todo: Sequence[Any], done_before: int, *, live: bool | None = None,
                   out: Console | None = None) -> Iterator[dict[str, Callable[..., None]]]:
     """Progress of a grid: ``todo`` are the cells still to run, ``done_before`` those already in
-    the store. On a terminal a bar of cells with the grid's ETA (:class:`GridEta`) and one of the
-    current cell's training steps, moving as each episode arrives; elsewhere one plain line per
+    the store. On a terminal a bar of cells with the grid's ETA (:class:`GridEta`) and one of each
+    running cell's training steps, moving as each episode arrives; elsewhere one plain line per
     PPO iteration. Either way a line per cell that ran. Yields the ``on_start``, ``on_episode``,
     ``on_iteration`` and ``on_cell`` hooks of :func:`uamp.experiments.grid.run_grid` (and of what
     runs a grid through it)."""
@@ -296,33 +296,42 @@ def cell_progress(todo: Sequence[Any], done_before: int, *, live: bool | None = 
     eta = GridEta(todo)
     t0 = time.monotonic()
     ended = done_before
-    cell = {"steps": 0, "done": 0}  # the running cell's agent steps: in all, and trained in this session
+    running: dict[str, dict[str, Any]] = {}  # per running cell (several with --cells-at-once): its bar, and its
+    # agent steps in all and trained in this session
     bar = Progress(_description(30), BarColumn(bar_width=BAR_WIDTH), CountColumn(), ClockColumn(),
                    console=out or err_console, disable=not live)
     printer = bar.console if live else (out or console)
     with bar:
         grid_task = bar.add_task("cells", total=total, completed=done_before, done=0, left=eta.left)
-        cell_task = bar.add_task("", total=1, visible=False)
+        idle: list[Any] = []  # bars of cells that ended, for the next cell to start
 
         def moved() -> None:
             bar.update(grid_task, done=eta.session, left=eta.left)
 
+        def of(c: Any) -> dict[str, Any]:
+            if c.key() not in running:
+                task = idle.pop() if idle else bar.add_task("", total=1, visible=False)
+                running[c.key()] = {"task": task, "steps": 0, "done": 0}
+            return running[c.key()]
+
         def on_start(c: Any) -> None:
-            cell.update(steps=0, done=0)
-            bar.reset(cell_task, description=f"  {escape(c.label())}", total=max(c.steps, 1), completed=0,
+            cell = of(c)
+            bar.reset(cell["task"], description=f"  {escape(c.label())}", total=max(c.steps, 1), completed=0,
                       visible=c.learned, done=0, left=c.steps)
 
         def on_episode(c: Any, agent_steps: int) -> None:
             eta.steps(c.key(), agent_steps)
+            cell = of(c)
             cell.update(steps=cell["steps"] + agent_steps, done=cell["done"] + agent_steps)
-            bar.update(cell_task, completed=min(cell["steps"], c.steps), done=cell["done"],
+            bar.update(cell["task"], completed=min(cell["steps"], c.steps), done=cell["done"],
                        left=c.steps - cell["steps"])
             moved()
 
         def on_iteration(c: Any, row: dict[str, Any]) -> None:
             eta.reached(c.key(), row["agent_steps"])
+            cell = of(c)
             cell["steps"] = row["agent_steps"]
-            bar.update(cell_task, completed=min(row["agent_steps"], c.steps), left=c.steps - row["agent_steps"])
+            bar.update(cell["task"], completed=min(row["agent_steps"], c.steps), left=c.steps - row["agent_steps"])
             moved()
             if not live:
                 printer.print(escape(f"  {iteration_line(c.label(), row, c.steps)}"), soft_wrap=True,
@@ -334,6 +343,10 @@ def cell_progress(todo: Sequence[Any], done_before: int, *, live: bool | None = 
                 return
             ended += 1
             eta.finished(c.key(), ran=status == "done")
+            cell = running.pop(c.key(), None)
+            if cell is not None:
+                bar.update(cell["task"], visible=False)
+                idle.append(cell["task"])
             bar.update(grid_task, completed=ended)
             moved()
             elapsed = time.monotonic() - t0

@@ -80,14 +80,14 @@ class RenderSettings:
 def grid_run(where: Settings, backend: Settings) -> None:
     """Run every cell of STUDY not yet in the store; a killed grid resumes where it stopped."""
     g, b = where.build(GridSettings), backend.build(BackendSettings)
-    _grid_run(g.study, g.profile, g.store, b.workers, b.backend, b.address)
+    _grid_run(g.study, g.profile, g.store, b)
 
 
-def _grid_run(name: str, profile_name: str, store: Path, workers: int, backend: str, address: str | None) -> None:
+def _grid_run(name: str, profile_name: str, store: Path, b: BackendSettings) -> None:
     st = study(name)
     pr = st.profile(profile_name)
     check_study(st, pr)  # every scenario must be valid before anything runs
-    check_backend(backend, address)  # and the backend installed, its cluster reachable
+    check_backend(b.backend, b.address)  # and the backend installed, its cluster reachable
     cells = st.cells(pr)
     os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
     unique = {c.key(): c for c in cells}
@@ -96,7 +96,8 @@ def _grid_run(name: str, profile_name: str, store: Path, workers: int, backend: 
     console.print(f"study {st.name} ({st.title}), profile {pr.name}: {len(unique)} cells, {done_before} already "
                   f"done, store {store}")
     with cell_progress(todo, done_before) as hooks:
-        report = run_grid(cells, store, workers=workers, backend=backend, address=address, **hooks)
+        report = run_grid(cells, store, workers=b.workers, cells_at_once=b.cells_at_once, backend=b.backend,
+                          address=b.address, **hooks)
     busy = f", {len(report.busy)} left to another grid running them" if report.busy else ""
     console.print(f"{len(report.done)} cells run, {len(report.skipped)} skipped (done before){busy}, "
                   f"{len(report.failed)} failed; tables: {store / 'cells.csv'}, {store / 'episodes.csv'}")

@@ -19,8 +19,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import multiprocessing as mp
+import os
 import queue
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +41,7 @@ from uamp.experiments.evaluate import degenerate_reference
 from uamp.experiments.grid import Cell, GridReport, UnreadableResult, cell_dir, read_result, run_grid
 from uamp.experiments.studies import Profile, Study, check_study, study
 from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics
+from uamp.experiments.workers import die_with_parent
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
 from uamp.env import HighwayEnv
 from uamp.scenarios.build import build_scenario, generate_demand
@@ -368,10 +371,12 @@ def side_by_side_rate(runs: Sequence[SideRun]) -> float:
     return sum(steps for steps, _, _ in runs) / span
 
 
-def _timed_run(config: dict[str, Any], iterations: int, out: Any) -> None:
+def _timed_run(config: dict[str, Any], iterations: int, out: Any, parent_pid: int | None) -> None:
     """One side-by-side run, in its own process: ``iterations + 1`` PPO iterations of a training run
     (the first, start-up, untimed); puts its :data:`SideRun` on ``out`` (or ``("error", why)``).
-    ``time.monotonic`` is the system's one monotonic clock, so the runs' stamps compare."""
+    ``time.monotonic`` is the system's one monotonic clock, so the runs' stamps compare. It ends
+    with the benchmark's process, however that ends."""
+    die_with_parent(parent_pid)
     try:
         stamps: list[float] = []
         with tempfile.TemporaryDirectory(prefix="uamp-bench-side-") as tmp:
@@ -389,8 +394,9 @@ def side_by_side_runs(configs: Sequence[TrainConfig], iterations: int) -> list[S
     A run that fails or dies raises ``RuntimeError``; none is left running."""
     ctx = mp.get_context("spawn")  # fork would copy this process's threads and libsumo state
     results: Any = ctx.Queue()
-    procs = [ctx.Process(target=_timed_run, args=(to_dict(c), iterations, results), name=f"uamp-bench-side-{i}")
-             for i, c in enumerate(configs)]
+    parent_pid = os.getpid() if threading.current_thread() is threading.main_thread() else None
+    procs = [ctx.Process(target=_timed_run, args=(to_dict(c), iterations, results, parent_pid),
+                         name=f"uamp-bench-side-{i}") for i, c in enumerate(configs)]
     runs: list[SideRun] = []
     try:
         for p in procs:

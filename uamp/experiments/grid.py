@@ -27,7 +27,8 @@ repeated). The CSV tables are rebuilt from the readable ``result.json`` files
 after every cell; the report reads only them, through :func:`load_results`.
 
 Backends: ``local`` runs the cells one after another in this process, each with
-its own pool of rollout workers; ``ray`` runs the same :func:`run_cell` as Ray
+its own pool of rollout workers, or ``cells_at_once`` of them at a time, each in
+a process of its own; ``ray`` runs the same :func:`run_cell` as Ray
 tasks (:mod:`uamp.experiments.ray_backend`; Ray is an optional extra).
 """
 
@@ -38,8 +39,11 @@ import csv
 import dataclasses
 import hashlib
 import json
+import multiprocessing as mp
 import os
+import queue
 import shutil
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,6 +63,7 @@ from uamp.config import ConfigError, EnvConfig, from_dict, is_integer, to_dict
 from uamp.experiments.evaluate import run_episodes, summarize_behaviour
 from uamp.experiments.ray_backend import check_reachable, require_ray, run_cells_on_ray
 from uamp.experiments.train import TrainConfig, Trainer, read_metrics
+from uamp.experiments.workers import die_with_parent
 from uamp.provenance import versions
 
 GRID_EVAL_SEED = 2**31 + 2_000_000
@@ -461,6 +466,9 @@ class BackendSettings:
 
     workers: int = 2
     """rollout workers per training run"""
+    cells_at_once: int = 1
+    """cells the local backend runs at once, each in its own process (Ray fits as many as the CPUs
+    allow); on 2 cores two cells of 1 worker each do more than one cell of 2 workers"""
     backend: str = "local"
     """local (worker processes) or ray"""
     address: str | None = None
@@ -471,6 +479,10 @@ class BackendSettings:
             raise ConfigError("backend", self.backend, "local or ray")
         if not (is_integer(self.workers) and 1 <= self.workers <= 64):
             raise ConfigError("workers", self.workers, "1 to 64")
+        if not (is_integer(self.cells_at_once) and 1 <= self.cells_at_once <= 64):
+            raise ConfigError("cells_at_once", self.cells_at_once, "1 to 64")
+        if self.cells_at_once > 1 and self.backend != "local":
+            raise ConfigError("cells_at_once", self.cells_at_once, "1 with --backend ray (Ray fits the cells to the CPUs)")
         if self.address is not None and self.backend != "ray":
             raise ConfigError("address", self.address, "only with --backend ray")
 
@@ -499,6 +511,7 @@ class GridReport:
 
 
 def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettings.workers,
+             cells_at_once: int = BackendSettings.cells_at_once,
              backend: str = BackendSettings.backend, address: str | None = None, on_cell: Callable[[Cell, str], None] | None = None,
              on_start: Callable[[Cell], None] | None = None,
              on_iteration: Callable[[Cell, dict[str, Any]], None] | None = None,
@@ -507,8 +520,10 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
     'failed: ...'); locally also ``on_start(cell)``, ``on_iteration(cell, metrics row)`` and
     ``on_episode(cell, agent steps)`` as each training episode arrives. A cell whose
     ``result.json`` does not read is not done: it runs again, and its status says why
-    ('done (run again: ...)')."""
+    ('done (run again: ...)'). ``cells_at_once`` > 1 (local only): that many lanes, each a
+    process taking the next cell in order (:func:`_run_lanes`); the hooks still run here."""
     check_backend(backend, address)
+    BackendSettings(workers=workers, cells_at_once=cells_at_once, backend=backend, address=address)
     store = Path(store)
     store.mkdir(parents=True, exist_ok=True)
     unique: dict[str, Cell] = {}
@@ -532,27 +547,30 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
 
     def why(c: Cell) -> str:
         return f" (run again: {unreadable[c.key()]})" if c.key() in unreadable else ""
-    if backend == "local":
+    def ended(c: Cell, outcome: str, message: str) -> None:
+        """Record one cell's end (``outcome`` of :data:`OUTCOMES`), rebuild the tables, tell ``on_cell``."""
+        if outcome == "busy":  # two grids on one store run two cells at once (docs/design.md, "Compute")
+            report.busy.append((c, message))
+            status = f"skipped: {message}"
+        elif outcome == "failed":  # one failing cell is reported; the others go on
+            report.failed.append((c, message))
+            status = f"failed: {message}"
+        else:
+            report.done.append(c)
+            status = "done"
+        write_tables(store)
+        if on_cell:
+            on_cell(c, status + why(c))
+    if backend == "local" and cells_at_once > 1 and len(todo) > 1:
+        _run_lanes(todo, store, workers, cells_at_once, ended, on_start=on_start, on_iteration=on_iteration,
+                   on_episode=on_episode)
+    elif backend == "local":
         for c in todo:
             if on_start:
                 on_start(c)
-            try:
-                run_cell(to_dict(c), str(store), workers,
-                         progress=(lambda row, c=c: on_iteration(c, row)) if on_iteration else None,
-                         on_episode=(lambda n, c=c: on_episode(c, n)) if on_episode else None)
-            except CellBusy as exc:  # two grids on one store run two cells at once (docs/design.md, "Compute")
-                report.busy.append((c, str(exc)))
-                status = f"skipped: {exc}"
-            except Exception as exc:  # one failing cell is reported; the others go on
-                report.failed.append((c, f"{type(exc).__name__}: {exc}"))
-                status = f"failed: {type(exc).__name__}: {exc}"
-            else:
-                report.done.append(c)
-                status = "done"
-            status += why(c)
-            write_tables(store)
-            if on_cell:
-                on_cell(c, status)
+            ended(c, *_try_cell(to_dict(c), str(store), workers,
+                                progress=(lambda row, c=c: on_iteration(c, row)) if on_iteration else None,
+                                on_episode=(lambda n, c=c: on_episode(c, n)) if on_episode else None))
     elif backend == "ray":
         def finished(c: Cell, error: str | None) -> None:
             if error is None:
@@ -566,6 +584,103 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
         run_cells_on_ray(todo, store, run_cell, cell_dir, workers=workers, address=address, on_cell=finished)
     write_tables(store)
     return report
+
+
+OUTCOMES = ("done", "busy", "failed")
+"""how a cell's run in a grid ends: done, left to another grid running it, or failed"""
+
+
+def _try_cell(cell_dict: Mapping[str, Any], store: str, workers: int, **hooks: Any) -> tuple[str, str]:
+    """:func:`run_cell`, its end as (outcome, message): a failing cell is reported, not raised."""
+    try:
+        run_cell(cell_dict, store, workers, **hooks)
+    except CellBusy as exc:
+        return "busy", str(exc)
+    except Exception as exc:  # noqa: BLE001 - one failing cell is reported; the others go on
+        return "failed", f"{type(exc).__name__}: {exc}"
+    return "done", ""
+
+
+LANE_POLL_S = 0.5
+"""how often a grid running cells in lanes looks for a lane that died [s]"""
+
+
+def _lane(lane: int, cells: list[dict[str, Any]], store: str, workers: int, next_cell: Any, events: Any,
+          grid_pid: int | None) -> None:
+    """One lane of :func:`_run_lanes`, in its own process: takes the next cell not taken yet, runs
+    it, and sends ("start" | "iteration" | "episode" | an outcome, lane, cell index, payload) to the
+    grid, until no cell is left. It ends with the grid's process, however that ends."""
+    die_with_parent(grid_pid)
+    while True:
+        with next_cell.get_lock():
+            i = next_cell.value
+            next_cell.value += 1
+        if i >= len(cells):
+            return
+        events.put(("start", lane, i, None))
+        outcome, message = _try_cell(cells[i], store, workers,
+                                     progress=lambda row, i=i: events.put(("iteration", lane, i, row)),
+                                     on_episode=lambda n, i=i: events.put(("episode", lane, i, n)))
+        events.put((outcome, lane, i, message))
+
+
+def _run_lanes(todo: list[Cell], store: Path, workers: int, lanes: int, ended: Callable[[Cell, str, str], None], *,
+               on_start: Callable[[Cell], None] | None, on_iteration: Callable[[Cell, dict[str, Any]], None] | None,
+               on_episode: Callable[[Cell, int], None] | None) -> None:
+    """Run ``todo`` in ``lanes`` processes at once, each taking the next cell in order (so the
+    order stays seed-major), every hook and table write here. A lane that dies (killed, out of
+    memory) fails the cell it was running; the other lanes take the rest. Stopped (Ctrl-C), the
+    lanes are stopped with it and every cell resumes from its checkpoint on the next run."""
+    ctx = mp.get_context("spawn")  # fork would copy this process's threads and any libsumo state
+    events: Any = ctx.Queue()
+    next_cell: Any = ctx.Value("i", 0)
+    dicts = [to_dict(c) for c in todo]
+    grid_pid = os.getpid() if threading.current_thread() is threading.main_thread() else None
+    procs = [ctx.Process(target=_lane, args=(k, dicts, str(store), workers, next_cell, events, grid_pid),
+                         name=f"uamp-grid-lane-{k}") for k in range(min(lanes, len(todo)))]
+    running: dict[int, int] = {}  # lane -> index of the cell it runs
+
+    def handle(kind: str, lane: int, i: int, payload: Any) -> None:
+        c = todo[i]
+        if kind == "start":
+            running[lane] = i
+            if on_start:
+                on_start(c)
+        elif kind == "iteration":
+            if on_iteration:
+                on_iteration(c, payload)
+        elif kind == "episode":
+            if on_episode:
+                on_episode(c, payload)
+        else:
+            running.pop(lane, None)
+            ended(c, kind, payload)
+    try:
+        for p in procs:
+            p.start()
+        while True:
+            try:
+                handle(*events.get(timeout=LANE_POLL_S))
+                continue
+            except queue.Empty:
+                pass
+            gone = [lane for lane, p in enumerate(procs) if p.exitcode is not None]
+            if len(gone) == len(procs) or any(lane in running for lane in gone):
+                with contextlib.suppress(queue.Empty):
+                    while True:  # what a lane sent just before it ended
+                        handle(*events.get(timeout=0.1))
+                for lane in gone:
+                    if lane in running:  # it ended without telling how its cell ended
+                        ended(todo[running.pop(lane)], "failed",
+                              f"LaneDied: the process running it ended with exit code {procs[lane].exitcode}")
+            if len(gone) == len(procs):
+                return
+    finally:
+        for p in procs:
+            p.join(timeout=0 if p.exitcode is not None else 10.0)
+            if p.is_alive():
+                p.terminate()
+                p.join()
 
 
 # -- the tidy tables ------------------------------------------------------------------------

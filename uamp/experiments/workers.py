@@ -146,8 +146,10 @@ def _exit_when_readable(fd: int) -> None:
     os._exit(1)
 
 
-def _die_with_parent(parent_pid: int | None) -> None:
-    """Make sure this worker never outlives the pool's process, even if that is SIGKILLed."""
+def die_with_parent(parent_pid: int | None) -> None:
+    """Make sure this process never outlives the one that started it (a pool's worker its pool, a grid's
+    lane its grid), even if that is SIGKILLed. ``parent_pid``: the starter's pid if it started this
+    process from its main thread (else None: the kernel's signal would fire when that thread ends)."""
     parent = mp.parent_process()
     if parent is not None:  # its sentinel reads EOF once the parent is gone
         threading.Thread(target=_exit_when_readable, args=(parent.sentinel,), daemon=True,
@@ -200,7 +202,7 @@ def _worker_main(conn: Connection, env: dict[str, str], parent_pid: int | None) 
     """One worker process: run tasks from ``conn`` until told to stop (``None``) or the parent goes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops the workers
     os.environ.update(env)
-    _die_with_parent(parent_pid)
+    die_with_parent(parent_pid)
     while True:
         try:
             request = conn.recv_bytes()
