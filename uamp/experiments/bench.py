@@ -36,7 +36,7 @@ from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.algos.registry import LEARNED_METHODS, PAPER_NAMES, RULE_BASED_METHODS
 from uamp.algos.rule_based import REFERENCES, MVCMPolicy
 from uamp.algos.variants import VARIANTS
-from uamp.config import ConfigError, EnvConfig, check_seed, from_dict, to_dict
+from uamp.config import ConfigError, EnvConfig, check_seed, from_dict, is_integer, to_dict
 from uamp.experiments.evaluate import degenerate_reference
 from uamp.experiments.grid import Cell, GridReport, UnreadableResult, cell_dir, read_result, run_grid
 from uamp.experiments.studies import Profile, Study, check_study, study
@@ -163,6 +163,8 @@ class LearnBench:
     """training budget of every learned cell in agent decisions"""
     workers: int = 2
     """rollout worker processes of each training run"""
+    cells_at_once: int = 1
+    """cells run at once, each in its own process (``uamp grid run --cells-at-once``)"""
     eval_episodes: int = _PROFILE.eval_episodes
     """held-out episodes of every cell, the same traffic for every method of a layout"""
     store: Path = Path("results/bench-learn-store")
@@ -198,6 +200,8 @@ class LearnBench:
         _at_least_one(self, "steps", "eval_episodes")
         if not (isinstance(self.workers, int) and not isinstance(self.workers, bool) and 1 <= self.workers <= 64):
             raise ConfigError("workers", self.workers, "an integer from 1 to 64")
+        if not (is_integer(self.cells_at_once) and 1 <= self.cells_at_once <= 64):
+            raise ConfigError("cells_at_once", self.cells_at_once, "1 to 64")
         object.__setattr__(self, "store", Path(self.store))
 
 
@@ -459,12 +463,14 @@ def bench_learn(settings: LearnBench = LearnBench(), overrides: Mapping[str, Any
     grid (a finished cell is skipped, a stopped training resumes from its checkpoint), then
     summarise the store (:func:`summarize_learn`). Returns the summary and the grid's report."""
     st, profile, cells = learn_cells(settings, overrides, episodes_per_iteration=episodes_per_iteration)
-    report = run_grid(cells, settings.store, workers=settings.workers, on_cell=on_cell, on_start=on_start,
+    report = run_grid(cells, settings.store, workers=settings.workers, cells_at_once=settings.cells_at_once,
+                      on_cell=on_cell, on_start=on_start,
                       on_iteration=on_iteration, on_episode=on_episode)
     # a cell another grid is running is missing from this summary: the benchmark did not complete
     report.failed += [(c, f"{error}; run the benchmark again when it is done") for c, error in report.busy]
     summary = summarize_learn(st, profile, settings.store)
     summary["settings"]["workers"] = settings.workers
+    summary["settings"]["cells_at_once"] = settings.cells_at_once
     summary["failed"] = [{"cell": c.label(), "error": error} for c, error in report.failed]
     return summary, report
 
