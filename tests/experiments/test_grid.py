@@ -291,6 +291,40 @@ def test_a_grid_killed_while_its_lanes_run_leaves_no_process_behind_and_resumes(
     assert json.loads(out.stdout.strip().splitlines()[-1]) == {"done": 3 - finished, "skipped": finished}
 
 
+def test_a_grid_reuses_the_finished_cells_of_another_store_and_runs_only_the_rest(tmp_path, monkeypatch):
+    import uamp.experiments.grid as grid
+
+    study = tmp_path / "two.yaml"
+    study.write_text("name: two\ntitle: Two\nconditions:\n  - {label: A, preset: 3lane}\nmethods: [keep, max-speed]\n")
+    a, b = tmp_path / "a", tmp_path / "b"
+    one = tmp_path / "one.yaml"
+    one.write_text("name: one\ntitle: One\nconditions:\n  - {label: A, preset: 3lane}\nmethods: [keep]\n")
+    assert CliRunner().invoke(app, ["grid", "run", str(one), "--store", str(a)]).exit_code == 0
+    (keep,) = load_study(str(one)).cells(PROFILES["smoke"])
+    ran: list[str] = []
+    real = grid.run_cell
+    monkeypatch.setattr(grid, "run_cell", lambda cell, *args, **kw: (ran.append(cell["train"]["method"]),
+                                                                      real(cell, *args, **kw))[1])
+    result = CliRunner().invoke(app, ["grid", "run", str(study), "--store", str(b), "--reuse", str(a)])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 0, result.output
+    assert f"1 finished cells copied from {a}" in text and "1 cells run, 1 skipped" in text
+    assert ran == ["max-speed"]  # keep came from the other store
+    assert (cell_dir(b, keep) / "result.json").read_bytes() == (cell_dir(a, keep) / "result.json").read_bytes()
+    assert sorted(r["method"] for r in read_csv(b / "cells.csv")) == ["keep", "max-speed"]
+
+
+def test_only_a_readable_result_is_copied_and_a_store_never_from_itself(tmp_path):
+    from uamp.experiments.grid import copy_done_cells
+
+    cell = Cell.of("3lane", "keep", 0)
+    bad = cell_dir(tmp_path / "a", cell) / "result.json"
+    bad.parent.mkdir(parents=True)
+    bad.write_text('{"format": "uamp-grid-cell"')  # truncated
+    assert copy_done_cells([cell], tmp_path / "b", [tmp_path / "a", tmp_path / "b"]) == []
+    assert not (cell_dir(tmp_path / "b", cell) / "result.json").exists()
+
+
 def test_cells_at_once_is_checked_and_only_for_the_local_backend(tmp_path):
     with pytest.raises(ConfigError, match="invalid cells_at_once=0: 1 to 64"):
         run_grid([], tmp_path / "a", cells_at_once=0)

@@ -27,7 +27,8 @@ from uamp.cli.common import JsonOpt, cell_progress, console, err_console, exit_i
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ConfigError, ScenarioConfig, build_env_config, check_seed, is_integer
 from uamp.experiments.compute import plan, rates_from as rates_from_stores
-from uamp.experiments.grid import BackendSettings, check_backend, compare_stores, is_done, result_problem, run_grid
+from uamp.experiments.grid import (BackendSettings, check_backend, compare_stores, copy_done_cells, is_done,
+                                   result_problem, run_grid)
 from uamp.experiments.studies import check_study, study
 from uamp.render import FPS, record_episode, write_animation, write_time_space, write_trace
 from uamp.report import HEADERS, interval_text, paper_name, write_report
@@ -47,6 +48,20 @@ class GridSettings:
     """budget profile: smoke, demo, paper, or one the study file defines"""
     store: Path = Path("results")
     """results store (cells/, cells.csv, episodes.csv)"""
+
+
+@dataclass(frozen=True)
+class ReuseSettings:
+    """Stores whose finished cells a grid takes instead of running them again."""
+
+    reuse: tuple[Path, ...] = ()
+    """a results store whose finished cells of the study are copied into --store before anything runs
+    (the same key is the same result); repeat for several"""
+
+    def __post_init__(self) -> None:
+        for source in self.reuse:
+            if not (Path(source) / "cells").is_dir():
+                raise ConfigError("reuse", str(source), "a results store (a folder with cells/)")
 
 
 @dataclass(frozen=True)
@@ -77,19 +92,22 @@ class RenderSettings:
         check_seed("seed", self.seed)
 
 
-def grid_run(where: Settings, backend: Settings) -> None:
+def grid_run(where: Settings, backend: Settings, reuse: Settings) -> None:
     """Run every cell of STUDY not yet in the store; a killed grid resumes where it stopped."""
-    g, b = where.build(GridSettings), backend.build(BackendSettings)
-    _grid_run(g.study, g.profile, g.store, b)
+    g, b, r = where.build(GridSettings), backend.build(BackendSettings), reuse.build(ReuseSettings)
+    _grid_run(g.study, g.profile, g.store, b, r.reuse)
 
 
-def _grid_run(name: str, profile_name: str, store: Path, b: BackendSettings) -> None:
+def _grid_run(name: str, profile_name: str, store: Path, b: BackendSettings, reuse: tuple[Path, ...] = ()) -> None:
     st = study(name)
     pr = st.profile(profile_name)
     check_study(st, pr)  # every scenario must be valid before anything runs
     check_backend(b.backend, b.address)  # and the backend installed, its cluster reachable
     cells = st.cells(pr)
     os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
+    for source in reuse:
+        n = sum(1 for _, s in copy_done_cells(cells, store, [source]) if s == Path(source))
+        console.print(f"{n} finished cells copied from {source}")
     unique = {c.key(): c for c in cells}
     todo = [c for c in unique.values() if not is_done(store, c)]
     done_before = len(unique) - len(todo)
@@ -322,7 +340,8 @@ def _print_table(st: Any, data: dict[str, Any]) -> None:
 
 
 GRID = Group(GridSettings)
-grid_app.command("run")(one_line_errors(with_settings(where=GRID, backend=Group(BackendSettings))(grid_run)))
+grid_app.command("run")(one_line_errors(with_settings(where=GRID, backend=Group(BackendSettings),
+                                                      reuse=Group(ReuseSettings))(grid_run)))
 grid_app.command("status")(one_line_errors(with_settings(where=GRID)(grid_status)))
 grid_app.command("compare")(one_line_errors(grid_compare))
 grid_app.command("plan")(one_line_errors(with_settings(where=Group(PlanSettings))(grid_plan)))

@@ -586,6 +586,33 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
     return report
 
 
+def copy_done_cells(cells: Iterable[Cell], store: Path, sources: Iterable[Path]) -> list[tuple[Cell, Path]]:
+    """Copy into ``store`` every one of ``cells`` it has not done that one of ``sources`` has (the same
+    key is the same result: :meth:`Cell.key`), the first source holding it winning; the cells copied,
+    each with its source. The run folder comes too, when ``store`` has none for the cell (its
+    checkpoints, for ``uamp render``); ``result.json`` is written last, so a copy cut short leaves the
+    cell not done. The copy keeps the result's own record of the code that made it."""
+    store = Path(store)
+    copied: list[tuple[Cell, Path]] = []
+    for c in {c.key(): c for c in cells}.values():
+        if is_done(store, c):
+            continue
+        for source in sources:
+            if Path(source).resolve() == store.resolve() or not is_done(source, c):
+                continue
+            src, dst = cell_dir(source, c), cell_dir(store, c)
+            dst.mkdir(parents=True, exist_ok=True)
+            if (src / "run").is_dir() and not (dst / "run").exists():
+                shutil.copytree(src / "run", dst / "run", ignore=shutil.ignore_patterns("lock", "*.tmp"))
+            text = (src / "result.json").read_text()
+            write_atomic(dst / "result.json", lambda tmp, text=text: tmp.write_text(text))
+            copied.append((c, Path(source)))
+            break
+    if copied:
+        write_tables(store)
+    return copied
+
+
 OUTCOMES = ("done", "busy", "failed")
 """how a cell's run in a grid ends: done, left to another grid running it, or failed"""
 
