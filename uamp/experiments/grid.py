@@ -547,6 +547,7 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
 
     def why(c: Cell) -> str:
         return f" (run again: {unreadable[c.key()]})" if c.key() in unreadable else ""
+
     def ended(c: Cell, outcome: str, message: str) -> None:
         """Record one cell's end (``outcome`` of :data:`OUTCOMES`), rebuild the tables, tell ``on_cell``."""
         if outcome == "busy":  # two grids on one store run two cells at once (docs/design.md, "Compute")
