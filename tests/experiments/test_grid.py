@@ -325,6 +325,28 @@ def test_only_a_readable_result_is_copied_and_a_store_never_from_itself(tmp_path
     assert not (cell_dir(tmp_path / "b", cell) / "result.json").exists()
 
 
+def test_ctrl_c_stops_a_grid_and_its_lanes_with_one_line_and_no_traceback(tmp_path, sigint_default):
+    """SIGINT to the whole process group, as a terminal sends it: `interrupted`, exit 130, nothing left."""
+    study = tmp_path / "two.yaml"
+    study.write_text("name: two\ntitle: Two\nconditions:\n  - {label: A, preset: 3lane}\nmethods: [ippo, rmappo]\n")
+    env = dict(os.environ, UAMP_CACHE_DIR=str(tmp_path / "cache"), COLUMNS="200")
+    proc = subprocess.Popen([sys.executable, "-m", "uamp.cli", "grid", "run", str(study), "--store",
+                             str(tmp_path / "s"), "--workers", "1", "--cells-at-once", "2"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=True, preexec_fn=sigint_default)
+    deadline = time.time() + 120
+    below: list[psutil.Process] = []
+    while time.time() < deadline and proc.poll() is None and sum(p.ppid() != proc.pid for p in below) < 2:
+        time.sleep(0.1)  # until both lanes run a rollout worker
+        below = psutil.Process(proc.pid).children(recursive=True)
+    assert sum(p.ppid() != proc.pid for p in below) >= 2
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    assert err.strip().splitlines()[-1] == "interrupted" and "Traceback" not in err
+    _, alive = psutil.wait_procs(below, timeout=15)
+    assert not alive
+
+
 def test_cells_at_once_is_checked_and_only_for_the_local_backend(tmp_path):
     with pytest.raises(ConfigError, match="invalid cells_at_once=0: 1 to 64"):
         run_grid([], tmp_path / "a", cells_at_once=0)

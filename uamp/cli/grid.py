@@ -106,8 +106,7 @@ def _grid_run(name: str, profile_name: str, store: Path, b: BackendSettings, reu
     cells = st.cells(pr)
     os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
     for source in reuse:
-        n = sum(1 for _, s in copy_done_cells(cells, store, [source]) if s == Path(source))
-        console.print(f"{n} finished cells copied from {source}")
+        console.print(f"{len(copy_done_cells(cells, store, [source]))} finished cells copied from {source}")
     unique = {c.key(): c for c in cells}
     todo = [c for c in unique.values() if not is_done(store, c)]
     done_before = len(unique) - len(todo)

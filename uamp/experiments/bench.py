@@ -21,6 +21,7 @@ import math
 import multiprocessing as mp
 import os
 import queue
+import signal
 import tempfile
 import threading
 import time
@@ -306,7 +307,7 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
     workers), policy and critic inference (summed over workers), and the update.
 
     Then two 1-worker runs of the same settings side by side, each in its own
-    process, as a grid runs two cells at once (two grids on one store, or Ray):
+    process, as a grid runs two cells at once (``--cells-at-once 2``, or Ray):
     their agent steps per second together (:func:`side_by_side_rate`), and that
     over one 1-worker run's as ``side_by_side_scaling``.
     """
@@ -346,8 +347,8 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
                             / (out["collect_s_1"] / 2 + out["update_s_2"]))
     out["share_sim"], out["share_inference"], out["share_update"] = (out["shares_2"][k] for k in
                                                                       ("sim", "inference", "update"))
-    # What a grid does with the two cores instead: two 1-worker runs side by side (two grids on one
-    # store, or Ray), each one's update overlapping the other's collection.
+    # What a grid does with the two cores instead: two 1-worker runs side by side (--cells-at-once 2,
+    # two grids on one store, or Ray), each one's update overlapping the other's collection.
     one = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), total_steps=10**12,
                       workers=1, seed=seed, episodes_per_iteration=episodes_per_iteration, eval_every=0)
     runs = side_by_side_runs([one, one], iterations)
@@ -379,7 +380,8 @@ def _timed_run(config: dict[str, Any], iterations: int, out: Any, parent_pid: in
     """One side-by-side run, in its own process: ``iterations + 1`` PPO iterations of a training run
     (the first, start-up, untimed); puts its :data:`SideRun` on ``out`` (or ``("error", why)``).
     ``time.monotonic`` is the system's one monotonic clock, so the runs' stamps compare. It ends
-    with the benchmark's process, however that ends."""
+    with the benchmark's process, however that ends; Ctrl-C is the benchmark's to handle."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent_pid)
     try:
         stamps: list[float] = []

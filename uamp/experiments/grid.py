@@ -43,6 +43,7 @@ import multiprocessing as mp
 import os
 import queue
 import shutil
+import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -637,7 +638,9 @@ def _lane(lane: int, cells: list[dict[str, Any]], store: str, workers: int, next
           grid_pid: int | None) -> None:
     """One lane of :func:`_run_lanes`, in its own process: takes the next cell not taken yet, runs
     it, and sends ("start" | "iteration" | "episode" | an outcome, lane, cell index, payload) to the
-    grid, until no cell is left. It ends with the grid's process, however that ends."""
+    grid, until no cell is left. It ends with the grid's process, however that ends; Ctrl-C is the
+    grid's to handle (it stops the lanes), so a lane prints no traceback of its own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(grid_pid)
     while True:
         with next_cell.get_lock():
@@ -703,12 +706,11 @@ def _run_lanes(todo: list[Cell], store: Path, workers: int, lanes: int, ended: C
                               f"LaneDied: the process running it ended with exit code {procs[lane].exitcode}")
             if len(gone) == len(procs):
                 return
-    finally:
+    finally:  # only stopped (Ctrl-C, a failing hook) with lanes still alive: each cell resumes next time
         for p in procs:
-            p.join(timeout=0 if p.exitcode is not None else 10.0)
             if p.is_alive():
                 p.terminate()
-                p.join()
+            p.join()
 
 
 # -- the tidy tables ------------------------------------------------------------------------
