@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import psutil
 import pytest
@@ -106,14 +107,19 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def test_a_killed_grid_resumes_where_it_stopped(small, tmp_path):
-    cells = _cells(small)
+def _grid_in_a_subprocess(small, tmp_path, *extra: str) -> tuple[subprocess.Popen, list[str], Path]:
+    """:data:`SCRIPT` on the three cells of :func:`_cells` in a session of its own: (the process,
+    its command to run again, its store); ``extra``: its cells_at_once."""
     script = tmp_path / "grid_script.py"
     script.write_text(SCRIPT)
-    arg = json.dumps([to_dict(c) for c in cells])
     store = tmp_path / "store"
-    proc = subprocess.Popen([sys.executable, str(script), str(store), arg], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    command = [sys.executable, str(script), str(store), json.dumps([to_dict(c) for c in _cells(small)]), *extra]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    return proc, command, store
+
+
+def test_a_killed_grid_resumes_where_it_stopped(small, tmp_path):
+    proc, command, store = _grid_in_a_subprocess(small, tmp_path)
     deadline = time.time() + 120
     while time.time() < deadline and not list(store.glob("cells/*/result.json")):
         time.sleep(0.05)
@@ -121,7 +127,7 @@ def test_a_killed_grid_resumes_where_it_stopped(small, tmp_path):
     proc.wait()
     finished = len(list(store.glob("cells/*/result.json")))
     assert 1 <= finished < 3
-    out = subprocess.run([sys.executable, str(script), str(store), arg], capture_output=True, text=True, timeout=240)
+    out = subprocess.run(command, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr[-2000:]
     summary = json.loads(out.stdout.strip().splitlines()[-1])
     assert summary == {"done": 3 - finished, "skipped": finished}
@@ -265,13 +271,7 @@ def test_a_lane_that_dies_fails_its_cell_the_other_lane_goes_on_and_its_workers_
 
 def test_a_grid_killed_while_its_lanes_run_leaves_no_process_behind_and_resumes(small, tmp_path):
     """SIGKILL the grid's process alone (not its group): its lanes and their workers end with it."""
-    cells = _cells(small)
-    script = tmp_path / "grid_script.py"
-    script.write_text(SCRIPT)
-    arg = json.dumps([to_dict(c) for c in cells])
-    store = tmp_path / "store"
-    proc = subprocess.Popen([sys.executable, str(script), str(store), arg, "2"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc, command, store = _grid_in_a_subprocess(small, tmp_path, "2")
     deadline = time.time() + 120
     below: list[psutil.Process] = []
     # until a cell is done and a lane's rollout worker runs (a process below a lane)
@@ -285,8 +285,7 @@ def test_a_grid_killed_while_its_lanes_run_leaves_no_process_behind_and_resumes(
     _, alive = psutil.wait_procs(below, timeout=15)
     assert not alive, [p.pid for p in alive]
     finished = len(list(store.glob("cells/*/result.json")))
-    out = subprocess.run([sys.executable, str(script), str(store), arg, "2"], capture_output=True, text=True,
-                         timeout=240)
+    out = subprocess.run(command, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.loads(out.stdout.strip().splitlines()[-1]) == {"done": 3 - finished, "skipped": finished}
 
