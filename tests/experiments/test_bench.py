@@ -389,7 +389,7 @@ def test_side_by_side_runs_train_in_two_processes_at_once(tmp_path):
 
     cfg = TrainConfig(method="ippo", scenario="2lane", overrides=dict(TINY_ROAD), total_steps=10**9, workers=1,
                       seed=0, episodes_per_iteration=1, eval_every=0)
-    runs = side_by_side_runs([cfg, cfg], 1)
+    runs = side_by_side_runs([cfg, cfg], 3)  # 3 timed iterations each: far longer than their start-up skew
     assert len(runs) == 2
     for steps, start, end in runs:
         assert steps > 0 and end > start
