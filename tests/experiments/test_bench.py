@@ -376,7 +376,7 @@ def test_side_by_side_runs_are_rated_over_the_span_they_share_the_machine():
     from uamp.experiments.bench import side_by_side_rate
 
     assert side_by_side_rate([(600, 0.0, 3.0), (600, 1.0, 4.0)]) == pytest.approx(1200 / 4.0)
-    # The second run alone, 300 steps in 2 s, against both: never more than their shared rate.
+    # One run alone: its own steps over its own span.
     assert side_by_side_rate([(300, 10.0, 12.0)]) == pytest.approx(150.0)
     with pytest.raises(ValueError, match="no side-by-side run"):
         side_by_side_rate([])
