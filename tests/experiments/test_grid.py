@@ -226,6 +226,22 @@ def test_a_grid_leaves_a_cell_another_grid_is_running_and_does_not_fail(tmp_path
     assert not (cell_dir(tmp_path / "s", cell) / "result.json").exists() and lock.read_text() == str(os.getppid())
 
 
+def _below(pid: int) -> list[tuple[psutil.Process, int]]:
+    """The live processes below ``pid``, each with its parent's pid; one that ends while they are
+    looked at (a rollout worker at the end of its cell) is left out."""
+    try:
+        procs = psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+    found = []
+    for p in procs:
+        try:
+            found.append((p, p.ppid()))
+        except psutil.NoSuchProcess:
+            pass
+    return found
+
+
 def test_cells_at_once_run_side_by_side_with_the_numbers_of_a_grid_running_them_in_turn(small, tmp_path):
     """Two lanes: a second cell starts before the first ends, and every result equals the serial grid's."""
     cells = _cells(small)
@@ -255,8 +271,8 @@ def test_a_lane_that_dies_fails_its_cell_the_other_lane_goes_on_and_its_workers_
         # Once each lane runs a cell and one has sent an episode, kill a lane whose pool is up.
         lanes = [p for p in mp.active_children() if p.name.startswith("uamp-grid-lane-")]
         if len(started) == 2 and not orphans:
-            lane = next(p for p in lanes if psutil.Process(p.pid).children())
-            orphans.extend(psutil.Process(lane.pid).children(recursive=True))
+            lane = next(p for p in lanes if _below(p.pid))
+            orphans.extend(p for p, _ in _below(lane.pid))
             os.kill(lane.pid, signal.SIGKILL)
 
     report = run_grid(cells, tmp_path, workers=1, cells_at_once=2, on_start=lambda c: started.append(c.key()),
@@ -273,16 +289,16 @@ def test_a_grid_killed_while_its_lanes_run_leaves_no_process_behind_and_resumes(
     """SIGKILL the grid's process alone (not its group): its lanes and their workers end with it."""
     proc, command, store = _grid_in_a_subprocess(small, tmp_path, "2")
     deadline = time.time() + 120
-    below: list[psutil.Process] = []
+    below: list[tuple[psutil.Process, int]] = []
     # until a cell is done and a lane's rollout worker runs (a process below a lane)
     while time.time() < deadline and proc.poll() is None and not (list(store.glob("cells/*/result.json"))
-                                          and any(p.ppid() != proc.pid for p in below)):
+                                                                  and any(ppid != proc.pid for _, ppid in below)):
         time.sleep(0.05)
-        below = psutil.Process(proc.pid).children(recursive=True)
-    assert any(p.ppid() != proc.pid for p in below)
+        below = _below(proc.pid)
+    assert any(ppid != proc.pid for _, ppid in below)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    _, alive = psutil.wait_procs(below, timeout=15)
+    _, alive = psutil.wait_procs([p for p, _ in below], timeout=15)
     assert not alive, [p.pid for p in alive]
     finished = len(list(store.glob("cells/*/result.json")))
     out = subprocess.run(command, capture_output=True, text=True, timeout=240)
@@ -333,16 +349,16 @@ def test_ctrl_c_stops_a_grid_and_its_lanes_with_one_line_and_no_traceback(tmp_pa
                              str(tmp_path / "s"), "--workers", "1", "--cells-at-once", "2"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, start_new_session=True, preexec_fn=sigint_default)
     deadline = time.time() + 120
-    below: list[psutil.Process] = []
-    while time.time() < deadline and proc.poll() is None and sum(p.ppid() != proc.pid for p in below) < 2:
+    below: list[tuple[psutil.Process, int]] = []
+    while time.time() < deadline and proc.poll() is None and sum(ppid != proc.pid for _, ppid in below) < 2:
         time.sleep(0.1)  # until both lanes run a rollout worker
-        below = psutil.Process(proc.pid).children(recursive=True)
-    assert sum(p.ppid() != proc.pid for p in below) >= 2
+        below = _below(proc.pid)
+    assert sum(ppid != proc.pid for _, ppid in below) >= 2
     os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err[-2000:]
     assert err.strip().splitlines()[-1] == "interrupted" and "Traceback" not in err
-    _, alive = psutil.wait_procs(below, timeout=15)
+    _, alive = psutil.wait_procs([p for p, _ in below], timeout=15)
     assert not alive
 
 
