@@ -355,7 +355,7 @@ def test_bench_train_splits_each_iteration_into_collection_and_the_serial_update
 
     def side_by_side_runs(configs, iterations):  # two runs of 1 worker: 1800 + 1200 steps in 10 - 4 s
         side.append([c.workers for c in configs])
-        return [(1800, 4.0, 10.0), (1200, 5.0, 9.0)]
+        return [(1800, 4.0, 10.0, 1.0), (1200, 5.0, 9.0, 1.0)]
 
     monkeypatch.setattr(bench, "Trainer", FakeTrainer)
     monkeypatch.setattr(bench, "read_metrics", read_metrics)
@@ -375,26 +375,27 @@ def test_side_by_side_runs_are_rated_over_the_span_they_share_the_machine():
     """All timed steps over first start to last end: a run that ends early does not make the pair faster."""
     from uamp.experiments.bench import side_by_side_rate
 
-    assert side_by_side_rate([(600, 0.0, 3.0), (600, 1.0, 4.0)]) == pytest.approx(1200 / 4.0)
+    assert side_by_side_rate([(600, 0.0, 3.0, -1.0), (600, 1.0, 4.0, -1.0)]) == pytest.approx(1200 / 4.0)
     # One run alone: its own steps over its own span.
-    assert side_by_side_rate([(300, 10.0, 12.0)]) == pytest.approx(150.0)
+    assert side_by_side_rate([(300, 10.0, 12.0, 9.0)]) == pytest.approx(150.0)
     with pytest.raises(ValueError, match="no side-by-side run"):
         side_by_side_rate([])
 
 
 def test_side_by_side_runs_train_in_two_processes_at_once(tmp_path):
     """Two real 1-worker runs (a 300 m road, 1 episode per iteration): each reports its timed steps and
-    a span after its start-up iteration, and the two spans overlap (they ran at once, not in turn)."""
+    a span after its start-up iteration, and each process began before the other's run ended (they ran
+    at once, not in turn; the timed spans themselves are too short to overlap reliably)."""
     from uamp.experiments.bench import side_by_side_runs
 
     cfg = TrainConfig(method="ippo", scenario="2lane", overrides=dict(TINY_ROAD), total_steps=10**9, workers=1,
                       seed=0, episodes_per_iteration=1, eval_every=0)
     runs = side_by_side_runs([cfg, cfg], 3)  # 3 timed iterations each: far longer than their start-up skew
     assert len(runs) == 2
-    for steps, start, end in runs:
-        assert steps > 0 and end > start
-    (_, a0, a1), (_, b0, b1) = runs
-    assert max(a0, b0) < min(a1, b1)
+    for steps, start, end, began in runs:
+        assert steps > 0 and began < start < end
+    (_, _, a_end, a_began), (_, _, b_end, b_began) = runs
+    assert max(a_began, b_began) < min(a_end, b_end)
 
 
 def test_a_side_by_side_run_that_fails_is_reported_and_none_is_left_running():

@@ -354,14 +354,15 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
     runs = side_by_side_runs([one, one], iterations)
     if progress:
         progress(total, total)
-    out["side_by_side_runs"] = [{"agent_steps": n, "start_s": a, "end_s": b} for n, a, b in runs]
+    out["side_by_side_runs"] = [{"agent_steps": n, "start_s": a, "end_s": b, "began_s": c} for n, a, b, c in runs]
     out["agent_steps_per_s_side_by_side"] = side_by_side_rate(runs)
     out["side_by_side_scaling"] = out["agent_steps_per_s_side_by_side"] / out["agent_steps_per_s_1"]
     return out
 
 
-SideRun = tuple[int, float, float]
-"""one side-by-side run: (timed agent steps, the clock at the start and at the end of its timed iterations [s])"""
+SideRun = tuple[int, float, float, float]
+"""one side-by-side run: (timed agent steps, the clock at the start and at the end of its timed iterations,
+and when its process began, before its start-up iteration [s])"""
 
 
 def side_by_side_rate(runs: Sequence[SideRun]) -> float:
@@ -370,10 +371,10 @@ def side_by_side_rate(runs: Sequence[SideRun]) -> float:
     which this counts against them, never for them)."""
     if not runs:
         raise ValueError("no side-by-side run to rate")
-    span = max(end for _, _, end in runs) - min(start for _, start, _ in runs)
+    span = max(r[2] for r in runs) - min(r[1] for r in runs)
     if span <= 0:
         raise ValueError(f"side-by-side runs span {span} s: their clocks do not follow each other")
-    return sum(steps for steps, _, _ in runs) / span
+    return sum(r[0] for r in runs) / span
 
 
 def _timed_run(config: dict[str, Any], iterations: int, out: Any, parent_pid: int | None) -> None:
@@ -383,13 +384,14 @@ def _timed_run(config: dict[str, Any], iterations: int, out: Any, parent_pid: in
     with the benchmark's process, however that ends; Ctrl-C is the benchmark's to handle."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent_pid)
+    began = time.monotonic()
     try:
         stamps: list[float] = []
         with tempfile.TemporaryDirectory(prefix="uamp-bench-side-") as tmp:
             trainer = Trainer(from_dict(TrainConfig, config), Path(tmp) / "run")
             trainer.run(progress=lambda _row: stamps.append(time.monotonic()), stop_after_iterations=iterations + 1)
             steps = sum(r["rollout/agent_steps"] for r in read_metrics(Path(tmp) / "run")[1:])
-        out.put((int(steps), stamps[0], stamps[-1]))
+        out.put((int(steps), stamps[0], stamps[-1], began))
     except BaseException as exc:  # noqa: BLE001 - the parent reports it
         out.put(("error", f"{type(exc).__name__}: {exc}"))
 
