@@ -4,7 +4,10 @@ name: density
 title: Traffic density in the 3-Lane scenario
 paper_table: density
 conditions:
-  - {label: Low, preset: 3lane, overrides: {density_vph: 800.0}}
+  # 2 training seeds at the paper profile, not 3: the five studies do not fit 8 h of 2 cores at 3
+  # (docs/design.md, "Compute"), and the issue cuts the secondary studies' seeds before budgets.
+  # The conditions shared with other studies keep the main table's (and ucvl-check's) seeds.
+  - {label: Low, preset: 3lane, overrides: {density_vph: 800.0}, seeds: {paper: [0, 1]}}
   - {label: Medium, preset: 3lane, overrides: {density_vph: 1200.0}}
   - {label: High, preset: 3lane, overrides: {density_vph: 1600.0}}
 # keep, max-speed and safe-follow: the reference policies (cheap rule-based cells), beside MVCM

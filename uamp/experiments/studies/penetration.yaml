@@ -3,9 +3,12 @@
 name: penetration
 title: AV penetration in the 3-Lane scenario
 conditions:
-  - {label: 5 AVs, preset: 3lane, overrides: {num_avs: 5}}
+  # 2 training seeds at the paper profile, not 3: the five studies do not fit 8 h of 2 cores at 3
+  # (docs/design.md, "Compute"), and the issue cuts the secondary studies' seeds before budgets.
+  # The conditions shared with other studies keep the main table's (and ucvl-check's) seeds.
+  - {label: 5 AVs, preset: 3lane, overrides: {num_avs: 5}, seeds: {paper: [0, 1]}}
   - {label: 10 AVs, preset: 3lane, overrides: {num_avs: 10}}
-  - {label: 20 AVs, preset: 3lane, overrides: {num_avs: 20}}
+  - {label: 20 AVs, preset: 3lane, overrides: {num_avs: 20}, seeds: {paper: [0, 1]}}
 # keep, max-speed and safe-follow: the reference policies (cheap rule-based cells), beside MVCM
 methods: [mvcm, keep, max-speed, safe-follow, rmappo, uamp]
 curve:

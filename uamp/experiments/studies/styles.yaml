@@ -4,7 +4,10 @@ name: styles
 title: Human driving styles in the 3-Lane scenario
 paper_table: styles
 conditions:
-  - {label: Cautious, preset: 3lane, overrides: {style_mix: cautious}}
+  # 2 training seeds at the paper profile, not 3: the five studies do not fit 8 h of 2 cores at 3
+  # (docs/design.md, "Compute"), and the issue cuts the secondary studies' seeds before budgets.
+  # The conditions shared with other studies keep the main table's (and ucvl-check's) seeds.
+  - {label: Cautious, preset: 3lane, overrides: {style_mix: cautious}, seeds: {paper: [0, 1]}}
   - {label: Medium, preset: 3lane, overrides: {style_mix: balanced}}
   - {label: Aggressive, preset: 3lane, overrides: {style_mix: aggressive}}
 # keep, max-speed and safe-follow: the reference policies (cheap rule-based cells), beside MVCM
