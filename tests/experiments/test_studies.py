@@ -3,6 +3,7 @@ a malformed one is refused in one line naming the field."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from importlib import resources
 
 import pytest
@@ -242,7 +243,7 @@ def test_a_condition_valid_alone_is_refused_at_a_profile_it_cannot_run_at(tmp_pa
     (["grid", "run", "nosuch.yaml"], "error: nosuch.yaml: no such file"),
     (["grid", "status", "studies/nosuch"], "error: studies/nosuch: no such file"),
     (["report", "nosuch"], "error: invalid study='nosuch': one of main, ablation, density, penetration, styles, demo, "
-                           "ucvl, ucvl-target, main-freeflow, ablation-freeflow, density-freeflow, penetration-freeflow, styles-freeflow, demo-freeflow, ucvl-freeflow, ucvl-target-freeflow, ucvl-check, or the path of a study's YAML file"),
+                           "ucvl, ucvl-target, main-freeflow, ablation-freeflow, density-freeflow, penetration-freeflow, styles-freeflow, demo-freeflow, ucvl-freeflow, ucvl-target-freeflow, ucvl-check, ucvl-horizon, or the path of a study's YAML file"),
 ])
 def test_a_study_that_is_neither_built_in_nor_a_file_is_refused(tmp_path, monkeypatch, args, message):
     monkeypatch.chdir(tmp_path)
@@ -634,6 +635,45 @@ def test_the_paper_profile_trains_the_benchmarks_and_checks_cells_once():
                   and c.seed <= 2]
         assert len(shared) == 1 + 2 * 3 and {c.key() for c in shared} <= set(study_keys), label
     assert all(c.steps == 300_000 and c.eval_seed == LEARN_EVAL_SEED for c in main.values() if c.learned)
+
+
+def test_ucvl_horizon_trains_only_its_shorter_discount_and_takes_the_rest_from_ucvl_check():
+    check = {c.key() for c in STUDIES["ucvl-check"].cells(STUDIES["ucvl-check"].profile("check"))}
+    st = STUDIES["ucvl-horizon"]
+    cells = st.cells(st.profile("check"))
+    by_method = {}
+    for c in cells:
+        by_method.setdefault((c.method, c.train.ppo.gamma), set()).add(c.seed)
+    assert by_method == {("uamp", 0.99): {0, 1, 2}, ("uamp-no-ucvl", 0.99): {0, 1, 2},
+                         ("uamp-no-ucvl", 0.94): {0, 1, 2}}
+    new = [c for c in cells if c.key() not in check]
+    assert sorted((c.method, c.train.ppo.gamma, c.seed) for c in new) == [("uamp-no-ucvl", 0.94, s) for s in (0, 1, 2)]
+    # the variant differs from its method's cell in the discount alone
+    same_seed = {(c.method, c.seed): c for c in cells if c.key() in check}
+    for c in new:
+        twin = same_seed[("uamp-no-ucvl", c.seed)]
+        assert replace(c.train, ppo=replace(c.train.ppo, gamma=0.99)) == twin.train
+        assert c.key() != twin.key()
+
+
+def test_the_secondary_conditions_no_other_study_shares_train_two_paper_seeds():
+    # docs/design.md, "Compute": the cut that keeps the five studies near 8 h of 2 cores
+    expected = {("density", "Low"): {0, 1}, ("density", "Medium"): {0, 1, 2}, ("density", "High"): {0, 1, 2},
+                ("penetration", "5 AVs"): {0, 1}, ("penetration", "10 AVs"): {0, 1, 2},
+                ("penetration", "20 AVs"): {0, 1}, ("styles", "Cautious"): {0, 1},
+                ("styles", "Medium"): {0, 1, 2}, ("styles", "Aggressive"): {0, 1, 2}}
+    seen = {}
+    for name in ("density", "penetration", "styles"):
+        st = STUDIES[name]
+        for c in st.cells(st.profile("paper")):
+            if c.learned:
+                seen.setdefault((name, st.condition_of(c)), set()).add(c.seed)
+    assert seen == expected
+    main = {c.key() for c in STUDIES["main"].cells(PROFILES["paper"])}
+    learned = set()
+    for name in ("main", "ablation", "density", "penetration", "styles"):
+        learned |= {c.key() for c in STUDIES[name].cells(STUDIES[name].profile("paper")) if c.learned}
+    assert len(learned) == 97 and len([k for k in learned if k in main]) == 3 * 5 * 3
 
 
 def test_a_condition_may_train_more_seeds_than_its_profile():
