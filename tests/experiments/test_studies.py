@@ -645,9 +645,9 @@ def test_ucvl_horizon_trains_only_its_shorter_discount_and_takes_the_rest_from_u
     for c in cells:
         by_method.setdefault((c.method, c.train.ppo.gamma), set()).add(c.seed)
     assert by_method == {("uamp", 0.99): {0, 1, 2}, ("uamp-no-ucvl", 0.99): {0, 1, 2},
-                         ("uamp-no-ucvl", 0.94): {0, 1, 2}}
+                         ("uamp-no-ucvl", 0.95): {0, 1, 2}}
     new = [c for c in cells if c.key() not in check]
-    assert sorted((c.method, c.train.ppo.gamma, c.seed) for c in new) == [("uamp-no-ucvl", 0.94, s) for s in (0, 1, 2)]
+    assert sorted((c.method, c.train.ppo.gamma, c.seed) for c in new) == [("uamp-no-ucvl", 0.95, s) for s in (0, 1, 2)]
     # the variant differs from its method's cell in the discount alone
     same_seed = {(c.method, c.seed): c for c in cells if c.key() in check}
     for c in new:
