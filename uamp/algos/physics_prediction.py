@@ -208,20 +208,30 @@ def truncated_normal_mean(mean: float, dev: float, low: float, high: float) -> f
 
 def _desired_gap_m(speed_mps: np.ndarray, leader_speed_mps: np.ndarray, p: PhysicsParams) -> np.ndarray:
     """IIDM's s* [m]."""
-    v = np.maximum(speed_mps, 0.0)
-    return p.min_gap_m + np.maximum(0.0, v * p.time_headway_s + v * (v - leader_speed_mps)
-                                    / (2.0 * np.sqrt(p.max_accel_mps2 * p.comfort_decel_mps2)))
+    two_sqrt_ab = 2.0 * math.sqrt(p.max_accel_mps2 * p.comfort_decel_mps2)
+    return _desired_gap_of(np.maximum(speed_mps, 0.0), leader_speed_mps, p, two_sqrt_ab)
+
+
+def _desired_gap_of(v: np.ndarray, leader_speed_mps: np.ndarray, p: PhysicsParams, two_sqrt_ab: float) -> np.ndarray:
+    """s* for speeds already floored at 0."""
+    return p.min_gap_m + np.maximum(0.0, v * p.time_headway_s + v * (v - leader_speed_mps) / two_sqrt_ab)
 
 
 def iidm_acceleration(speed_mps: np.ndarray, gap_m: np.ndarray, leader_speed_mps: np.ndarray,
                       has_leader: np.ndarray, desired_speed_mps: np.ndarray, params: PhysicsParams) -> np.ndarray:
     """IIDM acceleration [m/s^2], elementwise (module docstring); no interaction where
     ``has_leader`` is False. Gaps are floored at 1 cm so overlaps brake as hard as allowed."""
-    p = params
+    return _iidm(np.maximum(speed_mps, 0.0), gap_m, leader_speed_mps, has_leader,
+                 np.maximum(desired_speed_mps, 1e-3), params)
+
+
+def _iidm(v: np.ndarray, gap_m: np.ndarray, leader_speed_mps: np.ndarray, has_leader: np.ndarray,
+          v0: np.ndarray, p: PhysicsParams) -> np.ndarray:
+    """:func:`iidm_acceleration` for speeds floored at 0 and desired speeds at 1 mm/s, the floors
+    taken once by a caller that steps the same vehicles many times (``_predict``)."""
     a_max, b = p.max_accel_mps2, p.comfort_decel_mps2
-    v = np.maximum(speed_mps, 0.0)
-    v0 = np.maximum(desired_speed_mps, 1e-3)
-    z = np.where(has_leader, _desired_gap_m(v, leader_speed_mps, p) / np.maximum(gap_m, 0.01), 0.0)
+    z = np.where(has_leader, _desired_gap_of(v, leader_speed_mps, p, 2.0 * math.sqrt(a_max * b))
+                 / np.maximum(gap_m, 0.01), 0.0)
     below = v <= v0
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         a_free = np.where(below, a_max * (1.0 - (v / v0) ** p.delta),
@@ -230,7 +240,7 @@ def iidm_acceleration(speed_mps: np.ndarray, gap_m: np.ndarray, leader_speed_mps
         damped = np.where(a_free > 0, a_free * (1.0 - z ** (2.0 * a_max / np.maximum(a_free, 1e-12))), 0.0)
     interaction = a_max * (1.0 - z ** 2)
     accel = np.where(below, np.where(z >= 1, interaction, damped), np.where(z >= 1, a_free + interaction, a_free))
-    return np.clip(accel, -EMERGENCY_DECEL_MPS2, a_max)
+    return np.minimum(np.maximum(accel, -EMERGENCY_DECEL_MPS2), a_max)
 
 
 def desired_speeds(speed_mps: np.ndarray, accel_mps2: np.ndarray, interacting: np.ndarray, *,
@@ -266,9 +276,11 @@ def secure_gap_m(speed_mps: np.ndarray, leader_speed_mps: np.ndarray, params: Ph
 
 
 def _gather(values: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """values[n, index[n, ...]] for values [N, M] and index [N, ...] (index -1 gives values[n, -1])."""
-    n = values.shape[0]
-    return np.take_along_axis(values, index.reshape(n, -1), axis=1).reshape(index.shape)
+    """values[n, index[n, ...]] for values [N, M] and index [N, ...] (index -1 gives values[n, -1]).
+    Plain fancy indexing: on the few rows of one decision, ``np.take_along_axis`` spent ten times as
+    long building its index as this takes."""
+    rows = np.arange(values.shape[0]).reshape((-1,) + (1,) * (index.ndim - 1))
+    return values[rows, index]
 
 
 def _predict(obs: np.ndarray, config: EnvConfig, params: PhysicsParams) -> tuple[np.ndarray, np.ndarray]:
@@ -308,13 +320,15 @@ def _predict(obs: np.ndarray, config: EnvConfig, params: PhysicsParams) -> tuple
     # The interval in SUMO steps: reaction, then IIDM under the jerk bound; AVs keep their acceleration.
     dt = config.step_length_s
     xt, vt, at = x.copy(), v.copy(), a.copy()
+    rows, v0_floored, jerk_step = np.arange(n)[:, None], np.maximum(v0, 1e-3), p.max_jerk_mps3 * dt
     for step in range(config.substeps):
-        wanted = iidm_acceleration(vt, _gather(xt, li) - xt - p.vehicle_length_m, _gather(vt, li), has_leader,
-                                   v0, p)
-        rise = p.max_jerk_mps3 * dt * np.where(at + p.max_jerk_mps3 * dt < 0, 2.0, 1.0)
-        wanted = np.where(wanted > at, np.minimum(wanted, at + rise), wanted)
         if step * dt < p.reaction_time_s - 1e-9:
-            wanted = at
+            wanted = at  # still reacting: IIDM's wish is not acted on
+        else:
+            wanted = _iidm(np.maximum(vt, 0.0), xt[rows, li] - xt - p.vehicle_length_m, vt[rows, li], has_leader,
+                           v0_floored, p)
+            rise = jerk_step * np.where(at + jerk_step < 0, 2.0, 1.0)
+            wanted = np.where(wanted > at, np.minimum(wanted, at + rise), wanted)
         v_next = np.maximum(vt + np.where(hdv, wanted, a) * dt, 0.0)
         at = (v_next - vt) / dt
         xt, vt = xt + v_next * dt, v_next
