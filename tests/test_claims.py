@@ -239,6 +239,25 @@ def test_the_inconsistencies_arithmetic_follows_from_the_tables():
     text = found["styles-aggressive-ttravel"].arithmetic
     assert f"{100 * (T3['Aggressive']['uamp'][0] / T3['Aggressive']['rmappo'][0] - 1):+.2f}%" in text  # +14.84%
     assert f"{100 * (T3['Aggressive']['uamp'][0] / T3['Aggressive']['mvcm'][0] - 1):+.2f}%" in text  # +7.18%
+    # speed times travel time within Table 1, and the span the finding gives
+    products = {(m, lane): T1[m][lane][0] * T1[m][lane][1] for m in T1 for lane in T1[m]}
+    text = found["table1-speed-vs-time"].arithmetic
+    for key in (("mvcm", "2-Lane"), ("uamp", "2-Lane"), ("rmappo", "2-Lane"), ("ippo", "2-Lane"), ("pdrl", "2-Lane"),
+                ("mappo-pis", "2-Lane"), ("mvcm", "3-Lane"), ("uamp", "3-Lane"), ("rmappo", "3-Lane"),
+                ("uamp", "4-Lane"), ("mappo-pis", "4-Lane")):
+        assert f"{products[key]:.1f}" in text, key
+    assert f"{min(products.values()):.0f}-{max(products.values()):.0f}" in found["table1-speed-vs-time"].finding
+    # density: UAMP against rMAPPO on both metrics, low to high
+    text = found["density-stable-jacc"].arithmetic
+    for level in ("Low", "Medium", "High"):
+        for k in (0, 1):
+            assert f"{100 * (T2[level]['uamp'][k] / T2[level]['rmappo'][k] - 1):+.2f}%".lstrip("+") in text, (level, k)
+    assert T2["Low"]["uamp"][1] * 4 < T2["Medium"]["uamp"][1] and T2["Low"]["rmappo"][1] > T2["Medium"]["rmappo"][1]
+    # styles: how much longer each method's trips get from cautious to aggressive traffic
+    text = found["styles-robustness"].arithmetic
+    for m in ("uamp", "rmappo", "mvcm"):
+        assert f"{100 * (T3['Aggressive'][m][0] / T3['Cautious'][m][0] - 1):+.2f}%" in text, m
+    assert round(T3["Medium"]["uamp"][1] / T3["Aggressive"]["uamp"][1], 1) == 2.6
 
 
 def test_the_command_writes_the_table_and_its_json_with_store_profile_and_command(tmp_path):

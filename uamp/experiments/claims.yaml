@@ -54,6 +54,24 @@ claims:
   - {id: rule-4lane-jacc-mvcm, kind: ordering, study: main, condition: 4-Lane, metric: J_acc, methods: [uamp, mvcm],
      paper: [0.567, 0.617], where: "§4.2 rule-based; Table 1",
      text: "MVCM has noticeably higher acceleration fluctuations than UAMP (4-Lane)"}
+  - {id: rule-2lane-success-uamp-mvcm, kind: ordering, study: main, condition: 2-Lane, metric: R_success,
+     methods: [uamp, mvcm], paper: [1.000, 1.000], where: "§4.2 rule-based; Table 1",
+     text: "UAMP's uncertainty-aware values bring improved safety over MVCM (2-Lane)"}
+  - {id: rule-3lane-success-uamp-mvcm, kind: ordering, study: main, condition: 3-Lane, metric: R_success,
+     methods: [uamp, mvcm], paper: [1.000, 1.000], where: "§4.2 rule-based; Table 1",
+     text: "UAMP's uncertainty-aware values bring improved safety over MVCM (3-Lane)"}
+  - {id: rule-4lane-success-uamp-mvcm, kind: ordering, study: main, condition: 4-Lane, metric: R_success,
+     methods: [uamp, mvcm], paper: [1.000, 1.000], where: "§4.2 rule-based; Table 1",
+     text: "UAMP's uncertainty-aware values bring improved safety over MVCM (4-Lane)"}
+  - {id: rule-2lane-ttravel-mvcm, kind: ordering, study: main, condition: 2-Lane, metric: T_travel,
+     methods: [uamp, mvcm], paper: [38.400, 38.400], where: "§4.2 rule-based; Table 1",
+     text: "UAMP does not sacrifice efficiency to MVCM: its trips are no longer (2-Lane)"}
+  - {id: rule-3lane-ttravel-mvcm, kind: ordering, study: main, condition: 3-Lane, metric: T_travel,
+     methods: [uamp, mvcm], paper: [31.600, 34.700], where: "§4.2 rule-based; Table 1",
+     text: "UAMP does not sacrifice efficiency to MVCM: its trips are no longer (3-Lane)"}
+  - {id: rule-4lane-ttravel-mvcm, kind: ordering, study: main, condition: 4-Lane, metric: T_travel,
+     methods: [uamp, mvcm], paper: [21.300, 25.500], where: "§4.2 rule-based; Table 1",
+     text: "UAMP does not sacrifice efficiency to MVCM: its trips are no longer (4-Lane)"}
 
   # -- §4.2, "Comparison with RL-Based Methods" ---------------------------------------------------
   - {id: rl-2lane-ttravel-rmappo, kind: relative_change, study: main, condition: 2-Lane, metric: T_travel,
@@ -68,6 +86,39 @@ claims:
   - {id: rl-4lane-jacc-ippo, kind: relative_change, study: main, condition: 4-Lane, metric: J_acc,
      methods: [uamp, ippo], paper: -34.7, where: "§4.2 RL-based; Table 1",
      text: "UAMP reduces the acceleration cost by 34.7% compared to IPPO in 4-Lane"}
+  - {id: rl-4lane-ttravel-rmappo, kind: ordering, study: main, condition: 4-Lane, metric: T_travel,
+     methods: [uamp, rmappo], paper: [21.300, 24.400], where: "§4.2 RL-based; Table 1",
+     text: "RL-based methods take substantially longer to reach the destination (rMAPPO, 4-Lane)"}
+  - {id: rl-2lane-ttravel-ippo, kind: ordering, study: main, condition: 2-Lane, metric: T_travel,
+     methods: [uamp, ippo], paper: [38.400, 41.200], where: "§4.2 RL-based; Table 1",
+     text: "RL-based methods take substantially longer to reach the destination (IPPO, 2-Lane)"}
+  - {id: rl-3lane-ttravel-ippo, kind: ordering, study: main, condition: 3-Lane, metric: T_travel,
+     methods: [uamp, ippo], paper: [31.600, 45.400], where: "§4.2 RL-based; Table 1",
+     text: "RL-based methods take substantially longer to reach the destination (IPPO, 3-Lane)"}
+  - {id: rl-4lane-ttravel-ippo, kind: ordering, study: main, condition: 4-Lane, metric: T_travel,
+     methods: [uamp, ippo], paper: [21.300, 23.500], where: "§4.2 RL-based; Table 1",
+     text: "RL-based methods take substantially longer to reach the destination (IPPO, 4-Lane)"}
+  - {id: rl-2lane-success-rmappo, kind: ordering, study: main, condition: 2-Lane, metric: R_success,
+     methods: [uamp, rmappo], paper: [1.000, 0.850], where: "§4.2 RL-based; Table 1",
+     text: "UAMP shortens rMAPPO's trips while keeping (at least) its success rate (2-Lane)"}
+  - {id: rl-3lane-success-rmappo, kind: ordering, study: main, condition: 3-Lane, metric: R_success,
+     methods: [uamp, rmappo], paper: [1.000, 0.910], where: "§4.2 RL-based; Table 1",
+     text: "UAMP shortens rMAPPO's trips while keeping (at least) its success rate (3-Lane)"}
+  - {id: rl-4lane-success-rmappo, kind: ordering, study: main, condition: 4-Lane, metric: R_success,
+     methods: [uamp, rmappo], paper: [1.000, 1.000], where: "§4.2 RL-based; Table 1",
+     text: "UAMP shortens rMAPPO's trips while keeping (at least) its success rate (4-Lane)"}
+  - {id: rl-3lane-jacc-ippo, kind: ordering, study: main, condition: 3-Lane, metric: J_acc,
+     methods: [uamp, ippo], paper: [0.203, 0.306], where: "§4.2 RL-based; Table 1",
+     text: "In ride comfort UAMP demonstrates consistent improvements over IPPO (3-Lane)"}
+  - {id: rl-2lane-jacc-rmappo, kind: ordering, study: main, condition: 2-Lane, metric: J_acc,
+     methods: [uamp, rmappo], paper: [0.143, 0.299], where: "§4.2 RL-based; Table 1",
+     text: "In ride comfort UAMP demonstrates consistent improvements over rMAPPO (2-Lane)"}
+  - {id: rl-3lane-jacc-rmappo, kind: ordering, study: main, condition: 3-Lane, metric: J_acc,
+     methods: [uamp, rmappo], paper: [0.203, 0.658], where: "§4.2 RL-based; Table 1",
+     text: "In ride comfort UAMP demonstrates consistent improvements over rMAPPO (3-Lane)"}
+  - {id: rl-4lane-jacc-rmappo, kind: ordering, study: main, condition: 4-Lane, metric: J_acc,
+     methods: [uamp, rmappo], paper: [0.567, 0.855], where: "§4.2 RL-based; Table 1",
+     text: "In ride comfort UAMP demonstrates consistent improvements over rMAPPO (4-Lane)"}
   - {id: rl-vavg-comparable, kind: untested, paper: qualitative, where: "§4.2 RL-based and prediction-based; Table 1",
      text: "UAMP maintains comparable or higher average speed across all configurations",
      reason: "'comparable' names no margin, so no interval can refute it; the paired V_avg differences from UAMP
@@ -98,6 +149,9 @@ claims:
   - {id: pred-4lane-jacc-pdrl, kind: relative_change, study: main, condition: 4-Lane, metric: J_acc,
      methods: [uamp, pdrl], paper: -31.9, where: "§4.2 prediction-based; Table 1",
      text: "UAMP reduces the acceleration cost by 31.9% compared to P-DRL in 4-Lane"}
+  - {id: pred-3lane-jacc-pdrl, kind: ordering, study: main, condition: 3-Lane, metric: J_acc,
+     methods: [uamp, pdrl], paper: [0.203, 0.273], where: "§4.2 prediction-based; Table 1",
+     text: "Deterministic predictions degrade ride comfort: UAMP's acceleration cost is below P-DRL's (3-Lane)"}
   - {id: pred-2lane-jacc-mappo-pis, kind: ordering, study: main, condition: 2-Lane, metric: J_acc,
      methods: [uamp, mappo-pis], paper: [0.143, 0.422], where: "§4.2 prediction-based; Table 1",
      text: "UAMP consistently achieves a lower acceleration cost than MAPPO-PIS (2-Lane)"}
@@ -147,6 +201,40 @@ claims:
   - {id: abl-4lane-jacc-ucvl, kind: ordering, study: ablation, condition: 4-Lane, metric: J_acc,
      methods: [uamp, uamp-no-ucvl], paper: qualitative, where: "§4.3; figure without data",
      text: "Considering prediction uncertainty (UCVL) improves driving comfort (4-Lane)"}
+  # "when prediction uncertainty is ignored, this efficiency gain is accompanied by a decrease in the proportion
+  # of successfully arrived vehicles and a noticeable degradation in driving comfort": intents without their
+  # uncertainty (UAMP w/o UCVL) against no intents (UAMP w/o intent)
+  - {id: abl-2lane-vavg-ignored, kind: ordering, study: ablation, condition: 2-Lane, metric: V_avg,
+     methods: [uamp-no-ucvl, uamp-no-intent], paper: qualitative, where: "§4.3; figure without data",
+     text: "Intents whose uncertainty is ignored still bring higher speeds (w/o UCVL against w/o intent, 2-Lane)"}
+  - {id: abl-3lane-vavg-ignored, kind: ordering, study: ablation, condition: 3-Lane, metric: V_avg,
+     methods: [uamp-no-ucvl, uamp-no-intent], paper: qualitative, where: "§4.3; figure without data",
+     text: "Intents whose uncertainty is ignored still bring higher speeds (w/o UCVL against w/o intent, 3-Lane)"}
+  - {id: abl-4lane-vavg-ignored, kind: ordering, study: ablation, condition: 4-Lane, metric: V_avg,
+     methods: [uamp-no-ucvl, uamp-no-intent], paper: qualitative, where: "§4.3; figure without data",
+     text: "Intents whose uncertainty is ignored still bring higher speeds (w/o UCVL against w/o intent, 4-Lane)"}
+  - {id: abl-2lane-success-ignored, kind: ordering, study: ablation, condition: 2-Lane, metric: R_success,
+     methods: [uamp-no-intent, uamp-no-ucvl], paper: qualitative, where: "§4.3; figure without data",
+     text: "Ignoring prediction uncertainty decreases the share of arrived vehicles (w/o intent against w/o UCVL, 2-Lane)"}
+  - {id: abl-3lane-success-ignored, kind: ordering, study: ablation, condition: 3-Lane, metric: R_success,
+     methods: [uamp-no-intent, uamp-no-ucvl], paper: qualitative, where: "§4.3; figure without data",
+     text: "Ignoring prediction uncertainty decreases the share of arrived vehicles (w/o intent against w/o UCVL, 3-Lane)"}
+  - {id: abl-4lane-success-ignored, kind: ordering, study: ablation, condition: 4-Lane, metric: R_success,
+     methods: [uamp-no-intent, uamp-no-ucvl], paper: qualitative, where: "§4.3; figure without data",
+     text: "Ignoring prediction uncertainty decreases the share of arrived vehicles (w/o intent against w/o UCVL, 4-Lane)"}
+  - {id: abl-2lane-jacc-ignored, kind: ordering, study: ablation, condition: 2-Lane, metric: J_acc,
+     methods: [uamp-no-intent, uamp-no-ucvl], paper: qualitative, where: "§4.3; figure without data",
+     text: "Ignoring prediction uncertainty degrades driving comfort (w/o intent against w/o UCVL, 2-Lane)"}
+  - {id: abl-3lane-jacc-ignored, kind: ordering, study: ablation, condition: 3-Lane, metric: J_acc,
+     methods: [uamp-no-intent, uamp-no-ucvl], paper: qualitative, where: "§4.3; figure without data",
+     text: "Ignoring prediction uncertainty degrades driving comfort (w/o intent against w/o UCVL, 3-Lane)"}
+  - {id: abl-4lane-jacc-ignored, kind: ordering, study: ablation, condition: 4-Lane, metric: J_acc,
+     methods: [uamp-no-intent, uamp-no-ucvl], paper: qualitative, where: "§4.3; figure without data",
+     text: "Ignoring prediction uncertainty degrades driving comfort (w/o intent against w/o UCVL, 4-Lane)"}
+  - {id: abl-efficiency-preserved, kind: untested, paper: qualitative, where: "§4.3; figure without data",
+     text: "When prediction uncertainty is considered, UAMP largely preserves the efficiency benefits of intention prediction",
+     reason: "'largely' names no margin, so no interval can refute it; the ablation report pairs UAMP with UAMP w/o UCVL
+       on V_avg and T_travel"}
 
   # -- §4.4, "Impact of Traffic Density" (Table 2): "UAMP consistently outperforms rMAPPO and MVCM across
   # low, medium, and high density scenarios", on the table's two metrics
@@ -186,6 +274,10 @@ claims:
   - {id: dens-high-jacc-mvcm, kind: ordering, study: density, condition: High, metric: J_acc,
      methods: [uamp, mvcm], paper: [0.399, 0.897], where: "§4.4 density; Table 2",
      text: "UAMP outperforms MVCM on acceleration cost at high density"}
+  - {id: dens-stable, kind: untested, paper: qualitative, where: "§4.4 density; Table 2",
+     text: "Explicitly modeling intent uncertainty enables UAMP to remain stable as interaction complexity increases",
+     reason: "'stable' names no quantity, and the densities are different traffic, so there are no pairs to resample;
+       compare the density report's rows (the paper's own Table 2 is checked below, density-stable-jacc)"}
 
   # -- §4.4, "Impact of Autonomous Vehicles Penetration" (a figure without data)
   - {id: pen-5-ttravel-rmappo, kind: ordering, study: penetration, condition: 5 AVs, metric: T_travel,
@@ -204,6 +296,12 @@ claims:
      text: "As penetration increases, the gap in travel time (UAMP against rMAPPO) becomes smaller",
      reason: "it compares a gap between conditions evaluated on different traffic (5 and 20 AVs), so there are no
        pairs to resample; compare the intervals of the penetration rows of the study's report"}
+  - {id: pen-10-ttravel-rmappo, kind: ordering, study: penetration, condition: 10 AVs, metric: T_travel,
+     methods: [uamp, rmappo], paper: qualitative, where: "§4.4 penetration; figure without data",
+     text: "As penetration increases the travel-time gap to rMAPPO becomes smaller, still UAMP's (10 AVs)"}
+  - {id: pen-20-ttravel-rmappo, kind: ordering, study: penetration, condition: 20 AVs, metric: T_travel,
+     methods: [uamp, rmappo], paper: qualitative, where: "§4.4 penetration; figure without data",
+     text: "As penetration increases the travel-time gap to rMAPPO becomes smaller, still UAMP's (20 AVs)"}
 
   # -- §4.4, "Impact of Human Driving Style Distribution" (Table 3)
   - {id: sty-aggressive-ttravel-rmappo, kind: ordering, study: styles, condition: Aggressive, metric: T_travel,
@@ -388,6 +486,21 @@ inconsistencies:
      what: "The text calls the J_acc reductions (41.2%, 34.7%, 72.3%, 31.9%) reductions of \"acceleration jerk\"",
      arithmetic: "eq. (19): J_acc = mean over AVs of sqrt(mean_t a_t^2), the RMS of the longitudinal acceleration",
      finding: "J_acc measures acceleration, not jerk (its time derivative)", verdict: inconsistent}
+  - {id: variance-is-not-jacc, where: "§4.4 penetration; §4.1 eq. (19)",
+     what: "\"UAMP consistently maintains lower acceleration variance\" (the penetration figure's J_acc)",
+     arithmetic: "eq. (19): J_acc = mean over AVs of sqrt(mean_t a_t^2), no mean subtracted",
+     finding: "J_acc is the root mean square of the acceleration, not its variance (nor its square)",
+     verdict: inconsistent}
+  - {id: table1-speed-vs-time, where: "T1 V_avg, T_travel",
+     what: "Average speed and travel time within Table 1: on one road, a faster AV should take fewer steps",
+     arithmetic: "T1 V_avg x T_travel, 2-Lane: MVCM 13.236 x 38.400 = 508.3, UAMP 15.242 x 38.400 = 585.3, rMAPPO
+       470.8, IPPO 598.0, P-DRL 634.3, MAPPO-PIS 740.0; 3-Lane: MVCM 511.4, UAMP 552.1, rMAPPO 747.7; 4-Lane: UAMP
+       20.286 x 21.300 = 432.1, MAPPO-PIS 573.3",
+     finding: "in 2-Lane MVCM and UAMP take the same 38.400 steps at speeds 15% apart; in 4-Lane UAMP has the
+       shortest trips while four methods are faster; in 3-Lane rMAPPO is faster than MVCM, IPPO and P-DRL yet
+       takes the second-longest trips. V_avg averages over the episode and T_travel over completed trips (§4.1), so
+       the products need not match, but they span 432-748 over the same roads",
+     verdict: doubtful}
   - {id: bold-ties-table1, where: "T1",
      what: "Table 1 prints UAMP's figures in bold as the best of their column",
      arithmetic: "2-Lane T_travel: MVCM 38.400 = UAMP 38.400; R_success 1.000 also for MVCM (every layout), IPPO
@@ -405,6 +518,13 @@ inconsistencies:
      arithmetic: "T2 T_travel Low against Medium: MVCM 18.220 > 14.827, rMAPPO 15.80 > 14.70, UAMP 15.500 > 14.000",
      finding: "every method takes longer at 800 veh/h than at 1200 veh/h; the text does not say why sparser
        traffic is slower", verdict: doubtful}
+  - {id: density-stable-jacc, where: "§4.4 density; T2 J_acc, T_travel",
+     what: "\"explicitly modeling intent uncertainty enables UAMP to remain stable as interaction complexity increases\"",
+     arithmetic: "T2 J_acc Low, Medium, High: UAMP 0.099, 0.454, 0.399; rMAPPO 0.982, 0.787, 0.522; UAMP against
+       rMAPPO: -89.92%, -42.31%, -23.56%; T_travel: -1.90%, -4.76%, -10.88%",
+     finding: "UAMP's acceleration cost grows fourfold from low to medium density while rMAPPO's falls, so its comfort
+       advantage shrinks from 90% to 24% as density rises; only its travel-time advantage grows",
+     verdict: doubtful}
   - {id: styles-aggressive-ttravel, where: "§4.4 styles; T3 Aggressive",
      what: "\"In aggressive traffic, although UAMP exhibits a longer travel time, it achieves a substantially lower
        acceleration cost\"",
@@ -412,6 +532,15 @@ inconsistencies:
        19.500: +7.18%; J_acc: UAMP 0.174 < rMAPPO 0.762, MVCM 1.042",
      finding: "the text states UAMP's longer trips itself; they contradict only the abstract's and conclusion's
        'maintaining traffic efficiency', and the 'consistent' improvements of §4.2", verdict: consistent}
+  - {id: styles-robustness, where: "§4.4 styles and overall; T3",
+     what: "UAMP's robustness as human driving turns from cautious to aggressive",
+     arithmetic: "T3 T_travel Cautious to Aggressive: UAMP 11.400 to 20.900 (+83.33%), rMAPPO 12.90 to 18.200
+       (+41.09%), MVCM 14.611 to 19.500 (+33.46%); UAMP J_acc Cautious, Medium, Aggressive: 0.164, 0.454, 0.174;
+       rMAPPO 0.819, 0.787, 0.762",
+     finding: "UAMP's trips lengthen twice as much as rMAPPO's, from the table's best to its worst, and its comfort in
+       aggressive traffic is 2.6 times better than in the balanced mix; rMAPPO's acceleration cost falls as traffic
+       turns aggressive, against the premise that uncertainty rises",
+     verdict: doubtful}
   - {id: overall-safety, where: "§4.4 overall; T2, T3, penetration figure",
      what: "\"Overall, across all scenarios, UAMP exhibits superior robustness in terms of safety and ride comfort\"",
      arithmetic: "T2 and T3 print T_travel and J_acc only; the penetration figure has no image",
