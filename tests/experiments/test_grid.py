@@ -148,6 +148,19 @@ def test_the_ray_backend_gives_the_same_numbers_as_local_processes(small, tmp_pa
         assert local[key]["metrics"] == remote[key]["metrics"]
 
 
+def test_the_ray_backend_leaves_a_cell_held_by_a_live_grid_to_it(small, tmp_path):
+    pytest.importorskip("ray")
+    cell = _cells(small)[0]
+    lock = cell_dir(tmp_path, cell) / "lock"
+    lock.parent.mkdir(parents=True)
+    lock.write_text(str(os.getppid()))  # a live process: another grid running the cell
+    statuses = []
+    report = run_grid([cell], tmp_path, workers=1, backend="ray", on_cell=lambda c, status: statuses.append(status))
+    assert not report.done and not report.failed
+    assert len(report.busy) == 1 and f"is being run by process {os.getppid()}" in report.busy[0][1]
+    assert statuses == [f"skipped: {report.busy[0][1]}"] and not (lock.parent / "result.json").exists()
+
+
 WITHOUT_RAY = textwrap.dedent("""
     import sys
     sys.modules["ray"] = None  # as if Ray were not installed: every `import ray` raises ImportError

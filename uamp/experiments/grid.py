@@ -574,14 +574,14 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
                                 progress=(lambda row, c=c: on_iteration(c, row)) if on_iteration else None,
                                 on_episode=(lambda n, c=c: on_episode(c, n)) if on_episode else None))
     elif backend == "ray":
-        def finished(c: Cell, error: str | None) -> None:
+        def finished(c: Cell, error: BaseException | None) -> None:
             if error is None:
-                report.done.append(c)
+                ended(c, "done", "")
+            elif isinstance(error, CellBusy):  # another grid on the store runs it, as with local lanes
+                ended(c, "busy", str(error))
             else:
-                report.failed.append((c, error))
-            write_tables(store)
-            if on_cell:
-                on_cell(c, ("done" if error is None else f"failed: {error}") + why(c))
+                text = str(error)
+                ended(c, "failed", f"{type(error).__name__}: {text.splitlines()[0] if text else ''}")
 
         run_cells_on_ray(todo, store, run_cell, cell_dir, workers=workers, address=address, on_cell=finished)
     write_tables(store)

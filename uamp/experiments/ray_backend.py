@@ -58,10 +58,12 @@ RunCell = Callable[[dict[str, Any], str, int], dict[str, Any]]
 
 
 def run_cells_on_ray(cells: Iterable[Any], store: Path, run_cell: RunCell, cell_dir: Callable[[Path, Any], Path], *,
-                     workers: int, address: str | None, on_cell: Callable[[Any, str | None], None]) -> None:
-    """Run ``run_cell`` of each of ``cells`` as a Ray task; ``on_cell(cell, error or None)`` as each
-    finishes; ``cell_dir(store, cell)`` is where a cell's result goes. The grid passes its own
-    functions, so this module imports nothing of it."""
+                     workers: int, address: str | None, on_cell: Callable[[Any, BaseException | None], None]) -> None:
+    """Run ``run_cell`` of each of ``cells`` as a Ray task; ``on_cell(cell, None)`` as each finishes,
+    ``on_cell(cell, exception)`` with the task's own exception (unwrapped from Ray's) as each fails;
+    ``cell_dir(store, cell)`` is where a cell's result goes. The grid passes its own functions and
+    sorts the exceptions (a cell another grid holds is not a failure), so this module imports
+    nothing of it."""
     require_ray()
     if address is not None:
         check_reachable(address)  # before importing Ray, which would retry for minutes
@@ -89,8 +91,7 @@ def run_cells_on_ray(cells: Iterable[Any], store: Path, run_cell: RunCell, cell_
                 try:
                     result = ray.get(ref)
                 except Exception as exc:  # a failed cell is reported; the others go on
-                    cause = getattr(exc, "cause", None) or exc  # a RayTaskError wraps the task's exception
-                    on_cell(cell, f"{type(cause).__name__}: {str(cause).splitlines()[0] if str(cause) else ''}")
+                    on_cell(cell, getattr(exc, "cause", None) or exc)  # a RayTaskError wraps the task's exception
                     continue
                 path = cell_dir(store, cell) / "result.json"
                 if not path.is_file():  # a node without the shared store: keep the result here
