@@ -100,7 +100,8 @@ def test_the_benchmark_is_the_bench_learn_study_at_the_default_training_settings
     ({"seeds": ("a",)}, "invalid seeds='a'"),
     ({"steps": 0}, "invalid steps=0: an integer >= 1"),
     ({"eval_episodes": 0}, "invalid eval_episodes=0"),
-    ({"workers": 0}, "invalid workers=0"),
+    ({"workers": 0}, "invalid workers=0: 1 to 64"),
+    ({"cells_at_once": 65}, "invalid cells_at_once=65: 1 to 64"),
 ])
 def test_bad_settings_are_refused_naming_the_field(changes, message):
     with pytest.raises(ConfigError, match=re.escape(message)):

@@ -37,9 +37,9 @@ from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.algos.registry import LEARNED_METHODS, PAPER_NAMES, RULE_BASED_METHODS
 from uamp.algos.rule_based import REFERENCES, MVCMPolicy
 from uamp.algos.variants import VARIANTS
-from uamp.config import ConfigError, EnvConfig, check_seed, from_dict, is_integer, to_dict
+from uamp.config import ConfigError, EnvConfig, check_seed, from_dict, to_dict
 from uamp.experiments.evaluate import degenerate_reference
-from uamp.experiments.grid import Cell, GridReport, UnreadableResult, cell_dir, read_result, run_grid
+from uamp.experiments.grid import BackendSettings, Cell, GridReport, UnreadableResult, cell_dir, read_result, run_grid
 from uamp.experiments.studies import Profile, Study, check_study, study
 from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics
 from uamp.experiments.workers import die_with_parent
@@ -199,10 +199,7 @@ class LearnBench:
             raise ConfigError("seeds", self.seeds, seeds_allowed)
         object.__setattr__(self, "seeds", tuple(seeds))
         _at_least_one(self, "steps", "eval_episodes")
-        if not (isinstance(self.workers, int) and not isinstance(self.workers, bool) and 1 <= self.workers <= 64):
-            raise ConfigError("workers", self.workers, "an integer from 1 to 64")
-        if not (is_integer(self.cells_at_once) and 1 <= self.cells_at_once <= 64):
-            raise ConfigError("cells_at_once", self.cells_at_once, "1 to 64")
+        BackendSettings(workers=self.workers, cells_at_once=self.cells_at_once)  # the grid's own checks
         object.__setattr__(self, "store", Path(self.store))
 
 
