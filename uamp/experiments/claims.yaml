@@ -298,10 +298,10 @@ claims:
        pairs to resample; compare the intervals of the penetration rows of the study's report"}
   - {id: pen-10-ttravel-rmappo, kind: ordering, study: penetration, condition: 10 AVs, metric: T_travel,
      methods: [uamp, rmappo], paper: qualitative, where: "§4.4 penetration; figure without data",
-     text: "As penetration increases the travel-time gap to rMAPPO becomes smaller, still UAMP's (10 AVs)"}
+     text: "As penetration increases the travel-time gap to rMAPPO becomes smaller, yet UAMP's trips stay shorter (10 AVs)"}
   - {id: pen-20-ttravel-rmappo, kind: ordering, study: penetration, condition: 20 AVs, metric: T_travel,
      methods: [uamp, rmappo], paper: qualitative, where: "§4.4 penetration; figure without data",
-     text: "As penetration increases the travel-time gap to rMAPPO becomes smaller, still UAMP's (20 AVs)"}
+     text: "As penetration increases the travel-time gap to rMAPPO becomes smaller, yet UAMP's trips stay shorter (20 AVs)"}
 
   # -- §4.4, "Impact of Human Driving Style Distribution" (Table 3)
   - {id: sty-aggressive-ttravel-rmappo, kind: ordering, study: styles, condition: Aggressive, metric: T_travel,
