@@ -643,21 +643,22 @@ def test_ucvl_horizon_trains_only_its_shorter_discount_and_takes_the_rest_from_u
     cells = st.cells(st.profile("check"))
     by_method = {}
     for c in cells:
-        by_method.setdefault((c.method, c.train.ppo.gamma), set()).add(c.seed)
-    assert by_method == {("uamp", 0.99): {0, 1, 2}, ("uamp-no-ucvl", 0.99): {0, 1, 2},
-                         ("uamp-no-ucvl", 0.95): {0, 1, 2}}
+        by_method.setdefault((c.method, c.train.ppo.gamma, c.train.ppo.gae_lambda), set()).add(c.seed)
+    assert by_method == {("uamp", 0.99, 0.95): {0, 1, 2}, ("uamp-no-ucvl", 0.99, 0.95): {0, 1, 2},
+                         ("uamp-no-ucvl", 0.95, 0.99): {0, 1, 2}}
     new = [c for c in cells if c.key() not in check]
     assert sorted((c.method, c.train.ppo.gamma, c.seed) for c in new) == [("uamp-no-ucvl", 0.95, s) for s in (0, 1, 2)]
-    # the variant differs from its method's cell in the discount alone
+    # the variant differs from its method's cell in the discount and lambda alone, with UAMP's gamma * lambda
     same_seed = {(c.method, c.seed): c for c in cells if c.key() in check}
     for c in new:
         twin = same_seed[("uamp-no-ucvl", c.seed)]
-        assert replace(c.train, ppo=replace(c.train.ppo, gamma=0.99)) == twin.train
+        assert replace(c.train, ppo=replace(c.train.ppo, gamma=0.99, gae_lambda=0.95)) == twin.train
         assert c.key() != twin.key()
+        assert abs(c.train.ppo.gamma * c.train.ppo.gae_lambda - 0.99 * 0.95) < 0.001
 
 
 def test_the_secondary_conditions_no_other_study_shares_train_two_paper_seeds():
-    # docs/design.md, "Compute": the cut that keeps the five studies near 8 h of 2 cores
+    # docs/design.md, "Compute": the cut of the secondary studies' seeds, 105 learned cells to 97
     expected = {("density", "Low"): {0, 1}, ("density", "Medium"): {0, 1, 2}, ("density", "High"): {0, 1, 2},
                 ("penetration", "5 AVs"): {0, 1}, ("penetration", "10 AVs"): {0, 1, 2},
                 ("penetration", "20 AVs"): {0, 1}, ("styles", "Cautious"): {0, 1},
