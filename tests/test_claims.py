@@ -252,12 +252,13 @@ def test_the_inconsistencies_arithmetic_follows_from_the_tables():
     for level in ("Low", "Medium", "High"):
         for k in (0, 1):
             assert f"{100 * (T2[level]['uamp'][k] / T2[level]['rmappo'][k] - 1):+.2f}%".lstrip("+") in text, (level, k)
-    assert T2["Low"]["uamp"][1] * 4 < T2["Medium"]["uamp"][1] and T2["Low"]["rmappo"][1] > T2["Medium"]["rmappo"][1]
+    assert T2["Low"]["rmappo"][1] > T2["Medium"]["rmappo"][1]
+    assert f"{T2['Medium']['uamp'][1] / T2['Low']['uamp'][1]:.1f}-fold" in found["density-stable-jacc"].finding
     # styles: how much longer each method's trips get from cautious to aggressive traffic
     text = found["styles-robustness"].arithmetic
     for m in ("uamp", "rmappo", "mvcm"):
         assert f"{100 * (T3['Aggressive'][m][0] / T3['Cautious'][m][0] - 1):+.2f}%" in text, m
-    assert round(T3["Medium"]["uamp"][1] / T3["Aggressive"]["uamp"][1], 1) == 2.6
+    assert f"{T3['Medium']['uamp'][1] / T3['Aggressive']['uamp'][1]:.1f} times" in found["styles-robustness"].finding
 
 
 def test_the_command_writes_the_table_and_its_json_with_store_profile_and_command(tmp_path):

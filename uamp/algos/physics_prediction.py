@@ -208,11 +208,13 @@ def truncated_normal_mean(mean: float, dev: float, low: float, high: float) -> f
 
 def _desired_gap_m(speed_mps: np.ndarray, leader_speed_mps: np.ndarray, p: PhysicsParams) -> np.ndarray:
     """IIDM's s* [m]."""
-    two_sqrt_ab = 2.0 * math.sqrt(p.max_accel_mps2 * p.comfort_decel_mps2)
+    # np.sqrt, not math.sqrt: a numpy float64 scalar makes float32 speeds give float64, as they always did
+    two_sqrt_ab = 2.0 * np.sqrt(p.max_accel_mps2 * p.comfort_decel_mps2)
     return _desired_gap_of(np.maximum(speed_mps, 0.0), leader_speed_mps, p, two_sqrt_ab)
 
 
-def _desired_gap_of(v: np.ndarray, leader_speed_mps: np.ndarray, p: PhysicsParams, two_sqrt_ab: float) -> np.ndarray:
+def _desired_gap_of(v: np.ndarray, leader_speed_mps: np.ndarray, p: PhysicsParams, two_sqrt_ab: np.float64
+                    ) -> np.ndarray:
     """s* for speeds already floored at 0."""
     return p.min_gap_m + np.maximum(0.0, v * p.time_headway_s + v * (v - leader_speed_mps) / two_sqrt_ab)
 
@@ -230,7 +232,7 @@ def _iidm(v: np.ndarray, gap_m: np.ndarray, leader_speed_mps: np.ndarray, has_le
     """:func:`iidm_acceleration` for speeds floored at 0 and desired speeds at 1 mm/s, the floors
     taken once by a caller that steps the same vehicles many times (``_predict``)."""
     a_max, b = p.max_accel_mps2, p.comfort_decel_mps2
-    z = np.where(has_leader, _desired_gap_of(v, leader_speed_mps, p, 2.0 * math.sqrt(a_max * b))
+    z = np.where(has_leader, _desired_gap_of(v, leader_speed_mps, p, 2.0 * np.sqrt(a_max * b))
                  / np.maximum(gap_m, 0.01), 0.0)
     below = v <= v0
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):

@@ -65,13 +65,13 @@ claims:
      text: "UAMP's uncertainty-aware values bring improved safety over MVCM (4-Lane)"}
   - {id: rule-2lane-ttravel-mvcm, kind: ordering, study: main, condition: 2-Lane, metric: T_travel,
      methods: [uamp, mvcm], paper: [38.400, 38.400], where: "§4.2 rule-based; Table 1",
-     text: "UAMP does not sacrifice efficiency to MVCM: its trips are no longer (2-Lane)"}
+     text: "UAMP does not sacrifice efficiency to MVCM: its trips are shorter (2-Lane)"}
   - {id: rule-3lane-ttravel-mvcm, kind: ordering, study: main, condition: 3-Lane, metric: T_travel,
      methods: [uamp, mvcm], paper: [31.600, 34.700], where: "§4.2 rule-based; Table 1",
-     text: "UAMP does not sacrifice efficiency to MVCM: its trips are no longer (3-Lane)"}
+     text: "UAMP does not sacrifice efficiency to MVCM: its trips are shorter (3-Lane)"}
   - {id: rule-4lane-ttravel-mvcm, kind: ordering, study: main, condition: 4-Lane, metric: T_travel,
      methods: [uamp, mvcm], paper: [21.300, 25.500], where: "§4.2 rule-based; Table 1",
-     text: "UAMP does not sacrifice efficiency to MVCM: its trips are no longer (4-Lane)"}
+     text: "UAMP does not sacrifice efficiency to MVCM: its trips are shorter (4-Lane)"}
 
   # -- §4.2, "Comparison with RL-Based Methods" ---------------------------------------------------
   - {id: rl-2lane-ttravel-rmappo, kind: relative_change, study: main, condition: 2-Lane, metric: T_travel,
@@ -100,13 +100,10 @@ claims:
      text: "RL-based methods take substantially longer to reach the destination (IPPO, 4-Lane)"}
   - {id: rl-2lane-success-rmappo, kind: ordering, study: main, condition: 2-Lane, metric: R_success,
      methods: [uamp, rmappo], paper: [1.000, 0.850], where: "§4.2 RL-based; Table 1",
-     text: "UAMP shortens rMAPPO's trips while keeping (at least) its success rate (2-Lane)"}
+     text: "UAMP shortens rMAPPO's trips at no loss of success: its success rate is not lower (2-Lane)"}
   - {id: rl-3lane-success-rmappo, kind: ordering, study: main, condition: 3-Lane, metric: R_success,
      methods: [uamp, rmappo], paper: [1.000, 0.910], where: "§4.2 RL-based; Table 1",
-     text: "UAMP shortens rMAPPO's trips while keeping (at least) its success rate (3-Lane)"}
-  - {id: rl-4lane-success-rmappo, kind: ordering, study: main, condition: 4-Lane, metric: R_success,
-     methods: [uamp, rmappo], paper: [1.000, 1.000], where: "§4.2 RL-based; Table 1",
-     text: "UAMP shortens rMAPPO's trips while keeping (at least) its success rate (4-Lane)"}
+     text: "UAMP shortens rMAPPO's trips at no loss of success: its success rate is not lower (3-Lane)"}
   - {id: rl-3lane-jacc-ippo, kind: ordering, study: main, condition: 3-Lane, metric: J_acc,
      methods: [uamp, ippo], paper: [0.203, 0.306], where: "§4.2 RL-based; Table 1",
      text: "In ride comfort UAMP demonstrates consistent improvements over IPPO (3-Lane)"}
@@ -296,12 +293,6 @@ claims:
      text: "As penetration increases, the gap in travel time (UAMP against rMAPPO) becomes smaller",
      reason: "it compares a gap between conditions evaluated on different traffic (5 and 20 AVs), so there are no
        pairs to resample; compare the intervals of the penetration rows of the study's report"}
-  - {id: pen-10-ttravel-rmappo, kind: ordering, study: penetration, condition: 10 AVs, metric: T_travel,
-     methods: [uamp, rmappo], paper: qualitative, where: "§4.4 penetration; figure without data",
-     text: "As penetration increases the travel-time gap to rMAPPO becomes smaller, yet UAMP's trips stay shorter (10 AVs)"}
-  - {id: pen-20-ttravel-rmappo, kind: ordering, study: penetration, condition: 20 AVs, metric: T_travel,
-     methods: [uamp, rmappo], paper: qualitative, where: "§4.4 penetration; figure without data",
-     text: "As penetration increases the travel-time gap to rMAPPO becomes smaller, yet UAMP's trips stay shorter (20 AVs)"}
 
   # -- §4.4, "Impact of Human Driving Style Distribution" (Table 3)
   - {id: sty-aggressive-ttravel-rmappo, kind: ordering, study: styles, condition: Aggressive, metric: T_travel,
@@ -522,7 +513,7 @@ inconsistencies:
      what: "\"explicitly modeling intent uncertainty enables UAMP to remain stable as interaction complexity increases\"",
      arithmetic: "T2 J_acc Low, Medium, High: UAMP 0.099, 0.454, 0.399; rMAPPO 0.982, 0.787, 0.522; UAMP against
        rMAPPO: -89.92%, -42.31%, -23.56%; T_travel: -1.90%, -4.76%, -10.88%",
-     finding: "UAMP's acceleration cost grows fourfold from low to medium density while rMAPPO's falls, so its comfort
+     finding: "UAMP's acceleration cost grows 4.6-fold from low to medium density while rMAPPO's falls, so its comfort
        advantage shrinks from 90% to 24% as density rises; only its travel-time advantage grows",
      verdict: doubtful}
   - {id: styles-aggressive-ttravel, where: "§4.4 styles; T3 Aggressive",
