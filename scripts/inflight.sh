@@ -5,7 +5,8 @@
 # again from their first step. This packs, for every cell of STORE that has a checkpoint and no
 # result.json yet, what a resume reads: the run's config.json, metrics.jsonl and
 # checkpoints/latest.pt (no lock, no TensorBoard events), into STORE/inflight.tar.
-#   scripts/inflight.sh pack STORE     stop the grid first, so no checkpoint is written meanwhile
+#   scripts/inflight.sh pack STORE     best with the grid stopped; beside a running one it packs each
+#                                      cell's last checkpoint
 #   scripts/inflight.sh unpack STORE   restores them where the cell is still unfinished and has no
 #                                      checkpoint of its own, then deletes STORE/inflight.tar
 set -euo pipefail
@@ -22,7 +23,9 @@ case "$action" in
             cell=${run%/run}
             [ -f "$cell/result.json" ] && continue
             [ -f "$run/checkpoints/latest.pt" ] || continue
-            for f in config.json metrics.jsonl checkpoints/latest.pt; do
+            # the checkpoint before the metrics: packed beside a running grid, the metrics are then
+            # as new as the checkpoint or newer, and a resume drops the lines past its iteration
+            for f in checkpoints/latest.pt config.json metrics.jsonl; do
                 [ -f "$run/$f" ] && files+=("${run#"$store"/}/$f")
             done
         done
