@@ -50,11 +50,14 @@ def test_every_study_and_profile_has_valid_scenarios_and_the_paper_methods():
     # UAMP cells are the main table's 3-lane one (the preset's own values)
     main_3lane_uamp = {c.key() for c in main if c.scenario == "3lane" and c.method == "uamp"}
     assert len(main_3lane_uamp) == 3
-    for name, label in (("density", "Medium"), ("penetration", "10 AVs"), ("styles", "Medium")):
+    # 3 seeds per condition, but 2 for the ones no other study shares (docs/design.md, "Compute"):
+    # density Low, penetration 5 and 20 AVs, styles Cautious
+    for name, label, count in (("density", "Medium", 2 + 3 + 3), ("penetration", "10 AVs", 2 + 3 + 2),
+                               ("styles", "Medium", 2 + 3 + 3)):
         st = STUDIES[name]
         cells = [c for c in st.cells(PROFILES["paper"]) if c.method == "uamp"]
         assert {c.key() for c in cells if st.condition_of(c) == label} == main_3lane_uamp
-        assert len({c.key() for c in cells}) == 9
+        assert len({c.key() for c in cells}) == count
 
 
 def test_a_finished_cell_is_skipped_and_the_tables_hold_every_episode(small, tmp_path):
