@@ -66,6 +66,20 @@ def test_a_uamp_trace_has_every_decision_with_its_intents_radius_and_values(smal
         expected = sum(r["nominal_value"] - r["robust_value"] for r in part) / scale if scale > 0 else None
         got = summary["trace"][f"gap_rel_{name}"]
         assert (got is None and expected is None) or abs(got - expected) <= 1e-4 * max(1.0, abs(expected)), name
+    # the gap and ε by the ego's speed, in bands of 0.5, 0.75 and 0.9 of the limit, from the rows themselves
+    limit = summary["config"]["scenario"]["speed_limit_mps"]
+    bands = summary["trace"]["gap_by_speed"]
+    expected = []
+    for lo, hi in ((0.0, 0.5), (0.5, 0.75), (0.75, 0.9), (0.9, None)):
+        part = [r for r in with_hdvs if lo * limit <= r["speed_mps"] < (hi or float("inf")) * limit]
+        if part:
+            expected.append((lo, hi, len(part), sum(r["nominal_value"] - r["robust_value"] for r in part) / len(part),
+                             sum(r["eps"] for r in part) / len(part)))
+    assert [(b["from"], b["to"], b["decisions"]) for b in bands] == [e[:3] for e in expected]
+    assert sum(b["decisions"] for b in bands) == len(with_hdvs)
+    for b, e in zip(bands, expected):
+        assert abs(b["gap_mean"] - e[3]) <= 1e-5 and abs(b["eps_mean"] - e[4]) <= 1e-5
+    assert "mean gap by the ego's speed (share of the limit): " in " ".join(result.output.split())
 
 
 def test_a_trace_of_a_method_without_predictor_has_values_but_no_intents(small, tmp_path):

@@ -13,7 +13,7 @@ import sys
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
 from rich.table import Table
@@ -182,6 +182,10 @@ def eval_cmd(
             line += f", {info['gap_rel_far']:.4f} otherwise"
         if info.get("gap_crash_auc") is not None:
             line += f"; crash-within-3-decisions AUC of the gap {info['gap_crash_auc']:.2f}"
+        if info["gap_by_speed"]:
+            line += "; mean gap by the ego's speed (share of the limit): " + ", ".join(
+                f"{_speed_band(b)} {b['gap_mean']:.3f} (ε {b['eps_mean']:.3f}, {b['decisions']} decisions)"
+                for b in info["gap_by_speed"])
         console.print(line)
     if json_path:
         payload = {"scenario": ev.scenario, "config": to_dict(cfg), "episodes_per_seed": ev.episodes,
@@ -189,6 +193,12 @@ def eval_cmd(
         if len(results) == 1:
             payload.update(next(iter(results.values())))
         save_json(json_path, payload)
+
+
+def _speed_band(band: dict[str, Any]) -> str:
+    """'0.5–0.75', or '≥ 0.9' for the open top band."""
+    lo, hi = band["from"], band["to"]
+    return f"≥ {lo:g}" if hi is None else f"{lo:g}–{hi:g}"
 
 
 def checkpoints_by_method(learned: list[str], checkpoints: list[Path]) -> dict[str, Path]:

@@ -32,6 +32,10 @@ from uamp.models.intent import hdv_mask, slot_distances_m
 from uamp.primitives import ACTIONS
 
 
+SPEED_BANDS = (0.0, 0.5, 0.75, 0.9, math.inf)
+"""edges of the ego-speed bands of a trace's gap summary, as shares of the speed limit"""
+
+
 def _num(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else round(float(x), 6)
 
@@ -129,7 +133,7 @@ class Tracer:
                 if r.get("nominal_value") is not None and r.get("robust_value") is not None]
         eps = [r["eps"] for r in self.rows if r.get("eps") is not None]
         top = sorted(gaps, key=lambda g: -g[0])[:5]
-        return {"decisions": len(self.rows), **self._gap_where_it_matters(),
+        return {"decisions": len(self.rows), **self._gap_where_it_matters(), "gap_by_speed": self._gap_by_speed(),
                 "eps_mean": float(np.mean(eps)) if eps else None,
                 "eps_p90": float(np.quantile(eps, 0.9)) if eps else None,
                 "gap_mean": float(np.mean([g for g, _ in gaps])) if gaps else None,
@@ -137,6 +141,21 @@ class Tracer:
                 "most_cautious": [{"episode": r["episode"], "step": r["step"], "agent": r["agent"], "gap": round(g, 4),
                                    "eps": r["eps"], "action": r["action"], "hdv_neighbours": len(r["hdv_intents"])}
                                   for g, r in top]}
+
+    def _gap_by_speed(self) -> list[dict[str, Any]]:
+        """The robustness gap and ε by the ego's speed, in bands of :data:`SPEED_BANDS` (shares of
+        the speed limit): a gap that shrinks with speed pays the policy to drive fast, whatever
+        it does near a leader."""
+        limit = self.env_config.scenario.speed_limit_mps
+        rows = [r for r in self.rows if r.get("nominal_value") is not None and r.get("robust_value") is not None]
+        out = []
+        for lo, hi in zip(SPEED_BANDS[:-1], SPEED_BANDS[1:]):
+            band = [r for r in rows if lo * limit <= r["speed_mps"] < hi * limit]
+            if band:
+                out.append({"from": lo, "to": None if math.isinf(hi) else hi, "decisions": len(band),  # None: open
+                            "gap_mean": float(np.mean([r["nominal_value"] - r["robust_value"] for r in band])),
+                            "eps_mean": float(np.mean([r["eps"] for r in band]))})
+        return out
 
     def _gap_where_it_matters(self) -> dict[str, Any]:
         """The training log's gap diagnostics (:func:`uamp.algos.ucvl.gap_diagnostics`) over the
