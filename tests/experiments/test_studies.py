@@ -3,6 +3,7 @@ a malformed one is refused in one line naming the field."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 from importlib import resources
 
@@ -65,6 +66,27 @@ def test_a_built_in_study_gives_the_cells_written_out_by_hand():
     assert st.spec("uamp-literal") == ("uamp", {"ucvl_target": "literal"}) and st.spec("uamp") == ("uamp", {})
 
 
+def _without_ppo(label: str) -> str:
+    """A cell's label without the method's PPO settings (``.../uamp[ucvl_target=literal]/s0`` -> ``.../uamp/s0``)."""
+    return re.sub(r"\[[^\]]*\](?=/s\d+$)", "", label)
+
+
+def test_every_cell_of_a_built_in_study_has_a_label_of_its_own():
+    # progress lines, `grid status` and CellBusy messages name cells by label: two cells of one study
+    # with the same label (a variant that changes only PPO settings, as ucvl-horizon's
+    # uamp-no-ucvl-short does) could not be told apart there
+    for name, st in STUDIES.items():
+        for profile in st.profile_names:
+            cells = st.cells(st.profile(profile))
+            labels = {c.key(): c.label() for c in cells}
+            assert len(set(labels.values())) == len(labels), (name, profile)
+    short = {c.label() for c in STUDIES["ucvl-horizon"].cells(STUDIES["ucvl-horizon"].profile("paper"))}
+    assert "3lane[style_mix=aggressive]/uamp-no-ucvl[gae_lambda=0.99,gamma=0.95]/s0" in short
+    assert "3lane[style_mix=aggressive]/uamp-no-ucvl/s0" in short
+    # store format 1's PPO settings, which every free-flow cell sets, stay out of the label
+    assert STUDIES["main-freeflow"].cells(PROFILES["demo"])[-1].label() == "4lane-freeflow/uamp/s0"
+
+
 def test_every_built_in_study_gives_the_cells_of_the_hard_coded_studies():
     # FROZEN_CELLS: key and label of every cell, in order, computed from the hard-coded studies
     # of uamp/experiments/grid.py before they became files. Those studies ran on wave 1's free-flow
@@ -78,7 +100,8 @@ def test_every_built_in_study_gives_the_cells_of_the_hard_coded_studies():
         pr = st.profile(profile_name)
         check_study(st, pr)
         cells = st.cells(pr)
-        assert tuple(f"{c.key()} {c.label().replace('-freeflow', '')}" for c in cells) == frozen, name
+        # labels as they were then: without the method's PPO settings, which labels name since
+        assert tuple(f"{c.key()} {_without_ppo(c.label()).replace('-freeflow', '')}" for c in cells) == frozen, name
         # every cell is found again in its row and its condition, as the report looks them up
         for c in cells:
             assert st.row_of(c, pr) in st.methods and st.condition_of(c) in [label for label, _, _ in st.conditions]

@@ -184,8 +184,13 @@ class Cell:
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def label(self) -> str:
+        """``scenario[condition]/method[ppo settings]/s<seed>``: the condition's overrides, and the PPO
+        settings that differ from the defaults (but for store format 1's own, which every cell of
+        the free-flow studies sets), so that a study's variant of a method is told from the method."""
         extra = ",".join(f"{k}={v}" for k, v in sorted(self.overrides.items()) if k in CONDITION_KEYS)
-        return f"{self.scenario}{'[' + extra + ']' if extra else ''}/{self.method}/s{self.seed}"
+        ppo = ",".join(f"{k}={v}" for k, v in sorted(self.ppo.items()) if FORMAT1_PPO.get(k, _NO_VALUE) != v)
+        return (f"{self.scenario}{'[' + extra + ']' if extra else ''}/{self.method}{'[' + ppo + ']' if ppo else ''}"
+                f"/s{self.seed}")
 
 
 FORMAT1_ENV: dict[str, Any] = {"neighbor_order": "nearest", "reward.efficiency_exponent": 1.0,
@@ -193,6 +198,8 @@ FORMAT1_ENV: dict[str, Any] = {"neighbor_order": "nearest", "reward.efficiency_e
                                "scenario.lane_change_duration_s": 0.0, "lateral_obs": False}
 """env settings added after store format 1, by dotted path, with the value that gives format 1's
 behaviour: a cell whose setting has that value keeps its format-1 key (its result is the same)"""
+_NO_VALUE = object()
+"""stands for a setting that store format 1 did not have"""
 FORMAT1_PPO: dict[str, Any] = {"ucvl_support": "samples", "ucvl_horizon_s": None, "ucvl_crashes": False}
 """PPO settings added after store format 1, with the value that gives its behaviour. They shape only
 the UCVL target, so they are never part of the key of a method without one (its result is the same)"""
