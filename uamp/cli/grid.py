@@ -3,7 +3,7 @@ their reports, the paper's claims measured on a store, and episodes drawn.
 
 A study is a built-in name or a user's YAML file (:mod:`uamp.experiments.studies`);
 its cells run as resumable grids (:mod:`uamp.experiments.grid`). Options are
-derived from :class:`GridSettings`, :class:`BackendSettings`,
+derived from :class:`GridSettings`, :class:`RunSettings`, :class:`BackendSettings`,
 :class:`RenderSettings` and the scenario's fields (:mod:`uamp.cli.options`).
 """
 
@@ -27,7 +27,7 @@ from uamp.cli.common import JsonOpt, cell_progress, console, err_console, exit_i
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ConfigError, ScenarioConfig, build_env_config, check_seed, is_integer
 from uamp.experiments.compute import plan, rates_from as rates_from_stores
-from uamp.experiments.grid import (BackendSettings, check_backend, compare_stores, copy_done_cells, is_done,
+from uamp.experiments.grid import (BackendSettings, Cell, check_backend, compare_stores, copy_done_cells, is_done,
                                    result_problem, run_grid)
 from uamp.experiments.studies import check_study, study
 from uamp.render import FPS, record_episode, write_animation, write_time_space, write_trace
@@ -46,6 +46,19 @@ class GridSettings:
     path of a study's YAML file"""
     profile: str = "smoke"
     """budget profile: smoke, demo, paper, or one the study file defines"""
+    store: Path = Path("results")
+    """results store (cells/, cells.csv, episodes.csv)"""
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Which studies ``uamp grid run`` runs, at which profile, in which store."""
+
+    studies: tuple[str, ...] = field(metadata={"cli_argument": True})
+    """studies: built-in names (main, ablation, density, penetration, styles, demo, ucvl, ucvl-target) or
+    paths of study YAML files, run one after another as one grid (a cell two of them share runs once)"""
+    profile: str = "smoke"
+    """budget profile: smoke, demo, paper, or one the study files define"""
     store: Path = Path("results")
     """results store (cells/, cells.csv, episodes.csv)"""
 
@@ -93,28 +106,43 @@ class RenderSettings:
 
 
 def grid_run(where: Settings, backend: Settings, reuse: Settings) -> None:
-    """Run every cell of STUDY not yet in the store; a killed grid resumes where it stopped."""
-    g, b, r = where.build(GridSettings), backend.build(BackendSettings), reuse.build(ReuseSettings)
-    _grid_run(g.study, g.profile, g.store, b, r.reuse)
+    """Run every cell of the STUDIES not yet in the store, one study after another; a killed grid
+    resumes where it stopped."""
+    g, b, r = where.build(RunSettings), backend.build(BackendSettings), reuse.build(ReuseSettings)
+    _grid_run(g.studies, g.profile, g.store, b, r.reuse)
 
 
-def _grid_run(name: str, profile_name: str, store: Path, b: BackendSettings, reuse: tuple[Path, ...] = ()) -> None:
-    st = study(name)
-    pr = st.profile(profile_name)
-    check_study(st, pr)  # every scenario must be valid before anything runs
+def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: BackendSettings,
+              reuse: tuple[Path, ...] = ()) -> None:
+    if not names:
+        raise ConfigError("studies", "", "at least one study")
+    studies = []
+    for name in names:  # every study and every scenario valid before anything runs
+        st = study(name)
+        pr = st.profile(profile_name)
+        check_study(st, pr)
+        studies.append((st, pr))
     check_backend(b.backend, b.address)  # and the backend installed, its cluster reachable
-    cells = st.cells(pr)
     os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
-    for source in reuse:
-        console.print(f"{len(copy_done_cells(cells, store, [source]))} finished cells copied from {source}")
-    unique = {c.key(): c for c in cells}
-    todo = [c for c in unique.values() if not is_done(store, c)]
-    done_before = len(unique) - len(todo)
-    console.print(f"study {st.name} ({st.title}), profile {pr.name}: {len(unique)} cells, {done_before} already "
-                  f"done, store {store}")
-    with cell_progress(todo, done_before) as hooks:
+    # one grid: each study's cells seed-major, the studies in the order given, a cell an earlier
+    # study holds left where it is; lanes go on into the next study as the last one's cells end
+    order: dict[str, Cell] = {}
+    for st, pr in studies:
+        cells = st.cells(pr)
+        for source in reuse:
+            console.print(f"{len(copy_done_cells(cells, store, [source]))} finished cells copied from {source}")
+        unique = {c.key(): c for c in cells}
+        done_before = sum(is_done(store, c) for c in unique.values())
+        shared = sum(k in order for k in unique)
+        console.print(f"study {st.name} ({st.title}), profile {pr.name}: {len(unique)} cells, {done_before} already "
+                      f"done{f', {shared} shared with a study before it' if shared else ''}, store {store}")
+        for c in sorted(unique.values(), key=lambda c: c.train.seed):
+            order.setdefault(c.key(), c)
+    cells = list(order.values())
+    todo = [c for c in cells if not is_done(store, c)]
+    with cell_progress(todo, len(cells) - len(todo)) as hooks:
         report = run_grid(cells, store, workers=b.workers, cells_at_once=b.cells_at_once, backend=b.backend,
-                          address=b.address, **hooks)
+                          address=b.address, seed_major=False, **hooks)
     busy = f", {len(report.busy)} left to another grid running them" if report.busy else ""
     console.print(f"{len(report.done)} cells run, {len(report.skipped)} skipped (done before){busy}, "
                   f"{len(report.failed)} failed; tables: {store / 'cells.csv'}, {store / 'episodes.csv'}")
@@ -339,7 +367,7 @@ def _print_table(st: Any, data: dict[str, Any]) -> None:
 
 
 GRID = Group(GridSettings)
-grid_app.command("run")(one_line_errors(with_settings(where=GRID, backend=Group(BackendSettings),
+grid_app.command("run")(one_line_errors(with_settings(where=Group(RunSettings), backend=Group(BackendSettings),
                                                       reuse=Group(ReuseSettings))(grid_run)))
 grid_app.command("status")(one_line_errors(with_settings(where=GRID)(grid_status)))
 grid_app.command("compare")(one_line_errors(grid_compare))

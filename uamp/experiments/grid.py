@@ -523,8 +523,8 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
              backend: str = BackendSettings.backend, address: str | None = None, on_cell: Callable[[Cell, str], None] | None = None,
              on_start: Callable[[Cell], None] | None = None,
              on_iteration: Callable[[Cell, dict[str, Any]], None] | None = None,
-             on_episode: Callable[[Cell, int], None] | None = None) -> GridReport:
-    """Run every cell not yet done, seed-major; ``on_cell(cell, status)`` after each ('done', 'skipped',
+             on_episode: Callable[[Cell, int], None] | None = None, seed_major: bool = True) -> GridReport:
+    """Run every cell not yet done, seed-major (else in the order given); ``on_cell(cell, status)`` after each ('done', 'skipped',
     'failed: ...'); locally also ``on_start(cell)``, ``on_iteration(cell, metrics row)`` and
     ``on_episode(cell, agent steps)`` as each training episode arrives. A cell whose
     ``result.json`` does not read is not done: it runs again, and its status says why
@@ -547,7 +547,8 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
         (skipped if done else todo).append(c)
     # Seed-major: every cell of seed 0 first, then of seed 1, and so on (stable within a seed), so
     # that a grid stopped part-way holds every method at the seeds it reached, ready to be paired.
-    todo.sort(key=lambda c: c.train.seed)
+    if seed_major:
+        todo.sort(key=lambda c: c.train.seed)
     for c in skipped:
         if on_cell:
             on_cell(c, "skipped")
