@@ -309,3 +309,33 @@ def test_no_worker_outlives_an_interrupted_or_killed_parent(signum, where, sigin
         if parent.poll() is None:
             parent.kill()
             parent.wait()
+
+
+def _sigint_ignored(pid: int) -> bool:
+    """Is SIGINT in the ignored set of process ``pid`` (Linux: /proc/PID/status, SigIgn)?"""
+    with open(f"/proc/{pid}/status") as f:
+        mask = int(next(line for line in f if line.startswith("SigIgn")).split()[1], 16)
+    return bool(mask & (1 << (signal.SIGINT - 1)))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_child_started_ignoring_sigint_ignores_it_from_its_start_and_the_starter_keeps_its_handler():
+    # a Ctrl-C during a spawned child's bootstrap printed a KeyboardInterrupt traceback from it; the
+    # target here (time.sleep) never touches signals, so the child's SigIgn shows what it inherited
+    import multiprocessing as mp
+
+    from uamp.experiments.workers import start_ignoring_sigint
+
+    ctx = mp.get_context("spawn")
+    before = signal.getsignal(signal.SIGINT)
+    plain, ignoring = ctx.Process(target=time.sleep, args=(3,)), ctx.Process(target=time.sleep, args=(3,))
+    plain.start()
+    start_ignoring_sigint(ignoring)
+    try:
+        assert not _sigint_ignored(plain.pid)  # the control: a plain start inherits the default
+        assert _sigint_ignored(ignoring.pid)
+        assert signal.getsignal(signal.SIGINT) is before
+    finally:
+        for p in (plain, ignoring):
+            p.kill()
+            p.join()

@@ -42,7 +42,7 @@ from uamp.experiments.evaluate import degenerate_reference
 from uamp.experiments.grid import BackendSettings, Cell, GridReport, UnreadableResult, cell_dir, read_result, run_grid
 from uamp.experiments.studies import Profile, Study, check_study, study
 from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics
-from uamp.experiments.workers import die_with_parent
+from uamp.experiments.workers import die_with_parent, start_ignoring_sigint
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
 from uamp.env import HighwayEnv
 from uamp.scenarios.build import build_scenario, generate_demand
@@ -405,7 +405,7 @@ def side_by_side_runs(configs: Sequence[TrainConfig], iterations: int) -> list[S
     runs: list[SideRun] = []
     try:
         for p in procs:
-            p.start()
+            start_ignoring_sigint(p)
         while len(runs) < len(procs):
             try:
                 got = results.get(timeout=1.0)

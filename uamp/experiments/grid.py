@@ -64,7 +64,7 @@ from uamp.config import ConfigError, EnvConfig, from_dict, is_integer, to_dict
 from uamp.experiments.evaluate import run_episodes, summarize_behaviour
 from uamp.experiments.ray_backend import check_reachable, require_ray, run_cells_on_ray
 from uamp.experiments.train import TrainConfig, Trainer, read_metrics
-from uamp.experiments.workers import die_with_parent
+from uamp.experiments.workers import die_with_parent, start_ignoring_sigint
 from uamp.provenance import versions
 
 GRID_EVAL_SEED = 2**31 + 2_000_000
@@ -696,7 +696,7 @@ def _run_lanes(todo: list[Cell], store: Path, workers: int, lanes: int, ended: C
             ended(c, kind, payload)
     try:
         for p in procs:
-            p.start()
+            start_ignoring_sigint(p)
         while True:
             try:
                 handle(*events.get(timeout=LANE_POLL_S))

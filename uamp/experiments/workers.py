@@ -168,6 +168,25 @@ def die_with_parent(parent_pid: int | None) -> None:
             os._exit(1)
 
 
+def start_ignoring_sigint(process: BaseProcess) -> None:
+    """Start ``process`` with SIGINT ignored from its first instruction. A spawned child runs
+    multiprocessing's bootstrap (imports, unpickling) before its own code can ignore Ctrl-C, and a
+    Ctrl-C to the process group in that window printed a KeyboardInterrupt traceback from it. An
+    ignored signal stays ignored across exec, and Python then installs no handler of its own (it
+    turns SIGINT into KeyboardInterrupt only "if the parent process has not changed it"). So the
+    starter ignores SIGINT for the moment of the start; a Ctrl-C to the starter in those few
+    milliseconds is lost. Off the main thread (where signal handlers cannot be set) the child starts
+    as before."""
+    if threading.current_thread() is not threading.main_thread():
+        process.start()
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        process.start()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _resolve(fn: str) -> Callable[[Any, int, int], Iterator[Any]]:
     module_name, _, name = fn.partition(":")
     module = importlib.import_module(module_name)
@@ -401,7 +420,7 @@ class WorkerPool:
             name=f"uamp-worker-{self._slots.index(slot)}",
             daemon=True,  # so multiprocessing's own exit handler terminates it too, never waits for it
         )
-        process.start()
+        start_ignoring_sigint(process)
         child_conn.close()  # else this end stays open and the worker's death never reads as EOF
         slot.process, slot.conn, slot.task = process, parent_conn, None
 
