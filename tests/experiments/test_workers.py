@@ -327,15 +327,19 @@ def test_a_child_started_ignoring_sigint_ignores_it_from_its_start_and_the_start
     from uamp.experiments.workers import start_ignoring_sigint
 
     ctx = mp.get_context("spawn")
-    before = signal.getsignal(signal.SIGINT)
+    # as in a terminal: Ctrl-C raises KeyboardInterrupt here (a suite started in the background, as
+    # `cmd &` in a script, inherits SIGINT ignored, and so would the control child below)
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
     plain, ignoring = ctx.Process(target=time.sleep, args=(3,)), ctx.Process(target=time.sleep, args=(3,))
-    plain.start()
-    start_ignoring_sigint(ignoring)
     try:
+        plain.start()
+        start_ignoring_sigint(ignoring)
         assert not _sigint_ignored(plain.pid)  # the control: a plain start inherits the default
         assert _sigint_ignored(ignoring.pid)
-        assert signal.getsignal(signal.SIGINT) is before
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the starter's, back
     finally:
+        signal.signal(signal.SIGINT, outer)
         for p in (plain, ignoring):
-            p.kill()
-            p.join()
+            if p.pid is not None:
+                p.kill()
+                p.join()
