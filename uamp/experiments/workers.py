@@ -175,9 +175,9 @@ def start_ignoring_sigint(process: BaseProcess) -> None:
     ignored signal stays ignored across exec, and Python then installs no handler of its own (it
     turns SIGINT into KeyboardInterrupt only "if the parent process has not changed it"). So the
     starter ignores SIGINT for the moment of the start; a Ctrl-C to the starter in those few
-    milliseconds is lost. Off the main thread (where signal handlers cannot be set) the child starts
-    as before."""
-    if threading.current_thread() is not threading.main_thread():
+    milliseconds is lost. Off the main thread (where signal handlers cannot be set), or where the
+    handler was not set from Python (it could not be put back), the child starts as before."""
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is None:
         process.start()
         return
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
