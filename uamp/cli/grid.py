@@ -114,8 +114,6 @@ def grid_run(where: Settings, backend: Settings, reuse: Settings) -> None:
 
 def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: BackendSettings,
               reuse: tuple[Path, ...] = ()) -> None:
-    if not names:
-        raise ConfigError("studies", "", "at least one study")
     studies = []
     for name in names:  # every study and every scenario valid before anything runs
         st = study(name)
@@ -127,19 +125,23 @@ def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: Backend
     # one grid: each study's cells seed-major, the studies in the order given, a cell an earlier
     # study holds left where it is; lanes go on into the next study as the last one's cells end
     order: dict[str, Cell] = {}
+    done: dict[str, bool] = {}  # each cell's result read once, whichever studies hold it
     for st, pr in studies:
         cells = st.cells(pr)
         for source in reuse:
             console.print(f"{len(copy_done_cells(cells, store, [source]))} finished cells copied from {source}")
         unique = {c.key(): c for c in cells}
-        done_before = sum(is_done(store, c) for c in unique.values())
+        for k, c in unique.items():
+            if k not in done:
+                done[k] = is_done(store, c)
+        done_before = sum(done[k] for k in unique)
         shared = sum(k in order for k in unique)
         console.print(f"study {st.name} ({st.title}), profile {pr.name}: {len(unique)} cells, {done_before} already "
                       f"done{f', {shared} shared with a study before it' if shared else ''}, store {store}")
         for c in sorted(unique.values(), key=lambda c: c.train.seed):
             order.setdefault(c.key(), c)
     cells = list(order.values())
-    todo = [c for c in cells if not is_done(store, c)]
+    todo = [c for c in cells if not done[c.key()]]
     with cell_progress(todo, len(cells) - len(todo)) as hooks:
         report = run_grid(cells, store, workers=b.workers, cells_at_once=b.cells_at_once, backend=b.backend,
                           address=b.address, seed_major=False, **hooks)

@@ -188,7 +188,7 @@ class Cell:
         settings that differ from the defaults (but for store format 1's own, which every cell of
         the free-flow studies sets), so that a study's variant of a method is told from the method."""
         extra = ",".join(f"{k}={v}" for k, v in sorted(self.overrides.items()) if k in CONDITION_KEYS)
-        ppo = ",".join(f"{k}={v}" for k, v in sorted(self.ppo.items()) if FORMAT1_PPO.get(k, _NO_VALUE) != v)
+        ppo = ",".join(f"{k}={v}" for k, v in sorted(self.ppo.items()) if k not in FORMAT1_PPO or FORMAT1_PPO[k] != v)
         return (f"{self.scenario}{'[' + extra + ']' if extra else ''}/{self.method}{'[' + ppo + ']' if ppo else ''}"
                 f"/s{self.seed}")
 
@@ -198,8 +198,6 @@ FORMAT1_ENV: dict[str, Any] = {"neighbor_order": "nearest", "reward.efficiency_e
                                "scenario.lane_change_duration_s": 0.0, "lateral_obs": False}
 """env settings added after store format 1, by dotted path, with the value that gives format 1's
 behaviour: a cell whose setting has that value keeps its format-1 key (its result is the same)"""
-_NO_VALUE = object()
-"""stands for a setting that store format 1 did not have"""
 FORMAT1_PPO: dict[str, Any] = {"ucvl_support": "samples", "ucvl_horizon_s": None, "ucvl_crashes": False}
 """PPO settings added after store format 1, with the value that gives its behaviour. They shape only
 the UCVL target, so they are never part of the key of a method without one (its result is the same)"""
