@@ -492,3 +492,23 @@ def test_a_report_gives_the_compute_its_cells_took(tmp_path):
     md = " ".join((tmp_path / "out" / "report.md").read_text().split())
     assert "Compute of the 7 cells in the store: 2.35 h" in md
     assert "MVCM 0.10 h, rMAPPO 1.50 h, rMAPPO (low lr) 0.75 h" in md
+
+
+def test_the_budget_table_names_each_seed_whose_curve_had_not_flattened_with_the_means_it_compares(tmp_path):
+    study = Study("flat", "Flat", (("3-Lane", "3lane", {}),), ("mvcm", "ippo"))
+    profile = PROFILES["paper"]
+    rising = [0.3, 0.4, 0.5, 0.6, 0.7, 0.8]  # k = 3: 0.40 before, 0.70 last
+    level = [0.9, 0.9, 0.91, 0.9, 0.92, 0.9]
+
+    def curve(c):
+        ys = rising if c.seed == 1 else level
+        return [{"agent_steps": 1000 * (i + 1), "eval_success": y, "av_trips": 200} for i, y in enumerate(ys)]
+    store = _store(tmp_path / "store", study, profile,
+                   lambda c: {"V_avg": 15.0, "T_travel": 30.0, "J_acc": 0.3, "R_success": 0.9}, curve)
+    write_report(study, store, tmp_path / "out", profile=profile)
+    (header, rows), = [t for t in _md_tables((tmp_path / "out" / "report.md").read_text())
+                       if t[0][:2] == ["Condition", "Method"] and "budget [agent steps]" in t[0]]
+    by_method = {r[1]: r[header.index(next(h for h in header if h.startswith("curve flattened")))] for r in rows}
+    n = len(profile.seeds)
+    assert by_method["IPPO"] == f"{n - 1}/{n} seeds (not: s1 0.40 → 0.70)"
+    assert by_method["MVCM"] == "–"

@@ -37,7 +37,8 @@ import numpy as np
 
 from uamp.atomic import write_atomic, write_json
 from uamp.experiments.compute import cell_compute_s
-from uamp.experiments.grid import Cell, FLATTENED_TOLERANCE, FLATTENED_WINDOW, METRICS, flattened, load_results
+from uamp.experiments.grid import (Cell, FLATTENED_TOLERANCE, FLATTENED_WINDOW, METRICS, flattened, flattening_means,
+                                   load_results)
 from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS
 from uamp.algos.rule_based import REFERENCES
 from uamp.experiments.evaluate import DEGENERATE_SHARE
@@ -91,6 +92,7 @@ class Entry:
     budget: int
     flattened: list[bool | None]
     curves: list[list[dict[str, Any]]]
+    """per seed (in ``seed_ids``' order), its held-out success curve during training"""
     collisions: int
     av_trips: int
     collision_causes: dict[str, int] | None = None
@@ -107,6 +109,8 @@ class Entry:
     """per metric, the value of each seed's cell (nan where it has none)"""
     episodes: dict[int, dict[tuple[int, int], dict[str, float]]] = field(default_factory=dict)
     """training seed -> (eval seed, episode) -> that held-out episode's metrics (nan where none)"""
+    seed_ids: list[int] = field(default_factory=list)
+    """the training seed of each entry of ``flattened`` and ``curves``"""
     ucvl_gaps: list[dict[str, float]] = field(default_factory=list)
     """per seed whose cell has them, in seed order, where its robustness gap sat over the last half
     of training (:func:`uamp.algos.ucvl.training_gap_summary`, with the cell's ``seed``)"""
@@ -144,6 +148,7 @@ def collect(study: Study, store: Path, profile: Profile | str) -> dict[tuple[str
                              sum(int(r["metrics"]["av_trips"]) for r in results),
                              **_behaviour(results), learned=results[0]["cell"]["method"] not in RULE_BASED_METHODS,
                              values=values, episodes={int(r["cell"]["seed"]): _episodes(r) for r in results},
+                             seed_ids=[int(r["cell"]["seed"]) for r in results],
                              ucvl_gaps=sorted(({"seed": int(r["cell"]["seed"]), **g} for r in results
                                                if (g := (r.get("train") or {}).get("ucvl_gaps"))),
                                               key=lambda g: g["seed"]))
@@ -648,6 +653,22 @@ def to_latex(tables: Sequence[Table]) -> str:
     return "\n".join(parts)
 
 
+def _flattened_verdict(e: Entry) -> str:
+    """The budget table's curve column: yes, no or k/n seeds, naming each seed whose curve had
+    not flattened with the two means compared (before → last)."""
+    flat = [f for f in e.flattened if f is not None]
+    if not flat:
+        return "too few points"
+    if all(flat):
+        return "yes"
+    not_flat = []
+    for seed, f, curve in zip(e.seed_ids, e.flattened, e.curves):
+        if f is False and (means := flattening_means(curve)) is not None:
+            not_flat.append(f"s{seed} {means[0]:.2f} → {means[1]:.2f}")
+    head = "no" if not any(flat) else f"{sum(flat)}/{len(flat)} seeds"
+    return f"{head} (not: {', '.join(not_flat)})" if not_flat else head
+
+
 def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str, command: str = "") -> dict[str, Any]:
     """Write report.md, report.html, report.tex, figures and table.json; returns the table as data."""
     profile_name = _profile(study, profile).name
@@ -663,9 +684,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     budget_rows = []
     for (label, method), e in sorted(table.items()):
         if e.budget:
-            flat = [f for f in e.flattened if f is not None]
-            verdict = ("yes" if all(flat) else "no" if not any(flat) else f"{sum(flat)}/{len(flat)} seeds") \
-                if flat else "too few points"
+            verdict = _flattened_verdict(e)
             budget_rows.append([label, paper_name(method, study), f"{e.budget:,}", str(e.seeds), verdict,
                                 f"{e.collisions}/{e.av_trips}"])
         else:

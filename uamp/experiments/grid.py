@@ -423,12 +423,18 @@ def flattened(curve: list[dict[str, Any]], window: int = FLATTENED_WINDOW,
     """Had the held-out success curve flattened? The mean of its last ``k`` points is within
     ``tolerance`` of the mean of the ``k`` before them, ``k = window`` or, for a short curve,
     as many as fit (at least 2; None: fewer than 4 points)."""
+    means = flattening_means(curve, window)
+    return None if means is None else abs(means[1] - means[0]) <= tolerance
+
+
+def flattening_means(curve: list[dict[str, Any]], window: int = FLATTENED_WINDOW) -> tuple[float, float] | None:
+    """The two means :func:`flattened` compares: of the ``k`` held-out points before the last
+    ``k``, and of the last ``k`` (None: fewer than 4 points)."""
     ys = [p["eval_success"] for p in curve if p.get("eval_success") is not None]
     window = min(window, len(ys) // 2)
     if window < 2:
         return None
-    last, before = sum(ys[-window:]) / window, sum(ys[-2 * window:-window]) / window
-    return abs(last - before) <= tolerance
+    return sum(ys[-2 * window:-window]) / window, sum(ys[-window:]) / window
 
 
 class CellBusy(RuntimeError):
