@@ -662,7 +662,7 @@ def _flattened_verdict(e: Entry) -> str:
     if all(flat):
         return "yes"
     not_flat = []
-    for seed, f, curve in zip(e.seed_ids, e.flattened, e.curves):
+    for seed, f, curve in sorted(zip(e.seed_ids, e.flattened, e.curves), key=lambda t: t[0]):
         if f is False and (means := flattening_means(curve)) is not None:
             not_flat.append(f"s{seed} {means[0]:.2f} → {means[1]:.2f}")
     head = "no" if not any(flat) else f"{sum(flat)}/{len(flat)} seeds"

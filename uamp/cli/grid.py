@@ -312,14 +312,14 @@ def claims_cmd(
     where: Settings,
     out: Annotated[Optional[Path], typer.Option(
         help="the Markdown file, claims.json beside it (default docs/results/claims.md, with --traffic freeflow "
-             "docs/results/claims-freeflow.md)")] = None,
+             "docs/results/freeflow/claims.md)")] = None,
     claims: Annotated[Optional[Path], typer.Option(
         help="a claims file of the form of uamp/experiments/claims.yaml (default that file)")] = None,
 ) -> None:
     """Measure the paper's claims on the results store: one row per claim (the paper's number, ours with
     a 95% interval, the verdict) and what the paper's own tables contradict."""
     c = where.build(ClaimsSettings)
-    target = out or Path("docs") / "results" / ("claims.md" if c.traffic == "calibrated" else f"claims-{c.traffic}.md")
+    target = out or Path("docs") / "results" / ("claims.md" if c.traffic == "calibrated" else f"{c.traffic}/claims.md")
     data = write_claims(c.store, target, claims_path=claims, traffic=c.traffic, profile=c.profile)
     counts = {v: sum(row["verdict"] == v for row in data["claims"]) for v in VERDICTS}
     console.print(", ".join(f"{n} {v}" for v, n in counts.items()) + f" ({len(data['claims'])} claims, "

@@ -1,5 +1,5 @@
 # The free-flow operating point of wave 1 (1000 m road, 20 m/s limit, HDVs near the limit, nearest-first
-# neighbour slots, the wave-1 reward): the study whose cells are in the committed stores docs/results/store
+# neighbour slots, the wave-1 reward): the study whose cells are in the committed stores docs/results/freeflow/store
 # and docs/results/smoke-store. Its cells keep their wave-1 keys, so `uamp report` rebuilds those reports.
 # The README's first command: UAMP and rMAPPO trained briefly, beside MVCM.
 name: demo-freeflow

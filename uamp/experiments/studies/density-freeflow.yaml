@@ -1,5 +1,5 @@
 # The free-flow operating point of wave 1 (1000 m road, 20 m/s limit, HDVs near the limit, nearest-first
-# neighbour slots, the wave-1 reward): the study whose cells are in the committed stores docs/results/store
+# neighbour slots, the wave-1 reward): the study whose cells are in the committed stores docs/results/freeflow/store
 # and docs/results/smoke-store. Its cells keep their wave-1 keys, so `uamp report` rebuilds those reports.
 # The paper's density study (appendix A: 800/1200/1600 veh/h). Medium is the preset's own
 # density, so its cells are the main table's 3-Lane ones and run once.
