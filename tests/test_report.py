@@ -512,3 +512,21 @@ def test_the_budget_table_names_each_seed_whose_curve_had_not_flattened_with_the
     n = len(profile.seeds)
     assert by_method["IPPO"] == f"{n - 1}/{n} seeds (not: s1 0.40 → 0.70)"
     assert by_method["MVCM"] == "–"
+
+
+def test_a_partly_run_study_names_the_training_seeds_it_misses(tmp_path):
+    study = Study("part", "Part", (("3-Lane", "3lane", {}), ("2-Lane", "2lane", {})), ("mvcm", "ippo"))
+    profile = PROFILES["paper"]
+    store = _store(tmp_path / "store", study, profile,
+                   lambda c: {"V_avg": 15.0, "T_travel": 30.0, "J_acc": 0.3, "R_success": 0.9})
+    gone = [c for c in study.cells(profile) if c.method == "ippo" and c.scenario == "2lane" and c.seed == 1]
+    assert len(gone) == 1 and len(profile.seeds) >= 3
+    (cell_dir(store, gone[0]) / "result.json").unlink()
+    data = write_report(study, store, tmp_path / "out", profile=profile)
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert data["missing"] == [] and data["missing_seeds"] == [["2-Lane", "ippo", [1]]]
+    assert "Training seeds not yet in the store (those rows are over the seeds they have): IPPO / 2-Lane: seed 1." in md
+    complete = write_report(study, _store(tmp_path / "full", study, profile,
+                                          lambda c: {"V_avg": 15.0, "T_travel": 30.0, "J_acc": 0.3, "R_success": 0.9}),
+                            tmp_path / "out2", profile=profile)
+    assert complete["missing_seeds"] == [] and "Training seeds not yet" not in (tmp_path / "out2" / "report.md").read_text()

@@ -677,6 +677,12 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     table = collect(study, store, profile)
     expected = {(label, m) for label, _, _ in study.conditions for m in study.methods}
     missing = sorted(expected - set(table))
+    seeds_wanted: dict[tuple[str, str], set[int]] = {}
+    for c in study.cells(_profile(study, profile)):
+        seeds_wanted.setdefault((study.condition_of(c), study.row_of(c, _profile(study, profile))), set()).add(c.seed)
+    missing_seeds = sorted((group, sorted(wanted - set(table[group].seed_ids)))
+                           for group, wanted in seeds_wanted.items()
+                           if group in table and wanted - set(table[group].seed_ids))
     header, rows = _rows(study, table)
     figures = _figures(study, table, out) if table else []
     results = [r for r in load_results(store) if r["key"] in {c.key() for c in study.cells(_profile(study, profile))}]
@@ -714,6 +720,10 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     ]
     if missing:
         doc.append(Para(f"Not yet in the store: {', '.join(f'{paper_name(m, study)} / {c}' for c, m in missing)}."))
+    if missing_seeds:
+        doc.append(Para("Training seeds not yet in the store (those rows are over the seeds they have): "
+                        + "; ".join(f"{paper_name(m, study)} / {c}: seed{'s' if len(seeds) > 1 else ''} "
+                                    f"{', '.join(map(str, seeds))}" for (c, m), seeds in missing_seeds) + "."))
     if paper is not None:
         doc += [Heading("The paper's numbers"),
                 Para("As printed in the paper. Our road, demand and human models are those of docs/design.md "
@@ -768,6 +778,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     tex = to_latex([b for b in doc if isinstance(b, Table) and b.caption])
     write_atomic(out / "report.tex", lambda tmp: tmp.write_text(tex))
     data = {"study": study.name, "profile": profile_name, "missing": [list(x) for x in missing],
+            "missing_seeds": [[c, m, seeds] for (c, m), seeds in missing_seeds],
             "table": {f"{c}|{m}": {"mean": e.mean, "low": e.low, "high": e.high, "seeds": e.seeds,
                                    "per_seed": e.values, "budget": e.budget, "flattened": e.flattened,
                                    "collision_causes": e.collision_causes, "degenerate": e.degenerate,

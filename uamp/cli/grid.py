@@ -305,7 +305,9 @@ def report_cmd(
                         command=f"uamp grid run {name} --profile {profile_name} --store {store}")
     _print_table(st, data)
     console.print(f"report: {folder / 'report.md'} and {folder / 'report.html'}"
-                  + (f" ({len(data['missing'])} entries not yet in the store)" if data["missing"] else ""))
+                  + (f" ({len(data['missing'])} entries not yet in the store)" if data["missing"] else "")
+                  + (f" ({sum(len(s) for _, _, s in data['missing_seeds'])} training seeds of other entries not yet "
+                     "in the store)" if data["missing_seeds"] else ""))
 
 
 def claims_cmd(
