@@ -6,7 +6,7 @@ varied, and a table of their rollout success, speed and UCVL's robustness gap as
     python scripts/ucvl_stall.py --table                                 # the table of the runs done
 
 Each run trains from scratch on 1 rollout worker, without held-out checks, into
-``docs/results/ucvl-stall-2lane/runs/NAME-sSEED/`` (its ``metrics.jsonl`` and ``config.json`` are kept; the
+``docs/results/ucvl-stall-2lane/training/NAME-sSEED/`` (its ``metrics.jsonl`` and ``config.json`` are kept; the
 checkpoints and TensorBoard files are not committed). A run whose ``metrics.jsonl`` reaches the budget is
 skipped, so the sweep resumes. The figures are the training rollouts' (stochastic policy), averaged over
 the iterations within 5k agent steps of each mark.
@@ -37,7 +37,7 @@ MARKS = (10_000, 20_000, 30_000, 40_000, 50_000)
 
 
 def run_dir(name: str, seed: int) -> Path:
-    return OUT / "runs" / f"{name}-s{seed}"
+    return OUT / "training" / f"{name}-s{seed}"
 
 
 def done(name: str, seed: int, steps: int) -> bool:
@@ -63,7 +63,7 @@ def table() -> str:
              + " | ".join(f"{m // 1000}k: success / V_avg / gap" for m in MARKS) + " | ε (last 10k) |",
              "|---|---|---|---|" + "---|" * len(MARKS) + "---|"]
     for name, (method, env_kw, ppo_kw) in RUNS.items():
-        for folder in sorted((OUT / "runs").glob(f"{name}-s*")):
+        for folder in sorted((OUT / "training").glob(f"{name}-s*")):
             if folder.name[len(name):len(name) + 2] != "-s" or not folder.name[len(name) + 2:].isdigit():
                 continue
             rows = read_metrics(folder)
