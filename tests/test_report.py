@@ -530,3 +530,23 @@ def test_a_partly_run_study_names_the_training_seeds_it_misses(tmp_path):
                                           lambda c: {"V_avg": 15.0, "T_travel": 30.0, "J_acc": 0.3, "R_success": 0.9}),
                             tmp_path / "out2", profile=profile)
     assert complete["missing_seeds"] == [] and "Training seeds not yet" not in (tmp_path / "out2" / "report.md").read_text()
+
+
+def test_uamp_report_says_how_many_entries_and_training_seeds_a_partly_run_study_misses(tmp_path):
+    from typer.testing import CliRunner
+
+    from uamp.cli import app
+    from uamp.experiments.studies import STUDIES
+
+    study, profile = STUDIES["main"], PROFILES["paper"]
+    store = _store(tmp_path / "store", study, profile,
+                   lambda c: {"V_avg": 15.0, "T_travel": 30.0, "J_acc": 0.3, "R_success": 0.9})
+    gone = [c for c in study.cells(profile) if (c.method, c.scenario) == ("mvcm", "2lane")
+            or (c.method, c.scenario, c.seed) in {("uamp", "3lane", 0), ("ippo", "4lane", 2)}]
+    assert len(gone) == 3
+    for c in gone:
+        (cell_dir(store, c) / "result.json").unlink()
+    result = CliRunner().invoke(app, ["report", "main", "--profile", "paper", "--store", str(store),
+                                      "--out", str(tmp_path / "out")], env={"COLUMNS": "400"})
+    assert result.exit_code == 0, result.output
+    assert "(1 entry and 2 training seeds of the others not yet in the store)" in result.output

@@ -305,9 +305,14 @@ def report_cmd(
                         command=f"uamp grid run {name} --profile {profile_name} --store {store}")
     _print_table(st, data)
     console.print(f"report: {folder / 'report.md'} and {folder / 'report.html'}"
-                  + (f" ({len(data['missing'])} entries not yet in the store)" if data["missing"] else "")
-                  + (f" ({sum(len(s) for _, _, s in data['missing_seeds'])} training seeds of other entries not yet "
-                     "in the store)" if data["missing_seeds"] else ""))
+                  + _not_yet(len(data["missing"]), sum(len(s) for _, _, s in data["missing_seeds"])))
+
+
+def _not_yet(entries: int, seeds: int) -> str:
+    """What a partly run study's report still misses, for the line that names the report."""
+    parts = ([f"{entries} entr{'y' if entries == 1 else 'ies'}"] if entries else []) + (
+        [f"{seeds} training seed{'' if seeds == 1 else 's'}{' of the others' if entries else ''}"] if seeds else [])
+    return f" ({' and '.join(parts)} not yet in the store)" if parts else ""
 
 
 def claims_cmd(
