@@ -13,7 +13,9 @@ exported from the package (``uamp.train``, ``uamp.evaluate``)::
     table = uamp.evaluate(["ippo", "mvcm"], "3lane", episodes=20, checkpoint=run.checkpoint)
     print(table["ippo"]["R_success"], table["mvcm"]["R_success"])
 
-Bad input raises :class:`uamp.config.ConfigError` (or a :class:`uamp.algos.registry.MethodError`)
+In a script file, call them under ``if __name__ == "__main__":``: the rollout workers are
+spawned and import the main script again (an unguarded script is stopped at once, with that
+advice). Bad input raises :class:`uamp.config.ConfigError` (or a :class:`uamp.algos.registry.MethodError`)
 naming the setting and what is allowed, before any SUMO starts.
 """
 

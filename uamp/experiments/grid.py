@@ -64,7 +64,8 @@ from uamp.config import ConfigError, EnvConfig, from_dict, is_integer, to_dict
 from uamp.experiments.evaluate import run_episodes, summarize_behaviour
 from uamp.experiments.ray_backend import check_reachable, require_ray, run_cells_on_ray
 from uamp.experiments.train import TrainConfig, Trainer, read_metrics
-from uamp.experiments.workers import die_with_parent, start_ignoring_sigint
+from uamp.experiments.workers import (BOOTSTRAP_EXIT, MAIN_GUARD_HINT, die_with_parent, refuse_while_bootstrapping,
+                                      start_ignoring_sigint)
 from uamp.provenance import versions
 
 GRID_EVAL_SEED = 2**31 + 2_000_000
@@ -534,6 +535,7 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
     ``result.json`` does not read is not done: it runs again, and its status says why
     ('done (run again: ...)'). ``cells_at_once`` > 1 (local only): that many lanes, each a
     process taking the next cell in order (:func:`_run_lanes`); the hooks still run here."""
+    refuse_while_bootstrapping("a grid")
     check_backend(backend, address)
     BackendSettings(workers=workers, cells_at_once=cells_at_once, backend=backend, address=address)
     store = Path(store)
@@ -708,6 +710,8 @@ def _run_lanes(todo: list[Cell], store: Path, workers: int, lanes: int, ended: C
             except queue.Empty:
                 pass
             gone = [lane for lane, p in enumerate(procs) if p.exitcode is not None]
+            if any(procs[lane].exitcode == BOOTSTRAP_EXIT for lane in gone):
+                raise RuntimeError(f"a grid lane ended while it imported the main script: {MAIN_GUARD_HINT}")
             if len(gone) == len(procs) or any(lane in running for lane in gone):
                 with contextlib.suppress(queue.Empty):
                     while True:  # what a lane sent just before it ended

@@ -62,7 +62,7 @@ from uamp.env import features as F
 from uamp.experiments.evaluate import EpisodeResult, run_episodes, summarize_behaviour
 from uamp.experiments.intent import (IntentTrainConfig, accuracy, concat_datasets, fit_epochs,
                                      negative_log_likelihood)
-from uamp.experiments.workers import HANG_TIMEOUT_S, Task, WorkerPool
+from uamp.experiments.workers import HANG_TIMEOUT_S, Task, WorkerPool, refuse_while_bootstrapping
 from uamp.models.intent import PredictorConfig, feature_dim, load_predictor
 from uamp.models.intent_rows import rows_dataset
 from uamp.primitives import N_PRIMITIVES
@@ -178,6 +178,7 @@ def lock_run_folder(run_dir: Path) -> IO[str]:
     kill included). The file holds the owner's pid, for the message a second run gets:
     :class:`RunFolderBusy`. The lock file is not inherited by the rollout workers (they are
     spawned, and Python's files are close-on-exec), so a killed trainer's lock goes with it."""
+    refuse_while_bootstrapping(f"a training run in {run_dir}")
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     fh = open(run_dir / RUN_LOCK, "a+")  # not truncated: the owner's pid stays readable until we hold it

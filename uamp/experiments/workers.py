@@ -168,6 +168,27 @@ def die_with_parent(parent_pid: int | None) -> None:
             os._exit(1)
 
 
+BOOTSTRAP_EXIT = 78
+"""exit code of a spawned child that reached uamp's work while importing the main script
+(:func:`refuse_while_bootstrapping`): a parent that sees it stops at once instead of restarting"""
+
+MAIN_GUARD_HINT = ("a spawned process (a rollout worker or a grid lane) imports the main script again, so "
+                   "the script's top level ran in it: put the script's work under "
+                   "`if __name__ == \"__main__\":`")
+
+
+def refuse_while_bootstrapping(what: str) -> None:
+    """End this process with :data:`BOOTSTRAP_EXIT` if it is a spawned child still importing
+    the parent's main script (multiprocessing re-imports it in every spawned child). A script
+    that trains or runs a grid at its top level, with no ``__main__`` guard, would otherwise
+    train again in every worker: each would fail on the run folder's lock and be restarted
+    until the restarts ran out. ``what`` names the work, for the message on stderr."""
+    if getattr(mp.current_process(), "_inheriting", False):
+        print(f"uamp: {what} started in a process that was being spawned: {MAIN_GUARD_HINT}",
+              file=sys.stderr, flush=True)
+        os._exit(BOOTSTRAP_EXIT)
+
+
 def start_ignoring_sigint(process: BaseProcess) -> None:
     """Start ``process`` with SIGINT ignored from its first instruction. A spawned child runs
     multiprocessing's bootstrap (imports, unpickling) before its own code can ignore Ctrl-C, and a
@@ -177,6 +198,7 @@ def start_ignoring_sigint(process: BaseProcess) -> None:
     starter ignores SIGINT for the moment of the start; a Ctrl-C to the starter in those few
     milliseconds is lost. Off the main thread (where signal handlers cannot be set), or where the
     handler was not set from Python (it could not be put back), the child starts as before."""
+    refuse_while_bootstrapping(f"starting process {process.name}")
     if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is None:
         process.start()
         return
@@ -317,6 +339,15 @@ def _stop_workers(slots: list[_Slot]) -> None:
         _discard(slot)
 
 
+def _death_reason(exitcode: int | None) -> str:
+    """Why a worker ended, for a restart's message; :class:`WorkerError` at once if it ended
+    while importing the main script (:func:`refuse_while_bootstrapping`): every restart would too."""
+    if exitcode == BOOTSTRAP_EXIT:
+        raise WorkerError(f"a worker ended while it imported the main script ({_exit_reason(exitcode)}): "
+                          f"{MAIN_GUARD_HINT}")
+    return _exit_reason(exitcode)
+
+
 def _exit_reason(exitcode: int | None) -> str:
     if exitcode is None:
         return "did not exit after SIGKILL"
@@ -437,7 +468,7 @@ class WorkerPool:
                 if slot.conn in ready or slot.process.sentinel in ready:
                     if self._receive(slot, run) and slot.process.is_alive():
                         continue
-                    self._recover(slot, run, _exit_reason(_kill(slot)))
+                    self._recover(slot, run, _death_reason(_kill(slot)))
                 elif time.monotonic() - slot.last_heard_s >= self.hang_timeout_s:
                     self._recover(slot, run, f"sent nothing for {self.hang_timeout_s:g} s (hang_timeout_s)")
 
@@ -450,7 +481,7 @@ class WorkerPool:
             if slot.process is None:  # killed when an earlier run was aborted
                 self._start(slot)
             elif not slot.process.is_alive():  # died while idle
-                reason = _exit_reason(_kill(slot))
+                reason = _death_reason(_kill(slot))
                 _discard(slot)
                 self._count_death(run, f"idle worker {reason}")
                 self._start(slot)
