@@ -30,6 +30,7 @@ RUNS: dict[str, tuple[str, dict, dict]] = {
     "uamp-cf-crash-critic": ("uamp", {}, {"ucvl_crashes": False}),
     "uamp-col100": ("uamp", {"reward.collision": 100.0}, {}),
     "uamp-col100-cf-crash-critic": ("uamp", {"reward.collision": 100.0}, {"ucvl_crashes": False}),
+    "uamp-centred": ("uamp", {}, {"ucvl_target": "centred"}),  # the batch's mean gap taken out
     "no-ucvl": ("uamp-no-ucvl", {}, {}),
     "no-ucvl-col100": ("uamp-no-ucvl", {"reward.collision": 100.0}, {}),
 }
@@ -59,14 +60,16 @@ def train(name: str, seed: int, steps: int) -> None:
 
 
 def table() -> str:
-    lines = ["| run | method | collision penalty | crashed counterfactual worth | "
+    lines = ["| run | method | TD target | collision penalty | crashed counterfactual worth | "
              + " | ".join(f"{m // 1000}k: success / V_avg / gap" for m in MARKS) + " | ε (last 10k) |",
-             "|---|---|---|---|" + "---|" * len(MARKS) + "---|"]
+             "|---|---|---|---|---|" + "---|" * len(MARKS) + "---|"]
     for name, (method, env_kw, ppo_kw) in RUNS.items():
         for folder in sorted((OUT / "training").glob(f"{name}-s*")):
             if folder.name[len(name):len(name) + 2] != "-s" or not folder.name[len(name) + 2:].isdigit():
                 continue
-            rows = read_metrics(folder)
+            rows = read_metrics(folder) if (folder / "metrics.jsonl").exists() else []
+            if not rows:
+                continue
             cells = []
             for mark in MARKS:
                 near = [r for r in rows if abs(r["agent_steps"] - mark) < 5_000]
@@ -81,7 +84,9 @@ def table() -> str:
             col = env_kw.get("reward.collision", 20.0)
             worth = ("–" if method == "uamp-no-ucvl" else
                      "the critic's value" if ppo_kw.get("ucvl_crashes") is False else f"−{col:g} (terminal)")
-            lines.append(f"| {folder.name} | {method} | {col:g} | {worth} | " + " | ".join(cells) + f" | {eps} |")
+            target = "standard" if method == "uamp-no-ucvl" else ppo_kw.get("ucvl_target", "anchored")
+            lines.append(f"| {folder.name} | {method} | {target} | {col:g} | {worth} | " + " | ".join(cells)
+                         + f" | {eps} |")
     return "\n".join(lines)
 
 

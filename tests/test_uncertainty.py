@@ -18,7 +18,7 @@ from torch import Tensor
 from uamp.algos.ppo_core import compute_advantages_and_returns, gae_from_targets, standard_td_targets
 from uamp.uncertainty import (DEFAULT_ALPHA_PER_M, entropy_nats, epsilon, proximity_weights, robust_expectation,
                               robust_expectation_batch, sample_joint_intents, sampled_support,
-                              ucvl_target_anchored, ucvl_target_literal)
+                              ucvl_target_anchored, ucvl_target_centred, ucvl_target_literal)
 
 GAMMA = 0.9
 LN5 = math.log(5.0)
@@ -504,3 +504,25 @@ def test_batched_support_keeps_distinct_joint_intents_apart_for_many_slots():
     b[28] = 0
     nominal = sampled_support_batch(probs, mask, np.stack([a, b, a])[None])
     np.testing.assert_allclose(nominal, [[0.5, 0.5, 0.0]])
+
+
+def test_the_centred_target_takes_the_mean_gap_of_the_steps_it_enters_out_by_hand() -> None:
+    # Gaps: step 0 0.8 (as above); step 1 none; step 2: E_P = 0.2 + 0.6 + 1.5 = 2.3, min_Q moves 0.5
+    # from 3 to 1: 1.3, gap 1.0; step 3 is terminal, so its gap enters no target. Mean 0.9 over 0 and 2:
+    #   y0 = 1 + 0.9 (5 - (0.8 - 0.9)) = 5.59 ; y1 = 2 + 0.9 * 6 = 7.4 ; y2 = 0.5 + 0.9 (7 - 0.1) = 6.71 ; y3 = 3.
+    rewards = torch.tensor([1.0, 2.0, 0.5, 3.0], dtype=torch.float64)
+    next_values = torch.tensor([5.0, 6.0, 7.0, 1.0], dtype=torch.float64)
+    terminated = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64)
+    extras = ucvl_extras(cf_values=[[4.0, 8.0, 0.0], [0.0, 0.0, 0.0], [1.0, 2.0, 3.0], [0.0, 10.0, 0.0]],
+                         cf_probs=[[0.5, 0.5, 0.0], [0.0, 0.0, 0.0], [0.2, 0.3, 0.5], [0.5, 0.5, 0.0]],
+                         eps=[0.2, 0.7, 0.5, 0.4])
+    centred = ucvl_target_centred(rewards, next_values, terminated, GAMMA, extras)
+    torch.testing.assert_close(centred, torch.tensor([5.59, 7.4, 6.71, 3.0], dtype=torch.float64), rtol=0, atol=1e-12)
+    # against the anchored target: the same plus gamma * mean gap where a gap enters
+    anchored = ucvl_target_anchored(rewards, next_values, terminated, GAMMA, extras)
+    torch.testing.assert_close(centred - anchored, torch.tensor([0.81, 0.0, 0.81, 0.0], dtype=torch.float64),
+                               rtol=0, atol=1e-12)
+    # at eps = 0 it is the standard target
+    zero = dict(extras, eps=torch.zeros(4, dtype=torch.float64))
+    torch.testing.assert_close(ucvl_target_centred(rewards, next_values, terminated, GAMMA, zero),
+                               rewards + GAMMA * (1.0 - terminated) * next_values, rtol=0, atol=0)

@@ -82,6 +82,7 @@ __all__ = [
     "sampled_support",
     "sampled_support_batch",
     "ucvl_target_anchored",
+    "ucvl_target_centred",
     "ucvl_target_literal",
 ]
 
@@ -648,6 +649,27 @@ def ucvl_target_literal(rewards: Tensor, next_values: Tensor, terminated: Tensor
     nominal, gap, has_counterfactuals = _ucvl_parts(rewards, next_values, terminated, gamma, extras)
     robust = torch.where(has_counterfactuals, nominal - gap, next_values.to(torch.float64))  # [T, *B]
     return rewards + gamma * (1.0 - terminated) * robust.to(rewards.dtype)
+
+
+def ucvl_target_centred(rewards: Tensor, next_values: Tensor, terminated: Tensor, gamma: float,
+                        extras: Mapping[str, Tensor]) -> Tensor:
+    """A diagnostic, not the paper's: the anchored target with the batch's mean robustness gap
+    taken out, ``y = r + gamma (1 - d) (V(o_{t+1}) - (gap - mean gap))``.
+
+    The mean runs over the steps whose gap enters a target (counterfactuals, not terminal). The
+    anchored gap is also a cost per decision, paid until the trip ends (docs/design.md,
+    "Calibrated targets"); this form keeps where the gap is larger or smaller than on average
+    and drops that cost, so that a run tells the two effects apart
+    (docs/results/ucvl-stall-2lane/). A step whose gap is below the mean gets a target above the
+    standard one; at ``eps = 0`` every gap is 0, and this is the standard target.
+
+    Args and returns as :func:`ucvl_target_literal`.
+    """
+    _, gap, has = _ucvl_parts(rewards, next_values, terminated, gamma, extras)
+    enters = has & (terminated == 0)
+    if bool(enters.any()):
+        gap = torch.where(has, gap - gap[enters].mean(), gap)
+    return rewards + gamma * (1.0 - terminated) * (next_values - gap.to(next_values.dtype))
 
 
 def ucvl_target_anchored(rewards: Tensor, next_values: Tensor, terminated: Tensor, gamma: float,

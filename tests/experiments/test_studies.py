@@ -223,7 +223,7 @@ MALFORMED = [
      "my-study.yaml: invalid variants.lit.method='mvcm': a learned method (a rule-based one has no PPO settings)"),
     # refused at the profile (check_study), before anything runs
     (_study(methods=["mvcm", "lit"], variants=VARIANT),
-     "my-study.yaml: variants.lit.ppo.ucvl_target: invalid ppo.ucvl_target='literl': one of anchored, literal"),
+     "my-study.yaml: variants.lit.ppo.ucvl_target: invalid ppo.ucvl_target='literl': one of anchored, literal, centred"),
     (_study(conditions=[{"label": "A", "preset": "3lane"},
                         {"label": "B", "preset": "3lane", "overrides": {"density_vph": 800.0}}]),
      "my-study.yaml: conditions[1]: its cells would be reported as condition 'A' (they have all its overrides): give "
@@ -266,7 +266,7 @@ def test_a_condition_valid_alone_is_refused_at_a_profile_it_cannot_run_at(tmp_pa
     (["grid", "run", "nosuch.yaml"], "error: nosuch.yaml: no such file"),
     (["grid", "status", "studies/nosuch"], "error: studies/nosuch: no such file"),
     (["report", "nosuch"], "error: invalid study='nosuch': one of main, ablation, density, penetration, styles, demo, "
-                           "ucvl, ucvl-target, main-freeflow, ablation-freeflow, density-freeflow, penetration-freeflow, styles-freeflow, demo-freeflow, ucvl-freeflow, ucvl-target-freeflow, ucvl-check, ucvl-horizon, or the path of a study's YAML file"),
+                           "ucvl, ucvl-target, main-freeflow, ablation-freeflow, density-freeflow, penetration-freeflow, styles-freeflow, demo-freeflow, ucvl-freeflow, ucvl-target-freeflow, ucvl-check, ucvl-horizon, ucvl-centred, or the path of a study's YAML file"),
 ])
 def test_a_study_that_is_neither_built_in_nor_a_file_is_refused(tmp_path, monkeypatch, args, message):
     monkeypatch.chdir(tmp_path)
@@ -678,6 +678,21 @@ def test_ucvl_horizon_trains_only_its_shorter_discount_and_takes_the_rest_from_u
         assert replace(c.train, ppo=replace(c.train.ppo, gamma=0.99, gae_lambda=0.95)) == twin.train
         assert c.key() != twin.key()
         assert abs(c.train.ppo.gamma * c.train.ppo.gae_lambda - 0.99 * 0.95) < 0.001
+
+
+def test_ucvl_centred_trains_only_the_centred_target_and_takes_the_rest_from_the_ablation():
+    ablation = {c.key(): c for c in STUDIES["ablation"].cells(PROFILES["paper"])}
+    st = STUDIES["ucvl-centred"]
+    cells = st.cells(st.profile("paper"))
+    new = [c for c in cells if c.key() not in ablation]
+    assert sorted((c.scenario, c.method, c.train.ppo.ucvl_target, c.seed) for c in new) == \
+        [(lane, "uamp", "centred", s) for lane in ("2lane", "3lane") for s in (0, 1, 2)]
+    shared = {(c.scenario, c.method, c.seed) for c in cells if c.key() in ablation}
+    assert shared == {(lane, m, s) for lane in ("2lane", "3lane") for m in ("uamp", "uamp-no-ucvl") for s in (0, 1, 2)}
+    # the centred cell is UAMP's in every setting but the target
+    for c in new:
+        twin = next(a for a in ablation.values() if (a.scenario, a.method, a.seed) == (c.scenario, "uamp", c.seed))
+        assert replace(c.train, ppo=replace(c.train.ppo, ucvl_target="anchored")) == twin.train
 
 
 def test_the_secondary_conditions_no_other_study_shares_train_two_paper_seeds():

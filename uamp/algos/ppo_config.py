@@ -48,7 +48,8 @@ class PPOConfig:
     3lane but then fell from 1.0 to 0.8 held-out success by 600k steps, 128 stayed at 0.975)"""
     # -- the paper's method (variants with a learned predictor / UCVL) --
     ucvl_target: str = "anchored"
-    """UCVL TD target: 'anchored' (V(o_t+1) minus the robustness gap) or 'literal' (paper eq. 13)"""
+    """UCVL TD target: 'anchored' (V(o_t+1) minus the robustness gap), 'literal' (paper eq. 13) or 'centred'
+    (anchored with the batch's mean gap taken out: a diagnostic, not the paper's; docs/design.md)"""
     ucvl_samples: int = 16
     """joint HDV intents sampled per step for the calibrated target"""
     ucvl_support: str = "deviations"

@@ -48,10 +48,13 @@ from uamp.env import features as F
 from uamp.models.intent import hdv_mask, slot_distances_m
 from uamp.primitives import N_PRIMITIVES
 from uamp.uncertainty import (deviation_support_batch, epsilon, robust_expectation_batch, sample_joint_intents_batch,
-                              sampled_support_batch, ucvl_target_anchored, ucvl_target_literal)
+                              sampled_support_batch, ucvl_target_anchored, ucvl_target_centred,
+                              ucvl_target_literal)
 
-UCVL_TARGETS: dict[str, TDTarget] = {"anchored": ucvl_target_anchored, "literal": ucvl_target_literal}
-"""the calibrated TD targets by name: V(o') minus the robustness gap, or the paper's eq. 13 as printed"""
+UCVL_TARGETS: dict[str, TDTarget] = {"anchored": ucvl_target_anchored, "literal": ucvl_target_literal,
+                                     "centred": ucvl_target_centred}
+"""the calibrated TD targets by name: V(o') minus the robustness gap, the paper's eq. 13 as printed, or
+(a diagnostic, not the paper's) V(o') minus the gap's departure from the batch's mean gap"""
 
 UCVL_SUPPORTS: tuple[str, ...] = ("deviations", "samples")
 """the support of the nominal distribution: the mode, its single deviations and the samples; or the samples alone"""

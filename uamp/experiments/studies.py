@@ -58,8 +58,8 @@ CALIBRATED_STUDIES: tuple[str, ...] = ("main", "ablation", "density", "penetrati
 """the studies on the presets at the paper's operating point, in the paper's order (its five, then ours)"""
 BENCHMARK_STUDIES: tuple[str, ...] = ("bench-learn",)
 """studies that a benchmark command runs (``uamp bench learn``), each with a profile of its own"""
-CHECK_STUDIES: tuple[str, ...] = ("ucvl-check", "ucvl-horizon")
-"""studies of our own that put one claim to a test, each with a profile of its own"""
+CHECK_STUDIES: tuple[str, ...] = ("ucvl-check", "ucvl-horizon", "ucvl-centred")
+"""studies of our own that put one claim to a test"""
 BUILTIN_STUDIES: tuple[str, ...] = (*CALIBRATED_STUDIES, *(f"{name}-freeflow" for name in CALIBRATED_STUDIES),
                                     *BENCHMARK_STUDIES, *CHECK_STUDIES)
 """the studies in ``uamp/experiments/studies/``: the calibrated ones, then the same on wave 1's free-flow
