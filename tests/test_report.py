@@ -498,10 +498,11 @@ def test_the_budget_table_names_each_seed_whose_curve_had_not_flattened_with_the
     study = Study("flat", "Flat", (("3-Lane", "3lane", {}),), ("mvcm", "ippo"))
     profile = PROFILES["paper"]
     rising = [0.3, 0.4, 0.5, 0.6, 0.7, 0.8]  # k = 3: 0.40 before, 0.70 last
+    falling = [0.9, 0.9, 0.9, 0.8, 0.8, 0.8]  # 0.90 before, 0.80 last
     level = [0.9, 0.9, 0.91, 0.9, 0.92, 0.9]
 
     def curve(c):
-        ys = rising if c.seed == 1 else level
+        ys = {0: falling, 2: rising}.get(c.seed, level)
         return [{"agent_steps": 1000 * (i + 1), "eval_success": y, "av_trips": 200} for i, y in enumerate(ys)]
     store = _store(tmp_path / "store", study, profile,
                    lambda c: {"V_avg": 15.0, "T_travel": 30.0, "J_acc": 0.3, "R_success": 0.9}, curve)
@@ -510,7 +511,7 @@ def test_the_budget_table_names_each_seed_whose_curve_had_not_flattened_with_the
                        if t[0][:2] == ["Condition", "Method"] and "budget [agent steps]" in t[0]]
     by_method = {r[1]: r[header.index(next(h for h in header if h.startswith("curve flattened")))] for r in rows}
     n = len(profile.seeds)
-    assert by_method["IPPO"] == f"{n - 1}/{n} seeds (not: s1 0.40 → 0.70)"
+    assert n >= 3 and by_method["IPPO"] == f"{n - 2}/{n} seeds (not: s0 0.90 → 0.80, s2 0.40 → 0.70)"  # in seed order
     assert by_method["MVCM"] == "–"
 
 

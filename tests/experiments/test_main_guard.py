@@ -25,6 +25,14 @@ UNGUARDED = {
                  Cell.of("3lane", "keep", 0, SMALL, eval_episodes=1)]
         run_grid(cells, RUN, workers=1, cells_at_once=2)
     """,
+    # one cell after another: the first cell's rollout worker ends so, and the grid stops rather
+    # than fail each learned cell in turn
+    "grid-sequential": """
+        from uamp.experiments.grid import Cell, run_grid
+        cells = [Cell.of("3lane", "ippo", s, SMALL, steps=40, episodes_per_iteration=1, eval_episodes=1)
+                 for s in (0, 1)]
+        run_grid(cells, RUN, workers=1, cells_at_once=1)
+    """,
 }
 
 
@@ -39,6 +47,7 @@ def test_an_unguarded_script_stops_at_once_with_the_guard_to_add(what, small, tm
     assert HINT in out, out
     assert "restarting a worker" not in out, out  # no restarts: every one would import the script again
     assert "is in use by another run" not in out, out
+    assert "failed" not in out, out  # no cell is reported failed and skipped: the run stops
 
 
 def test_the_same_script_with_the_guard_runs(small, tmp_path):

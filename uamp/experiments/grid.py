@@ -64,8 +64,8 @@ from uamp.config import ConfigError, EnvConfig, from_dict, is_integer, to_dict
 from uamp.experiments.evaluate import run_episodes, summarize_behaviour
 from uamp.experiments.ray_backend import check_reachable, require_ray, run_cells_on_ray
 from uamp.experiments.train import TrainConfig, Trainer, read_metrics
-from uamp.experiments.workers import (BOOTSTRAP_EXIT, MAIN_GUARD_HINT, die_with_parent, refuse_while_bootstrapping,
-                                      start_ignoring_sigint)
+from uamp.experiments.workers import (BOOTSTRAP_EXIT, MAIN_GUARD_HINT, MainNotGuarded, die_with_parent,
+                                      refuse_while_bootstrapping, start_ignoring_sigint)
 from uamp.provenance import versions
 
 GRID_EVAL_SEED = 2**31 + 2_000_000
@@ -639,6 +639,8 @@ def _try_cell(cell_dict: Mapping[str, Any], store: str, workers: int, **hooks: A
         run_cell(cell_dict, store, workers, **hooks)
     except CellBusy as exc:
         return "busy", str(exc)
+    except MainNotGuarded:
+        raise  # every cell would end so: the grid stops
     except Exception as exc:  # noqa: BLE001 - one failing cell is reported; the others go on
         return "failed", f"{type(exc).__name__}: {exc}"
     return "done", ""
@@ -711,7 +713,7 @@ def _run_lanes(todo: list[Cell], store: Path, workers: int, lanes: int, ended: C
                 pass
             gone = [lane for lane, p in enumerate(procs) if p.exitcode is not None]
             if any(procs[lane].exitcode == BOOTSTRAP_EXIT for lane in gone):
-                raise RuntimeError(f"a grid lane ended while it imported the main script: {MAIN_GUARD_HINT}")
+                raise MainNotGuarded(f"a grid lane ended while it imported the main script: {MAIN_GUARD_HINT}")
             if len(gone) == len(procs) or any(lane in running for lane in gone):
                 with contextlib.suppress(queue.Empty):
                     while True:  # what a lane sent just before it ended

@@ -177,6 +177,11 @@ MAIN_GUARD_HINT = ("a spawned process (a rollout worker or a grid lane) imports 
                    "`if __name__ == \"__main__\":`")
 
 
+class MainNotGuarded(WorkerError):
+    """A spawned child ended while it imported the main script (:data:`BOOTSTRAP_EXIT`): every
+    restart would too, so the run stops, and a grid stops rather than fail each cell so."""
+
+
 def refuse_while_bootstrapping(what: str) -> None:
     """End this process with :data:`BOOTSTRAP_EXIT` if it is a spawned child still importing
     the parent's main script (multiprocessing re-imports it in every spawned child). A script
@@ -184,8 +189,8 @@ def refuse_while_bootstrapping(what: str) -> None:
     train again in every worker: each would fail on the run folder's lock and be restarted
     until the restarts ran out. ``what`` names the work, for the message on stderr."""
     if getattr(mp.current_process(), "_inheriting", False):
-        print(f"uamp: {what} started in a process that was being spawned: {MAIN_GUARD_HINT}",
-              file=sys.stderr, flush=True)
+        print(f"uamp: stopped {what} in a process still being spawned from {sys.argv[0] or 'the main script'}; "
+              f"{MAIN_GUARD_HINT}", file=sys.stderr, flush=True)
         os._exit(BOOTSTRAP_EXIT)
 
 
@@ -198,7 +203,7 @@ def start_ignoring_sigint(process: BaseProcess) -> None:
     starter ignores SIGINT for the moment of the start; a Ctrl-C to the starter in those few
     milliseconds is lost. Off the main thread (where signal handlers cannot be set), or where the
     handler was not set from Python (it could not be put back), the child starts as before."""
-    refuse_while_bootstrapping(f"starting process {process.name}")
+    refuse_while_bootstrapping(f"the start of process {process.name}")
     if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is None:
         process.start()
         return
@@ -343,8 +348,8 @@ def _death_reason(exitcode: int | None) -> str:
     """Why a worker ended, for a restart's message; :class:`WorkerError` at once if it ended
     while importing the main script (:func:`refuse_while_bootstrapping`): every restart would too."""
     if exitcode == BOOTSTRAP_EXIT:
-        raise WorkerError(f"a worker ended while it imported the main script ({_exit_reason(exitcode)}): "
-                          f"{MAIN_GUARD_HINT}")
+        raise MainNotGuarded(f"a worker ended while it imported the main script ({_exit_reason(exitcode)}): "
+                             f"{MAIN_GUARD_HINT}")
     return _exit_reason(exitcode)
 
 
