@@ -134,12 +134,22 @@ def test_grid_plan_prints_and_writes_the_figures(tmp_path):
     assert row["unrated"] == ["mvcm"]
     assert "no rate for mvcm" in " ".join(result.output.split())
     assert data["total"]["cells"] == len(cells) and data["total"]["done"] == 1
+    assert data["total"]["todo_wall_h"] == pytest.approx(data["total"]["todo_h"]) and "cells at once" not in result.output
+    # two lanes: the same cell time, half of it as wall time
+    result = CliRunner().invoke(app, ["grid", "plan", str(study), "--profile", "smoke", "--store", str(store),
+                                      "--cells-at-once", "2", "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    two = json.loads(out.read_text())["total"]
+    assert two["todo_h"] == pytest.approx(data["total"]["todo_h"]) and two["cells_at_once"] == 2
+    assert two["todo_wall_h"] == pytest.approx(sum(c.steps * 0.01 + 4.0 for c in others) / 3600 / 2)
+    assert f"with 2 cells at once about {two['todo_wall_h']:.2f} h of wall time" in " ".join(result.output.split())
 
 
 @pytest.mark.parametrize("args, message", [
     (["--rates-from", "{missing}"], "error: invalid --rates-from="),
     ([], "error: invalid --store="),  # no rates given and the store has no cells to take them from
     (["--profile", "nonesuch"], "profile"),
+    (["--cells-at-once", "0"], "error: invalid --cells-at-once=0: an integer >= 1"),
 ])
 def test_grid_plan_bad_input_is_one_clear_line(tmp_path, args, message):
     args = [a.format(missing=tmp_path / "nowhere") for a in args]

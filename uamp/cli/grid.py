@@ -235,12 +235,17 @@ class PlanSettings:
     rates_from: tuple[Path, ...] = ()
     """stores whose finished cells give each method's seconds per agent step (default --store); repeat
     for several"""
+    cells_at_once: int = 1
+    """lanes the grid will run (uamp grid run --cells-at-once): the wall time to do is the cell time over
+    this, when the rates were measured so many at a time"""
 
 
 def grid_plan(where: Settings, json_path: JsonOpt = None) -> None:
     """What the studies cost: cells, measured hours of those done, estimated hours of the rest."""
     p = where.build(PlanSettings)
     names, profile, store = list(p.studies), p.profile, p.store
+    if isinstance(p.cells_at_once, bool) or not isinstance(p.cells_at_once, int) or p.cells_at_once < 1:
+        raise ConfigError("cells_at_once", p.cells_at_once, "an integer >= 1")
     plans = []
     for name in names:
         st = study(name)
@@ -269,9 +274,12 @@ def grid_plan(where: Settings, json_path: JsonOpt = None) -> None:
     console.print(table)
     total_new, total_done = sum(r.new for r in rows), sum(r.done for r in rows)
     done_h, todo_h = sum(r.done_s for r in rows) / 3600, sum(r.todo_s for r in rows) / 3600
+    k = p.cells_at_once
     console.print(f"{total_new} distinct cells ({sum(r.new_learned for r in rows)} learned), {total_done} done in "
                   f"{done_h:.2f} h; {total_new - total_done} to do, about {todo_h:.2f} h more, one cell after "
-                  f"another at the rates of {', '.join(map(str, sources))}")
+                  f"another at the rates of {', '.join(map(str, sources))}"
+                  + (f"; with {k} cells at once about {todo_h / k:.2f} h of wall time, if those rates were "
+                     f"measured {k} at a time (a cell records its own wall time, longer beside others)" if k > 1 else ""))
     unrated = sorted({m for r in rows for m in r.unrated})
     if unrated:
         console.print(f"no rate for {', '.join(unrated)}: no finished cell of theirs in the rate stores, so their "
@@ -280,7 +288,8 @@ def grid_plan(where: Settings, json_path: JsonOpt = None) -> None:
         save_json(json_path, {"profile": profile, "store": str(store), "rates_from": [str(s) for s in sources],
                               "studies": [dataclasses.asdict(r) for r in rows],
                               "rates": {m: dataclasses.asdict(v) for m, v in sorted(rates.by_method.items())},
-                              "total": {"cells": total_new, "done": total_done, "done_h": done_h, "todo_h": todo_h}})
+                              "total": {"cells": total_new, "done": total_done, "done_h": done_h, "todo_h": todo_h,
+                                        "cells_at_once": k, "todo_wall_h": todo_h / k}})
 
 
 def report_cmd(
