@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import time
 from html.parser import HTMLParser
 
 import numpy as np
@@ -551,3 +552,14 @@ def test_uamp_report_says_how_many_entries_and_training_seeds_a_partly_run_study
                                       "--out", str(tmp_path / "out")], env={"COLUMNS": "400"})
     assert result.exit_code == 0, result.output
     assert "(1 entry and 2 training seeds of the others not yet in the store)" in result.output
+
+
+def test_a_report_rebuilt_from_the_same_store_is_the_same_files(tmp_path):
+    study, profile, store = _main_like(tmp_path)
+    write_report(study, store, tmp_path / "a", profile=profile)
+    time.sleep(1.1)  # a date written into a file would now differ: PDF dates have seconds
+    write_report(study, store, tmp_path / "b", profile=profile)
+    names = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*") if p.is_file())
+    assert any(n.suffix == ".pdf" for n in names)
+    for name in names:
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name

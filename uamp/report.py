@@ -421,8 +421,9 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
 
     def save(fig, name: str, caption: str) -> None:
         for ext in ("png", "pdf"):
-            write_atomic(fig_dir / f"{name}.{ext}", lambda tmp, ext=ext: fig.savefig(tmp, format=ext, dpi=130,
-                                                                                    bbox_inches="tight"))
+            # no creation date in the PDF: a report rebuilt from the same store is the same file
+            write_atomic(fig_dir / f"{name}.{ext}", lambda tmp, ext=ext: fig.savefig(
+                tmp, format=ext, dpi=130, bbox_inches="tight", metadata={"CreationDate": None} if ext == "pdf" else None))
         plt.close(fig)
         figs.append((caption, f"figures/{name}.png"))
 
