@@ -239,13 +239,15 @@ class PlanSettings:
     """lanes the grid will run (uamp grid run --cells-at-once): the wall time to do is the cell time over
     this, when the rates were measured so many at a time"""
 
+    def __post_init__(self) -> None:
+        if not (is_integer(self.cells_at_once) and self.cells_at_once >= 1):
+            raise ConfigError("cells_at_once", self.cells_at_once, "an integer >= 1")
+
 
 def grid_plan(where: Settings, json_path: JsonOpt = None) -> None:
     """What the studies cost: cells, measured hours of those done, estimated hours of the rest."""
     p = where.build(PlanSettings)
     names, profile, store = list(p.studies), p.profile, p.store
-    if isinstance(p.cells_at_once, bool) or not isinstance(p.cells_at_once, int) or p.cells_at_once < 1:
-        raise ConfigError("cells_at_once", p.cells_at_once, "an integer >= 1")
     plans = []
     for name in names:
         st = study(name)
