@@ -193,7 +193,7 @@ MALFORMED = [
     (_study(conditions=[{"label": "A", "preset": "5lane"}]),
      "my-study.yaml: conditions[0].preset: invalid scenario='5lane': one of 2lane, 3lane, 4lane, 2lane-freeflow, 3lane-freeflow, 4lane-freeflow"),
     (_study(conditions=[{"label": "A", "preset": "3lane", "overide": {}}]),
-     "my-study.yaml: conditions[0]: unknown key 'overide' (allowed: label, preset, overrides, seeds)"),
+     "my-study.yaml: conditions[0]: unknown key 'overide' (allowed: label, preset, overrides, seeds, steps)"),
     (_study(conditions=[{"label": False, "preset": "3lane"}]),
      "my-study.yaml: invalid conditions[0].label=False: a non-empty string (quote it if YAML reads it as a number or "
      "a yes/no)"),
@@ -214,6 +214,13 @@ MALFORMED = [
      "my-study.yaml: invalid conditions[0].seeds.paper=[0, 0]: a list of distinct integers from 0 to 2147483647"),
     (_study(conditions=[{"label": "A", "preset": "3lane", "seeds": {"papr": [0]}}]),
      "my-study.yaml: conditions[0].seeds.papr: unknown profile 'papr': one of smoke, demo, paper"),
+    (_study(conditions=[{"label": "A", "preset": "3lane"}, {"label": "B", "preset": "2lane",
+                                                            "steps": {"paper": 0}}]),
+     "my-study.yaml: invalid conditions[1].steps.paper=0: an integer >= 1"),
+    (_study(conditions=[{"label": "A", "preset": "3lane", "steps": {"paper": 1.5e5}}]),
+     "my-study.yaml: invalid conditions[0].steps.paper=150000.0: an integer >= 1"),
+    (_study(conditions=[{"label": "A", "preset": "3lane", "steps": {"papr": 600000}}]),
+     "my-study.yaml: conditions[0].steps.papr: unknown profile 'papr': one of smoke, demo, paper"),
     (_study(profiles={"quick": {"steps": 10, "seeds": [0], "eval_episodes": 1}}),
      "my-study.yaml: profiles.quick: missing field 'episodes_per_iteration'"),
     (_study(profiles={"smoke": {"steps": 10, "seeds": [0], "eval_episodes": 1, "episodes_per_iteration": 1}}),
@@ -266,7 +273,7 @@ def test_a_condition_valid_alone_is_refused_at_a_profile_it_cannot_run_at(tmp_pa
     (["grid", "run", "nosuch.yaml"], "error: nosuch.yaml: no such file"),
     (["grid", "status", "studies/nosuch"], "error: studies/nosuch: no such file"),
     (["report", "nosuch"], "error: invalid study='nosuch': one of main, ablation, density, penetration, styles, demo, "
-                           "ucvl, ucvl-target, main-freeflow, ablation-freeflow, density-freeflow, penetration-freeflow, styles-freeflow, demo-freeflow, ucvl-freeflow, ucvl-target-freeflow, ucvl-check, ucvl-horizon, ucvl-centred, or the path of a study's YAML file"),
+                           "ucvl, ucvl-target, main-freeflow, ablation-freeflow, density-freeflow, penetration-freeflow, styles-freeflow, demo-freeflow, ucvl-freeflow, ucvl-target-freeflow, ucvl-check, ucvl-horizon, ucvl-centred, budget-2lane, or the path of a study's YAML file"),
 ])
 def test_a_study_that_is_neither_built_in_nor_a_file_is_refused(tmp_path, monkeypatch, args, message):
     monkeypatch.chdir(tmp_path)
@@ -642,22 +649,25 @@ def test_the_calibrated_studies_share_the_cells_they_have_in_common(profile):
 
 def test_the_paper_profile_trains_the_benchmarks_and_checks_cells_once():
     # the paper profile has the learning benchmark's budget and held-out traffic, and the same in-training
-    # checks: every cell of `uamp bench learn` is one of main's, and ucvl-check's cells at seeds 0-2 are
-    # styles' Aggressive and density's High ones
+    # checks: every cell of `uamp bench learn` is one of main's but its 2-lane learned ones (main trains
+    # those twice as long), and ucvl-check's cells at seeds 0-2 are styles' Aggressive and density's High ones
     def keys(name: str, profile: str) -> dict[str, Cell]:
         st = STUDIES[name]
         return {c.key(): c for c in st.cells(st.profile(profile))}
 
     main, styles, density = keys("main", "paper"), keys("styles", "paper"), keys("density", "paper")
     bench = keys("bench-learn", "bench")
-    assert len(bench) == 3 * 4 + 3 * 2 * 3 and set(bench) <= set(main)
+    assert len(bench) == 3 * 4 + 3 * 2 * 3
+    assert sorted(c.label() for k, c in bench.items() if k not in main) == [
+        f"2lane/{m}/s{s}" for m in ("ippo", "rmappo") for s in (0, 1, 2)]
     check = keys("ucvl-check", "check")
     for label, study_keys in (("Aggressive", styles), ("High density", density)):
         st = STUDIES["ucvl-check"]
         shared = [c for c in check.values() if st.condition_of(c) == label and c.method in ("mvcm", "rmappo", "uamp")
                   and c.seed <= 2]
         assert len(shared) == 1 + 2 * 3 and {c.key() for c in shared} <= set(study_keys), label
-    assert all(c.steps == 300_000 and c.eval_seed == LEARN_EVAL_SEED for c in main.values() if c.learned)
+    assert all(c.steps == (600_000 if c.scenario == "2lane" else 300_000) and c.eval_seed == LEARN_EVAL_SEED
+               for c in main.values() if c.learned)
 
 
 def test_ucvl_horizon_trains_only_its_shorter_discount_and_takes_the_rest_from_ucvl_check():
@@ -713,6 +723,53 @@ def test_the_secondary_conditions_no_other_study_shares_train_two_paper_seeds():
     for name in ("main", "ablation", "density", "penetration", "styles"):
         learned |= {c.key() for c in STUDIES[name].cells(STUDIES[name].profile("paper")) if c.learned}
     assert len(learned) == 97 and len([k for k in learned if k in main]) == 3 * 5 * 3
+
+
+def test_two_lanes_train_twice_the_paper_budget_in_every_study_that_holds_them():
+    # docs/design.md, "Compute": 600k agent steps on 2 lanes at the paper profile, 300k elsewhere
+    budgets: dict[tuple[str, str], set[int]] = {}
+    for name in ("main", "ablation", "ucvl-centred", "density", "penetration", "styles"):
+        st = STUDIES[name]
+        for c in st.cells(st.profile("paper")):
+            if c.learned:
+                budgets.setdefault((name, c.scenario), set()).add(c.steps)
+    assert budgets == {**{(n, "2lane"): {600_000} for n in ("main", "ablation", "ucvl-centred")},
+                       **{(n, lane): {300_000} for n in ("main", "ablation") for lane in ("3lane", "4lane")},
+                       ("ucvl-centred", "3lane"): {300_000},
+                       **{(n, "3lane"): {300_000} for n in ("density", "penetration", "styles")}}
+    # other profiles keep their own budget on 2 lanes too
+    main = STUDIES["main"]
+    assert {c.steps for c in main.cells(PROFILES["smoke"]) if c.learned} == {PROFILES["smoke"].steps}
+    # the studies still share their 2-lane cells: the ablation's UAMP is the main table's
+    main_keys = {c.key() for c in main.cells(PROFILES["paper"])}
+    ablation = STUDIES["ablation"]
+    uamp_2lane = {c.key() for c in ablation.cells(ablation.profile("paper")) if c.scenario == "2lane"
+                  and c.method == "uamp"}
+    assert len(uamp_2lane) == 3 and uamp_2lane <= main_keys
+    # a condition's budget wins over the study's, which wins over the profile's
+    own = parse_study({"name": "own", "title": "t", "methods": ["mvcm", "ippo"], "steps": {"smoke": 2000},
+                       "conditions": [{"label": "A", "preset": "3lane", "steps": {"smoke": 3000}},
+                                      {"label": "B", "preset": "2lane"}]}, "own.yaml")
+    assert sorted((own.condition_of(c), c.method, c.steps) for c in own.cells(PROFILES["smoke"])) == [
+        ("A", "ippo", 3000), ("A", "mvcm", 3000), ("B", "ippo", 2000), ("B", "mvcm", 2000)]
+    assert own.budget("A", PROFILES["demo"]) == PROFILES["demo"].steps
+
+
+def test_budget_2lane_keeps_the_2_lane_cells_of_the_shorter_budget():
+    # the 300k cells of the main table and the ablation on 2 lanes, the ones trained before those
+    # studies went to 600k there: the same settings as main's 2-lane cells in all but the budget
+    st = STUDIES["budget-2lane"]
+    cells = st.cells(st.profile("paper"))
+    main = [c for c in STUDIES["main"].cells(PROFILES["paper"]) if c.scenario == "2lane"]
+    ablation = [c for c in STUDIES["ablation"].cells(STUDIES["ablation"].profile("paper")) if c.scenario == "2lane"]
+    twins = {c.key(): c for c in (*main, *ablation)}
+    assert len(cells) == len(twins) == 4 + 7 * 3
+    assert {c.key() for c in cells}.isdisjoint({c.key() for c in main if c.learned})
+    assert {c.key() for c in cells if not c.learned} == {c.key() for c in main if not c.learned}
+    for c in cells:
+        if c.learned:
+            assert c.steps == 300_000
+            assert replace(c, train=replace(c.train, total_steps=600_000)).key() in twins
 
 
 def test_a_condition_may_train_more_seeds_than_its_profile():

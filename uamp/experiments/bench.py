@@ -447,9 +447,10 @@ def learn_cells(settings: LearnBench, overrides: Mapping[str, Any] | None = None
         _PROFILE, steps=settings.steps, seeds=settings.seeds, eval_episodes=settings.eval_episodes,
         overrides={**_PROFILE.overrides, **overrides},
         episodes_per_iteration=episodes_per_iteration or _PROFILE.episodes_per_iteration)
+    # the options, not the study file, set budget and seeds
     st = dataclasses.replace(_STUDY, conditions=tuple(c for c in _STUDY.conditions if c[0] in settings.layouts),
                              methods=(*LEARN_REFERENCES, *settings.methods), steps={}, eval_seed={},
-                             condition_seeds={})  # the options, not the study file, set budget and seeds
+                             condition_seeds={}, condition_steps={})
     check_study(st, profile)
     return st, profile, st.cells(profile)
 

@@ -10,7 +10,8 @@ paper's studies are files in ``uamp/experiments/studies/`` (``main.yaml``,
     title: MVCM and UAMP on a short 3-lane road
     conditions:
       - {label: short, preset: 3lane, overrides: {length_m: 300.0, num_avs: 3},
-         seeds: {paper: [0, 1, 2, 3, 4]}}   # optional: this condition's training seeds at a profile
+         seeds: {paper: [0, 1, 2, 3, 4]},   # optional: this condition's training seeds at a profile
+         steps: {paper: 600000}}            # optional: this condition's training budget at a profile
     methods: [mvcm, uamp]
     steps: {paper: 300000}          # optional: another training budget at a profile
     eval_seed: {paper: 2149483648}  # optional: another held-out traffic seed at a profile
@@ -58,7 +59,7 @@ CALIBRATED_STUDIES: tuple[str, ...] = ("main", "ablation", "density", "penetrati
 """the studies on the presets at the paper's operating point, in the paper's order (its five, then ours)"""
 BENCHMARK_STUDIES: tuple[str, ...] = ("bench-learn",)
 """studies that a benchmark command runs (``uamp bench learn``), each with a profile of its own"""
-CHECK_STUDIES: tuple[str, ...] = ("ucvl-check", "ucvl-horizon", "ucvl-centred")
+CHECK_STUDIES: tuple[str, ...] = ("ucvl-check", "ucvl-horizon", "ucvl-centred", "budget-2lane")
 """studies of our own that put one claim to a test"""
 BUILTIN_STUDIES: tuple[str, ...] = (*CALIBRATED_STUDIES, *(f"{name}-freeflow" for name in CALIBRATED_STUDIES),
                                     *BENCHMARK_STUDIES, *CHECK_STUDIES)
@@ -72,7 +73,7 @@ DEFAULT_CURVE: tuple[int, int] = (TrainConfig.eval_every, TrainConfig.eval_episo
 """(every, episodes) of a cell's held-out checks during training unless its study's ``curve`` says otherwise"""
 PAPER_TABLES = ("main", "density", "styles")
 """the paper's printed tables a study can be shown beside (Table 1, Table 2, Table 3)"""
-CONDITION_FIELDS = ("label", "preset", "overrides", "seeds")
+CONDITION_FIELDS = ("label", "preset", "overrides", "seeds", "steps")
 VARIANT_FIELDS = ("method", "ppo", "name")
 PROFILE_FIELDS = ("steps", "seeds", "eval_episodes", "episodes_per_iteration", "overrides", "ppo", "eval_seed")
 MAX_SEED = 2**31 - 1
@@ -132,6 +133,9 @@ class Study:
     condition_seeds: dict[str, dict[str, tuple[int, ...]]] = field(default_factory=dict)
     """condition label -> profile name -> training seeds, where a condition trains more (or other)
     seeds than the profile's"""
+    condition_steps: dict[str, dict[str, int]] = field(default_factory=dict)
+    """condition label -> profile name -> training budget, where a condition trains longer (or
+    shorter) than the study's budget at that profile"""
     variants: dict[str, tuple[str, dict[str, Any], str]] = field(default_factory=dict)
     """row label -> (method, PPOConfig overrides, display name) for rows that are a method with other settings"""
     profiles: dict[str, Profile] = field(default_factory=dict)
@@ -156,9 +160,13 @@ class Study:
         """The training seeds of a learned row under ``condition`` at ``profile``."""
         return self.condition_seeds.get(condition, {}).get(profile.name, profile.seeds)
 
+    def budget(self, condition: str, profile: Profile) -> int:
+        """The training budget [agent steps] of a learned row under ``condition`` at ``profile``: the
+        condition's own, else the study's, else the profile's."""
+        return self.condition_steps.get(condition, {}).get(profile.name, self.steps.get(profile.name, profile.steps))
+
     def cells(self, profile: Profile) -> list[Cell]:
         out: list[Cell] = []
-        steps = self.steps.get(profile.name, profile.steps)
         eval_seed = self.eval_seed.get(profile.name, profile.eval_seed)
         for label, preset, overrides in self.conditions:
             for row in self.methods:
@@ -166,7 +174,7 @@ class Study:
                 cell_overrides = {**profile.overrides, **overrides}
                 seeds = self.seeds(label, profile) if method not in RULE_BASED_METHODS else (0,)
                 for seed in seeds:
-                    out.append(Cell.of(preset, method, seed, cell_overrides, steps=steps,
+                    out.append(Cell.of(preset, method, seed, cell_overrides, steps=self.budget(label, profile),
                                        episodes_per_iteration=profile.episodes_per_iteration,
                                        eval_episodes=profile.eval_episodes, eval_seed=eval_seed,
                                        ppo={**profile.ppo, **ppo},
@@ -272,7 +280,7 @@ def parse_study(data: Any, source: str) -> Study:
     _check_keys(data, "", STUDY_FIELDS, ("name", "title", "conditions", "methods"), source)
     name = _name(data["name"], "name", source)
     title = _text(data["title"], "title", source)
-    conditions, condition_seeds = _conditions(data["conditions"], source)
+    conditions, condition_seeds, condition_steps = _conditions(data["conditions"], source)
     profiles: dict[str, Profile] = {}
     for p, spec in _mapping(data.get("profiles", {}), "profiles", source).items():
         if p in PROFILES:
@@ -289,17 +297,18 @@ def parse_study(data: Any, source: str) -> Study:
     for p, n in _mapping(data.get("eval_seed", {}), "eval_seed", source).items():
         _known_profile(p, profiles, f"eval_seed.{p}", source)
         eval_seed[p] = _eval_seed(n, f"eval_seed.{p}", source)
-    for label, per_profile in condition_seeds.items():
-        where = f"conditions[{[c[0] for c in conditions].index(label)}].seeds"
-        for p in per_profile:
-            _known_profile(p, profiles, f"{where}.{p}", source)
+    for key, per_condition in (("seeds", condition_seeds), ("steps", condition_steps)):
+        for label, per_profile in per_condition.items():
+            where = f"conditions[{[c[0] for c in conditions].index(label)}].{key}"
+            for p in per_profile:
+                _known_profile(p, profiles, f"{where}.{p}", source)
     paper_table = data.get("paper_table", "")
     if paper_table not in ("", *PAPER_TABLES):
         raise StudyError.invalid(source, "paper_table", paper_table, f"one of {', '.join(PAPER_TABLES)}")
     ppo = dict(_mapping(data.get("ppo", {}), "ppo", source))
     _check_ppo(ppo, "ppo", source)
     return Study(name, title, conditions, methods, steps=steps, eval_seed=eval_seed, condition_seeds=condition_seeds,
-                 variants=variants, profiles=profiles,
+                 condition_steps=condition_steps, variants=variants, profiles=profiles,
                  source=source, paper_table=paper_table, curve=_curves(data.get("curve", {}), profiles, source),
                  ppo=ppo)
 
@@ -337,13 +346,15 @@ def _eval_seed(value: Any, where: str, source: str) -> int:
 
 
 def _conditions(value: Any, source: str) -> tuple[tuple[tuple[str, str, dict[str, Any]], ...],
-                                                  dict[str, dict[str, tuple[int, ...]]]]:
-    """The conditions, and the training seeds of those that name their own (label -> profile -> seeds)."""
+                                                  dict[str, dict[str, tuple[int, ...]]], dict[str, dict[str, int]]]:
+    """The conditions, the training seeds of those that name their own (label -> profile -> seeds),
+    and the budgets of those that name their own (label -> profile -> agent steps)."""
     if not isinstance(value, list) or not value:
         raise StudyError.invalid(source, "conditions", value, "a list of conditions, each "
                                                               "{label: ..., preset: ..., overrides: {...}}")
     out: list[tuple[str, str, dict[str, Any]]] = []
     seeds: dict[str, dict[str, tuple[int, ...]]] = {}
+    steps: dict[str, dict[str, int]] = {}
     for i, cond in enumerate(value):
         where = f"conditions[{i}]"
         _check_keys(cond, where, CONDITION_FIELDS, ("label", "preset"), source)
@@ -361,7 +372,10 @@ def _conditions(value: Any, source: str) -> tuple[tuple[tuple[str, str, dict[str
         if "seeds" in cond:
             seeds[label] = {p: _seed_list(s, f"{where}.seeds.{p}", source)
                             for p, s in _mapping(cond["seeds"], f"{where}.seeds", source).items()}
-    return tuple(out), seeds
+        if "steps" in cond:
+            steps[label] = {p: _count(n, f"{where}.steps.{p}", source)
+                            for p, n in _mapping(cond["steps"], f"{where}.steps", source).items()}
+    return tuple(out), seeds, steps
 
 
 def _variants(value: Any, source: str) -> dict[str, tuple[str, dict[str, Any], str]]:

@@ -3,7 +3,8 @@
 name: ablation
 title: "Ablation: UAMP and its two variants"
 conditions:
-  - {label: 2-Lane, preset: 2lane}
+  # the main table's 2-lane budget, so that its UAMP cells are the main table's
+  - {label: 2-Lane, preset: 2lane, steps: {paper: 600000}}
   # 5 training seeds on 3 lanes at the paper profile: the ablation's comparison with the most power
   - {label: 3-Lane, preset: 3lane, seeds: {paper: [0, 1, 2, 3, 4]}}
   - {label: 4-Lane, preset: 4lane}

@@ -3,7 +3,10 @@ name: main
 title: Performance comparison of different methods under varying traffic scenarios
 paper_table: main
 conditions:
-  - {label: 2-Lane, preset: 2lane}
+  # 600k agent steps on 2 lanes at the paper profile: at 300k most learned curves were still rising
+  # there (8 of 15 seeds), and rMAPPO's seed 0 trained to 600k went from 0.875 to 0.98 held-out
+  # success (docs/design.md, "Compute"); 3 and 4 lanes had flattened at 300k
+  - {label: 2-Lane, preset: 2lane, steps: {paper: 600000}}
   - {label: 3-Lane, preset: 3lane}
   - {label: 4-Lane, preset: 4lane}
 # keep, max-speed and safe-follow: the reference policies (cheap rule-based cells), beside MVCM

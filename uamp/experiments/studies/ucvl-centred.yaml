@@ -8,7 +8,8 @@
 name: ucvl-centred
 title: "UCVL without its time penalty: UAMP, UAMP with the centred gap, UAMP w/o UCVL"
 conditions:
-  - {label: 2-Lane, preset: 2lane}
+  # the ablation's 2-lane budget, so that its cells are this study's
+  - {label: 2-Lane, preset: 2lane, steps: {paper: 600000}}
   - {label: 3-Lane, preset: 3lane}
 methods: [uamp, uamp-centred, uamp-no-ucvl]
 variants:
