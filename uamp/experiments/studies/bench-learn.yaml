@@ -18,5 +18,6 @@ profiles:
   bench: {steps: 300000, seeds: [0, 1, 2], eval_episodes: 20, episodes_per_iteration: 8, eval_seed: 2148483648}
 curve:
   # the paper profile's held-out checks (20 episodes every 20 iterations): with the budget and the
-  # held-out traffic, the learned cells are the main study's own at the paper profile
+  # held-out traffic, the learned cells are the main study's own at the paper profile on 3 and 4
+  # lanes, and budget-2lane's on 2 (where main trains 600k)
   bench: {every: 20, episodes: 20}
