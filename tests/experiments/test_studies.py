@@ -660,6 +660,7 @@ def test_the_paper_profile_trains_the_benchmarks_and_checks_cells_once():
     assert len(bench) == 3 * 4 + 3 * 2 * 3
     assert sorted(c.label() for k, c in bench.items() if k not in main) == [
         f"2lane/{m}/s{s}" for m in ("ippo", "rmappo") for s in (0, 1, 2)]
+    assert set(bench) <= set(main) | set(keys("budget-2lane", "paper"))
     check = keys("ucvl-check", "check")
     for label, study_keys in (("Aggressive", styles), ("High density", density)):
         st = STUDIES["ucvl-check"]
