@@ -3,7 +3,7 @@
 # training (a cell not yet in the store is named in its report, and each claim row names the cells
 # it misses): docs/results/{main,ablation,density,penetration,styles}-paper/ and docs/results/claims.md.
 #   scripts/paper-reports.sh [STORE]   (default docs/results/paper-store)
-# To train what the store still misses first (about 16 hours of 2 cores from empty, with ucvl-centred;
+# To train what the store still misses first (about 17 hours of 2 cores from empty, with ucvl-centred;
 # resumable):
 #   ./run uamp grid run main ablation density styles penetration ucvl-centred --profile paper \
 #       --store docs/results/paper-store --workers 1 --cells-at-once 2

@@ -650,7 +650,8 @@ def test_the_calibrated_studies_share_the_cells_they_have_in_common(profile):
 def test_the_paper_profile_trains_the_benchmarks_and_checks_cells_once():
     # the paper profile has the learning benchmark's budget and held-out traffic, and the same in-training
     # checks: every cell of `uamp bench learn` is one of main's but its 2-lane learned ones (main trains
-    # those twice as long), and ucvl-check's cells at seeds 0-2 are styles' Aggressive and density's High ones
+    # those twice as long), and ucvl-check's cells at seeds 0-2 are styles' Aggressive ones, and density's
+    # High ones but the learned (density trains those twice as long)
     def keys(name: str, profile: str) -> dict[str, Cell]:
         st = STUDIES[name]
         return {c.key(): c for c in st.cells(st.profile(profile))}
@@ -662,11 +663,12 @@ def test_the_paper_profile_trains_the_benchmarks_and_checks_cells_once():
         f"2lane/{m}/s{s}" for m in ("ippo", "rmappo") for s in (0, 1, 2)]
     assert set(bench) <= set(main) | set(keys("budget-2lane", "paper"))
     check = keys("ucvl-check", "check")
-    for label, study_keys in (("Aggressive", styles), ("High density", density)):
-        st = STUDIES["ucvl-check"]
+    st = STUDIES["ucvl-check"]
+    for label, study_keys, learned in (("Aggressive", styles, 2 * 3), ("High density", density, 0)):
         shared = [c for c in check.values() if st.condition_of(c) == label and c.method in ("mvcm", "rmappo", "uamp")
                   and c.seed <= 2]
-        assert len(shared) == 1 + 2 * 3 and {c.key() for c in shared} <= set(study_keys), label
+        assert len(shared) == 1 + 2 * 3, label
+        assert sum(c.key() in study_keys for c in shared) == 1 + learned, label
     assert all(c.steps == (600_000 if c.scenario == "2lane" else 300_000) and c.eval_seed == LEARN_EVAL_SEED
                for c in main.values() if c.learned)
 
@@ -727,7 +729,8 @@ def test_the_secondary_conditions_no_other_study_shares_train_two_paper_seeds():
 
 
 def test_two_lanes_train_twice_the_paper_budget_in_every_study_that_holds_them():
-    # docs/design.md, "Compute": 600k agent steps on 2 lanes at the paper profile, 300k elsewhere
+    # docs/design.md, "Compute": 600k agent steps on 2 lanes and at High density at the paper
+    # profile, 300k elsewhere
     budgets: dict[tuple[str, str], set[int]] = {}
     for name in ("main", "ablation", "ucvl-centred", "density", "penetration", "styles"):
         st = STUDIES[name]
@@ -736,8 +739,10 @@ def test_two_lanes_train_twice_the_paper_budget_in_every_study_that_holds_them()
                 budgets.setdefault((name, c.scenario), set()).add(c.steps)
     assert budgets == {**{(n, "2lane"): {600_000} for n in ("main", "ablation", "ucvl-centred")},
                        **{(n, lane): {300_000} for n in ("main", "ablation") for lane in ("3lane", "4lane")},
-                       ("ucvl-centred", "3lane"): {300_000},
-                       **{(n, "3lane"): {300_000} for n in ("density", "penetration", "styles")}}
+                       ("ucvl-centred", "3lane"): {300_000}, ("density", "3lane"): {300_000, 600_000},
+                       **{(n, "3lane"): {300_000} for n in ("penetration", "styles")}}
+    density = STUDIES["density"]
+    assert {density.condition_of(c) for c in density.cells(PROFILES["paper"]) if c.steps == 600_000} == {"High"}
     # other profiles keep their own budget on 2 lanes too
     main = STUDIES["main"]
     assert {c.steps for c in main.cells(PROFILES["smoke"]) if c.learned} == {PROFILES["smoke"].steps}

@@ -9,7 +9,9 @@ conditions:
   # The conditions shared with other studies keep the main table's (and ucvl-check's) seeds.
   - {label: Low, preset: 3lane, overrides: {density_vph: 800.0}, seeds: {paper: [0, 1]}}
   - {label: Medium, preset: 3lane, overrides: {density_vph: 1200.0}}
-  - {label: High, preset: 3lane, overrides: {density_vph: 1600.0}}
+  # 600k agent steps at High: at 300k two of rMAPPO's three seeds were still rising (by 0.13 and
+  # 0.15 held-out success) and one of UAMP's, as on 2 lanes (docs/design.md, "Compute")
+  - {label: High, preset: 3lane, overrides: {density_vph: 1600.0}, steps: {paper: 600000}}
 # keep, max-speed and safe-follow: the reference policies (cheap rule-based cells), beside MVCM
 methods: [mvcm, keep, max-speed, safe-follow, rmappo, uamp]
 curve:
