@@ -153,6 +153,46 @@ def test_a_partial_store_is_measured_on_the_seeds_it_has_and_says_which_cells_ar
     assert rows[0].note == "missing in main / 2-Lane: UAMP (1 of 3 cells)" and rows[0].verdict == CONFIRMED
 
 
+def test_a_gap_change_compares_the_size_of_two_conditions_gaps_resampled_apart(tmp_path):
+    # 3-Lane: UAMP 4 decisions quicker than rMAPPO on episode 0 and 6 on episode 1 of every seed (mean gap -5);
+    # 2-Lane (EPISODES): 10 quicker on every pair. So the gap shrinks from 10 to 5, |-5| - |-10| = -5, and as every
+    # resample of 2-Lane's gaps is exactly -10 and every one of 3-Lane's lies in [-6, -4], the interval lies in
+    # [-6, -4]: below 0.
+    lane3 = {"rmappo": EPISODES["rmappo"], "uamp": {
+        s: tuple({**ep, "T_travel": ep["T_travel"] - d} for ep, d in zip(EPISODES["rmappo"][s], (4.0, 6.0)))
+        for s in (0, 1, 2)}}
+    store = _store(_store(tmp_path / "store"), lane3, condition="3-Lane")
+
+    def gap(id_: str, paper: str, to: str) -> Claim:
+        return Claim(id_, id_, "§4.4", "gap_change", paper, study="main", condition="2-Lane", to=to,
+                     metric="T_travel", methods=("uamp", "rmappo"), profile="paper")
+
+    rows = {r.claim.id: r for r in judge([gap("smaller", "smaller", "3-Lane"), gap("larger", "larger", "3-Lane"),
+                                          gap("elsewhere", "smaller", "4-Lane")], store, resamples=2000)}
+    got = rows["smaller"].measure
+    assert got.value == pytest.approx(-5.0) and got.pairs == 12
+    assert -6.0 - 1e-9 <= got.low < got.value < got.high <= -4.0 + 1e-9
+    assert rows["smaller"].verdict == CONFIRMED and rows["larger"].verdict == REFUTED
+    assert rows["smaller"].paper_inside is None  # 'smaller' is no number
+    assert rows["elsewhere"].verdict == NOT_MEASURED
+    assert rows["elsewhere"].note == "missing in main / 4-Lane: UAMP (3 of 3 cells), rMAPPO (3 of 3 cells)"
+
+
+def test_the_gap_change_interval_resamples_each_side_on_its_own():
+    from uamp.metrics import gap_change_bootstrap_ci95
+
+    nan = float("nan")
+    # constant sides: every resample gives the same sizes, 4 - 10
+    assert gap_change_bootstrap_ci95([-10.0, -10.0], [-4.0, -4.0, nan], resamples=300) == (-6.0, -6.0, -6.0)
+    # sizes, not signed values: a gap of +3 after one of -5 is smaller, 3 - 5
+    assert gap_change_bootstrap_ci95([-5.0], [3.0]) == (-2.0, -2.0, -2.0)
+    # before [0, 2] has resampled means 0, 1 or 2 (weights 1/4, 1/2, 1/4), after is 1: the change 1 - |m|
+    # is 1, 0 or -1; its 2.5% and 97.5% quantiles are -1 and +1
+    value, low, high = gap_change_bootstrap_ci95([0.0, 2.0], [1.0], resamples=4000)
+    assert (value, low, high) == (0.0, -1.0, 1.0)
+    assert all(v != v for v in gap_change_bootstrap_ci95([], [1.0, 2.0]))
+
+
 def test_the_verdict_rules():
     assert verdict(-1, -0.3, -0.1) == CONFIRMED and verdict(+1, 0.1, 0.3) == CONFIRMED
     assert verdict(-1, 0.1, 0.3) == REFUTED and verdict(+1, -0.3, -0.1) == REFUTED
@@ -169,7 +209,8 @@ def test_the_claims_file_names_existing_studies_conditions_methods_and_metrics()
             continue
         for name in (c.study, f"{c.study}-freeflow"):  # measured on either traffic
             data = yaml.safe_load((STUDY_FILES / f"{name}.yaml").read_text())  # read here, not by the loader
-            assert c.condition in [cond["label"] for cond in data["conditions"]], (c.id, name)
+            labels = [cond["label"] for cond in data["conditions"]]
+            assert c.condition in labels and (c.kind != "gap_change" or c.to in set(labels) - {c.condition}), c.id
             assert set(c.methods) <= set(data["methods"]), (c.id, name)
         assert c.metric in T1_COLUMNS and c.profile in yaml.safe_load((STUDY_FILES / "profiles.yaml").read_text())
         assert len(c.methods) == (1 if c.kind == "level" else 2)
@@ -274,12 +315,16 @@ def test_the_command_writes_the_table_and_its_json_with_store_profile_and_comman
     assert len(rows) == len(load_claims().claims) and data["profile"] == "paper"
     assert rows["rl-2lane-ttravel-rmappo"]["verdict"] == CONFIRMED  # the synthetic 2-Lane cells above
     assert rows["rl-3lane-ttravel-rmappo"]["verdict"] == NOT_MEASURED and rows["rl-vavg-comparable"]["verdict"] == NOT_TESTED
+    claim_lines = [line for line in md.splitlines() if line.startswith("| `") and line.count("`") >= 2]
+    rows_md = [line for line in claim_lines if line.split("`")[1] in rows]
+    assert len(rows_md) == len(rows) and all(line.count("|") == 11 for line in rows_md)  # 10 cells, no stray pipe
     line = next(line for line in md.splitlines() if line.startswith("| `rl-2lane-ttravel-rmappo`"))
     assert "| -34.8% | -24.8% [" in line and "| **confirmed** | no | 6 |" in line
     assert "confirmed" in result.output and str(out) in result.output
 
 
-@pytest.mark.parametrize("case", ["no store", "unknown study", "unknown condition", "unknown traffic", "json is a folder"])
+@pytest.mark.parametrize("case", ["no store", "unknown study", "unknown condition", "unknown traffic", "json is a folder",
+                                  "gap to itself", "gap without a direction", "ordering with a to"])
 def test_bad_input_is_one_line_naming_it_and_writes_nothing(tmp_path, case):
     store = _store(tmp_path / "store")
     out = tmp_path / "claims.md"
@@ -289,8 +334,17 @@ def test_bad_input_is_one_line_naming_it_and_writes_nothing(tmp_path, case):
     expected = {"no store": "invalid --store=", "unknown study": "invalid claims[0].study='mian': one of main,",
                 "unknown condition": "invalid claims[0].condition='5-Lane': a condition of study main: 2-Lane, 3-Lane",
                 "unknown traffic": "invalid --traffic='jam': calibrated or freeflow",
-                "json is a folder": "claims.json: it is a directory"}[case]
-    if case == "no store":
+                "json is a folder": "claims.json: it is a directory",
+                "gap to itself": "invalid claims[0].to='2-Lane': another condition of study main: 3-Lane, 4-Lane",
+                "gap without a direction": "invalid claims[0].paper='shrinks': smaller or larger",
+                "ordering with a to": "claims[0].to: only a gap_change compares two conditions"}[case]
+    if case.startswith("gap") or case == "ordering with a to":
+        claim.update({"to": "2-Lane" if case == "gap to itself" else "3-Lane"})
+        if case != "ordering with a to":
+            claim.update({"kind": "gap_change", "paper": "smaller" if case == "gap to itself" else "shrinks"})
+        (tmp_path / "bad.yaml").write_text(yaml.safe_dump({"claims": [claim]}))
+        args += ["--claims", str(tmp_path / "bad.yaml")]
+    elif case == "no store":
         args[2] = str(tmp_path / "nowhere")
     elif case in ("unknown study", "unknown condition"):
         claim.update({"study": "mian"} if case == "unknown study" else {"condition": "5-Lane"})

@@ -12,6 +12,10 @@ percentile-bootstrap 95% interval over the (seed, episode) pairs. The verdicts (
   holds 0; for a percentage, and an ordering with the table's numbers, the row also says whether
   the paper's value lies in our interval;
 - a level is confirmed when the paper's value lies in our interval, refuted when not;
+- a gap change (the paper's "the gap between A and B becomes smaller from condition C to D") is
+  ``|gap at D| - |gap at C|``, each gap the mean paired A - B of its condition; the two conditions
+  are different traffic, so their gaps are resampled independently
+  (:func:`uamp.metrics.gap_change_bootstrap_ci95`), and the verdict is the percentage's;
 - *not measured* when the store lacks the cells (named), *not tested* for a claim no paired
   interval can settle (the file says why).
 
@@ -34,13 +38,17 @@ from uamp.atomic import atomic_path, jsonable
 from uamp.config import ConfigError
 from uamp.experiments.grid import METRICS, load_results
 from uamp.experiments.studies import CALIBRATED_STUDIES, STUDIES, Study, StudyError, read_yaml
-from uamp.metrics import BOOTSTRAP_RESAMPLES, bootstrap_ci95, paired_bootstrap_ci95, paired_relative_bootstrap_ci95
+from uamp.metrics import (BOOTSTRAP_RESAMPLES, bootstrap_ci95, gap_change_bootstrap_ci95, paired_bootstrap_ci95,
+                          paired_relative_bootstrap_ci95)
 from uamp.report import (FORMATS, HIGHER_IS_BETTER, PAIRED_SEED, Block, Entry, Heading, Para, Table, collect,
                          paired_episodes, paper_name, to_markdown)
 
-KINDS = ("relative_change", "ordering", "level", "untested")
-"""what a claim says: (A - B) / B in %, A better than B, A's value, or nothing a paired interval settles"""
-METHODS_OF_KIND = {"relative_change": 2, "ordering": 2, "level": 1}
+KINDS = ("relative_change", "ordering", "level", "gap_change", "untested")
+"""what a claim says: (A - B) / B in %, A better than B, A's value, the gap A - B smaller (or larger) in
+another condition, or nothing an interval settles"""
+METHODS_OF_KIND = {"relative_change": 2, "ordering": 2, "level": 1, "gap_change": 2}
+GAP_CHANGES = {"smaller": -1, "larger": 1}
+"""a gap change's paper value -> the sign it gives |gap at `to`| - |gap at `condition`|"""
 INCONSISTENCY_VERDICTS = ("consistent", "rounding", "inconsistent", "unsupported", "doubtful")
 TRAFFIC: dict[str, str] = {"calibrated": "", "freeflow": "-freeflow"}
 """traffic -> suffix of the studies measured: the paper's operating point, or wave 1's free-flow twins"""
@@ -56,7 +64,8 @@ TRAFFIC_NOTES: dict[str, str] = {
 CONFIRMED, REFUTED, INCONCLUSIVE = "confirmed", "refuted", "inconclusive at this power"
 NOT_MEASURED, NOT_TESTED = "not measured yet", "not tested"
 VERDICTS = (CONFIRMED, REFUTED, INCONCLUSIVE, NOT_MEASURED, NOT_TESTED)
-CLAIM_FIELDS = ("id", "text", "where", "kind", "paper", "study", "condition", "metric", "methods", "profile", "reason")
+CLAIM_FIELDS = ("id", "text", "where", "kind", "paper", "study", "condition", "to", "metric", "methods", "profile",
+                "reason")
 INCONSISTENCY_FIELDS = ("id", "what", "where", "arithmetic", "finding", "verdict", "claim")
 
 
@@ -87,9 +96,11 @@ class Claim:
     kind: str
     paper: float | str | tuple[float, float]
     """relative_change: the text's signed percentage; ordering: the table's (A, B) or 'qualitative';
-    level: the table's value"""
+    level: the table's value; gap_change: smaller or larger"""
     study: str = ""
     condition: str = ""
+    to: str = ""
+    """a gap change's second condition (the gap at ``condition`` against the gap here)"""
     metric: str = ""
     methods: tuple[str, ...] = ()
     """(A, B); a level's (A,)"""
@@ -100,7 +111,10 @@ class Claim:
     @property
     def side(self) -> int:
         """The sign the paper gives our statistic: of (A - B) / B for a percentage, of A - B for an
-        ordering (+1 where higher is better); 0 for a level."""
+        ordering (+1 where higher is better), of |gap at to| - |gap at condition| for a gap change
+        (-1: it shrinks); 0 for a level."""
+        if self.kind == "gap_change":
+            return GAP_CHANGES[str(self.paper)]
         if self.kind == "relative_change":
             return 1 if float(self.paper) > 0 else -1  # type: ignore[arg-type]
         if self.kind == "ordering":
@@ -222,8 +236,12 @@ def _claim(value: Any, where: str, profile: str, source: str) -> Claim:
         _fields(c, where, CLAIM_FIELDS, ("reason",), source)
         return Claim(c["id"], c["text"], c["where"], kind, str(c.get("paper", "qualitative")), reason=c["reason"])
     _fields(c, where, CLAIM_FIELDS, ("study", "condition", "metric"), source)
+    if kind == "gap_change":
+        _fields(c, where, CLAIM_FIELDS, ("to",), source)
+    elif "to" in c:
+        raise StudyError(source, f"{where}.to", "only a gap_change compares two conditions")
     claim = Claim(c["id"], c["text"], c["where"], kind, _paper(c.get("paper"), kind, f"{where}.paper", source),
-                  study=c["study"], condition=c["condition"], metric=c["metric"],
+                  study=c["study"], condition=c["condition"], to=c.get("to", ""), metric=c["metric"],
                   methods=tuple(c.get("methods") or ()), profile=c.get("profile", profile))
     check_claim(claim, STUDIES[claim.study] if claim.study in CALIBRATED_STUDIES else None, where, source)
     return claim
@@ -233,6 +251,10 @@ def _paper(value: Any, kind: str, where: str, source: str) -> float | str | tupl
     def number(x: Any) -> bool:
         return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
+    if kind == "gap_change":
+        if value in GAP_CHANGES:
+            return value
+        raise StudyError.invalid(source, where, value, " or ".join(GAP_CHANGES))
     if kind == "ordering":
         if value == "qualitative":
             return value
@@ -253,6 +275,9 @@ def check_claim(claim: Claim, st: Study | None, where: str, source: str) -> None
     if claim.condition not in labels:
         raise StudyError.invalid(source, f"{where}.condition", claim.condition,
                                  f"a condition of study {st.name}: {', '.join(labels)}")
+    if claim.kind == "gap_change" and (claim.to not in labels or claim.to == claim.condition):
+        raise StudyError.invalid(source, f"{where}.to", claim.to, f"another condition of study {st.name}: "
+                                 f"{', '.join(x for x in labels if x != claim.condition)}")
     if claim.metric not in METRICS:
         raise StudyError.invalid(source, f"{where}.metric", claim.metric, f"one of {', '.join(METRICS)}")
     n = METHODS_OF_KIND[claim.kind]
@@ -293,10 +318,20 @@ def measure(claim: Claim, table: Mapping[tuple[str, str], Entry], *, resamples: 
             seed: int = PAIRED_SEED) -> Measure | None:
     """Our value of the claim's statistic on the entries of ``table`` (the study's
     :func:`uamp.report.collect`): None without an entry of each method or a pair with a value."""
+    m = claim.metric
+    if claim.kind == "gap_change":
+        gaps = []
+        for condition in (claim.condition, claim.to):
+            a_b = [table.get((condition, x)) for x in claim.methods]
+            if any(e is None for e in a_b):
+                return None
+            gaps.append(np.array([x[m] - y[m] for x, y in paired_episodes(a_b[0], a_b[1])], dtype=np.float64))
+        value, low, high = gap_change_bootstrap_ci95(gaps[0], gaps[1], resamples=resamples, seed=seed)
+        n = int(sum(np.sum(~np.isnan(g)) for g in gaps))
+        return Measure(value, low, high, n) if not math.isnan(value) else None
     entries = [table.get((claim.condition, m)) for m in claim.methods]
     if any(e is None for e in entries):
         return None
-    m = claim.metric
     if claim.kind == "level":
         (e,) = entries
         a = np.array([ep[m] for s in sorted(e.episodes) for _, ep in sorted(e.episodes[s].items())])
@@ -358,12 +393,16 @@ def judge(claims: Sequence[Claim], store: Path, *, traffic: str = "calibrated", 
 def _missing_text(st: Study, claim: Claim, cells: Sequence[tuple[str, str, bool]]) -> str:
     """``missing in main / 2-Lane: rMAPPO (3 of 3 cells), UAMP (1 of 3 cells)``, or '' when the
     store holds every cell of the claim; ``cells`` are the study's (condition, row, done)."""
-    parts = []
-    for m in claim.methods:
-        mine = [done for label, row, done in cells if label == claim.condition and row == m]
-        if not all(mine):
-            parts.append(f"{paper_name(m, st)} ({mine.count(False)} of {len(mine)} cells)")
-    return f"missing in {st.name} / {claim.condition}: {', '.join(parts)}" if parts else ""
+    texts = []
+    for condition in (claim.condition, claim.to) if claim.to else (claim.condition,):
+        parts = []
+        for m in claim.methods:
+            mine = [done for label, row, done in cells if label == condition and row == m]
+            if not all(mine):
+                parts.append(f"{paper_name(m, st)} ({mine.count(False)} of {len(mine)} cells)")
+        if parts:
+            texts.append(f"missing in {st.name} / {condition}: {', '.join(parts)}")
+    return "; ".join(texts)
 
 
 # -- writing --------------------------------------------------------------------------------------
@@ -384,7 +423,7 @@ def _ours_text(row: Row) -> str:
     if row.claim.kind == "relative_change":
         return f"{got.value:+.1f}% [{got.low:+.1f}, {got.high:+.1f}]"
     fmt = FORMATS[row.claim.metric]
-    if row.claim.kind == "ordering":
+    if row.claim.kind in ("ordering", "gap_change"):
         fmt = fmt.replace("{:", "{:+")
     return f"{fmt.format(got.value)} [{fmt.format(got.low)}, {fmt.format(got.high)}]"
 
@@ -399,6 +438,8 @@ def _statistic(claim: Claim) -> str:
         return f"{names[0]} − {names[1]}, {claim.metric} ({'↑' if HIGHER_IS_BETTER[claim.metric] else '↓'})"
     if claim.kind == "level":
         return f"{names[0]}, {claim.metric}"
+    if claim.kind == "gap_change":
+        return f"size of {names[0]} − {names[1]} at {claim.to} − at {claim.condition}, {claim.metric}"
     return "–"
 
 
@@ -428,9 +469,13 @@ def claims_document(rows: Sequence[Row], found: Sequence[Inconsistency], *, stor
              "with a percentile-bootstrap 95% interval over the (seed, episode) pairs "
              f"({BOOTSTRAP_RESAMPLES:,} resamples). A relative change is (A − B) / B of the pairs' means, its "
              "interval the ratio of the means of each resample; an ordering is the mean paired difference A − B; "
-             "a level is A's mean over its (seed, episode) values. Each episode counts once, whatever its trips."),
+             "a level is A's mean over its (seed, episode) values. A gap change compares the size of the mean "
+             "paired difference A − B in two conditions, |gap at the second| − |gap at the first|: the conditions "
+             "are different traffic, so each gap is resampled over its own (seed, episode) pairs, independently "
+             "of the other. Each episode counts once, whatever its trips."),
         Para("Verdicts. **confirmed**: our interval excludes 0 on the paper's side (a claimed reduction lies "
-             "wholly below 0, a claimed gain or a better ordering wholly on the better side); **refuted**: it "
+             "wholly below 0, a claimed gain or a better ordering wholly on the better side, a claimed smaller "
+             "gap below 0 and a larger one above); **refuted**: it "
              "excludes 0 on the other side; **inconclusive at this power**: it holds 0. A level is confirmed when "
              "the paper's value lies in our interval and refuted when not. *Paper's value in ours* says, "
              "separately, whether the paper's percentage (or, for an ordering, the table's difference) lies in "
@@ -466,7 +511,7 @@ def claims_data(rows: Sequence[Row], found: Sequence[Inconsistency], **header: A
     """The claims table as plain data (claims.json)."""
     return {**header, "claims": [
         {"id": r.claim.id, "text": r.claim.text, "where": r.claim.where, "kind": r.claim.kind, "study": r.claim.study,
-         "condition": r.claim.condition, "metric": r.claim.metric, "methods": list(r.claim.methods),
+         "condition": r.claim.condition, **({"to": r.claim.to} if r.claim.to else {}), "metric": r.claim.metric, "methods": list(r.claim.methods),
          "paper": list(r.claim.paper) if isinstance(r.claim.paper, tuple) else r.claim.paper,
          "ours": None if r.measure is None else {"value": r.measure.value, "low": r.measure.low,
                                                  "high": r.measure.high, "pairs": r.measure.pairs},

@@ -10,11 +10,15 @@
 #                    ordering:        A is better than B on the metric (higher V_avg and R_success, lower
 #                                     T_travel and J_acc)
 #                    level:           A's value of the metric
-#                    untested:        a claim no paired interval can settle (`reason` says why)
+#                    gap_change:      the size of the gap A - B changes from `condition` to `to`:
+#                                     |gap at to| - |gap at condition|, the two gaps resampled apart
+#                    untested:        a claim no interval can settle (`reason` says why)
 #   paper            relative_change: the text's percentage, signed (-34.8: A 34.8% below B)
 #                    ordering:        [A, B] as the paper's table prints them, or `qualitative` (no table)
 #                    level:           the table's value
+#                    gap_change:      smaller or larger
 #   study, condition the study (uamp/experiments/studies/) and its condition label
+#   to               a gap_change's second condition (a label of the same study)
 #   metric           V_avg, T_travel, J_acc or R_success
 #   methods          [A, B] (level: [A]): rows of the study
 # inconsistencies[]: what the paper's text and tables say against each other, worked out by hand from
@@ -289,10 +293,9 @@ claims:
   - {id: pen-20-jacc-rmappo, kind: ordering, study: penetration, condition: 20 AVs, metric: J_acc,
      methods: [uamp, rmappo], paper: qualitative, where: "§4.4 penetration; figure without data",
      text: "As penetration increases UAMP consistently maintains a lower acceleration cost than rMAPPO (20 AVs)"}
-  - {id: pen-ttravel-gap-shrinks, kind: untested, paper: qualitative, where: "§4.4 penetration; figure without data",
-     text: "As penetration increases, the gap in travel time (UAMP against rMAPPO) becomes smaller",
-     reason: "it compares a gap between conditions evaluated on different traffic (5 and 20 AVs), so there are no
-       pairs to resample; compare the intervals of the penetration rows of the study's report"}
+  - {id: pen-ttravel-gap-shrinks, kind: gap_change, study: penetration, condition: 5 AVs, to: 20 AVs,
+     metric: T_travel, methods: [uamp, rmappo], paper: smaller, where: "§4.4 penetration; figure without data",
+     text: "As penetration increases, the gap in travel time (UAMP against rMAPPO) becomes smaller"}
 
   # -- §4.4, "Impact of Human Driving Style Distribution" (Table 3)
   - {id: sty-aggressive-ttravel-rmappo, kind: ordering, study: styles, condition: Aggressive, metric: T_travel,
