@@ -153,44 +153,54 @@ def test_a_partial_store_is_measured_on_the_seeds_it_has_and_says_which_cells_ar
     assert rows[0].note == "missing in main / 2-Lane: UAMP (1 of 3 cells)" and rows[0].verdict == CONFIRMED
 
 
-def test_a_gap_change_compares_the_size_of_two_conditions_gaps_resampled_apart(tmp_path):
-    # 3-Lane: UAMP 4 decisions quicker than rMAPPO on episode 0 and 6 on episode 1 of every seed (mean gap -5);
-    # 2-Lane (EPISODES): 10 quicker on every pair. So the gap shrinks from 10 to 5, |-5| - |-10| = -5, and as every
-    # resample of 2-Lane's gaps is exactly -10 and every one of 3-Lane's lies in [-6, -4], the interval lies in
-    # [-6, -4]: below 0.
+def test_a_gap_change_compares_the_advantage_in_two_conditions_resampled_apart(tmp_path):
+    # 3-Lane: UAMP's trips 4 decision steps shorter than rMAPPO's on episode 0 and 6 on episode 1 of every seed
+    # (its advantage: 5 on average); 2-Lane (EPISODES): 10 shorter on every pair. So the advantage shrinks from 10
+    # to 5, a change of -5, and as every resample of 2-Lane's advantages is exactly 10 and every one of 3-Lane's
+    # lies in [4, 6], the interval lies in [-6, -4]: below 0.
     lane3 = {"rmappo": EPISODES["rmappo"], "uamp": {
         s: tuple({**ep, "T_travel": ep["T_travel"] - d} for ep, d in zip(EPISODES["rmappo"][s], (4.0, 6.0)))
         for s in (0, 1, 2)}}
     store = _store(_store(tmp_path / "store"), lane3, condition="3-Lane")
 
-    def gap(id_: str, paper: str, to: str) -> Claim:
+    def gap(id_: str, paper: str, to: str, metric: str = "T_travel", methods=("uamp", "rmappo")) -> Claim:
         return Claim(id_, id_, "§4.4", "gap_change", paper, study="main", condition="2-Lane", to=to,
-                     metric="T_travel", methods=("uamp", "rmappo"), profile="paper")
+                     metric=metric, methods=methods, profile="paper")
 
     rows = {r.claim.id: r for r in judge([gap("smaller", "smaller", "3-Lane"), gap("larger", "larger", "3-Lane"),
+                                          gap("lag", "smaller", "3-Lane", methods=("rmappo", "uamp")),
+                                          gap("speed", "smaller", "3-Lane", metric="V_avg"),
                                           gap("elsewhere", "smaller", "4-Lane")], store, resamples=2000)}
     got = rows["smaller"].measure
     assert got.value == pytest.approx(-5.0) and got.pairs == 12
     assert -6.0 - 1e-9 <= got.low < got.value < got.high <= -4.0 + 1e-9
     assert rows["smaller"].verdict == CONFIRMED and rows["larger"].verdict == REFUTED
     assert rows["smaller"].paper_inside is None  # 'smaller' is no number
+    # rMAPPO's advantage over UAMP is -10 and then -5: it grows by 5 (a lag that shrinks is no smaller advantage)
+    assert rows["lag"].measure.value == pytest.approx(5.0) and rows["lag"].verdict == REFUTED
+    # V_avg, higher is better: UAMP - rMAPPO is +1 or +3 on 2-Lane's pairs (mean 2, every resample's in [1, 3]) and
+    # 0 on 3-Lane's (UAMP's episodes there are rMAPPO's but for T_travel): the advantage shrinks by 2, within [1, 3]
+    speed = rows["speed"].measure
+    assert speed.value == pytest.approx(-2.0) and -3.0 - 1e-9 <= speed.low < speed.high <= -1.0 + 1e-9
+    assert rows["speed"].verdict == CONFIRMED
     assert rows["elsewhere"].verdict == NOT_MEASURED
     assert rows["elsewhere"].note == "missing in main / 4-Lane: UAMP (3 of 3 cells), rMAPPO (3 of 3 cells)"
 
 
-def test_the_gap_change_interval_resamples_each_side_on_its_own():
-    from uamp.metrics import gap_change_bootstrap_ci95
+def test_the_two_sample_interval_resamples_each_side_on_its_own():
+    from uamp.metrics import two_sample_bootstrap_ci95
 
     nan = float("nan")
-    # constant sides: every resample gives the same sizes, 4 - 10
-    assert gap_change_bootstrap_ci95([-10.0, -10.0], [-4.0, -4.0, nan], resamples=300) == (-6.0, -6.0, -6.0)
-    # sizes, not signed values: a gap of +3 after one of -5 is smaller, 3 - 5
-    assert gap_change_bootstrap_ci95([-5.0], [3.0]) == (-2.0, -2.0, -2.0)
-    # before [0, 2] has resampled means 0, 1 or 2 (weights 1/4, 1/2, 1/4), after is 1: the change 1 - |m|
-    # is 1, 0 or -1; its 2.5% and 97.5% quantiles are -1 and +1
-    value, low, high = gap_change_bootstrap_ci95([0.0, 2.0], [1.0], resamples=4000)
-    assert (value, low, high) == (0.0, -1.0, 1.0)
-    assert all(v != v for v in gap_change_bootstrap_ci95([], [1.0, 2.0]))
+    # constant sides: every resample gives the same means, 4 - 10
+    assert two_sample_bootstrap_ci95([4.0, 4.0, nan], [10.0, 10.0], resamples=300) == (-6.0, -6.0, -6.0)
+    assert two_sample_bootstrap_ci95([3.0], [-5.0]) == (8.0, 8.0, 8.0)  # signed, not sizes
+    # [0, 2] has resampled means 0, 1 or 2 (weights 1/4, 1/2, 1/4), against 1: the difference is -1, 0 or +1; its
+    # 2.5% and 97.5% quantiles are -1 and +1
+    assert two_sample_bootstrap_ci95([0.0, 2.0], [1.0], resamples=4000) == (0.0, -1.0, 1.0)
+    # the same sample on both sides: drawn apart, the resampled means differ (by -2, -1, 0, 1 or 2, the ends with
+    # weight 1/16 each), so the interval is [-2, 2]; drawn with the same indices every difference would be 0
+    assert two_sample_bootstrap_ci95([1.0, 3.0], [1.0, 3.0], resamples=4000) == (0.0, -2.0, 2.0)
+    assert all(v != v for v in two_sample_bootstrap_ci95([], [1.0, 2.0]))
 
 
 def test_the_verdict_rules():
@@ -324,7 +334,8 @@ def test_the_command_writes_the_table_and_its_json_with_store_profile_and_comman
 
 
 @pytest.mark.parametrize("case", ["no store", "unknown study", "unknown condition", "unknown traffic", "json is a folder",
-                                  "gap to itself", "gap without a direction", "ordering with a to"])
+                                  "gap to itself", "gap without a direction", "gap with a list", "ordering with a to",
+                                  "untested with a to"])
 def test_bad_input_is_one_line_naming_it_and_writes_nothing(tmp_path, case):
     store = _store(tmp_path / "store")
     out = tmp_path / "claims.md"
@@ -337,11 +348,16 @@ def test_bad_input_is_one_line_naming_it_and_writes_nothing(tmp_path, case):
                 "json is a folder": "claims.json: it is a directory",
                 "gap to itself": "invalid claims[0].to='2-Lane': another condition of study main: 3-Lane, 4-Lane",
                 "gap without a direction": "invalid claims[0].paper='shrinks': smaller or larger",
-                "ordering with a to": "claims[0].to: only a gap_change compares two conditions"}[case]
-    if case.startswith("gap") or case == "ordering with a to":
+                "gap with a list": "invalid claims[0].paper=[1, 2]: smaller or larger",
+                "ordering with a to": "claims[0].to: only a gap_change compares two conditions",
+                "untested with a to": "claims[0].to: only a gap_change compares two conditions"}[case]
+    if case.startswith("gap") or case.endswith("with a to"):
         claim.update({"to": "2-Lane" if case == "gap to itself" else "3-Lane"})
-        if case != "ordering with a to":
-            claim.update({"kind": "gap_change", "paper": "smaller" if case == "gap to itself" else "shrinks"})
+        if case.startswith("gap"):
+            claim.update({"kind": "gap_change", "paper": {"gap to itself": "smaller", "gap with a list": [1, 2]}.get(
+                case, "shrinks")})
+        elif case == "untested with a to":
+            claim.update({"kind": "untested", "reason": "r"})
         (tmp_path / "bad.yaml").write_text(yaml.safe_dump({"claims": [claim]}))
         args += ["--claims", str(tmp_path / "bad.yaml")]
     elif case == "no store":

@@ -12,10 +12,11 @@ percentile-bootstrap 95% interval over the (seed, episode) pairs. The verdicts (
   holds 0; for a percentage, and an ordering with the table's numbers, the row also says whether
   the paper's value lies in our interval;
 - a level is confirmed when the paper's value lies in our interval, refuted when not;
-- a gap change (the paper's "the gap between A and B becomes smaller from condition C to D") is
-  ``|gap at D| - |gap at C|``, each gap the mean paired A - B of its condition; the two conditions
-  are different traffic, so their gaps are resampled independently
-  (:func:`uamp.metrics.gap_change_bootstrap_ci95`), and the verdict is the percentage's;
+- a gap change (the paper's "A's advantage over B becomes smaller from condition C to D") is A's
+  advantage at D minus at C, an advantage the mean paired A - B of its condition turned to the
+  metric's better side (B - A where lower is better); the two conditions are different traffic,
+  so their advantages are resampled independently (:func:`uamp.metrics.two_sample_bootstrap_ci95`),
+  and the verdict is the percentage's;
 - *not measured* when the store lacks the cells (named), *not tested* for a claim no paired
   interval can settle (the file says why).
 
@@ -38,17 +39,17 @@ from uamp.atomic import atomic_path, jsonable
 from uamp.config import ConfigError
 from uamp.experiments.grid import METRICS, load_results
 from uamp.experiments.studies import CALIBRATED_STUDIES, STUDIES, Study, StudyError, read_yaml
-from uamp.metrics import (BOOTSTRAP_RESAMPLES, bootstrap_ci95, gap_change_bootstrap_ci95, paired_bootstrap_ci95,
-                          paired_relative_bootstrap_ci95)
+from uamp.metrics import (BOOTSTRAP_RESAMPLES, bootstrap_ci95, paired_bootstrap_ci95, paired_relative_bootstrap_ci95,
+                          two_sample_bootstrap_ci95)
 from uamp.report import (FORMATS, HIGHER_IS_BETTER, PAIRED_SEED, Block, Entry, Heading, Para, Table, collect,
                          paired_episodes, paper_name, to_markdown)
 
 KINDS = ("relative_change", "ordering", "level", "gap_change", "untested")
-"""what a claim says: (A - B) / B in %, A better than B, A's value, the gap A - B smaller (or larger) in
-another condition, or nothing an interval settles"""
+"""what a claim says: (A - B) / B in %, A better than B, A's value, A's advantage over B smaller (or
+larger) in another condition, or nothing an interval settles"""
 METHODS_OF_KIND = {"relative_change": 2, "ordering": 2, "level": 1, "gap_change": 2}
 GAP_CHANGES = {"smaller": -1, "larger": 1}
-"""a gap change's paper value -> the sign it gives |gap at `to`| - |gap at `condition`|"""
+"""a gap change's paper value -> the sign it gives A's advantage at `to` minus at `condition`"""
 INCONSISTENCY_VERDICTS = ("consistent", "rounding", "inconsistent", "unsupported", "doubtful")
 TRAFFIC: dict[str, str] = {"calibrated": "", "freeflow": "-freeflow"}
 """traffic -> suffix of the studies measured: the paper's operating point, or wave 1's free-flow twins"""
@@ -100,7 +101,7 @@ class Claim:
     study: str = ""
     condition: str = ""
     to: str = ""
-    """a gap change's second condition (the gap at ``condition`` against the gap here)"""
+    """a gap change's second condition (A's advantage at ``condition`` against its advantage here)"""
     metric: str = ""
     methods: tuple[str, ...] = ()
     """(A, B); a level's (A,)"""
@@ -111,8 +112,8 @@ class Claim:
     @property
     def side(self) -> int:
         """The sign the paper gives our statistic: of (A - B) / B for a percentage, of A - B for an
-        ordering (+1 where higher is better), of |gap at to| - |gap at condition| for a gap change
-        (-1: it shrinks); 0 for a level."""
+        ordering (+1 where higher is better), of A's advantage at to minus at condition for a gap
+        change (-1: it shrinks); 0 for a level."""
         if self.kind == "gap_change":
             return GAP_CHANGES[str(self.paper)]
         if self.kind == "relative_change":
@@ -232,14 +233,13 @@ def _claim(value: Any, where: str, profile: str, source: str) -> Claim:
     kind = c["kind"]
     if kind not in KINDS:
         raise StudyError.invalid(source, f"{where}.kind", kind, f"one of {', '.join(KINDS)}")
+    if kind != "gap_change" and "to" in c:
+        raise StudyError(source, f"{where}.to", "only a gap_change compares two conditions")
     if kind == "untested":
         _fields(c, where, CLAIM_FIELDS, ("reason",), source)
         return Claim(c["id"], c["text"], c["where"], kind, str(c.get("paper", "qualitative")), reason=c["reason"])
-    _fields(c, where, CLAIM_FIELDS, ("study", "condition", "metric"), source)
-    if kind == "gap_change":
-        _fields(c, where, CLAIM_FIELDS, ("to",), source)
-    elif "to" in c:
-        raise StudyError(source, f"{where}.to", "only a gap_change compares two conditions")
+    _fields(c, where, CLAIM_FIELDS, ("study", "condition", "metric") + (("to",) if kind == "gap_change" else ()),
+            source)
     claim = Claim(c["id"], c["text"], c["where"], kind, _paper(c.get("paper"), kind, f"{where}.paper", source),
                   study=c["study"], condition=c["condition"], to=c.get("to", ""), metric=c["metric"],
                   methods=tuple(c.get("methods") or ()), profile=c.get("profile", profile))
@@ -252,7 +252,7 @@ def _paper(value: Any, kind: str, where: str, source: str) -> float | str | tupl
         return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
     if kind == "gap_change":
-        if value in GAP_CHANGES:
+        if isinstance(value, str) and value in GAP_CHANGES:
             return value
         raise StudyError.invalid(source, where, value, " or ".join(GAP_CHANGES))
     if kind == "ordering":
@@ -319,15 +319,17 @@ def measure(claim: Claim, table: Mapping[tuple[str, str], Entry], *, resamples: 
     """Our value of the claim's statistic on the entries of ``table`` (the study's
     :func:`uamp.report.collect`): None without an entry of each method or a pair with a value."""
     m = claim.metric
-    if claim.kind == "gap_change":
-        gaps = []
+    if claim.kind == "gap_change":  # A's advantage: A - B on the metric's better side, per pair
+        better = 1.0 if HIGHER_IS_BETTER[m] else -1.0
+        advantages = []
         for condition in (claim.condition, claim.to):
             a_b = [table.get((condition, x)) for x in claim.methods]
             if any(e is None for e in a_b):
                 return None
-            gaps.append(np.array([x[m] - y[m] for x, y in paired_episodes(a_b[0], a_b[1])], dtype=np.float64))
-        value, low, high = gap_change_bootstrap_ci95(gaps[0], gaps[1], resamples=resamples, seed=seed)
-        n = int(sum(np.sum(~np.isnan(g)) for g in gaps))
+            advantages.append(better * np.array([x[m] - y[m] for x, y in paired_episodes(a_b[0], a_b[1])],
+                                                dtype=np.float64))
+        value, low, high = two_sample_bootstrap_ci95(advantages[1], advantages[0], resamples=resamples, seed=seed)
+        n = int(sum(np.sum(~np.isnan(g)) for g in advantages))  # the pairs of both conditions
         return Measure(value, low, high, n) if not math.isnan(value) else None
     entries = [table.get((claim.condition, m)) for m in claim.methods]
     if any(e is None for e in entries):
@@ -439,7 +441,7 @@ def _statistic(claim: Claim) -> str:
     if claim.kind == "level":
         return f"{names[0]}, {claim.metric}"
     if claim.kind == "gap_change":
-        return f"size of {names[0]} − {names[1]} at {claim.to} − at {claim.condition}, {claim.metric}"
+        return f"{names[0]}'s advantage over {names[1]} at {claim.to} − at {claim.condition}, {claim.metric}"
     return "–"
 
 
@@ -469,18 +471,19 @@ def claims_document(rows: Sequence[Row], found: Sequence[Inconsistency], *, stor
              "with a percentile-bootstrap 95% interval over the (seed, episode) pairs "
              f"({BOOTSTRAP_RESAMPLES:,} resamples). A relative change is (A − B) / B of the pairs' means, its "
              "interval the ratio of the means of each resample; an ordering is the mean paired difference A − B; "
-             "a level is A's mean over its (seed, episode) values. A gap change compares the size of the mean "
-             "paired difference A − B in two conditions, |gap at the second| − |gap at the first|: the conditions "
-             "are different traffic, so each gap is resampled over its own (seed, episode) pairs, independently "
-             "of the other. Each episode counts once, whatever its trips."),
+             "a level is A's mean over its (seed, episode) values. A gap change is A's advantage over B (the mean "
+             "paired A − B, turned to the metric's better side) in one condition minus in another: the conditions "
+             "are different traffic, so each advantage is resampled over its own (seed, episode) pairs, "
+             "independently of the other, and its pairs are those of both. Each episode counts once, whatever "
+             "its trips."),
         Para("Verdicts. **confirmed**: our interval excludes 0 on the paper's side (a claimed reduction lies "
              "wholly below 0, a claimed gain or a better ordering wholly on the better side, a claimed smaller "
-             "gap below 0 and a larger one above); **refuted**: it "
+             "advantage below 0 and a larger one above); **refuted**: it "
              "excludes 0 on the other side; **inconclusive at this power**: it holds 0. A level is confirmed when "
              "the paper's value lies in our interval and refuted when not. *Paper's value in ours* says, "
              "separately, whether the paper's percentage (or, for an ordering, the table's difference) lies in "
              "our interval. **not measured yet**: the store lacks the cells (named); **not tested**: a claim no "
-             "paired interval can settle (the reason given). The bootstrap treats the seeds' episodes as "
+             "interval can settle (the reason given). The bootstrap treats the seeds' episodes as "
              "exchangeable, so with few seeds it understates the spread between training runs; our absolute "
              "values are not the paper's (its road and traffic are not given, docs/design.md, \"Operating "
              "point\"), so percentages are compared as directions first."),
@@ -511,7 +514,8 @@ def claims_data(rows: Sequence[Row], found: Sequence[Inconsistency], **header: A
     """The claims table as plain data (claims.json)."""
     return {**header, "claims": [
         {"id": r.claim.id, "text": r.claim.text, "where": r.claim.where, "kind": r.claim.kind, "study": r.claim.study,
-         "condition": r.claim.condition, **({"to": r.claim.to} if r.claim.to else {}), "metric": r.claim.metric, "methods": list(r.claim.methods),
+         "condition": r.claim.condition, "to": r.claim.to or None, "metric": r.claim.metric,
+         "methods": list(r.claim.methods),
          "paper": list(r.claim.paper) if isinstance(r.claim.paper, tuple) else r.claim.paper,
          "ours": None if r.measure is None else {"value": r.measure.value, "low": r.measure.low,
                                                  "high": r.measure.high, "pairs": r.measure.pairs},

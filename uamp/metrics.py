@@ -289,29 +289,26 @@ def paired_bootstrap_ci95(a: Iterable[float], b: Iterable[float], *, resamples: 
     return bootstrap_ci95(x - y, resamples=resamples, seed=seed)
 
 
-def gap_change_bootstrap_ci95(before: Iterable[float], after: Iterable[float], *,
-                              resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> tuple[float, float, float]:
-    """How much the size of a gap changes between two independent samples: ``|mean(after)| -
-    |mean(before)|``, where each sample holds one gap per unit (e.g. the paired difference of two
-    methods on each (seed, episode) of one condition), and its percentile-bootstrap 95% interval.
-    The two samples are resampled independently (they are different traffic, so no unit of one
-    has a partner in the other), ``before`` with ``seed`` and ``after`` with ``seed + 1``; each
-    resample gives the change of the sizes of its two means. nan values are dropped; with one value
-    on each side low = high = the change, with an empty side all three are nan. Negative: the gap
-    shrinks."""
-    x, y = np.asarray(list(before), dtype=np.float64), np.asarray(list(after), dtype=np.float64)
+def two_sample_bootstrap_ci95(a: Iterable[float], b: Iterable[float], *, resamples: int = BOOTSTRAP_RESAMPLES,
+                              seed: int = 0) -> tuple[float, float, float]:
+    """Difference of the means of two independent samples, ``mean(a) - mean(b)``, and its
+    percentile-bootstrap 95% interval: each sample is resampled on its own (no unit of one has a
+    partner in the other, e.g. two conditions evaluated on different traffic), ``a`` by
+    ``numpy.random.default_rng(seed)`` and ``b`` by ``seed + 1``. nan values are dropped; with one
+    value on each side low = high = the difference, with an empty side all three are nan."""
+    x, y = np.asarray(list(a), dtype=np.float64), np.asarray(list(b), dtype=np.float64)
     if not (isinstance(resamples, int) and resamples >= 1):
         raise ValueError(f"invalid resamples={resamples!r}: an integer >= 1")
     x, y = x[~np.isnan(x)], y[~np.isnan(y)]
     if x.size == 0 or y.size == 0:
         return math.nan, math.nan, math.nan
-    change = float(abs(np.mean(y)) - abs(np.mean(x)))
+    difference = float(np.mean(x) - np.mean(y))
     if x.size == 1 and y.size == 1:
-        return change, change, change
-    changes = (np.abs(np.mean(y[_resample_indices(y.size, resamples, seed + 1)], axis=1))
-               - np.abs(np.mean(x[_resample_indices(x.size, resamples, seed)], axis=1)))
-    low, high = np.quantile(changes, [0.025, 0.975])
-    return change, float(low), float(high)
+        return difference, difference, difference
+    differences = (np.mean(x[_resample_indices(x.size, resamples, seed)], axis=1)
+                   - np.mean(y[_resample_indices(y.size, resamples, seed + 1)], axis=1))
+    low, high = np.quantile(differences, [0.025, 0.975])
+    return difference, float(low), float(high)
 
 
 def paired_relative_bootstrap_ci95(a: Iterable[float], b: Iterable[float], *, resamples: int = BOOTSTRAP_RESAMPLES,
@@ -355,7 +352,6 @@ __all__ = [
     "j_acc",
     "mean_ci95",
     "min_ttc",
-    "gap_change_bootstrap_ci95",
     "paired_bootstrap_ci95",
     "paired_relative_bootstrap_ci95",
     "r_success",
@@ -363,6 +359,7 @@ __all__ = [
     "student_t_critical",
     "summarize",
     "t_travel",
+    "two_sample_bootstrap_ci95",
     "v_avg",
 ]
 

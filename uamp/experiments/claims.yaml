@@ -10,8 +10,8 @@
 #                    ordering:        A is better than B on the metric (higher V_avg and R_success, lower
 #                                     T_travel and J_acc)
 #                    level:           A's value of the metric
-#                    gap_change:      the size of the gap A - B changes from `condition` to `to`:
-#                                     |gap at to| - |gap at condition|, the two gaps resampled apart
+#                    gap_change:      A's advantage over B (the mean paired A - B, turned to the metric's
+#                                     better side) at `to` minus at `condition`, the two resampled apart
 #                    untested:        a claim no interval can settle (`reason` says why)
 #   paper            relative_change: the text's percentage, signed (-34.8: A 34.8% below B)
 #                    ordering:        [A, B] as the paper's table prints them, or `qualitative` (no table)
