@@ -516,6 +516,30 @@ def test_the_budget_table_names_each_seed_whose_curve_had_not_flattened_with_the
     assert by_method["MVCM"] == "–"
 
 
+def test_the_budget_table_reads_each_curve_at_a_quarter_half_and_end_averaged_over_seeds(tmp_path):
+    # seed s's curve: held-out points at 1000 ... 8000 agent steps, success 0.1 (i + 1) + 0.02 s. A quarter of
+    # 8000 is 2000 (0.2 + 0.02 s), half 4000 (0.4 + 0.02 s), the end 8000 (0.8 + 0.02 s); over seeds 0 .. n-1
+    # each gains 0.02 (n - 1) / 2.
+    study = Study("along", "Along", (("3-Lane", "3lane", {}),), ("mvcm", "ippo"))
+    profile = PROFILES["paper"]
+
+    def curve(c):
+        return [{"agent_steps": 1000 * (i + 1), "eval_success": 0.1 * (i + 1) + 0.02 * c.seed, "av_trips": 200}
+                for i in range(8)]
+    store = _store(tmp_path / "store", study, profile,
+                   lambda c: {"V_avg": 15.0, "T_travel": 30.0, "J_acc": 0.3, "R_success": 0.9}, curve)
+    data = write_report(study, store, tmp_path / "out", profile=profile)
+    (header, rows), = [t for t in _md_tables((tmp_path / "out" / "report.md").read_text())
+                       if t[0][:2] == ["Condition", "Method"] and "budget [agent steps]" in t[0]]
+    column = header.index(next(h for h in header if h.startswith("held-out success at a quarter")))
+    by_method = {r[1]: r[column] for r in rows}
+    gain = 0.02 * (len(profile.seeds) - 1) / 2
+    expected = [0.2 + gain, 0.4 + gain, 0.8 + gain]
+    assert by_method["IPPO"] == " / ".join(f"{y:.2f}" for y in expected) and by_method["MVCM"] == "–"
+    assert data["table"]["3-Lane|ippo"]["success_along"] == pytest.approx(expected)
+    assert data["table"]["3-Lane|mvcm"]["success_along"] is None
+
+
 def test_a_partly_run_study_names_the_training_seeds_it_misses(tmp_path):
     study = Study("part", "Part", (("3-Lane", "3lane", {}), ("2-Lane", "2lane", {})), ("mvcm", "ippo"))
     profile = PROFILES["paper"]

@@ -654,6 +654,28 @@ def to_latex(tables: Sequence[Table]) -> str:
     return "\n".join(parts)
 
 
+CURVE_FRACTIONS = (0.25, 0.5, 1.0)
+"""where along its curve the budget table reads a seed's held-out success: a quarter, half, the end"""
+
+
+def success_along(e: Entry) -> list[float] | None:
+    """Mean over seeds of the held-out success at each of :data:`CURVE_FRACTIONS` of a seed's
+    curve (the point nearest that share of its last point's agent steps, the earlier on a tie):
+    how fast a row learned, beside where it ended. None without a curve point."""
+    means = []
+    for fraction in CURVE_FRACTIONS:
+        ys = []
+        for curve in e.curves:
+            points = [p for p in curve if p.get("eval_success") is not None]
+            if points:
+                target = fraction * points[-1]["agent_steps"]
+                ys.append(min(points, key=lambda p: abs(p["agent_steps"] - target))["eval_success"])
+        if not ys:
+            return None
+        means.append(float(np.mean(ys)))
+    return means
+
+
 def _flattened_verdict(e: Entry) -> str:
     """The budget table's curve column: yes, no or k/n seeds, naming each seed whose curve had
     not flattened with the two means compared (before → last)."""
@@ -692,11 +714,15 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     for (label, method), e in sorted(table.items()):
         if e.budget:
             verdict = _flattened_verdict(e)
-            budget_rows.append([label, paper_name(method, study), f"{e.budget:,}", str(e.seeds), verdict,
+            along = success_along(e)
+            budget_rows.append([label, paper_name(method, study), f"{e.budget:,}", str(e.seeds),
+                                " / ".join(f"{y:.2f}" for y in along) if along else "–", verdict,
                                 f"{e.collisions}/{e.av_trips}"])
         else:
-            budget_rows.append([label, paper_name(method, study), "rule-based", "–", "–", f"{e.collisions}/{e.av_trips}"])
+            budget_rows.append([label, paper_name(method, study), "rule-based", "–", "–", "–",
+                                f"{e.collisions}/{e.av_trips}"])
     budget_header = ["Condition", "Method", "budget [agent steps]", "training seeds",
+                     "held-out success at a quarter / half / the end of training (mean over seeds)",
                      f"curve flattened (mean of the last k held-out points within {FLATTENED_TOLERANCE:g} of the k before; "
                      f"k = {FLATTENED_WINDOW}, 2 for short curves)",
                      "collisions / AV trips"]
@@ -782,6 +808,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
             "missing_seeds": [[c, m, seeds] for (c, m), seeds in missing_seeds],
             "table": {f"{c}|{m}": {"mean": e.mean, "low": e.low, "high": e.high, "seeds": e.seeds,
                                    "per_seed": e.values, "budget": e.budget, "flattened": e.flattened,
+                                   "success_along": success_along(e) if e.budget else None,
                                    "collision_causes": e.collision_causes, "degenerate": e.degenerate,
                                    "reference_match": e.reference_match, "action_histogram": e.action_histogram,
                                    "ucvl_gaps": e.ucvl_gaps or None,
