@@ -11,12 +11,12 @@ import yaml
 from typer.testing import CliRunner
 
 from uamp.atomic import write_json
-from uamp.claims import (CONFIRMED, INCONCLUSIVE, NOT_MEASURED, NOT_TESTED, REFUTED, Claim, judge, load_claims,
-                         verdict, write_claims)
+from uamp.claims import (CONFIRMED, INCONCLUSIVE, NOT_MEASURED, NOT_TESTED, REFUTED, Claim, claims_document, judge,
+                         load_claims, verdict, write_claims)
 from uamp.cli import app
 from uamp.experiments.grid import cell_dir
 from uamp.experiments.studies import PROFILES, STUDIES
-from uamp.report import PAPER_MAIN, PAPER_TRAVEL_JACC
+from uamp.report import PAPER_MAIN, PAPER_TRAVEL_JACC, to_markdown
 
 STUDY_FILES = Path(__file__).resolve().parents[1] / "uamp" / "experiments" / "studies"
 
@@ -142,6 +142,13 @@ def test_a_claimed_reduction_is_confirmed_refuted_or_inconclusive_as_the_hand_co
     gone = rows["elsewhere"]
     assert gone.verdict == NOT_MEASURED and gone.measure is None
     assert gone.note == "missing in main / 3-Lane: UAMP (3 of 3 cells), rMAPPO (3 of 3 cells)"
+
+    # the table counts the verdicts above by metric (the order of METRICS) and by section (all seven are §4.2)
+    md = to_markdown(claims_document(list(rows.values()), [], store=store, traffic="calibrated", profile="paper",
+                                     cells=(0, 0), command="c"))
+    assert ("By metric: V_avg 1 inconclusive at this power (1 claim); T_travel 1 confirmed, 1 refuted, 1 not "
+            "measured yet (3 claims); J_acc 1 confirmed, 1 refuted (2 claims); R_success 1 confirmed (1 claim).") in md
+    assert "\n3 confirmed, 2 refuted, 1 inconclusive at this power, 1 not measured yet (7 claims).\n" in md
 
 
 def test_a_partial_store_is_measured_on_the_seeds_it_has_and_says_which_cells_are_missing(tmp_path):

@@ -455,6 +455,12 @@ SECTIONS = (("§4.2", "Main results (§4.2, Table 1)"), ("§4.3", "Ablation (§4
 """(prefix of a claim's ``where``, heading): the sections of the claims table, in the paper's order"""
 
 
+def _counts_text(rows: Sequence[Row]) -> str:
+    """``2 confirmed, 1 refuted (3 claims)``: the verdicts the rows have, in :data:`VERDICTS` order."""
+    counts = {v: sum(r.verdict == v for r in rows) for v in VERDICTS}
+    return ", ".join(f"{n} {v}" for v, n in counts.items() if n) + f" ({len(rows)} claim{'s' * (len(rows) != 1)})"
+
+
 def claims_document(rows: Sequence[Row], found: Sequence[Inconsistency], *, store: Path, traffic: str, profile: str,
                     cells: tuple[int, int], command: str) -> list[Block]:
     """The claims table as report blocks (:func:`uamp.report.to_markdown`)."""
@@ -487,7 +493,9 @@ def claims_document(rows: Sequence[Row], found: Sequence[Inconsistency], *, stor
              "exchangeable, so with few seeds it understates the spread between training runs; our absolute "
              "values are not the paper's (its road and traffic are not given, docs/design.md, \"Operating "
              "point\"), so percentages are compared as directions first."),
-        Para("Summary: " + ", ".join(f"{counts[v]} {v}" for v in VERDICTS) + f" ({len(rows)} claims)."),
+        Para("Summary: " + ", ".join(f"{counts[v]} {v}" for v in VERDICTS) + f" ({len(rows)} claims). By metric: "
+             + "; ".join(f"{m} {_counts_text([r for r in rows if r.claim.metric == m])}"
+                         for m in METRICS if any(r.claim.metric == m for r in rows)) + "."),
     ]
     header = ["id", "claim", "where", "ours is", "paper", "ours [95%]", "verdict", "paper's value in ours", "pairs",
               "note"]
@@ -495,7 +503,7 @@ def claims_document(rows: Sequence[Row], found: Sequence[Inconsistency], *, stor
         mine = [r for r in rows if r.claim.where.startswith(prefix)]
         if not mine:
             continue
-        doc += [Heading(title), Table(header, [
+        doc += [Heading(title), Para(f"{_counts_text(mine)}."), Table(header, [
             [f"`{r.claim.id}`", r.claim.text, r.claim.where, _statistic(r.claim), _paper_text(r.claim), _ours_text(r),
              f"**{r.verdict}**", _inside_text(r), str(r.measure.pairs) if r.measure else "–", r.note or "–"]
             for r in mine])]
