@@ -62,6 +62,13 @@ _ROLE_GEOMETRY: Mapping[str, tuple[int, bool]] = MappingProxyType({
     "leader": (0, True), "follower": (0, False), "left_leader": (1, True), "left_follower": (1, False),
     "right_leader": (-1, True), "right_follower": (-1, False)})
 """per role: (lane offset, ahead); index + 1 is the lane to the left (SUMO lane 0 is the rightmost)"""
+_ROLE_OF = np.full((6, 2), -1, dtype=np.int64)
+"""role index (into :data:`~uamp.config.ROLE_SLOTS`) of a candidate by [lane offset clipped to
+-2..2, plus 2 (5: not a whole number of lanes)][behind], -1 for none: :data:`_ROLE_GEOMETRY` as a
+lookup table"""
+for _i, _role in enumerate(ROLE_SLOTS):
+    _ROLE_OF[_ROLE_GEOMETRY[_role][0] + 2, int(not _ROLE_GEOMETRY[_role][1])] = _i
+_ROLE_INDEX = np.arange(len(ROLE_SLOTS))[:, None]
 LATERAL_OFFSET_SCALE_M = LANE_WIDTH_M / 2.0
 """lateral offset from the lane's centre that maps to 1.0: half a lane [m]"""
 LATERAL_SPEED_SCALE_MPS = 1.0
@@ -76,6 +83,14 @@ STATE_CELL_M = 50.0
 
 _N_EGO = len(EGO_FEATURES)
 _N_NB = len(BASE_NEIGHBOR_FEATURES)
+# The block's columns as ObservationLayout.encode_rows fills them: present, then the four taken
+# relative to the ego, then those taken as they are.
+_COL_PRESENT = NEIGHBOR_COLUMN["present"]
+_COLS_RELATIVE = slice(NEIGHBOR_COLUMN["dx"], NEIGHBOR_COLUMN["daccel"] + 1)
+_COLS_OWN = slice(NEIGHBOR_COLUMN["lane"], None)
+assert NEIGHBOR_FEATURES[_COLS_RELATIVE] == ("dx", "dlane", "dspeed", "daccel") and _COL_PRESENT == 0
+assert NEIGHBOR_FEATURES[_COLS_OWN] == ("lane", "is_av", *LATERAL_FEATURES)
+assert EGO_FEATURES == ("speed", "accel", "lane", "density")  # the order encode_rows writes them in
 
 
 def block_width(lateral: bool = False) -> int:
@@ -223,6 +238,11 @@ class ObservationLayout:
         return neighbor_blocks(obs, self.max_neighbors, lateral=self.lateral)
 
     @property
+    def _relative_scale(self) -> np.ndarray:
+        """What dx, dlane, dspeed and daccel are divided by."""
+        return np.array([self.radius_m, self.lane_scale, self.speed_limit_mps, ACCEL_SCALE_MPS2])
+
+    @property
     def lane_scale(self) -> int:
         """What lane indices and offsets are divided by: max(lanes - 1, 1)."""
         return max(self.lanes - 1, 1)
@@ -260,6 +280,39 @@ class ObservationLayout:
         block = np.stack([np.broadcast_to(slot[name], present.shape) for name in self.features],
                          axis=-1) * present[..., None]
         obs[..., _N_EGO:] = block.reshape(*lead, -1)
+        return obs
+
+    def encode_rows(self, *, x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,
+                    is_av: np.ndarray, ego_rows: np.ndarray, slot_rows: np.ndarray, density: np.ndarray,
+                    lat_m: np.ndarray | None = None, lat_speed_mps: np.ndarray | None = None,
+                    blinker: np.ndarray | None = None) -> np.ndarray:
+        """Observations ``[A, D]`` of the vehicles ``ego_rows`` [A] whose slots hold the vehicles
+        ``slot_rows`` [A, K] (-1 = empty), from per-vehicle arrays [N] (a snapshot's): bit for bit
+        :meth:`encode` of the gathered fields (relative fields subtracted first, then scaled; empty
+        slots multiplied by 0), in a few whole-array operations, since the env encodes every decision."""
+        if (lat_m is not None) != self.lateral:
+            raise ValueError("lat_m, lat_speed_mps and blinker are required with lateral features and refused "
+                             f"without them (lateral={self.lateral})")
+        present = slot_rows >= 0
+        rows = np.where(present, slot_rows, 0)
+        # per vehicle: the columns taken relative to the ego, then those taken as they are
+        rel = np.empty((len(x_m), 4))
+        rel[:, 0], rel[:, 1], rel[:, 2], rel[:, 3] = x_m, lane, speed_mps, accel_mps2
+        own = np.empty((len(x_m), block_width(self.lateral) - _COLS_OWN.start))
+        own[:, 0], own[:, 1] = lane / self.lane_scale, is_av
+        if self.lateral:
+            own[:, 2], own[:, 3], own[:, 4] = (lat_m / LATERAL_OFFSET_SCALE_M, lat_speed_mps / LATERAL_SPEED_SCALE_MPS,
+                                               blinker)
+        block = np.empty((*slot_rows.shape, block_width(self.lateral)))
+        block[..., _COL_PRESENT] = present
+        block[..., _COLS_RELATIVE] = (rel[rows] - rel[ego_rows][:, None, :]) / self._relative_scale
+        block[..., _COLS_OWN] = own[rows]
+        block *= present[..., None]
+        obs = np.empty((len(ego_rows), self.dim), dtype=np.float32)
+        obs[:, 0], obs[:, 1], obs[:, 2], obs[:, 3] = (speed_mps[ego_rows] / self.speed_limit_mps,
+                                                      accel_mps2[ego_rows] / ACCEL_SCALE_MPS2,
+                                                      lane[ego_rows] / self.lane_scale, density)
+        obs[:, _N_EGO:] = block.reshape(len(ego_rows), -1)
         return obs
 
     def decode(self, obs: np.ndarray) -> DecodedObs:
@@ -325,31 +378,38 @@ def select_slots(dx_m: np.ndarray, dlane: np.ndarray, dist_m: np.ndarray, k: int
                          f"(one per role: {', '.join(ROLE_SLOTS)})")
     if n == 0:
         return np.full((*dist_m.shape[:-1], k), -1, dtype=np.int64)
-    seen = np.isfinite(dist_m)
-    taken = np.zeros(dist_m.shape, dtype=bool)
-    candidates = np.arange(n)
-    roles = []
-    for role in ROLE_SLOTS:
-        lane_offset, ahead = _ROLE_GEOMETRY[role]
-        in_role = seen & (dlane == lane_offset) & ((dx_m > 0) if ahead else (dx_m <= 0))
-        key = np.where(in_role, dist_m, np.inf)
-        j = np.argmin(key, axis=-1)  # the first of equal minima: ties keep the candidates' order
-        filled = in_role.any(axis=-1)
-        roles.append(np.where(filled, j, -1))
-        taken |= (candidates == j[..., None]) & filled[..., None]
+    # Each seen candidate has at most one role, by its lane offset and whether it is ahead; one
+    # [..., roles, N] comparison then picks every role's nearest at once.
+    offset = np.minimum(np.maximum(dlane, -2), 2) + 2
+    if offset.dtype.kind != "i":  # lane offsets given as floats: only a whole one has a role
+        offset = np.where(offset == np.rint(offset), offset, 5).astype(np.int64)
+    role = np.where(np.isfinite(dist_m), _ROLE_OF.ravel()[2 * offset + (dx_m <= 0)], -1)
+    key = np.where(role[..., None, :] == _ROLE_INDEX, dist_m[..., None, :], np.inf)  # [..., roles, N]
+    j = key.argmin(axis=-1)  # the first of equal minima: ties keep the candidates' order
+    filled = np.isfinite(key.min(axis=-1))
+    roles = np.where(filled, j, -1)
+    taken = ((np.arange(n) == j[..., None]) & filled[..., None]).any(axis=-2)
     rest = _nearest(np.where(taken, np.inf, dist_m), k - len(ROLE_SLOTS))
-    return np.concatenate([np.stack(roles, axis=-1), rest], axis=-1)
+    return np.concatenate([roles, rest], axis=-1)
 
 
 def _nearest(dist_m: np.ndarray, k: int) -> np.ndarray:
     """The ``k`` nearest candidates ``[..., k]`` (-1 = empty) by ``dist_m`` ``[..., N]``, inf = unseen."""
     order = np.argsort(dist_m, axis=-1, kind="stable")[..., :k]
-    d = np.take_along_axis(dist_m, order, axis=-1)
+    d = _along_last(dist_m, order)
     rows = np.where(np.isfinite(d), order, -1)
     if rows.shape[-1] < k:
         pad = [(0, 0)] * (rows.ndim - 1) + [(0, k - rows.shape[-1])]
         rows = np.pad(rows, pad, constant_values=-1)
     return rows
+
+
+def _along_last(values: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``np.take_along_axis(values, index, axis=-1)``, by plain indexing for the env's [A, N]
+    (take_along_axis's own set-up costs more than the gather on arrays this small)."""
+    if values.ndim == 2:
+        return values[np.arange(len(values))[:, None], index]
+    return np.take_along_axis(values, index, axis=-1)
 
 
 @dataclass(frozen=True)
@@ -371,24 +431,23 @@ def neighborhood(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, ego_r
                  neighbor_order: str = EnvConfig.neighbor_order) -> Neighborhood:
     """Neighbour slots, local density and time to collision of each ego row, from one
     pairwise distance matrix [A, N] of the snapshot's vehicles."""
-    a = len(ego_rows)
-    ar = np.arange(a)
-    dx = x_m[None, :] - x_m[ego_rows][:, None]
-    dlane = lane[None, :] - lane[ego_rows][:, None]
+    ar = np.arange(len(ego_rows))
+    dx = x_m - x_m[ego_rows][:, None]
+    dlane = lane - lane[ego_rows][:, None]
     dist = slot_distance_m(dx, dlane)
     dist[ar, ego_rows] = np.inf
-    in_range = dist <= radius_m
-    density = ((np.abs(dx) <= radius_m).sum(axis=1) - 1) / (lanes * 2.0 * radius_m / JAM_SPACING_M)
-    dist = np.where(in_range, dist, np.inf)
+    density = (np.count_nonzero(np.abs(dx) <= radius_m, axis=1) - 1) / (lanes * 2.0 * radius_m / JAM_SPACING_M)
+    dist[~(dist <= radius_m)] = np.inf
     rows = select_slots(dx, dlane, dist, k, neighbor_order)
-    d = np.where(rows >= 0, np.take_along_axis(dist, np.maximum(rows, 0), axis=1), np.inf)
+    d = np.where(rows >= 0, _along_last(dist, np.maximum(rows, 0)), np.inf)
     # Leader: nearest vehicle ahead in the same lane (any distance).
     ahead = np.where((dlane == 0) & (dx > 0), dx, np.inf)
-    leader = np.argmin(ahead, axis=1)
-    gap = np.maximum(ahead[ar, leader] - vehicle_length_m, 0.0)
+    leader = ahead.argmin(axis=1)
+    lead_dx = ahead[ar, leader]
+    gap = np.maximum(lead_dx - vehicle_length_m, 0.0)
     closing = speed_mps[ego_rows] - speed_mps[leader]
     with np.errstate(divide="ignore", invalid="ignore"):
-        ttc = np.where(np.isfinite(ahead[ar, leader]) & (closing > 0), gap / closing, np.inf)
+        ttc = np.where(np.isfinite(lead_dx) & (closing > 0), gap / closing, np.inf)
     return Neighborhood(rows, d, np.minimum(density, 1.0), ttc)
 
 
@@ -399,19 +458,10 @@ def observations(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, accel
     """Observation vectors [A, obs_dim] for the ego rows (module docstring); with the per-vehicle
     ``lat_m``, ``lat_speed_mps`` and ``blinker`` (:class:`~uamp.sim.highway.Snapshot`) the blocks
     carry the lateral features."""
-    lateral = lat_m is not None
-    layout = ObservationLayout(neighbor_rows.shape[1], lanes, speed_limit_mps, radius_m, lateral)
-    present = neighbor_rows >= 0
-    rows = np.where(present, neighbor_rows, 0)
-    ego = ego_rows[:, None]
-    side = {}
-    if lateral:
-        side = dict(dlat_m=lat_m[rows], vlat_mps=lat_speed_mps[rows], blinker=blinker[rows])
-    return layout.encode(ego_speed_mps=speed_mps[ego_rows], ego_accel_mps2=accel_mps2[ego_rows],
-                         ego_lane=lane[ego_rows], density=density, present=present, dx_m=x_m[rows] - x_m[ego],
-                         dlane=lane[rows] - lane[ego], dspeed_mps=speed_mps[rows] - speed_mps[ego],
-                         daccel_mps2=accel_mps2[rows] - accel_mps2[ego], lane=lane[rows], is_av=is_av[rows],
-                         **side)
+    layout = ObservationLayout(neighbor_rows.shape[1], lanes, speed_limit_mps, radius_m, lat_m is not None)
+    return layout.encode_rows(x_m=x_m, lane=lane, speed_mps=speed_mps, accel_mps2=accel_mps2, is_av=is_av,
+                              ego_rows=ego_rows, slot_rows=neighbor_rows, density=density, lat_m=lat_m,
+                              lat_speed_mps=lat_speed_mps, blinker=blinker)
 
 
 def intent_labels(lane_before: np.ndarray, lane_after: np.ndarray, speed_before_mps: np.ndarray,

@@ -168,7 +168,7 @@ class HighwayEnv(ParallelEnv):
         self._horizon_s = cfg.scenario.horizon_s
         first_av = min(d.depart_s for d in self.demand if d.is_av)
         # Warm-up in one go, then decision by decision until the first AV is on the road.
-        self._sim.advance(max(0, int(round(first_av / cfg.step_length_s)) - 1))
+        self._sim.warm_up(max(0, int(round(first_av / cfg.step_length_s)) - 1))
         joined: list[str] = []
         while not joined and self._sim.time_s < self._horizon_s:
             self._sim.advance(1)

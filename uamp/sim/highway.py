@@ -172,6 +172,14 @@ class HighwaySim:
         even in speed mode 32 (docs/design.md, "Controlling an AV")."""
         self.api.vehicle.setAcceleration(veh_id, float(accel_mps2), float(duration_s))
 
+    def warm_up(self, n_steps: int) -> None:
+        """Run ``n_steps`` SUMO steps in one call, SUMO looping by itself, reading no events: for the
+        warm-up before the first AV departs, when nothing happens that the env classifies (no AV is
+        on the road; an HDV crash removes the HDVs either way). The same steps as ``advance(n_steps)``."""
+        if n_steps > 0:
+            # SUMO runs steps until its clock reaches the target (it rounds seconds to whole milliseconds)
+            self.api.simulationStep(self.time_s + n_steps * self.dt_s)
+
     def advance(self, n_steps: int, watch: set[str] | None = None) -> IntervalEvents:
         """Run ``n_steps`` SUMO steps.
 
