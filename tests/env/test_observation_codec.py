@@ -137,3 +137,38 @@ def test_layout_is_the_envs_and_refuses_bad_settings_and_widths() -> None:
                           ((8, 3, V_LIM, -5.0), "invalid radius_m=-5.0: a positive distance in m")):
         with pytest.raises(ValueError, match=message):
             F.ObservationLayout(*args)
+
+
+@pytest.mark.parametrize("lateral", [False, True])
+def test_encode_rows_is_encode_of_the_gathered_fields_bit_for_bit(lateral: bool) -> None:
+    """The env's encoder (encode_rows, from per-vehicle arrays and slot rows) stores exactly what
+    encode stores for the same fields gathered one by one, down to the sign of an emptied slot's
+    zero (what the counterfactual model's 'nearest' order relies on)."""
+    lanes, k = 3, 8
+    x, lane, speed, accel, is_av = _snapshot(lanes, n=40, seed=7)
+    rng = np.random.default_rng(8)
+    lat, vlat, blinker = rng.uniform(-1.6, 1.6, 40), rng.uniform(-1.0, 1.0, 40), rng.integers(-1, 2, 40)
+    ego = np.array([3, 17, 0, 39])
+    slots = rng.integers(-1, 40, size=(4, k))
+    slots[0] = -1  # an ego that sees nobody
+    density = rng.uniform(0.0, 1.0, 4)
+    layout = F.ObservationLayout(k, lanes, V_LIM, R_M, lateral)
+    side = dict(lat_m=lat, lat_speed_mps=vlat, blinker=blinker) if lateral else {}
+    fast = layout.encode_rows(x_m=x, lane=lane, speed_mps=speed, accel_mps2=accel, is_av=is_av, ego_rows=ego,
+                              slot_rows=slots, density=density, **side)
+    r = np.where(slots >= 0, slots, 0)
+    e = ego[:, None]
+    lateral_fields = dict(dlat_m=lat[r], vlat_mps=vlat[r], blinker=blinker[r]) if lateral else {}
+    slow = layout.encode(ego_speed_mps=speed[ego], ego_accel_mps2=accel[ego], ego_lane=lane[ego], density=density,
+                         present=slots >= 0, dx_m=x[r] - x[e], dlane=lane[r] - lane[e],
+                         dspeed_mps=speed[r] - speed[e], daccel_mps2=accel[r] - accel[e], lane=lane[r],
+                         is_av=is_av[r], **lateral_fields)
+    assert fast.dtype == np.float32 and fast.shape == (4, layout.dim)
+    assert np.array_equal(fast.view(np.uint32), slow.view(np.uint32))
+    assert np.signbit(fast[0, 4:]).any()  # emptied slots keep a negative zero, as encode's do
+    seen = layout.decode(fast)
+    np.testing.assert_allclose(seen.dx_m[1][slots[1] >= 0], (x[slots[1]] - x[17])[slots[1] >= 0], atol=1e-4)
+    with pytest.raises(ValueError, match="lat_m, lat_speed_mps and blinker are required with lateral features"):
+        layout.encode_rows(x_m=x, lane=lane, speed_mps=speed, accel_mps2=accel, is_av=is_av, ego_rows=ego,
+                           slot_rows=slots, density=density, **({} if lateral else dict(lat_m=lat, lat_speed_mps=vlat,
+                                                                                      blinker=blinker)))
