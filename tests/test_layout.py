@@ -28,6 +28,7 @@ LAZY_IMPORTS_ALLOWED: dict[str, set[str]] = {
     "uamp": {"uamp.env", "uamp.scenarios", "uamp.api"},  # `import uamp` stays light until an env is made or
     # the API (uamp.api: train, evaluate) is used
     "uamp.atomic": {"torch"},
+    "uamp.env.features": {"uamp.env.kernels"},  # numba, compiling or loading its kernels: with the first observation
     "uamp.experiments.intent": {"matplotlib", "matplotlib.figure"},
     "uamp.experiments.ray_backend": {"ray"},
     "uamp.experiments.train": {"torch.utils.tensorboard", "torch.utils.tensorboard.summary"},

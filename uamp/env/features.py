@@ -83,14 +83,9 @@ STATE_CELL_M = 50.0
 
 _N_EGO = len(EGO_FEATURES)
 _N_NB = len(BASE_NEIGHBOR_FEATURES)
-# The block's columns as ObservationLayout.encode_rows fills them: present, then the four taken
-# relative to the ego, then those taken as they are.
-_COL_PRESENT = NEIGHBOR_COLUMN["present"]
-_COLS_RELATIVE = slice(NEIGHBOR_COLUMN["dx"], NEIGHBOR_COLUMN["daccel"] + 1)
-_COLS_OWN = slice(NEIGHBOR_COLUMN["lane"], None)
-assert NEIGHBOR_FEATURES[_COLS_RELATIVE] == ("dx", "dlane", "dspeed", "daccel") and _COL_PRESENT == 0
-assert NEIGHBOR_FEATURES[_COLS_OWN] == ("lane", "is_av", *LATERAL_FEATURES)
-assert EGO_FEATURES == ("speed", "accel", "lane", "density")  # the order encode_rows writes them in
+# The order uamp.env.kernels writes the columns in (it cannot import this module: this one imports it).
+assert NEIGHBOR_FEATURES == ("present", "dx", "dlane", "dspeed", "daccel", "lane", "is_av", "dlat", "vlat", "blinker")
+assert EGO_FEATURES == ("speed", "accel", "lane", "density")
 
 
 def block_width(lateral: bool = False) -> int:
@@ -238,11 +233,6 @@ class ObservationLayout:
         return neighbor_blocks(obs, self.max_neighbors, lateral=self.lateral)
 
     @property
-    def _relative_scale(self) -> np.ndarray:
-        """What dx, dlane, dspeed and daccel are divided by."""
-        return np.array([self.radius_m, self.lane_scale, self.speed_limit_mps, ACCEL_SCALE_MPS2])
-
-    @property
     def lane_scale(self) -> int:
         """What lane indices and offsets are divided by: max(lanes - 1, 1)."""
         return max(self.lanes - 1, 1)
@@ -289,30 +279,29 @@ class ObservationLayout:
         """Observations ``[A, D]`` of the vehicles ``ego_rows`` [A] whose slots hold the vehicles
         ``slot_rows`` [A, K] (-1 = empty), from per-vehicle arrays [N] (a snapshot's): bit for bit
         :meth:`encode` of the gathered fields (relative fields subtracted first, then scaled; empty
-        slots multiplied by 0), in a few whole-array operations, since the env encodes every decision."""
+        slots multiplied by 0), by one compiled loop (:mod:`uamp.env.kernels`), since the env
+        encodes at every decision."""
         if (lat_m is not None) != self.lateral:
             raise ValueError("lat_m, lat_speed_mps and blinker are required with lateral features and refused "
                              f"without them (lateral={self.lateral})")
-        present = slot_rows >= 0
-        rows = np.where(present, slot_rows, 0)
-        # per vehicle: the columns taken relative to the ego, then those taken as they are
-        rel = np.empty((len(x_m), 4))
-        rel[:, 0], rel[:, 1], rel[:, 2], rel[:, 3] = x_m, lane, speed_mps, accel_mps2
-        own = np.empty((len(x_m), block_width(self.lateral) - _COLS_OWN.start))
-        own[:, 0], own[:, 1] = lane / self.lane_scale, is_av
-        if self.lateral:
-            own[:, 2], own[:, 3], own[:, 4] = (lat_m / LATERAL_OFFSET_SCALE_M, lat_speed_mps / LATERAL_SPEED_SCALE_MPS,
-                                               blinker)
-        block = np.empty((*slot_rows.shape, block_width(self.lateral)))
-        block[..., _COL_PRESENT] = present
-        block[..., _COLS_RELATIVE] = (rel[rows] - rel[ego_rows][:, None, :]) / self._relative_scale
-        block[..., _COLS_OWN] = own[rows]
-        block *= present[..., None]
+        import uamp.env.kernels as kernels  # numba (heavy to import): loaded with the first observation
+
+        ego_rows = np.ascontiguousarray(ego_rows, dtype=np.int64)
+        slot_rows = np.ascontiguousarray(slot_rows, dtype=np.int64)
+        if slot_rows.shape != (len(ego_rows), self.max_neighbors):
+            raise ValueError(f"slot_rows has shape {slot_rows.shape}: expected [{len(ego_rows)}, {self.max_neighbors}]")
+        none = np.zeros(0)
         obs = np.empty((len(ego_rows), self.dim), dtype=np.float32)
-        obs[:, 0], obs[:, 1], obs[:, 2], obs[:, 3] = (speed_mps[ego_rows] / self.speed_limit_mps,
-                                                      accel_mps2[ego_rows] / ACCEL_SCALE_MPS2,
-                                                      lane[ego_rows] / self.lane_scale, density)
-        obs[:, _N_EGO:] = block.reshape(len(ego_rows), -1)
+        kernels.encode_kernel(
+            np.ascontiguousarray(x_m, dtype=np.float64), np.ascontiguousarray(lane, dtype=np.int64),
+            np.ascontiguousarray(speed_mps, dtype=np.float64), np.ascontiguousarray(accel_mps2, dtype=np.float64),
+            np.ascontiguousarray(is_av, dtype=np.bool_), ego_rows, slot_rows,
+            np.ascontiguousarray(density, dtype=np.float64), self.lateral,
+            none if lat_m is None else np.ascontiguousarray(lat_m, dtype=np.float64),
+            none if lat_speed_mps is None else np.ascontiguousarray(lat_speed_mps, dtype=np.float64),
+            np.zeros(0, dtype=np.int64) if blinker is None else np.ascontiguousarray(blinker, dtype=np.int64),
+            float(self.speed_limit_mps), float(self.lane_scale), float(self.radius_m), ACCEL_SCALE_MPS2,
+            LATERAL_OFFSET_SCALE_M, LATERAL_SPEED_SCALE_MPS, obs)
         return obs
 
     def decode(self, obs: np.ndarray) -> DecodedObs:
@@ -429,26 +418,27 @@ class Neighborhood:
 def neighborhood(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, ego_rows: np.ndarray, *,
                  radius_m: float, k: int, lanes: int, vehicle_length_m: float = 5.0,
                  neighbor_order: str = EnvConfig.neighbor_order) -> Neighborhood:
-    """Neighbour slots, local density and time to collision of each ego row, from one
-    pairwise distance matrix [A, N] of the snapshot's vehicles."""
-    ar = np.arange(len(ego_rows))
-    dx = x_m - x_m[ego_rows][:, None]
-    dlane = lane - lane[ego_rows][:, None]
-    dist = slot_distance_m(dx, dlane)
-    dist[ar, ego_rows] = np.inf
-    density = (np.count_nonzero(np.abs(dx) <= radius_m, axis=1) - 1) / (lanes * 2.0 * radius_m / JAM_SPACING_M)
-    dist[~(dist <= radius_m)] = np.inf
-    rows = select_slots(dx, dlane, dist, k, neighbor_order)
-    d = np.where(rows >= 0, _along_last(dist, np.maximum(rows, 0)), np.inf)
-    # Leader: nearest vehicle ahead in the same lane (any distance).
-    ahead = np.where((dlane == 0) & (dx > 0), dx, np.inf)
-    leader = ahead.argmin(axis=1)
-    lead_dx = ahead[ar, leader]
-    gap = np.maximum(lead_dx - vehicle_length_m, 0.0)
-    closing = speed_mps[ego_rows] - speed_mps[leader]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ttc = np.where(np.isfinite(lead_dx) & (closing > 0), gap / closing, np.inf)
-    return Neighborhood(rows, d, np.minimum(density, 1.0), ttc)
+    """Neighbour slots (:func:`select_slots`), local density and time to collision of each ego
+    row among the snapshot's vehicles, by one compiled loop over egos and vehicles
+    (:mod:`uamp.env.kernels`)."""
+    import uamp.env.kernels as kernels  # numba (heavy to import): loaded with the first observation
+
+    if neighbor_order not in NEIGHBOR_ORDERS:
+        raise ValueError(f"invalid neighbor_order={neighbor_order!r}: one of {', '.join(NEIGHBOR_ORDERS)}")
+    roles = neighbor_order == "roles"
+    if roles and k < len(ROLE_SLOTS):
+        raise ValueError(f"invalid k={k}: at least {len(ROLE_SLOTS)} slots with neighbor_order='roles' "
+                         f"(one per role: {', '.join(ROLE_SLOTS)})")
+    ego_rows = np.ascontiguousarray(ego_rows, dtype=np.int64)
+    a = len(ego_rows)
+    rows = np.empty((a, k), dtype=np.int64)
+    dist, density, ttc = np.empty((a, k)), np.empty(a), np.empty(a)
+    kernels.neighborhood_kernel(
+        np.ascontiguousarray(x_m, dtype=np.float64), np.ascontiguousarray(lane, dtype=np.int64),
+        np.ascontiguousarray(speed_mps, dtype=np.float64), ego_rows, float(radius_m), int(k),
+        lanes * 2.0 * radius_m / JAM_SPACING_M, float(vehicle_length_m), LANE_WIDTH_M, roles, _ROLE_OF,
+        rows, dist, density, ttc)
+    return Neighborhood(rows, dist, density, ttc)
 
 
 def observations(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,

@@ -433,11 +433,13 @@ class HighwayEnv(ParallelEnv):
         self._label_snap = snap
         if prev is None:
             return {}
-        common = [v for v in prev.ids if v in snap.row_of and not v.startswith("av_")]
-        if not common:
+        row_of = snap.row_of
+        pairs = [(i, row_of[v]) for i, (v, av) in enumerate(zip(prev.ids, prev.is_av.tolist()))
+                 if not av and v in row_of]
+        if not pairs:
             return {}
-        pr = np.fromiter((prev.row_of[v] for v in common), dtype=np.int64, count=len(common))
-        nr = np.fromiter((snap.row_of[v] for v in common), dtype=np.int64, count=len(common))
+        pr, nr = np.array(pairs, dtype=np.int64).T
+        common = [prev.ids[i] for i, _ in pairs]
         labels = F.intent_labels(prev.lane[pr], snap.lane[nr], prev.speed_mps[pr], snap.speed_mps[nr],
                                  snap.time_s - prev.time_s, self.config.intent_threshold_mps2)
         return dict(zip(common, labels.tolist()))

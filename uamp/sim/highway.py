@@ -233,27 +233,21 @@ class HighwaySim:
         the lateral offset, lateral speed and blinker (SUMO signal bits 0 right, 1 left)."""
         v = self.api.vehicle
         ids = list(v.getIDList())
-        n = len(ids)
-        x = np.empty(n)
-        lane = np.empty(n, dtype=np.int64)
-        speed = np.empty(n)
-        accel = np.empty(n)
-        for i, vid in enumerate(ids):
-            x[i] = v.getLanePosition(vid)
-            lane[i] = v.getLaneIndex(vid)
-            speed[i] = v.getSpeed(vid)
-            accel[i] = v.getAcceleration(vid)
-        is_av = np.fromiter((vid.startswith("av_") for vid in ids), dtype=bool, count=n)
+        # One list per variable (a comprehension over bound getters, then one array), not an array
+        # element written per vehicle and variable: the snapshot is read at every decision.
+        get_x, get_lane, get_speed, get_accel = v.getLanePosition, v.getLaneIndex, v.getSpeed, v.getAcceleration
+        x = np.array([get_x(vid) for vid in ids], dtype=np.float64)
+        lane = np.array([get_lane(vid) for vid in ids], dtype=np.int64)
+        speed = np.array([get_speed(vid) for vid in ids], dtype=np.float64)
+        accel = np.array([get_accel(vid) for vid in ids], dtype=np.float64)
+        is_av = np.array([vid.startswith("av_") for vid in ids], dtype=bool)
         snap = Snapshot(self.time_s, ids, x, lane, speed, accel, is_av)
         if self.cfg.lateral_obs:
-            lat, lat_speed = np.empty(n), np.empty(n)
-            blinker = np.empty(n, dtype=np.int64)
-            for i, vid in enumerate(ids):
-                lat[i] = v.getLateralLanePosition(vid)
-                lat_speed[i] = v.getLateralSpeed(vid)
-                signals = v.getSignals(vid)
-                blinker[i] = ((signals >> 1) & 1) - (signals & 1)
-            snap.lat_m, snap.lat_speed_mps, snap.blinker = lat, lat_speed, blinker
+            get_lat, get_lat_speed, get_signals = v.getLateralLanePosition, v.getLateralSpeed, v.getSignals
+            snap.lat_m = np.array([get_lat(vid) for vid in ids], dtype=np.float64)
+            snap.lat_speed_mps = np.array([get_lat_speed(vid) for vid in ids], dtype=np.float64)
+            signals = np.array([get_signals(vid) for vid in ids], dtype=np.int64)
+            snap.blinker = ((signals >> 1) & 1) - (signals & 1)
         return snap
 
     def close(self) -> None:
