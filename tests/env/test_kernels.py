@@ -65,3 +65,25 @@ def test_compiled_neighbourhood_refuses_what_select_slots_refuses() -> None:
         F.neighborhood(x, lane, speed, np.array([0]), radius_m=100.0, k=5, lanes=1)
     with pytest.raises(ValueError, match=r"invalid neighbor_order='closest': one of roles, nearest"):
         F.neighborhood(x, lane, speed, np.array([0]), radius_m=100.0, k=8, lanes=1, neighbor_order="closest")
+
+
+def test_compiled_intent_labels_equal_the_array_definition() -> None:
+    """intent_labels_of_rows (the env's, compiled) labels the matched rows of two snapshots as
+    intent_labels does on the gathered arrays, including thresholds hit exactly and a lane change
+    that beats a speed change."""
+    rng = np.random.default_rng(4)
+    n_before, n_after = 40, 35
+    lane_b, lane_a = rng.integers(0, 4, n_before), rng.integers(0, 4, n_after)
+    speed_b, speed_a = rng.uniform(0.0, 30.0, n_before), rng.uniform(0.0, 30.0, n_after)
+    rows_b = rng.choice(n_before, 30, replace=False)
+    rows_a = rng.choice(n_after, 30, replace=False)
+    # exactly at +-threshold, level, clearly faster, clearly slower, and a lane change while braking
+    speed_a[rows_a[:6]] = speed_b[rows_b[:6]] + np.array([0.5, -0.5, 0.0, 2.0, -2.0, -2.0])
+    lane_a[rows_a[:5]] = lane_b[rows_b[:5]]
+    lane_b[rows_b[5]], lane_a[rows_a[5]] = 1, 2
+    got = F.intent_labels_of_rows(lane_b, lane_a, speed_b, speed_a, rows_b, rows_a, 1.0, 0.5)
+    want = F.intent_labels(lane_b[rows_b], lane_a[rows_a], speed_b[rows_b], speed_a[rows_a], 1.0, 0.5)
+    assert got.dtype == np.int64
+    np.testing.assert_array_equal(got, want)
+    assert got[:6].tolist() == [0, 0, 0, 1, 2, 3]  # a mean acceleration equal to the threshold is no speed change
+    assert set(got.tolist()) == {0, 1, 2, 3, 4}

@@ -469,6 +469,25 @@ def intent_labels(lane_before: np.ndarray, lane_after: np.ndarray, speed_before_
     return labels
 
 
+def intent_labels_of_rows(lane_before: np.ndarray, lane_after: np.ndarray, speed_before_mps: np.ndarray,
+                          speed_after_mps: np.ndarray, rows_before: np.ndarray, rows_after: np.ndarray,
+                          interval_s: float, threshold_mps2: float) -> np.ndarray:
+    """:func:`intent_labels` of the vehicles at ``rows_before`` of one snapshot's arrays and
+    ``rows_after`` of the next one's, by one compiled loop (:mod:`uamp.env.kernels`): the env
+    labels its HDVs at every decision."""
+    import uamp.env.kernels as kernels  # numba (heavy to import): loaded with the first observation
+
+    out = np.empty(len(rows_before), dtype=np.int64)
+    kernels.intent_labels_kernel(
+        np.ascontiguousarray(lane_before, dtype=np.int64), np.ascontiguousarray(lane_after, dtype=np.int64),
+        np.ascontiguousarray(speed_before_mps, dtype=np.float64),
+        np.ascontiguousarray(speed_after_mps, dtype=np.float64), np.ascontiguousarray(rows_before, dtype=np.int64),
+        np.ascontiguousarray(rows_after, dtype=np.int64), float(interval_s), float(threshold_mps2),
+        int(Primitive.KEEP), int(Primitive.ACCELERATE), int(Primitive.DECELERATE), int(Primitive.LEFT),
+        int(Primitive.RIGHT), out)
+    return out
+
+
 def global_state(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,
                  av_slot: np.ndarray, *, num_avs: int, lanes: int, length_m: float,
                  speed_limit_mps: float) -> np.ndarray:

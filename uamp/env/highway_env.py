@@ -71,7 +71,11 @@ class HighwayEnv(ParallelEnv):
         self.agents: list[str] = []
         self._slot = {a: k for k, a in enumerate(self.possible_agents)}
         self._av_ids = set(self.possible_agents)
-        self._mask_template = np.ones(N_PRIMITIVES, dtype=np.int8)
+        # The action mask of an AV in each lane: no left change from the leftmost, no right from lane 0.
+        self._lane_masks = [np.ones(N_PRIMITIVES, dtype=np.int8) for _ in range(sc.lanes)]
+        for lane, mask in enumerate(self._lane_masks):
+            mask[Primitive.LEFT] = lane < sc.lanes - 1
+            mask[Primitive.RIGHT] = lane > 0
         self._obs_space = spaces.Box(-10.0, 10.0, shape=(F.ObservationLayout.for_env(self.config).dim,),
                                      dtype=np.float32)
         self._action_space = spaces.Discrete(N_PRIMITIVES)
@@ -404,20 +408,17 @@ class HighwayEnv(ParallelEnv):
         ttc = ttc.tolist()
         no_labels = (-1,) * cfg.max_neighbors
         style = self._style
+        masks = self._lane_masks
         for i, (agent, row, nbrs) in enumerate(zip(agents, ego_rows.tolist(), nbr_rows.tolist())):
             lane = lanes_of[row]
-            ids = tuple(ids_all[r] if r >= 0 else "" for r in nbrs)
+            ids = tuple([ids_all[r] if r >= 0 else "" for r in nbrs])
             prev = self._prev_neighbors.get(agent)
-            obs[agent] = obs_arr[i]
-            self._last_obs[agent] = obs_arr[i]
-            mask = self._mask_template.copy()
-            mask[Primitive.LEFT] = lane < sc.lanes - 1
-            mask[Primitive.RIGHT] = lane > 0
+            obs[agent] = self._last_obs[agent] = obs_arr[i]
             out[agent] = {
-                "action_mask": mask,
+                "action_mask": masks[lane].copy(),
                 "neighbor_ids": ids,
-                "neighbor_styles": tuple(style.get(v, "") for v in ids),
-                "intent_labels": no_labels if prev is None else tuple(labels_now.get(v, -1) for v in prev),
+                "neighbor_styles": tuple([style.get(v, "") for v in ids]),
+                "intent_labels": no_labels if prev is None else tuple([labels_now.get(v, -1) for v in prev]),
                 "speed_mps": speed_of[row],
                 "lane": lane,
                 "x_m": x_of[row],
@@ -433,13 +434,12 @@ class HighwayEnv(ParallelEnv):
         self._label_snap = snap
         if prev is None:
             return {}
-        row_of = snap.row_of
-        pairs = [(i, row_of[v]) for i, (v, av) in enumerate(zip(prev.ids, prev.is_av.tolist()))
-                 if not av and v in row_of]
-        if not pairs:
+        row_of, prev_row_of = snap.row_of, prev.row_of
+        common = [v for v, av in zip(prev.ids, prev.is_av.tolist()) if not av and v in row_of]
+        if not common:
             return {}
-        pr, nr = np.array(pairs, dtype=np.int64).T
-        common = [prev.ids[i] for i, _ in pairs]
-        labels = F.intent_labels(prev.lane[pr], snap.lane[nr], prev.speed_mps[pr], snap.speed_mps[nr],
-                                 snap.time_s - prev.time_s, self.config.intent_threshold_mps2)
+        labels = F.intent_labels_of_rows(prev.lane, snap.lane, prev.speed_mps, snap.speed_mps,
+                                         np.array([prev_row_of[v] for v in common], dtype=np.int64),
+                                         np.array([row_of[v] for v in common], dtype=np.int64),
+                                         snap.time_s - prev.time_s, self.config.intent_threshold_mps2)
         return dict(zip(common, labels.tolist()))

@@ -133,3 +133,25 @@ def encode_kernel(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, acce
                 obs[a, c + _DLAT] = lat_m[r] / lat_scale_m * on
                 obs[a, c + _VLAT] = lat_speed_mps[r] / lat_speed_scale_mps * on
                 obs[a, c + _BLINKER] = float(blinker[r]) * on
+
+
+@njit(cache=True)
+def intent_labels_kernel(lane_before: np.ndarray, lane_after: np.ndarray, speed_before_mps: np.ndarray,
+                         speed_after_mps: np.ndarray, rows_before: np.ndarray, rows_after: np.ndarray,
+                         interval_s: float, threshold_mps2: float, keep: int, accelerate: int, decelerate: int,
+                         left: int, right: int, out: np.ndarray) -> None:
+    """:func:`uamp.env.features.intent_labels` of the vehicles at ``rows_before`` of one snapshot
+    and ``rows_after`` of the next, into ``out``: a lane change beats a speed change."""
+    for i in range(rows_before.shape[0]):
+        b, a = rows_before[i], rows_after[i]
+        mean_accel = (speed_after_mps[a] - speed_before_mps[b]) / interval_s
+        label = keep
+        if mean_accel > threshold_mps2:
+            label = accelerate
+        if mean_accel < -threshold_mps2:
+            label = decelerate
+        if lane_after[a] > lane_before[b]:
+            label = left
+        if lane_after[a] < lane_before[b]:
+            label = right
+        out[i] = label
