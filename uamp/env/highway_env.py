@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import os
 from collections import deque
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -42,9 +42,19 @@ from uamp.env.collisions import CAUSE_WINDOW_DECISIONS, collision_cause
 from uamp.env.rewards import reward_terms
 from uamp.primitives import ACTIONS, N_PRIMITIVES, Primitive
 from uamp.scenarios.build import BuiltScenario, Departure, build_scenario, generate_demand
-from uamp.sim.highway import HighwaySim, Snapshot
+from uamp.sim.highway import HighwaySim, IntervalEvents, Snapshot
 
 EXITS: tuple[str, ...] = ("arrived", "collided", "teleported", "timeout")
+
+
+class _Outcome(NamedTuple):
+    """One acting AV's interval: how it left (None: still driving), why it crashed, its reward."""
+
+    exit: str | None
+    cause: str | None
+    terms: dict[str, float]
+    reward: float
+    speed_mps: float
 
 
 class HighwayEnv(ParallelEnv):
@@ -191,12 +201,38 @@ class HighwayEnv(ParallelEnv):
             raise RuntimeError("call reset() before step()")
         acting = list(self.agents)
         self._check_actions(actions, acting)
+        before = self._snap
+        lane_change = self._apply_actions(actions, acting, before)
+        events, joined = self._advance(acting)
+        self._snap = after = self._sim.snapshot()
+        timed_out = self._sim.time_s >= self._horizon_s - 1e-9
+        joined = self._settle_early_exits(joined, events, after, timed_out)
+        outcomes = {agent: self._score(agent, events, before, after, timed_out) for agent in acting}
+        self._recent_snaps.append(after)
+
+        rewards = {agent: o.reward for agent, o in outcomes.items()} | dict.fromkeys(joined, 0.0)
+        terminations = ({agent: o.exit in ("arrived", "collided", "teleported") for agent, o in outcomes.items()}
+                        | dict.fromkeys(joined, False))
+        truncations = {agent: o.exit == "timeout" for agent, o in outcomes.items()} | dict.fromkeys(joined, False)
+        self.agents = [a for a in acting if outcomes[a].exit is None] + joined
+        obs, infos = self._observe([a for a in acting + joined if a in after.row_of])
+        for agent in acting:
+            if agent not in obs:  # exited and gone: its last observation and infos,
+                obs[agent] = self._last_obs[agent]  # with what its neighbours did since
+                infos[agent] = self._exit_info(agent)
+            self._fill_info(infos[agent], agent, outcomes[agent], lane_change[agent])
+        if not self.agents:
+            self.not_departed = [a for a in self.possible_agents if a not in self._seen]
+            self._close_sim()
+        return obs, rewards, terminations, truncations, infos
+
+    # -- the phases of a step ---------------------------------------------------
+    def _apply_actions(self, actions: Mapping[str, Any], acting: list[str], snap: Snapshot) -> dict[str, str | None]:
+        """Hand each acting AV its primitive for the coming interval; per agent, whether it asked
+        for a lane change that is made ("ok") or impossible ("noop"), else None."""
         cfg = self.config
-        snap = self._snap
-        lanes = cfg.scenario.lanes
+        lanes, limit, interval = cfg.scenario.lanes, cfg.scenario.speed_limit_mps, cfg.decision_interval_s
         lane_change: dict[str, str | None] = {}
-        limit = cfg.scenario.speed_limit_mps
-        interval = cfg.decision_interval_s
         for agent in acting:
             action = int(actions.get(agent, Primitive.KEEP))
             lane_change[agent] = None
@@ -222,91 +258,72 @@ class HighwayEnv(ParallelEnv):
                 self._sim.accelerate(agent, -min(cfg.decel_mps2, v0 / interval), interval)
             else:
                 self._sim.hold_speed(agent, min(v0, limit))
+        return lane_change
 
-        events = self._sim.advance(cfg.substeps, watch=self._av_ids)
+    def _advance(self, acting: list[str]) -> tuple[IntervalEvents, list[str]]:
+        """Simulate one decision interval; with nobody left on the road but AVs still to come,
+        skip ahead interval by interval to the next one. The interval's events and the AVs that
+        entered the road."""
+        substeps = self.config.substeps
+        events = self._sim.advance(substeps, watch=self._av_ids)
         joined = self._join_new_agents(events.departed)
-        # Nobody left on the road but AVs still to come: skip ahead to the next one.
         while (not joined and self._pending_avs() and self._sim.time_s < self._horizon_s
                and all(self._exit_of(a, events) for a in acting)):
-            more = self._sim.advance(cfg.substeps, watch=self._av_ids)
+            more = self._sim.advance(substeps, watch=self._av_ids)
             events.update(more)
             joined = self._join_new_agents(more.departed)
-        self._snap = snap_now = self._sim.snapshot()
-        timed_out = self._sim.time_s >= self._horizon_s - 1e-9
-        # An AV that entered and left within one interval, or entered at the
-        # horizon, never acted: its exit is recorded in early_exits, not as an agent.
-        for agent in list(joined):
-            if agent not in snap_now.row_of:
+        return events, joined
+
+    def _settle_early_exits(self, joined: list[str], events: IntervalEvents, after: Snapshot,
+                            timed_out: bool) -> list[str]:
+        """An AV that entered and left within one interval, or entered at the horizon, never
+        acted: its exit is recorded in early_exits, not as an agent. The AVs that join as agents."""
+        for agent in joined:
+            if agent not in after.row_of:
                 self.early_exits[agent] = self._exit_of(agent, events) or "teleported"
                 if self.early_exits[agent] == "collided":
                     self.early_exit_causes[agent] = collision_cause(agent, events.collisions, self._recent_snaps)
             elif timed_out:
                 self.early_exits[agent] = "timeout"
-        joined = [a for a in joined if a not in self.early_exits]
+        return [a for a in joined if a not in self.early_exits]
 
-        rewards: dict[str, float] = {}
-        terminations: dict[str, bool] = {}
-        truncations: dict[str, bool] = {}
-        exits: dict[str, str] = {}
-        causes: dict[str, str] = {}
-        terms_of: dict[str, dict[str, float]] = {}
-        speed_of: dict[str, float] = {}
-        for agent in acting:
-            exit_ = self._exit_of(agent, events)
-            if exit_ is None and agent not in snap_now.row_of:
-                exit_ = "teleported"  # removed by SUMO without a collision or arrival record
-            if exit_ is None and timed_out:
-                exit_ = "timeout"
-            row_prev = snap.row_of[agent]
-            v_prev = float(snap.speed_mps[row_prev])
-            if agent in snap_now.row_of and exit_ in (None, "timeout"):
-                v_now = float(snap_now.speed_mps[snap_now.row_of[agent]])
-                accel = (v_now - v_prev) / cfg.decision_interval_s
-            else:  # left the road during the interval: no reading after the exit
-                v_now, accel = v_prev, 0.0
-            jerk = (accel - self._prev_accel.get(agent, 0.0)) / cfg.decision_interval_s
-            self._prev_accel[agent] = accel
-            self._decisions[agent] = self._decisions.get(agent, 0) + 1
-            terms = reward_terms(cfg.reward, speed_mps=v_now, speed_limit_mps=cfg.scenario.speed_limit_mps,
-                                 accel_mps2=accel, jerk_mps3=jerk, collided=exit_ == "collided",
-                                 arrived=exit_ == "arrived")
-            terms_of[agent] = terms
-            speed_of[agent] = v_now
-            rewards[agent] = float(sum(terms.values()))
-            terminations[agent] = exit_ in ("arrived", "collided", "teleported")
-            truncations[agent] = exit_ == "timeout"
-            if exit_ is not None:
-                exits[agent] = exit_
-            if exit_ == "collided":
-                causes[agent] = collision_cause(agent, events.collisions, self._recent_snaps)
-        self._recent_snaps.append(snap_now)
-        for agent in joined:
-            rewards[agent] = 0.0
-            terminations[agent] = False
-            truncations[agent] = False
+    def _score(self, agent: str, events: IntervalEvents, before: Snapshot, after: Snapshot,
+               timed_out: bool) -> _Outcome:
+        """One acting AV's exit (if it left), its collision cause, and its reward for the interval."""
+        cfg = self.config
+        exit_ = self._exit_of(agent, events)
+        if exit_ is None and agent not in after.row_of:
+            exit_ = "teleported"  # removed by SUMO without a collision or arrival record
+        if exit_ is None and timed_out:
+            exit_ = "timeout"
+        v_prev = float(before.speed_mps[before.row_of[agent]])
+        if agent in after.row_of and exit_ in (None, "timeout"):
+            v_now = float(after.speed_mps[after.row_of[agent]])
+            accel = (v_now - v_prev) / cfg.decision_interval_s
+        else:  # left the road during the interval: no reading after the exit
+            v_now, accel = v_prev, 0.0
+        jerk = (accel - self._prev_accel.get(agent, 0.0)) / cfg.decision_interval_s
+        self._prev_accel[agent] = accel
+        self._decisions[agent] = self._decisions.get(agent, 0) + 1
+        terms = reward_terms(cfg.reward, speed_mps=v_now, speed_limit_mps=cfg.scenario.speed_limit_mps,
+                             accel_mps2=accel, jerk_mps3=jerk, collided=exit_ == "collided",
+                             arrived=exit_ == "arrived")
+        cause = collision_cause(agent, events.collisions, self._recent_snaps) if exit_ == "collided" else None
+        return _Outcome(exit_, cause, terms, float(sum(terms.values())), v_now)
 
-        self.agents = [a for a in acting if a not in exits] + joined
-        observed = [a for a in acting + joined if a in snap_now.row_of]
-        obs, infos = self._observe(observed)
-        for agent in acting:
-            if agent not in obs:  # exited and gone: its last observation and infos,
-                obs[agent] = self._last_obs[agent]  # with what its neighbours did since
-                infos[agent] = self._exit_info(agent)
-            info = infos[agent]
-            info["rewards"] = terms_of[agent]
-            info["lane_change"] = lane_change[agent]
-            info["speed_mps"] = speed_of[agent]
-            info["accel_mps2"] = self._prev_accel[agent]
-            if agent in exits:
-                info["exit"] = exits[agent]
-                info["trip"] = {"decisions": self._decisions[agent], "exit": exits[agent],
-                                "depart_time_s": self._depart_time[agent]}
-            if agent in causes:
-                info["collision_cause"] = info["trip"]["collision_cause"] = causes[agent]
-        if not self.agents:
-            self.not_departed = [a for a in self.possible_agents if a not in self._seen]
-            self._close_sim()
-        return obs, rewards, terminations, truncations, infos
+    def _fill_info(self, info: dict[str, Any], agent: str, outcome: _Outcome, lane_change: str | None) -> None:
+        """What an acting AV's infos report of the interval it drove: reward terms, lane change,
+        speed and acceleration, and on its exit the exit, its trip and any collision cause."""
+        info["rewards"] = outcome.terms
+        info["lane_change"] = lane_change
+        info["speed_mps"] = outcome.speed_mps
+        info["accel_mps2"] = self._prev_accel[agent]
+        if outcome.exit is not None:
+            info["exit"] = outcome.exit
+            info["trip"] = {"decisions": self._decisions[agent], "exit": outcome.exit,
+                            "depart_time_s": self._depart_time[agent]}
+        if outcome.cause is not None:
+            info["collision_cause"] = info["trip"]["collision_cause"] = outcome.cause
 
     def _check_actions(self, actions: Any, acting: list[str]) -> None:
         """Refuse actions that would be dropped or misread: no dict, a key that is no agent of this
