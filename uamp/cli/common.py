@@ -224,7 +224,9 @@ class TrainProgress:
 
     def iteration(self, row: dict[str, Any]) -> None:
         """An iteration ended with this metrics row."""
-        self._moved(row["agent_steps"])
+        # A row with a held-out check arrives once the check ended, beside the next collection,
+        # whose episodes already moved the bar on: it never moves back.
+        self._moved(max(self.steps, row["agent_steps"]))
         if self.bar is not None:
             self.bar.update(self.task, rate=f"{human_count(row['time/steps_per_s'])}/s", success=success_text(row))
         else:
@@ -330,7 +332,7 @@ def cell_progress(todo: Sequence[Any], done_before: int, *, live: bool | None = 
         def on_iteration(c: Any, row: dict[str, Any]) -> None:
             eta.reached(c.key(), row["agent_steps"])
             cell = of(c)
-            cell["steps"] = row["agent_steps"]
+            cell["steps"] = max(cell["steps"], row["agent_steps"])  # a checked row comes after the next episodes
             bar.update(cell["task"], completed=min(row["agent_steps"], c.steps), left=c.steps - row["agent_steps"])
             moved()
             if not live:

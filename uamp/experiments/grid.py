@@ -379,7 +379,8 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
                                   "return_per_av": r["rollout/return_per_av"]} for r in rows],
                  "flattened": flattened(curve),
                  # added after store format 1: the wall time of every iteration of the run, over all the
-                 # sessions it took (train_wall_s below is this session's only), held-out checks excluded
+                 # sessions it took (train_wall_s below is this session's only), held-out checks as
+                 # iterations_wall_s counts them
                  "wall_s": iterations_wall_s(rows),
                  # added after store format 1: where the robustness gap sits over the last half of
                  # training (uamp.algos.ucvl.training_gap_summary), None without UCVL
@@ -409,7 +410,8 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
 
 def iterations_wall_s(rows: Iterable[Mapping[str, Any]]) -> float:
     """Wall time of a run's iterations [s] from its ``metrics.jsonl`` rows (each iteration's agent
-    steps over its steps per second: collection, batch and update; held-out checks excluded)."""
+    steps over its steps per second: collection, batch and update; a held-out check counts where it
+    lengthened the collection it ran beside, the check after the last iteration not at all)."""
     return float(sum(r["rollout/agent_steps"] / r["time/steps_per_s"] for r in rows if r.get("time/steps_per_s")))
 
 

@@ -4,7 +4,13 @@ One iteration: every worker process (one SUMO each) plays its share of the
 iteration's episodes with the current weights and streams back each episode
 as it finishes; the learner builds one batch (GAE over the method's TD
 target) and runs the PPO epochs; then metrics, TensorBoard scalars and an
-atomic checkpoint. A worker that dies or hangs is restarted by
+atomic checkpoint. The held-out check of the weights an iteration ends with
+(every ``eval_every`` iterations, and at the end of the budget) plays its
+episodes on the workers beside the next iteration's collection, which uses
+the same weights, so no worker idles while the main process waits for it;
+its figures join that iteration's metrics line (and TensorBoard, at that
+iteration's agent steps) when they arrive. The last iteration's check runs
+on its own before the run ends. A worker that dies or hangs is restarted by
 :class:`~uamp.experiments.workers.WorkerPool`: the episode it was playing is
 dropped and counted, and replacement episodes get new traffic seeds.
 
@@ -15,7 +21,10 @@ in the worker from the same traffic seed, minibatch order ``(seed, 2,
 iteration)``, network initialisation ``(seed, 3)``. Evaluation traffic seeds
 start at 2**31, so training never sees them. Nothing carries over between
 iterations but the learner's state, so a run resumed from a checkpoint ends
-exactly as one that was never stopped.
+exactly as one that was never stopped. A run stopped before the held-out
+check of its checkpointed iteration ended has that iteration's line without
+``eval/`` figures: the resumed run plays the check with the checkpoint's
+weights, the ones it checks, and fills them in.
 
 Run folder::
 
@@ -43,7 +52,7 @@ import pickle
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Callable, Iterator, Mapping
+from typing import IO, Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -71,6 +80,8 @@ from uamp.scenarios import DEFAULT_PRESET, env_config_for
 
 EVAL_SEED_BASE = 2**31
 """evaluation traffic seeds are EVAL_SEED_BASE + k; training seeds are below it"""
+EVAL_FN = "uamp.experiments.train:eval_job"
+"""the worker task that plays one held-out episode of a check during training ('module:function')"""
 HPARAM_METRICS = ("eval/R_success", "eval/V_avg", "eval/T_travel", "eval/J_acc", "rollout/success",
                   "rollout/return_per_av")
 """the scalars TensorBoard's HParams dashboard shows beside each run's settings"""
@@ -267,8 +278,16 @@ def eval_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[Episo
 
 # -- parent side -------------------------------------------------------------------
 
-def _split(total: int, parts: int) -> list[int]:
-    return [total // parts + (1 if i < total % parts else 0) for i in range(parts)]
+def held_out_figures(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
+    """The ``eval/`` figures of a metrics line from a held-out check's episodes, in episode order
+    (the pooled trips' metrics, exits, actions, reference matches and the degenerate flag)."""
+    s = metrics.summarize([t for ep in episodes for t in ep.trips])
+    b = summarize_behaviour(episodes)
+    return {"eval/R_success": s["R_success"], "eval/V_avg": s["V_avg"], "eval/T_travel": s["T_travel"],
+            "eval/J_acc": s["J_acc"], "eval/collisions": s["collisions"], "eval/timeouts": s["timeouts"],
+            "eval/av_trips": s["av_trips"], "eval/degenerate": b["degenerate"],
+            **{f"eval/actions/{a}": n for a, n in b["action_histogram"].items()},
+            **{f"eval/match/{r}": share for r, share in b["reference_match"].items()}}
 
 
 class Trainer:
@@ -342,6 +361,13 @@ class Trainer:
                 raise
         self._writer = None
         self._resumed = resume
+        # TensorBoard hides the events at or after this step that an earlier session left (the
+        # writer's purge_step): a resumed run keeps its checkpointed iteration's scalars (a held-out
+        # check it completes is written at that iteration's step) and repeats the later ones; a new
+        # run hides all of an earlier run in the folder that saved no checkpoint.
+        self._tb_purge_step = self.agent_steps + 1 if resume else 0
+        self._pending: dict[str, Any] | None = None
+        """the metrics line of the latest iteration while its held-out check has not ended"""
         self.interrupted = False
         self.on_episode: Callable[[WorkerPool, EpisodeRollout], None] | None = None
         """called in this process as each training episode arrives (progress, tests)"""
@@ -380,7 +406,10 @@ class Trainer:
 
         Every completed iteration ends with an atomic checkpoint, so on Ctrl-C the
         checkpoint of the last completed iteration is already on disk; the metrics
-        of a half-done iteration are dropped so that ``--resume`` repeats it. Holds the run
+        of a half-done iteration are dropped so that ``--resume`` repeats it, and a held-out
+        check of the checkpointed iteration that had not ended is played on resume. Every line
+        returned or passed to ``progress`` is complete (held-out figures included), so a line
+        with a check comes once that check ended, during the next iteration. Holds the run
         folder's lock throughout and releases it on return (a second call takes it again)."""
         if self._lock is None:
             self._lock = lock_run_folder(self.run_dir)
@@ -393,25 +422,29 @@ class Trainer:
              stop_after_iterations: int | None) -> dict[str, Any]:
         cfg = self.config
         last: dict[str, Any] = {}
+        self._pending = self._undone_check()
         with WorkerPool(cfg.workers, hang_timeout_s=cfg.hang_timeout_s) as pool:
             try:
                 ran = 0
                 while self.agent_steps < cfg.total_steps:
                     if stop_after_iterations is not None and ran >= stop_after_iterations:
                         break
-                    last = self._iteration(pool)
+                    for last in self._iteration(pool):  # the lines this iteration completed
+                        if progress:
+                            progress(last)
                     ran += 1
+                if self._pending is not None:
+                    # The last iteration's check (every line ends complete), or the one a stopped
+                    # run left undone (its checkpoint holds the weights it checks): on its own,
+                    # since no collection follows. At the end of the budget this is the final
+                    # evaluation, merged into the last metrics line.
+                    last = self._complete_check(self._play_checks(pool, _weights_blob(self.learner)))
                     if progress:
                         progress(last)
+                elif not ran and self.agent_steps >= cfg.total_steps:
+                    # A run resumed with its budget already spent and evaluated: its last line stays.
+                    last = dict((read_metrics(self.run_dir) or [{}])[-1])
                 if self.agent_steps >= cfg.total_steps:
-                    # The budget is spent: end on an evaluation, merged into the last metrics line.
-                    # A run resumed with its budget already spent ran nothing now: its last line
-                    # stays as it is, unless it was stopped before that evaluation was logged.
-                    if not ran:
-                        last = dict((read_metrics(self.run_dir) or [{}])[-1])
-                    if "iteration" in last and "eval/R_success" not in last:
-                        last.update(self._evaluate(pool))
-                        self._log(last, replace_last=True)
                     save_checkpoint(self.ckpt_dir / "final.pt", self.learner, method=cfg.method,
                                     env_config=to_dict(self.env_config), iteration=self.iteration,
                                     agent_steps=self.agent_steps, extra={"train_config": to_dict(cfg)})
@@ -426,7 +459,10 @@ class Trainer:
                     self._writer.close()
         return last
 
-    def _iteration(self, pool: WorkerPool) -> dict[str, Any]:
+    def _iteration(self, pool: WorkerPool) -> list[dict[str, Any]]:
+        """One PPO iteration. Returns the metrics lines it completed, in order: the previous
+        iteration's, if its held-out check ran beside this collection, and its own unless its
+        check is due (that one runs beside the next collection, or alone at the end)."""
         cfg = self.config
         it = self.iteration
         t0 = time.perf_counter()
@@ -437,13 +473,26 @@ class Trainer:
         # episode's seed depends on its index, never on which process played it.
         tasks = [Task(self.rollout_fn, {**base, "worker": j, "episodes": 1}, units=1)
                  for j in range(cfg.episodes_per_iteration)]
+        # The previous iteration's held-out check checks these very weights: its episodes join this
+        # collection, first (a held-out episode, with the reference policies asked at every
+        # decision, tends to be the longer; longest first leaves the shortest tail).
+        checks = self._check_tasks(weights) if self._pending is not None else []
+        n_checks = len(checks)
         hook = self.on_episode
-        restarts, dropped = pool.restarts, pool.dropped_units
-        results = pool.run(tasks, on_item=(lambda _task, ep: hook(pool, ep)) if hook else None)
-        restarts, dropped = pool.restarts - restarts, pool.dropped_units - dropped
-        episodes: list[EpisodeRollout] = [ep for r in results for ep in r.items]
+        restarts = pool.restarts
+        results = pool.run([*checks, *tasks], on_item=(lambda i, ep: hook(pool, ep) if i >= n_checks else None)
+                           if hook else None)
+        restarts = pool.restarts - restarts
+        held_out, collected = results[:n_checks], results[n_checks:]
+        # A held-out episode whose worker died is replayed as it was (its seed is its index's):
+        # only training episodes are dropped.
+        dropped = sum(r.dropped for r in collected)
+        episodes: list[EpisodeRollout] = [ep for r in collected for ep in r.items]
         self.last_episode_seeds = [ep.seed for ep in episodes]
         t_collect = time.perf_counter() - t0
+        # Before this iteration's update: the checked weights are still the learner's, and the line
+        # completed now is the last one in the log, after the checkpoint of its iteration.
+        done = [self._complete_check([ep for r in held_out for ep in r.items])] if checks else []
 
         t1 = time.perf_counter()
         trajectories = [tr for ep in episodes for tr in ep.trajectories]
@@ -484,14 +533,18 @@ class Trainer:
             "time/sim_share": sim_s / busy, "time/inference_share": inf_s / busy, "time/update_share": t_update / busy,
             "time/predictor_s": t_predictor,
         }
-        if cfg.eval_every and self.iteration % cfg.eval_every == 0:
-            row.update(self._evaluate(pool))
+        # Logged and checkpointed now, its check (if due) still to come: a run stopped before that
+        # check ends resumes from this checkpoint and plays the check then (_undone_check).
         self._log(row)
         save_checkpoint(self.ckpt_dir / "latest.pt", self.learner, method=cfg.method,
                         env_config=to_dict(self.env_config), iteration=self.iteration, agent_steps=self.agent_steps,
                         extra={"train_config": to_dict(cfg)})
         self._checkpointed_iteration = self.iteration
-        return row
+        if self._check_due(row):
+            self._pending = row
+        else:
+            done.append(row)
+        return done
 
     def _train_predictor(self, episodes: list[EpisodeRollout], it: int) -> dict[str, float]:
         """Score the predictor on this iteration's rollouts as it predicted them online (before
@@ -522,34 +575,61 @@ class Trainer:
             stats["intent/train_loss"] = losses[-1]
         return stats
 
-    def _evaluate(self, pool: WorkerPool) -> dict[str, Any]:
+    # -- held-out checks ------------------------------------------------------------
+    def _check_due(self, row: Mapping[str, Any]) -> bool:
+        """Whether the weights after ``row``'s iteration get a held-out check: every ``eval_every``
+        iterations, and once the budget is spent (the final evaluation)."""
+        cfg = self.config
+        return bool(cfg.eval_every and row["iteration"] % cfg.eval_every == 0) or row["agent_steps"] >= cfg.total_steps
+
+    def _undone_check(self) -> dict[str, Any] | None:
+        """The metrics line of the checkpointed iteration if its held-out check is due and not in
+        it: the run stopped before the check ended (at most the last line is so)."""
+        rows = read_metrics(self.run_dir)
+        if not rows or rows[-1]["iteration"] != self.iteration:
+            return None
+        return rows[-1] if "eval/R_success" not in rows[-1] and self._check_due(rows[-1]) else None
+
+    def _check_tasks(self, weights: bytes) -> list[Task]:
+        """The held-out check of ``weights``: one task per episode, so that free workers share
+        them out; episode k's traffic is EVAL_SEED_BASE + k whichever worker plays it."""
         cfg = self.config
         base = {"env": to_dict(self.env_config), "variant": cfg.method, "method": cfg.method,
-                "ppo": to_dict(cfg.ppo), "dims": list(self.dims), "weights": _weights_blob(self.learner)}
-        tasks, first = [], 0
-        for n in _split(cfg.eval_episodes, cfg.workers):
-            if n:
-                tasks.append(Task("uamp.experiments.train:eval_job", {**base, "first": first, "episodes": n}, units=n))
-                first += n
-        episodes = [ep for r in pool.run(tasks) for ep in r.items]
-        s = metrics.summarize([t for ep in episodes for t in ep.trips])
-        b = summarize_behaviour(episodes)
-        return {"eval/R_success": s["R_success"], "eval/V_avg": s["V_avg"], "eval/T_travel": s["T_travel"],
-                "eval/J_acc": s["J_acc"], "eval/collisions": s["collisions"], "eval/timeouts": s["timeouts"],
-                "eval/av_trips": s["av_trips"], "eval/degenerate": b["degenerate"],
-                **{f"eval/actions/{a}": n for a, n in b["action_histogram"].items()},
-                **{f"eval/match/{r}": share for r, share in b["reference_match"].items()}}
+                "ppo": to_dict(cfg.ppo), "dims": list(self.dims), "weights": weights}
+        return [Task(EVAL_FN, {**base, "first": k, "episodes": 1}, units=1) for k in range(cfg.eval_episodes)]
+
+    def _play_checks(self, pool: WorkerPool, weights: bytes) -> list[EpisodeResult]:
+        """A held-out check on its own (no collection to join): its episodes, in order."""
+        return [ep for r in pool.run(self._check_tasks(weights)) for ep in r.items]
+
+    def _complete_check(self, episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
+        """Put the held-out figures of ``episodes`` into the pending metrics line (the last one in
+        the log) and TensorBoard, at that line's agent steps; the completed line."""
+        assert self._pending is not None
+        figures = held_out_figures(episodes)
+        row = {**self._pending, **figures}
+        self._log(row, replace_last=True, scalars=figures)
+        self._pending = None
+        return row
 
     # -- persistence --------------------------------------------------------------
-    def _log(self, row: dict[str, Any], replace_last: bool = False) -> None:
+    def _log(self, row: dict[str, Any], *, replace_last: bool = False, scalars: Iterable[str] | None = None) -> None:
+        """Append ``row`` to metrics.jsonl, or with ``replace_last`` put it in place of the last
+        line (its iteration's), in one atomic write (a crash leaves the old line or the new one);
+        write its scalars (``scalars``: only those keys) to TensorBoard at its agent steps."""
+        line = json.dumps(jsonable(row)) + "\n"
         if replace_last:
-            self._truncate_metrics(self.iteration - 1)
-        with names_path(self.metrics_path), open(self.metrics_path, "a") as fh:  # a full disk names the file
-            fh.write(json.dumps(jsonable(row)) + "\n")
+            kept = [text for text in self.metrics_path.read_text().splitlines()
+                    if text and json.loads(text)["iteration"] < row["iteration"]]
+            write_atomic(self.metrics_path, lambda tmp: tmp.write_text("".join(t + "\n" for t in kept) + line))
+        else:
+            with names_path(self.metrics_path), open(self.metrics_path, "a") as fh:  # a full disk names the file
+                fh.write(line)
         writer = self._tensorboard()
-        for key, value in row.items():
+        for key in row if scalars is None else scalars:
+            value = row[key]
             if "/" in key and isinstance(value, (int, float)) and np.isfinite(value):
-                writer.add_scalar(key, value, self.agent_steps)
+                writer.add_scalar(key, value, row["agent_steps"])
         writer.flush()
 
     def _tensorboard(self):
@@ -558,7 +638,7 @@ class Trainer:
 
             # purge_step drops events of iterations after the checkpoint a resume started from, and
             # for a new run (step 0) those of an earlier run in the folder that saved no checkpoint.
-            self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.agent_steps)
+            self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self._tb_purge_step)
             if not self._resumed:  # a resumed run's settings were written when it started
                 self._hparams(end=False)
         return self._writer
