@@ -358,11 +358,22 @@ def test_bench_train_splits_each_iteration_into_collection_and_the_serial_update
         side.append([c.workers for c in configs])
         return [(1800, 4.0, 10.0, 1.0), (1200, 5.0, 9.0, 1.0)]
 
+    bare: list[tuple] = []
+
+    def bench_env(config, *, episodes, seed, repeats, progress):  # bare libsumo: 250 decisions/s x 2 live AVs
+        bare.append((config.scenario.num_avs, episodes, seed, repeats))
+        return {"episodes": episodes, "decisions": 100, "mean_active_avs": 2.0, "bare_decisions_per_s": 250.0,
+                "bare_seconds": [0.4] * repeats}
+
     monkeypatch.setattr(bench, "Trainer", FakeTrainer)
     monkeypatch.setattr(bench, "read_metrics", read_metrics)
     monkeypatch.setattr(bench, "side_by_side_runs", side_by_side_runs)
-    out = bench.bench_train(iterations=2)
+    monkeypatch.setattr(bench, "bench_env", bench_env)
+    out = bench.bench_train(iterations=2, overrides={"num_avs": 4}, bare_episodes=2, bare_repeats=1, seed=7)
     assert ran == [1, 2] and side == [[1, 1]]
+    assert bare == [(4, 2, 7, 1)]  # the training runs' scenario, its traffic from the bench's seed
+    assert out["bare_agent_decisions_per_s"] == pytest.approx(500.0)
+    assert out["efficiency_1"] == pytest.approx(1000 / 2.4 / 500) and out["efficiency_2"] == pytest.approx(1000 / 1.55 / 500)
     assert out["agent_steps_per_s_side_by_side"] == pytest.approx(3000 / 6.0)
     assert out["side_by_side_scaling"] == pytest.approx(500 / (1000 / 2.4))
     assert out["collect_s_1"] == pytest.approx(2.0) and out["collect_s_2"] == pytest.approx(1.25)
@@ -409,3 +420,29 @@ def test_a_side_by_side_run_that_fails_is_reported_and_none_is_left_running():
     with pytest.raises(RuntimeError, match="side-by-side training run failed: .*mvcm"):
         side_by_side_runs([bad, bad], 1)
     assert {c.pid for c in psutil.Process().children(recursive=True)} <= before
+
+
+@pytest.mark.parametrize("method", ["rmappo", "uamp"])
+def test_bench_train_prints_and_writes_the_training_efficiency_against_bare_libsumo(method, small, tmp_path):
+    """A tiny real benchmark: the efficiency of each worker count is its agent steps per second over
+    bare libsumo's agent decisions per second on the same scenario (decisions/s x live AVs per
+    decision, both in the JSON), in the table and in the JSON beside the other figures."""
+    out = tmp_path / "train.json"
+    args = ["bench", "train", "-m", method, "--iterations", "1", "--episodes-per-iteration", "1",
+            "--bare-episodes", "1", "--bare-repeats", "1", "--json", str(out),
+            *(f"--{k.replace('_', '-')}={v}" for k, v in small.items())]
+    result = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    bare = data["bare"]
+    assert bare["episodes"] == 1 and len(bare["bare_seconds"]) == 1 and 0 < bare["mean_active_avs"] <= 3
+    bare_agent = bare["bare_decisions_per_s"] * bare["mean_active_avs"]
+    assert data["bare_agent_decisions_per_s"] == pytest.approx(bare_agent)
+    for k in (1, 2):
+        assert data[f"efficiency_{k}"] == pytest.approx(data[f"agent_steps_per_s_{k}"] / bare_agent)
+    for key in ("agent_steps_per_s_1", "agent_steps_per_s_2", "shares_1", "collect_s_2", "update_s_1", "scaling",
+                "scaling_bound", "agent_steps_per_s_side_by_side", "side_by_side_scaling"):
+        assert key in data, key  # the figures it had before
+    row = next((line for line in result.output.splitlines() if "efficiency" in line), "")
+    assert f"{data['efficiency_1']:.3f}" in row and f"{data['efficiency_2']:.3f}" in row
+    assert f"{data['bare_agent_decisions_per_s']:.0f} agent decisions/s" in result.output

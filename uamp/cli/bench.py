@@ -21,6 +21,7 @@ from uamp.config import ScenarioConfig
 from uamp.experiments.bench import (LEARN_REFERENCES, EnvBench, InferBench, LearnBench, TrainBench, bench_env,
                                     bench_inference, bench_learn, bench_train, learn_cells)
 from uamp.experiments.grid import is_done
+from uamp.experiments.train import TrainConfig
 from uamp.scenarios import env_config_for
 
 bench_app = typer.Typer(no_args_is_help=True, help="Speed benchmarks (ratios measured in one run) and the learning benchmark.")
@@ -60,14 +61,18 @@ def bench_env_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = 
 
 
 
-def bench_train_cmd(settings: Settings, json_path: JsonOpt = None) -> None:
-    """Agent-steps/s of training with 1 and 2 rollout workers, and where the time goes."""
+def bench_train_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = None) -> None:
+    """Agent-steps/s of training with 1 and 2 rollout workers, where the time goes, and the training
+    efficiency: those over bare libsumo's agent decisions/s on the same scenario."""
     b = settings.build(TrainBench)
     method, scenario, iterations, episodes_per_iteration = b.method, b.scenario, b.iterations, b.episodes_per_iteration
+    scenario_overrides = overrides.overrides()
+    TrainConfig(method=method, scenario=scenario, overrides=scenario_overrides).env_config()  # refused before any run
     with progress_bar() as progress:
         task = progress.add_task("bench train", total=None)
         result = bench_train(method, scenario, iterations=iterations, episodes_per_iteration=episodes_per_iteration,
-                             seed=b.seed,
+                             seed=b.seed, overrides=scenario_overrides, bare_episodes=b.bare_episodes,
+                             bare_repeats=b.bare_repeats,
                              progress=lambda done, total: progress.update(task, completed=done, total=total))
     table = Table(title=f"training speed: {method} on {scenario}, {episodes_per_iteration} episodes per iteration")
     table.add_column("measure")
@@ -78,7 +83,13 @@ def bench_train_cmd(settings: Settings, json_path: JsonOpt = None) -> None:
         table.add_row(f"share of time: {k}", f"{result['shares_1'][k]:.2f}", f"{result['shares_2'][k]:.2f}")
     table.add_row("collection s per iteration", f"{result['collect_s_1']:.2f}", f"{result['collect_s_2']:.2f}")
     table.add_row("update s per iteration", f"{result['update_s_1']:.2f}", f"{result['update_s_2']:.2f}")
+    table.add_row("efficiency: agent steps/s over bare libsumo's", f"{result['efficiency_1']:.3f}",
+                  f"{result['efficiency_2']:.3f}")
     console.print(table)
+    bare = result["bare"]
+    console.print(f"bare libsumo on the same scenario: {result['bare_agent_decisions_per_s']:.0f} agent decisions/s "
+                  f"({bare['bare_decisions_per_s']:.0f} decisions/s x {bare['mean_active_avs']:.2f} live AVs per "
+                  f"decision, {bare['episodes']} episodes, best of {len(bare['bare_seconds'])})")
     console.print(f"scaling 2 workers / 1 worker: {result['scaling']:.2f}x (collection alone "
                   f"{result['collect_scaling']:.2f}x; with the update serial, a collection exactly twice as "
                   f"fast would give {result['scaling_bound']:.2f}x)")
@@ -178,7 +189,8 @@ def bench_learn_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt 
 
 bench_app.command("env")(one_line_errors(with_settings(settings=Group(EnvBench),
                                                       overrides=Group(ScenarioConfig, override=True))(bench_env_cmd)))
-bench_app.command("train")(one_line_errors(with_settings(settings=Group(TrainBench))(bench_train_cmd)))
+bench_app.command("train")(one_line_errors(with_settings(settings=Group(TrainBench),
+                                                        overrides=Group(ScenarioConfig, override=True))(bench_train_cmd)))
 bench_app.command("infer")(one_line_errors(with_settings(settings=Group(InferBench))(bench_infer_cmd)))
 bench_app.command("learn")(one_line_errors(with_settings(
     settings=Group(LearnBench), overrides=Group(ScenarioConfig, override=True, exclude=("lanes",)))(bench_learn_cmd)))

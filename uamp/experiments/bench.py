@@ -5,6 +5,10 @@ learning benchmark.
 same scenario (same demand, same SUMO seed, same simulated span, same decision
 interval) with no queries at all.
 
+``bench_train``: agent steps per second of training with 1 and 2 rollout
+workers, and each over bare libsumo's agent decisions per second on the same
+scenario, measured in the same run (its training efficiency).
+
 ``bench_learn``: the learned methods (rMAPPO and IPPO by default, several training
 seeds) beside the reference policies ``keep``, ``max-speed``, ``safe-follow`` and
 ``mvcm`` on each calibrated layout, every cell evaluated on the same held-out
@@ -80,10 +84,14 @@ class TrainBench:
     episodes_per_iteration: int = TrainConfig.episodes_per_iteration
     """episodes per iteration"""
     seed: int = 0
-    """root seed of the timed runs"""
+    """root seed of the timed runs, and traffic seed of the first bare-libsumo episode"""
+    bare_episodes: int = EnvBench.episodes
+    """episodes of bare libsumo per repeat, the yardstick of the training efficiency (as `uamp bench env`)"""
+    bare_repeats: int = EnvBench.repeats
+    """alternating repeats of those episodes (env, then bare libsumo); the best is reported"""
 
     def __post_init__(self) -> None:
-        _at_least_one(self, "iterations", "episodes_per_iteration")
+        _at_least_one(self, "iterations", "episodes_per_iteration", "bare_episodes", "bare_repeats")
         check_seed("seed", self.seed)
 
 
@@ -290,10 +298,18 @@ def bench_env(config: EnvConfig, *, episodes: int = EnvBench.episodes, seed: int
     }
 
 
+def bare_agent_decisions_per_s(env_result: Mapping[str, Any]) -> float:
+    """Agent decisions per second that bare libsumo would serve, from a :func:`bench_env` result:
+    its decisions per second times the env's mean live AVs per decision on the same episodes
+    (the most a trainer on that scenario could do if the simulator were all it ran)."""
+    return float(env_result["bare_decisions_per_s"] * env_result["mean_active_avs"])
+
+
 def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scenario, *,
                 iterations: int = TrainBench.iterations,
                 episodes_per_iteration: int = TrainBench.episodes_per_iteration, seed: int = TrainBench.seed,
-                overrides: dict[str, Any] | None = None,
+                overrides: dict[str, Any] | None = None, bare_episodes: int = TrainBench.bare_episodes,
+                bare_repeats: int = TrainBench.bare_repeats,
                 progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Agent-steps per second of training with 1 and with 2 rollout workers.
 
@@ -302,6 +318,11 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
     per-iteration wall time covers collection, batch building and the update.
     Shares of time are of the busy time: SUMO (env reset/step, summed over
     workers), policy and critic inference (summed over workers), and the update.
+
+    The yardstick: :func:`bench_env` on the same scenario (``bare_episodes`` episodes from
+    traffic seed ``seed``, best of ``bare_repeats``), its :func:`bare_agent_decisions_per_s`
+    under ``bare_agent_decisions_per_s``, and each worker count's agent steps per second over
+    it as ``efficiency_1`` and ``efficiency_2`` (the parts under ``bare``).
 
     Then two 1-worker runs of the same settings side by side, each in its own
     process, as a grid runs two cells at once (``--cells-at-once 2``, or Ray):
@@ -312,7 +333,8 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
     out: dict[str, Any] = {"method": method, "scenario": scenario, "iterations_timed": iterations,
                            "episodes_per_iteration": episodes_per_iteration}
     done = 0
-    total = 3 * (iterations + 1)
+    bare_units = 2 * bare_episodes * bare_repeats  # bench_env's progress: env and bare episodes
+    total = 3 * (iterations + 1) + bare_units
     for workers in (1, 2):
         cfg = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), total_steps=10**12,
                           workers=workers, seed=seed, episodes_per_iteration=episodes_per_iteration, eval_every=0)
@@ -344,6 +366,17 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
                             / (out["collect_s_1"] / 2 + out["update_s_2"]))
     out["share_sim"], out["share_inference"], out["share_update"] = (out["shares_2"][k] for k in
                                                                       ("sim", "inference", "update"))
+    # The training efficiency: the same scenario (the training runs' env settings), measured here
+    # and now, on the machine as loaded as the runs above found it.
+    env_config = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {})).env_config()
+    first = done
+    bare = bench_env(env_config, episodes=bare_episodes, seed=seed, repeats=bare_repeats,
+                     progress=(lambda d, _total: progress(first + d, total)) if progress else None)
+    out["bare"] = {k: bare[k] for k in ("episodes", "decisions", "mean_active_avs", "bare_decisions_per_s",
+                                        "bare_seconds")}
+    out["bare_agent_decisions_per_s"] = bare_agent_decisions_per_s(bare)
+    for workers in (1, 2):
+        out[f"efficiency_{workers}"] = out[f"agent_steps_per_s_{workers}"] / out["bare_agent_decisions_per_s"]
     # What a grid does with the two cores instead: two 1-worker runs side by side (--cells-at-once 2,
     # two grids on one store, or Ray), each one's update overlapping the other's collection.
     one = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), total_steps=10**12,
