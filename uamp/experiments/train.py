@@ -474,8 +474,8 @@ class Trainer:
         tasks = [Task(self.rollout_fn, {**base, "worker": j, "episodes": 1}, units=1)
                  for j in range(cfg.episodes_per_iteration)]
         # The previous iteration's held-out check checks these very weights: its episodes join this
-        # collection, first (a held-out episode, with the reference policies asked at every
-        # decision, tends to be the longer; longest first leaves the shortest tail).
+        # collection, handed out first (longest first, for the shortest tail: a held-out episode
+        # also asks every reference policy at each decision).
         checks = self._check_tasks(weights) if self._pending is not None else []
         n_checks = len(checks)
         hook = self.on_episode
