@@ -36,6 +36,36 @@ def test_bench_env_reports_rates_and_their_ratio(small):
     assert result["decisions_per_s"] > 0 and result["bare_decisions_per_s"] > 0
     assert result["ratio"] == pytest.approx(result["decisions_per_s"] / result["bare_decisions_per_s"])
     assert 0.0 < result["mean_active_avs"] <= 3.0
+    assert result["cpu_ratio"] == pytest.approx(min(result["bare_cpu_seconds"]) / min(result["env_cpu_seconds"]))
+    assert 0.0 < result["cpu_ratio"] < 1.5
+
+
+def test_env_phases_add_up_to_the_env_and_see_every_phase(small, monkeypatch):
+    """Each phase's time is its own (a phase's callees are theirs), so the phases add up to the time
+    of reset and step; every phase is seen; and the wrapped methods are restored afterwards."""
+    from uamp.env.highway_env import HighwayEnv
+    from uamp.experiments import env_phases as P
+    from uamp.sim.highway import HighwaySim
+
+    cfg = build_env_config(None, {**load_preset("3lane"), **small})
+    ticks = iter(range(10**9))
+    monkeypatch.setattr(P.time, "process_time", lambda: float(next(ticks)))  # every reading one second on
+    before = {m: HighwaySim.__dict__[m] for m in ("advance", "snapshot", "warm_up")}
+    step, reset = HighwayEnv.__dict__["step"], HighwayEnv.__dict__["reset"]
+    result = P.env_phases(cfg, episodes=1, seed=3)
+    per = result["ms_per_decision"]
+    assert set(per) == {"sumo_start", "warm_up", "sumo_steps", "snapshot", "observe", "intent_labels", "rest"}
+    assert all(v > 0 for v in per.values()), per
+    assert result["total_ms_per_decision"] == pytest.approx(sum(per.values()))
+    # With a clock that moves one second a reading, a call with nothing timed inside it takes 1 s, and
+    # one around a single such call takes 3 s, of which 2 are its own: observe computes the intent
+    # labels once a call, and both run once a step and once a reset.
+    calls_per_decision = (result["decisions"] + 1) / result["decisions"]
+    assert per["snapshot"] == pytest.approx(1e3 * calls_per_decision)
+    assert per["intent_labels"] == pytest.approx(1e3 * calls_per_decision)
+    assert per["observe"] == pytest.approx(2e3 * calls_per_decision)
+    assert {m: HighwaySim.__dict__[m] for m in before} == before
+    assert HighwayEnv.__dict__["step"] is step and HighwayEnv.__dict__["reset"] is reset
 
 
 def test_bench_env_refuses_traci(small):

@@ -20,6 +20,7 @@ from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ScenarioConfig
 from uamp.experiments.bench import (LEARN_REFERENCES, EnvBench, InferBench, LearnBench, TrainBench, bench_env,
                                     bench_inference, bench_learn, bench_train, learn_cells)
+from uamp.experiments.env_phases import PHASE_TITLES, env_phases
 from uamp.experiments.grid import is_done
 from uamp.experiments.train import TrainConfig
 from uamp.scenarios import env_config_for
@@ -52,9 +53,16 @@ def bench_env_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = 
         [("env decisions/s", f"{result['decisions_per_s']:.0f}"),
          ("bare libsumo decisions/s", f"{result['bare_decisions_per_s']:.0f}"),
          ("ratio env / bare", f"{result['ratio']:.2f}"),
+         ("ratio env / bare in CPU time", f"{result['cpu_ratio']:.2f}"),
          ("agent decisions/s", f"{result['agent_decisions_per_s']:.0f}"),
          ("mean live AVs per decision", f"{result['mean_active_avs']:.2f}"),
          ("decisions timed", str(result["decisions"]))]))
+    if b.phases:
+        result["phases"] = env_phases(cfg, episodes=episodes, seed=b.seed)
+        per = result["phases"]["ms_per_decision"]
+        console.print(_figures(f"where the env's time goes: CPU ms per decision over the same {episodes} episodes",
+                               ("phase", "ms"), [(PHASE_TITLES[k], f"{v:.3f}") for k, v in per.items()]
+                               + [("all of reset and step", f"{result['phases']['total_ms_per_decision']:.3f}")]))
     if json_path:
         save_json(json_path, {"scenario": scenario, **result})
 

@@ -65,6 +65,8 @@ class EnvBench:
     """alternating repeats; the best of each side is reported"""
     seed: int = 0
     """traffic seed of the first episode"""
+    phases: bool = False
+    """also time each phase of the env's reset and step (CPU time per decision, over the same episodes)"""
 
     def __post_init__(self) -> None:
         _at_least_one(self, "episodes", "repeats")
@@ -233,19 +235,22 @@ def bench_env(config: EnvConfig, *, episodes: int = EnvBench.episodes, seed: int
     built = build_scenario(config.scenario)
     env_times: list[float] = []
     bare_times: list[float] = []
+    env_cpus: list[float] = []  # CPU time of this process: other load on a shared machine inflates it less
+    bare_cpus: list[float] = []
     total = repeats * episodes * 2
     done = 0
     for _ in range(repeats):
         env = HighwayEnv(config, seed=seed)
         policy = MVCMPolicy(config)
-        env_t = 0.0
+        env_t = env_cpu = 0.0
         decisions = agent_decisions = 0  # the same in every repeat: same seeds, same policy
         end_steps: list[int] = []
         episode_seeds: list[tuple[int, int]] = []
         for ep in range(episodes):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             obs, infos = env.reset(seed=seed + ep)
             env_t += time.perf_counter() - t0
+            env_cpu += time.process_time() - c0
             policy.reset()
             episode_seeds.append((env.episode_seed, env.episode_sumo_seed))
             while env.agents:
@@ -253,20 +258,22 @@ def bench_env(config: EnvConfig, *, episodes: int = EnvBench.episodes, seed: int
                 actions = policy.act({a: obs[a] for a in live}, {a: infos[a] for a in live})
                 agent_decisions += len(live)
                 decisions += 1
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 obs, _, _, _, infos = env.step(actions)
                 env_t += time.perf_counter() - t0
+                env_cpu += time.process_time() - c0
             end_steps.append(int(round(env.sim_time_s / config.step_length_s)))
             done += 1
             if progress:
                 progress(done, total)
         env.close()
         env_times.append(env_t)
+        env_cpus.append(env_cpu)
 
-        bare_t = 0.0
+        bare_t = bare_cpu = 0.0
         for (traffic_seed, sumo_seed), n_steps in zip(episode_seeds, end_steps):
             demand = generate_demand(config.scenario, traffic_seed)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             sim = HighwaySim(config, built, demand, sumo_seed)
             step = sim.api.simulationStep
             for _ in range(n_steps // config.substeps):
@@ -274,10 +281,12 @@ def bench_env(config: EnvConfig, *, episodes: int = EnvBench.episodes, seed: int
                     step()
             sim.close()
             bare_t += time.perf_counter() - t0
+            bare_cpu += time.process_time() - c0
             done += 1
             if progress:
                 progress(done, total)
         bare_times.append(bare_t)
+        bare_cpus.append(bare_cpu)
 
     env_best, bare_best = min(env_times), min(bare_times)
     return {
@@ -293,8 +302,11 @@ def bench_env(config: EnvConfig, *, episodes: int = EnvBench.episodes, seed: int
         "agent_decisions_per_s": agent_decisions / env_best,
         "bare_decisions_per_s": decisions / bare_best,
         "ratio": bare_best / env_best,
+        "cpu_ratio": min(bare_cpus) / min(env_cpus),
         "env_seconds": env_times,
         "bare_seconds": bare_times,
+        "env_cpu_seconds": env_cpus,
+        "bare_cpu_seconds": bare_cpus,
     }
 
 
