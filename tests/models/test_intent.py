@@ -12,6 +12,7 @@ import torch
 
 from uamp.env import features as F
 from uamp.models.intent import (FEATURE_DIM, INTENT_FEATURES, GraphAttention, IntentPredictor, IntentTracker,
+                                state_runs,
                                 NumpyIntentPredictor, PredictorConfig, PredictorError, hdv_mask, intent_probs, interaction_graph,
                                 load_predictor, neighbor_features, save_predictor, slot_distances_m)
 from uamp.scenarios.build import LANE_WIDTH_M
@@ -201,6 +202,80 @@ def test_the_tracker_takes_new_weights_at_reset():
         expect = intent_probs(model(feats, model.initial_state(1, K), mask, adj)[0], mask)[0].numpy()
     np.testing.assert_allclose(after, expect, atol=2e-6)
     assert after[0, 0] > before[0, 0] + 0.1  # the raised keep logit shows
+
+
+def test_state_runs_follow_the_carried_states_worked_by_hand():
+    """T = 3 decisions of B = 2 egos with K = 3 slots. Ego 0: vehicle P in slot 0 at every step
+    (carried in from step -1's slot 2), Q in slot 1 at t = 0, slot 2 at t = 1, gone at t = 2;
+    R new in slot 1 at t = 2. Ego 1: S at t = 0 only, T new at t = 1 and t = 2 in slot 0 (then 1).
+    A slot whose previous slot held no HDV starts afresh (ego 1, t = 1, slot 0)."""
+    mask = np.zeros((3, 2, 3), dtype=bool)
+    prev = np.full((3, 2, 3), -1)
+    mask[:, 0, 0] = True
+    prev[:, 0, 0] = [2, 0, 0]            # P: from step -1's slot 2, then slot 0 to slot 0
+    mask[0, 0, 1], mask[1, 0, 2] = True, True
+    prev[1, 0, 2] = 1                    # Q: slot 1 -> slot 2
+    mask[2, 0, 1] = True                 # R: new
+    mask[0, 1, 2] = True                 # S: new at t = 0, not carried in
+    mask[1, 1, 0], mask[2, 1, 1] = True, True
+    prev[1, 1, 0] = 1                    # slot 1 held no HDV at t = 0: a zero state, a new run
+    prev[2, 1, 1] = 0                    # T: slot 0 -> slot 1
+    runs = state_runs(prev, mask)
+    # cells in (t, b, k) order, flat index (t * 2 + b) * 3 + k
+    assert runs.cells.tolist() == [0, 1, 5, 6, 8, 9, 12, 13, 16]
+    # runs numbered by their first cell: P (0), Q (1), S (5), T (9), R (13)
+    assert runs.run.tolist() == [0, 1, 2, 0, 1, 3, 0, 4, 3]
+    assert runs.position.tolist() == [0, 0, 0, 1, 1, 0, 2, 0, 1]
+    assert runs.lengths.tolist() == [3, 2, 1, 2, 1]
+    assert runs.carried_from.tolist() == [2, -1, -1, -1, -1]  # P from ego 0's slot 2 (b K + k = 2)
+    assert runs.last.tolist() == [0, 4, -1, -1, 3, -1]  # at t = 2: P, R in ego 0; T in ego 1's slot 1
+    prev_bad = prev.copy()
+    prev_bad[1, 0, 2] = 0  # Q's slot 2 would also take P's state
+    with pytest.raises(ValueError, match="two slots"):
+        state_runs(prev_bad, mask)
+
+
+def test_unroll_is_forward_stepped_through_the_decisions():
+    """unroll against forward called once per decision, the state carried slot to slot by gather
+    (prev_slot) and zeroed where fresh: logits, final states and the gradients of a loss."""
+    torch.manual_seed(6)
+    rng = np.random.default_rng(6)
+    t_n, b_n, k, f = 7, 4, 5, 10
+    model = IntentPredictor(f, hidden=8)
+    mask = rng.random((t_n, b_n, k)) < 0.6
+    mask[:, 3] = False  # an ego with no HDV at all
+    prev = np.full((t_n, b_n, k), -1)
+    for t in range(t_n):  # each slot takes the state of a distinct random slot of the step before
+        for b in range(b_n):
+            perm = rng.permutation(k)
+            prev[t, b] = np.where(rng.random(k) < 0.7, perm, -1)
+    feats = torch.from_numpy(rng.normal(size=(t_n, b_n, k, f)).astype(np.float32))
+    adj = torch.from_numpy(rng.random((t_n, b_n, k, k)) < 0.5)
+    hc0 = torch.from_numpy(rng.normal(size=(b_n, k, 16)).astype(np.float32)) \
+        * torch.from_numpy(rng.random((b_n, k, 1)) < 0.7)
+    m, p = torch.from_numpy(mask), torch.from_numpy(prev)
+
+    hc, steps = hc0, []
+    for t in range(t_n):
+        src = torch.gather(hc, 1, p[t].clamp(min=0).unsqueeze(-1).expand(-1, -1, 16)) * (p[t] >= 0).unsqueeze(-1)
+        logits_t, hc = model(feats[t], src, m[t], adj[t])
+        steps.append(logits_t)
+    ref_logits, ref_hc = torch.stack(steps), hc
+    ref_logits.square().sum().backward()
+    ref_grads = [q.grad.clone() for q in model.parameters()]
+    model.zero_grad()
+
+    logits, hc_end = model.unroll(feats, hc0, m, adj, state_runs(prev, mask))
+    logits.square().sum().backward()
+    np.testing.assert_allclose(logits.detach().numpy(), ref_logits.detach().numpy(), atol=1e-6)
+    np.testing.assert_allclose(hc_end.detach().numpy(), ref_hc.detach().numpy(), atol=1e-6)
+    assert torch.all(logits[~m] == 0) and torch.all(hc_end[~m[-1]] == 0)
+    for q, g in zip(model.parameters(), ref_grads):
+        np.testing.assert_allclose(q.grad.numpy(), g.numpy(), rtol=1e-5, atol=1e-5)
+    # no HDV anywhere: zero logits, zero states
+    none = np.zeros_like(mask)
+    logits, hc_end = model.unroll(feats, hc0, torch.from_numpy(none), adj, state_runs(prev, none))
+    assert torch.all(logits == 0) and torch.all(hc_end == 0)
 
 
 def test_predictor_file_round_trip_and_refusals(tmp_path):

@@ -44,7 +44,7 @@ from uamp.primitives import ACTIONS, N_PRIMITIVES, Primitive
 from uamp.uncertainty import DEFAULT_ALPHA_PER_M, epsilon
 from uamp.env import HighwayEnv
 from uamp.models.intent import (HIDDEN, INTENT_FEATURES, LATERAL_INTENT_FEATURES, IntentPredictor, PredictorConfig,
-                                feature_dim, intent_probs)
+                                feature_dim, intent_probs, state_runs)
 # The row layout and its container live with the recorder; they stay importable from here.
 from uamp.models.intent_rows import (ARRAYS, DATA_FORMAT, DATA_VERSION, STYLE_CODE, IntentDataset,
                                      IntentRowRecorder)
@@ -246,12 +246,6 @@ def _time_index(seqs: Sequence[np.ndarray], pad: int) -> torch.Tensor:
     return torch.from_numpy(idx)
 
 
-def _carry(hc: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
-    """The previous step's state of each slot's vehicle ``[B, K, 2H]``, zeros where fresh."""
-    gathered = torch.gather(hc, 1, prev.clamp(min=0).unsqueeze(-1).expand(-1, -1, hc.shape[-1]))
-    return gathered * (prev >= 0).unsqueeze(-1).to(hc.dtype)
-
-
 # == training ================================================================================
 @dataclass(frozen=True)
 class IntentTrainConfig:
@@ -310,7 +304,14 @@ def fit_epochs(model: IntentPredictor, optimiser: torch.optim.Optimizer, dataset
     dataset's ego sequences, updating ``model`` in place with ``optimiser``; sequence order
     from ``(*seed_tags, epoch)``. Returns the mean loss per labelled slot of each epoch.
     Used offline (:func:`train_predictor`) and online during RL, where the trainer calls it
-    on each iteration's rollouts."""
+    on each iteration's rollouts.
+
+    Each update is one chunk of ``cfg.chunk_steps`` decisions of ``cfg.batch_sequences``
+    sequences: the summed cross-entropy of its labelled slots over their count, the state carried
+    into the next chunk detached. A chunk is one :meth:`IntentPredictor.unroll` (the decisions
+    stepped by a fused LSTM, not one by one); the loss is the function of the weights that
+    stepping :meth:`IntentPredictor.forward` through the chunk gives, up to float summation order.
+    """
     seqs = ego_sequences(dataset) if sequences is None else sequences
     if not seqs:
         return []
@@ -324,17 +325,14 @@ def fit_epochs(model: IntentPredictor, optimiser: torch.optim.Optimizer, dataset
             idx = _time_index([seqs[i] for i in order[start:start + cfg.batch_sequences].tolist()], data.pad)
             hc = model.initial_state(idx.shape[1], dataset.max_neighbors)
             for c0 in range(0, idx.shape[0], cfg.chunk_steps):
-                loss = torch.zeros(())
-                labelled = 0
-                for t in range(c0, min(c0 + cfg.chunk_steps, idx.shape[0])):
-                    r = idx[t]
-                    logits, hc = model(data.features[r], _carry(hc, data.prev[r]), data.mask[r], data.adjacency[r])
-                    y = data.labels[r]
-                    sel = y >= 0
-                    if bool(sel.any()):
-                        loss = loss + torch.nn.functional.cross_entropy(logits[sel], y[sel], reduction="sum")
-                        labelled += int(sel.sum())
+                r = idx[c0:c0 + cfg.chunk_steps]  # [L, B] rows of the chunk's decisions
+                y = data.labels[r]
+                sel = y >= 0
+                labelled = int(sel.sum())
+                with torch.set_grad_enabled(labelled > 0):  # a chunk without labels only carries the state on
+                    logits, hc = _unroll_rows(model, data, r, hc)
                 if labelled:
+                    loss = torch.nn.functional.cross_entropy(logits[sel], y[sel], reduction="sum")
                     optimiser.zero_grad()
                     (loss / labelled).backward()
                     torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
@@ -347,6 +345,16 @@ def fit_epochs(model: IntentPredictor, optimiser: torch.optim.Optimizer, dataset
             progress(epoch + 1, losses[-1])
     model.eval()
     return losses
+
+
+def _unroll_rows(model: IntentPredictor, data: _Tensors, rows: torch.Tensor,
+                 hc: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The predictor over the decisions ``rows [L, B]`` (row indices of ``data``, ``data.pad`` after a
+    sequence's end) from the states ``hc [B, K, 2H]`` of the step before -> (logits ``[L, B, K, A]``,
+    the states after the last decision)."""
+    mask = data.mask[rows]
+    runs = state_runs(data.prev[rows].numpy(), mask.numpy())
+    return model.unroll(data.features[rows], hc, mask, data.adjacency[rows], runs)
 
 
 def train_predictor(dataset: IntentDataset, config: IntentTrainConfig | None = None, *,
@@ -393,7 +401,8 @@ def _meta_summary(meta: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def predict_dataset(model: IntentPredictor, dataset: IntentDataset, *, batch_sequences: int = 256) -> np.ndarray:
-    """Intent distributions ``[N, K, A]`` of every row, each ego sequence unrolled from its start."""
+    """Intent distributions ``[N, K, A]`` of every row, each ego sequence unrolled from its start
+    (``batch_sequences`` sequences per :meth:`IntentPredictor.unroll`)."""
     seqs = ego_sequences(dataset)
     data = _Tensors.of(dataset, previous_slots(dataset, seqs))
     out = np.zeros((dataset.rows, dataset.max_neighbors, model.n_intents), dtype=np.float32)
@@ -402,11 +411,9 @@ def predict_dataset(model: IntentPredictor, dataset: IntentDataset, *, batch_seq
         for start in range(0, len(seqs), batch_sequences):
             idx = _time_index(seqs[start:start + batch_sequences], data.pad)
             hc = model.initial_state(idx.shape[1], dataset.max_neighbors)
-            for t in range(idx.shape[0]):
-                r = idx[t]
-                logits, hc = model(data.features[r], _carry(hc, data.prev[r]), data.mask[r], data.adjacency[r])
-                real = r < data.pad
-                out[r[real].numpy()] = intent_probs(logits, data.mask[r])[real].numpy()
+            logits, _ = _unroll_rows(model, data, idx, hc)
+            real = idx < data.pad
+            out[idx[real].numpy()] = intent_probs(logits, data.mask[idx])[real].numpy()
     return out
 
 

@@ -9,7 +9,9 @@ This module owns what the predictor sees and how it thinks:
 * :class:`IntentPredictor` -- one decision step of the network: a per-HDV
   ``LSTMCell`` with shared weights (eq. 2), one graph-attention layer over the
   ego-centric interaction graph (eq. 3) and an MLP decoder to the logits of the
-  five primitives (eq. 4).
+  five primitives (eq. 4); :meth:`IntentPredictor.unroll` computes many
+  consecutive decisions at once, as :class:`StateRuns` (:func:`state_runs`)
+  lay out how the state flows between them.
 * :class:`IntentTracker` -- the online use: it keeps each HDV's LSTM state
   across decisions, keyed by (ego agent id, vehicle id), and turns observations
   and ``infos`` into per-slot intent distributions.
@@ -26,6 +28,7 @@ decision at highway speeds).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -33,6 +36,7 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 from torch import Tensor, nn
+from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 from uamp.atomic import plain, read_torch_payload, write_torch_payload
 from uamp.config import EnvConfig, from_dict
@@ -189,6 +193,145 @@ class IntentPredictor(nn.Module):
         h_bar, _ = self.graph(h, edges)
         logits = self.decoder(h_bar) * keep
         return logits, torch.cat([h, c], dim=-1)
+
+    def unroll(self, features: Tensor, hc: Tensor, hdv_mask: Tensor, adjacency: Tensor,
+               runs: StateRuns) -> tuple[Tensor, Tensor]:
+        """``T`` consecutive decisions of ``B`` egos at once: what :meth:`forward` computes at each
+        step ``t`` when the state it is given is the previous step's, carried from slot to slot as
+        ``runs`` say (:func:`state_runs`).
+
+        ``features [T, B, K, F]``, ``hc [B, K, 2H]`` the states at step -1 (zero outside the HDV
+        slots; ``runs`` say which step-0 slot carries which on), ``hdv_mask [T, B, K]`` bool,
+        ``adjacency [T, B, K, K]`` bool -> (``logits [T, B, K, A]``, ``hc [B, K, 2H]`` at step T - 1).
+
+        The graph attention and the decoder read the LSTM's output but never feed back into its
+        state, so the LSTM steps every run in one fused call (the runs as the sequences of a packed
+        batch, each from its own initial state) and attention and decoder then see all ``T B``
+        decisions as one batch: no Python loop over decisions.
+        """
+        t, b, k, f = features.shape
+        hdim = self.hidden
+        n_cells = t * b * k
+        cells = torch.from_numpy(runs.cells)
+        logits = features.new_zeros(n_cells, self.n_intents)
+        end = features.new_zeros(b * k, 2 * hdim)
+        if not len(runs.lengths):  # no HDV anywhere: zero logits, zero states
+            return logits.view(t, b, k, self.n_intents), end.view(b, k, 2 * hdim)
+        run, position = torch.from_numpy(runs.run), torch.from_numpy(runs.position)
+        carried = torch.from_numpy(runs.carried_from)
+        start = hc.reshape(b * k, 2 * hdim)[carried.clamp(min=0)] * (carried >= 0).unsqueeze(-1).to(hc.dtype)
+        x = features.new_zeros(int(runs.lengths.max()), len(runs.lengths), f)  # [longest run, R, F]
+        x[position, run] = features.reshape(n_cells, f)[cells]
+        packed = pack_padded_sequence(x, torch.from_numpy(runs.lengths), enforce_sorted=False)
+        out, (h_last, c_last) = torch.func.functional_call(
+            _lstm_shell(f, hdim), {"weight_ih_l0": self.cell.weight_ih, "weight_hh_l0": self.cell.weight_hh,
+                                   "bias_ih_l0": self.cell.bias_ih, "bias_hh_l0": self.cell.bias_hh},
+            (packed, (start[:, :hdim].unsqueeze(0).contiguous(), start[:, hdim:].unsqueeze(0).contiguous())))
+        out, _ = pad_packed_sequence(out, total_length=x.shape[0])  # [longest run, R, H]
+        # Attention over the decisions that hold an HDV only, decoder on the HDV slots only: elsewhere
+        # the states and logits are zero (as forward's masks make them), whatever the weights.
+        decision, slot = runs.cells // k, runs.cells % k
+        rows, row_of = np.unique(decision, return_inverse=True)
+        row_of, slot_t = torch.from_numpy(row_of.reshape(-1)), torch.from_numpy(slot)
+        h = features.new_zeros(len(rows), k, hdim).index_put((row_of, slot_t), out[position, run])
+        rows_t = torch.from_numpy(rows)
+        mask = hdv_mask.reshape(t * b, k)[rows_t]
+        eye = torch.eye(k, dtype=torch.bool, device=features.device)
+        edges = adjacency.reshape(t * b, k, k)[rows_t] & mask.unsqueeze(2) & mask.unsqueeze(1) & ~eye
+        h_bar, _ = self.graph(h, edges)
+        logits = logits.index_copy(0, cells, self.decoder(h_bar[row_of, slot_t]))
+        # The state each slot holds after the last decision: its run's final (h, c), zero without an HDV.
+        last = torch.from_numpy(runs.last)
+        held = last >= 0
+        if bool(held.any()):
+            end = end.index_copy(0, torch.nonzero(held)[:, 0],
+                                 torch.cat([h_last[0][last[held]], c_last[0][last[held]]], dim=-1))
+        return logits.view(t, b, k, self.n_intents), end.view(b, k, 2 * hdim)
+
+
+@functools.lru_cache(maxsize=None)
+def _lstm_shell(feature_dim: int, hidden: int) -> nn.LSTM:
+    """An ``nn.LSTM`` whose own weights are never used: :meth:`IntentPredictor.unroll` calls it
+    with the predictor's ``LSTMCell`` parameters (``torch.func.functional_call``), the same gate
+    layout (i | f | g | o), so the fused LSTM is the cell's, and the predictor's parameters, its
+    ``state_dict`` and the files saved with it stay as they are."""
+    return nn.LSTM(feature_dim, hidden)
+
+
+@dataclass(frozen=True)
+class StateRuns:
+    """The HDV slots of ``T`` consecutive decisions of ``B`` egos (the *cells* ``(t, b, k)``) as
+    *runs*: the decisions over which one vehicle's LSTM state is carried on from slot to slot.
+
+    A run starts from a zero state (a vehicle new in the ego's slots) or from a state carried in
+    from step -1, and each of its cells steps the LSTM once on the state of the one before. No
+    state passes from one run to another. Arrays of indices; :func:`state_runs` builds them.
+    """
+
+    cells: np.ndarray
+    """[C] int64 flat index ``(t B + b) K + k`` of each HDV cell, ascending"""
+    run: np.ndarray
+    """[C] int64 the run of each cell"""
+    position: np.ndarray
+    """[C] int64 its place in its run (0 = the run's first decision)"""
+    lengths: np.ndarray
+    """[R] int64 decisions in each run (>= 1)"""
+    carried_from: np.ndarray
+    """[R] int64 the slot ``b K + k`` at step -1 whose state the run starts from, -1 = a zero state"""
+    last: np.ndarray
+    """[B K] int64 the run in each slot at the last step ``T - 1``, -1 = no HDV there"""
+
+
+def state_runs(prev_slot: np.ndarray, hdv_mask: np.ndarray) -> StateRuns:
+    """How the LSTM state flows over ``T`` decisions of ``B`` egos, the rule :class:`IntentTracker`
+    applies online: the state of HDV slot ``(t, b, k)`` steps on the state that slot
+    ``prev_slot[t, b, k]`` held at step ``t - 1`` (zero where that is -1 or holds no HDV, since
+    states outside the HDV slots are zero), at ``t = 0`` on the state carried in from step -1.
+
+    ``prev_slot [T, B, K]`` int, ``hdv_mask [T, B, K]`` bool. Vectorised: the first cell of each
+    run is found by pointer jumping (``log2`` of the longest run in numpy passes), never by
+    stepping through the decisions. A state carried into two slots at once (a vehicle in two
+    slots) cannot be a run, and raises ``ValueError``.
+    """
+    mask = np.asarray(hdv_mask, dtype=bool)
+    prev = np.asarray(prev_slot, dtype=np.int64)
+    if mask.ndim != 3 or prev.shape != mask.shape:
+        raise ValueError(f"prev_slot {prev.shape} and hdv_mask {mask.shape} must both be [T, B, K]")
+    t_n, b_n, k_n = mask.shape
+    per_step = b_n * k_n
+    cells = np.flatnonzero(mask.reshape(-1))
+    n = len(cells)
+    step = cells // per_step
+    slot = cells % per_step  # b K + k
+    from_slot = prev.reshape(-1)[cells]
+    if n and from_slot.max() >= k_n:
+        raise ValueError(f"prev_slot holds slot {from_slot.max()} of {k_n}")
+    compact = np.full(t_n * per_step, -1, dtype=np.int64)
+    compact[cells] = np.arange(n)
+    linked = (step > 0) & (from_slot >= 0)
+    parent = np.full(n, -1, dtype=np.int64)  # the cell whose state this one steps on; -1 = a run starts here
+    parent[linked] = compact[(step[linked] - 1) * per_step + slot[linked] - slot[linked] % k_n + from_slot[linked]]
+    if n and (np.bincount(parent[parent >= 0], minlength=n) > 1).any():
+        raise ValueError("prev_slot carries one state into two slots of the same decision: a vehicle in two slots")
+    first = np.where(parent >= 0, parent, np.arange(n))
+    while True:  # pointer jumping: after j passes each cell points 2^j cells back along its run
+        further = first[first]
+        if np.array_equal(further, first):
+            break
+        first = further
+    starts = parent < 0
+    run_of_start = np.cumsum(starts) - 1
+    run = run_of_start[first]
+    position = step - step[first]
+    start_cells = np.flatnonzero(starts)
+    carried = (step[start_cells] == 0) & (from_slot[start_cells] >= 0)
+    carried_from = np.where(carried, slot[start_cells] - slot[start_cells] % k_n + from_slot[start_cells], -1)
+    last = np.full(per_step, -1, dtype=np.int64)
+    at_end = step == t_n - 1
+    last[slot[at_end]] = run[at_end]
+    return StateRuns(cells=cells.astype(np.int64), run=run.astype(np.int64), position=position.astype(np.int64),
+                     lengths=np.bincount(run, minlength=len(start_cells)).astype(np.int64),
+                     carried_from=carried_from.astype(np.int64), last=last)
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
