@@ -81,7 +81,9 @@ def test_counterfactual_values_are_the_critic_on_f_of_the_sampled_intents():
     np.testing.assert_allclose(cf.cf_probs, sampled_support_batch(p64, mask, joint), rtol=1e-12)
     nxt = counterfactual_transition(obs, actions, joint, **ctx.transition).obs
     np.testing.assert_allclose(cf.cf_values, 10.0 * nxt[..., 0] + nxt[..., 5], rtol=1e-6)
-    assert len(seen) == 1 and seen[0].shape == (3 * 8, obs.shape[1] + 1)
+    # the critic sees each step's distinct joint intents once (a repeated sample has the same successor)
+    distinct = [len(np.unique(joint[i], axis=0)) for i in range(3)]
+    assert len(seen) == 1 and seen[0].shape == (sum(distinct), obs.shape[1] + 1) and sum(distinct) < 3 * 8
     # the progress input moves on by the ego's distance under its primitive, at most to the end
     from uamp.algos.counterfactual import ego_motion
 
@@ -89,8 +91,8 @@ def test_counterfactual_values_are_the_critic_on_f_of_the_sampled_intents():
     dist, _, _ = ego_motion(obs[:, 0].astype(np.float64) * 20.0, actions, speed_limit_mps=20.0,
                             interval_s=tk["interval_s"], accel_mps2=tk["accel_mps2"], decel_mps2=tk["decel_mps2"],
                             step_s=tk["step_s"])
-    np.testing.assert_allclose(seen[0][:, -1].reshape(3, 8), np.minimum(progress + dist / 1000.0, 1.0)[:, None]
-                               * np.ones((1, 8)), rtol=1e-6)
+    np.testing.assert_allclose(seen[0][:, -1], np.repeat(np.minimum(progress + dist / 1000.0, 1.0), distinct),
+                               rtol=1e-6)
     assert seen[0][-1, -1] == 1.0
     # nominal and robust: E_P and the exact TV-ball minimum on the support
     nominal, robust = cf.nominal_and_robust()
@@ -113,15 +115,17 @@ def test_counterfactual_observations_carry_the_intents_of_the_vehicle_now_in_eac
                          np.array([3, 4, 0]), probs, ctx, np.random.default_rng(2))
     w = cf.joint.shape[1]
     assert w == 1 + K * 4 + 4  # the mode, its single deviations, the samples
-    x = seen[0].reshape(3, w, -1)
+    # the critic sees each step's distinct joint intents once, in the order they first appear
+    points = [(i, s) for i in range(3) for s in range(w)
+              if not any(np.array_equal(cf.joint[i, s], cf.joint[i, r]) for r in range(s))]
+    assert len(seen) == 1 and len(seen[0]) == len(points) < 3 * w
     d0 = F.obs_dim(K)
     src = counterfactual_transition(base, np.array([3, 4, 0]), cf.joint, **ctx.transition).source_slot
-    carried = x[..., d0:-1].reshape(3, w, K, 5)
-    for i in range(3):
-        for s in range(w):
-            for slot in range(K):
-                expected = probs[i, src[i, s, slot]] if src[i, s, slot] >= 0 else np.zeros(5)
-                np.testing.assert_allclose(carried[i, s, slot], expected, atol=1e-6)
+    carried = seen[0][:, d0:-1].reshape(len(points), K, 5)
+    for row, (i, s) in enumerate(points):
+        for slot in range(K):
+            expected = probs[i, src[i, s, slot]] if src[i, s, slot] >= 0 else np.zeros(5)
+            np.testing.assert_allclose(carried[row, slot], expected, atol=1e-6)
 
 
 def test_an_ego_without_hdv_neighbours_has_no_counterfactuals_and_zero_radius():

@@ -126,7 +126,8 @@ HDV_DECEL_MPS2 = 1.2
 
 
 class Counterfactual(NamedTuple):
-    """Predicted next observations for each sampled joint intent."""
+    """Predicted next observations for each sampled joint intent (``[N, S, ...]``; ``[U, ...]`` for
+    the pairs of :func:`counterfactual_pairs`)."""
 
     obs: np.ndarray
     """[N, S, D] float32, in the env's layout"""
@@ -207,10 +208,47 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     the env's (``EnvConfig.neighbor_order``), the slots of ``obs`` and of the result; ``horizon_s``
     (None: ``interval_s``) how far f looks ahead; ``lateral``: the observations' blocks carry the
     lateral features (``EnvConfig.lateral_obs``); ``lane_change_speed_mps``: HDVs change lanes at
-    this lateral speed [m/s] (None: instantaneously; needs ``lateral``). Module docstring."""
+    this lateral speed [m/s] (None: instantaneously; needs ``lateral``). Module docstring.
+    Every (ego, joint intent) pair of :func:`counterfactual_pairs`."""
+    hdv_intents = np.asarray(hdv_intents)
+    n = len(obs)
+    k = F.ObservationLayout.for_obs(obs, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m,
+                                    lateral=lateral).max_neighbors
+    if hdv_intents.ndim != 3 or hdv_intents.shape[0] != n or hdv_intents.shape[2] != k \
+            or not np.issubdtype(hdv_intents.dtype, np.integer):
+        raise ValueError(f"hdv_intents has shape {hdv_intents.shape} and dtype {hdv_intents.dtype}: "
+                         f"expected integers of shape ({n}, S, {k})")
+    s = hdv_intents.shape[1]
+    cf = counterfactual_pairs(obs, ego_actions, np.repeat(np.arange(n), s), hdv_intents.reshape(n * s, k),
+                              lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m, interval_s=interval_s,
+                              accel_mps2=accel_mps2, decel_mps2=decel_mps2, hdv_accel_mps2=hdv_accel_mps2,
+                              hdv_decel_mps2=hdv_decel_mps2, step_s=step_s, neighbor_order=neighbor_order,
+                              horizon_s=horizon_s, vehicle_length_m=vehicle_length_m, lateral=lateral,
+                              lane_change_speed_mps=lane_change_speed_mps, vehicle_width_m=vehicle_width_m)
+    return Counterfactual(cf.obs.reshape(n, s, -1), cf.source_slot.reshape(n, s, k), cf.crash.reshape(n, s))
+
+
+def counterfactual_pairs(obs: np.ndarray, ego_actions: np.ndarray, ego_index: np.ndarray, hdv_intents: np.ndarray,
+                         *, lanes: int, speed_limit_mps: float, radius_m: float, interval_s: float,
+                         accel_mps2: float, decel_mps2: float, hdv_accel_mps2: float, hdv_decel_mps2: float,
+                         step_s: float = 0.0, neighbor_order: str = EnvConfig.neighbor_order,
+                         horizon_s: float | None = None, vehicle_length_m: float = VEHICLE_LENGTH_M,
+                         lateral: bool = False, lane_change_speed_mps: float | None = None,
+                         vehicle_width_m: float = VEHICLE_WIDTH_M) -> Counterfactual:
+    """:func:`counterfactual_transition` of ``U`` (ego, joint intent) pairs: ego ``ego_index [U]`` (a row of
+    ``obs [N, D]`` and ``ego_actions [N]``) under joint intent ``hdv_intents [U, K]``. Returns the
+    :class:`Counterfactual` of each pair: ``obs [U, D]``, ``source_slot [U, K]``, ``crash [U]``.
+
+    Vehicles move independently (assumption 5): a neighbour's motion, and whether it hits the
+    ego, depend on its own primitive alone. So both are computed once per ego, slot and primitive
+    (``[N, A, K]``, A = 5, whatever the number of joint intents) and each pair gathers its
+    vehicles' rows; only the slots and the encoding (assumption 6) need the whole joint intent.
+    Each number is computed by the same operations on the same values as for one pair alone.
+    """
     layout = F.ObservationLayout.for_obs(obs, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m,
                                          lateral=lateral)
     ego_actions = np.asarray(ego_actions)
+    ego_index = np.asarray(ego_index)
     hdv_intents = np.asarray(hdv_intents)
     n, k = len(obs), layout.max_neighbors
     if ego_actions.shape != (n,) or not np.issubdtype(ego_actions.dtype, np.integer):
@@ -218,11 +256,13 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
                          f"expected integers of shape ({n},)")
     if ((ego_actions < 0) | (ego_actions >= N_PRIMITIVES)).any():
         raise ValueError(f"ego_actions must be primitives 0..{N_PRIMITIVES - 1}, got {np.unique(ego_actions)}")
-    if hdv_intents.ndim != 3 or hdv_intents.shape[0] != n or hdv_intents.shape[2] != k \
-            or not np.issubdtype(hdv_intents.dtype, np.integer):
+    u = len(ego_index)
+    if ego_index.ndim != 1 or not np.issubdtype(ego_index.dtype, np.integer) \
+            or (u and (ego_index.min() < 0 or ego_index.max() >= n)):
+        raise ValueError(f"ego_index must be integer rows 0..{n - 1} of obs, [U]; got shape {ego_index.shape}")
+    if hdv_intents.shape != (u, k) or not np.issubdtype(hdv_intents.dtype, np.integer):
         raise ValueError(f"hdv_intents has shape {hdv_intents.shape} and dtype {hdv_intents.dtype}: "
-                         f"expected integers of shape ({n}, S, {k})")
-    s = hdv_intents.shape[1]
+                         f"expected integers of shape ({u}, {k})")
     top_lane = lanes - 1
     horizon = interval_s if horizon_s is None else float(horizon_s)
     if not (np.isfinite(horizon) and horizon > 0.0):
@@ -236,7 +276,7 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     now = layout.decode(obs)
     present, is_av, is_hdv = now.present, now.is_av, now.hdv  # [N, K]
     x_m, lane, v = now.dx_m, now.lane, now.speed_mps
-    bad = is_hdv[:, None, :] & ((hdv_intents < 0) | (hdv_intents >= N_PRIMITIVES))
+    bad = is_hdv[ego_index] & ((hdv_intents < 0) | (hdv_intents >= N_PRIMITIVES))
     if bad.any():
         raise ValueError(f"hdv_intents of present HDV slots must be primitives 0..{N_PRIMITIVES - 1}, "
                          f"got {np.unique(hdv_intents[bad])}")
@@ -248,18 +288,21 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     ego_lane_next = np.clip(now.ego_lane + (ego_actions == Primitive.LEFT) - (ego_actions == Primitive.RIGHT),
                             0, top_lane)
 
-    # Neighbours [N, S, K]: HDVs by their sampled intent (2), AVs by their current acceleration (3).
-    hdv_rate = np.select([hdv_intents == Primitive.ACCELERATE, hdv_intents == Primitive.DECELERATE],
+    # Neighbours [N, A, K], row a of each ego: every HDV under primitive a (2), AVs by their current
+    # acceleration (3), whatever a.
+    primitive = np.broadcast_to(np.arange(N_PRIMITIVES)[None, :, None], (n, N_PRIMITIVES, k))
+    a_n = N_PRIMITIVES
+    hdv_rate = np.select([primitive == Primitive.ACCELERATE, primitive == Primitive.DECELERATE],
                          [hdv_accel_mps2, -hdv_decel_mps2], 0.0)
-    v3 = np.broadcast_to(v[:, None, :], (n, s, k))
+    v3 = np.broadcast_to(v[:, None, :], (n, a_n, k))
     hdv_rate = clip_rate(v3, hdv_rate, interval_s=horizon, speed_limit_mps=None)
     av_rate = clip_rate(v, now.accel_mps2, interval_s=horizon, speed_limit_mps=speed_limit_mps)[:, None, :]
     rate = np.where(is_av[:, None, :], av_rate, np.where(is_hdv[:, None, :], hdv_rate, 0.0))
     x_next = x_m[:, None, :] + euler_distance_m(v3, rate, interval_s=horizon, step_s=step_s) \
         - ego_dist[:, None, None]
     v_next = v3 + rate * horizon
-    shift = np.where(is_hdv[:, None, :], (hdv_intents == Primitive.LEFT).astype(np.int64)
-                     - (hdv_intents == Primitive.RIGHT), 0)
+    shift = np.where(is_hdv[:, None, :], (primitive == Primitive.LEFT).astype(np.int64)
+                     - (primitive == Primitive.RIGHT), 0)
     if kinematic:  # assumption 10: lateral motion at the observed speed, or a lane change at lane_change_speed_mps
         lat = _LateralMotion(now.dlat_m, now.vlat_mps, now.blinker, lane, shift, is_hdv,
                              speed_mps=lane_change_speed_mps, top_lane=top_lane)
@@ -281,7 +324,7 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
     # That holds while it leaves the lane too (SUMO's follower still follows the ego then), and under
     # instantaneous lane changes one that left shares no lane with the ego.
     follower = ((lane == now.ego_lane[:, None]) & (x_m < 0.0) & (ego_lane_next == now.ego_lane)[:, None])[:, None, :]
-    crash = np.zeros((n, s), dtype=bool)
+    hits = np.zeros((n, a_n, k), dtype=bool)  # the vehicle under that primitive overlaps the ego at some step
     for tau in times:
         if kinematic:  # the bodies overlap sideways: centres closer than a vehicle's width
             lane_tau, dlat_tau, _, _ = lat.at(tau)
@@ -291,33 +334,40 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
             beside = lane_tau == ego_lane3
         ego_x = euler_distance_m(ego_v0, ego_rate, interval_s=tau, step_s=step_s)  # [N]
         dx = x_m[:, None, :] + euler_distance_m(v3, rate, interval_s=tau, step_s=step_s) - ego_x[:, None, None]
-        crash |= (present[:, None, :] & beside & ~follower
-                  & (dx > -vehicle_length_m) & (dx < vehicle_length_m)).any(axis=2)
+        hits |= (present[:, None, :] & beside & ~follower & (dx > -vehicle_length_m) & (dx < vehicle_length_m))
+
+    # Each pair's vehicles [U, K]: their ego's row of the primitive each one takes (any row, the
+    # first, for slots without an HDV, whose rows are all alike).
+    pick = (ego_index[:, None], np.where(is_hdv[ego_index], hdv_intents, 0), np.arange(k)[None, :])
+    crash = hits[pick].any(axis=1)
 
     # Rebuild the observation (assumptions 6-8).
-    dlane_next = lane_next - ego_lane_next[:, None, None]
-    dist = F.slot_distance_m(x_next, dlane_next)
-    seen = present[:, None, :] & (dist <= radius_m)
+    ego_lane_u = ego_lane_next[ego_index]
+    x_u, lane_u = x_next[pick], lane_next[pick]
+    dlane_next = lane_u - ego_lane_u[:, None]
+    dist = F.slot_distance_m(x_u, dlane_next)
+    seen = present[ego_index] & (dist <= radius_m)
     seen_dist = np.where(seen, dist, np.inf)
-    source = F.select_slots(x_next, dlane_next, seen_dist, k, neighbor_order)  # [N, S, K]
+    source = F.select_slots(x_u, dlane_next, seen_dist, k, neighbor_order)  # [U, K]
     filled = source >= 0
     # Empty slots are zeroed by encode, but a zero keeps the sign of what it zeroed: they gather
     # the vehicles in distance order, as wave 1 did, so that 'nearest' is its result bit for bit.
-    order = np.where(filled, source, np.argsort(seen_dist, axis=2, kind="stable"))
-    take = lambda arr: np.take_along_axis(arr, order, axis=2)  # noqa: E731
+    order = np.where(filled, source, np.argsort(seen_dist, axis=1, kind="stable"))
+    flat_order = (order + k * np.arange(len(order))[:, None]).reshape(-1)  # one flat gather per field
+    take = lambda arr: np.take(np.ascontiguousarray(arr).reshape(-1), flat_order).reshape(order.shape)  # noqa: E731
     side = {}
     if kinematic:
-        side = dict(dlat_m=take(dlat_next), vlat_mps=take(vlat_next), blinker=take(blinker_next))
+        side = dict(dlat_m=take(dlat_next[pick]), vlat_mps=take(vlat_next[pick]), blinker=take(blinker_next[pick]))
     elif lateral:  # assumption 10: a lane change is done at the horizon, everything else held
-        changing = shift != 0
-        held = lambda arr: np.where(changing, 0, arr[:, None, :])  # noqa: E731
+        changing = shift[pick] != 0
+        held = lambda arr: np.where(changing, 0, arr[ego_index])  # noqa: E731
         side = dict(dlat_m=take(held(now.dlat_m)), vlat_mps=take(held(now.vlat_mps)),
                     blinker=take(held(now.blinker)))
+    ego_v_u, ego_rate_u = ego_v_next[ego_index], ego_rate[ego_index]
     out = layout.encode(
-        ego_speed_mps=ego_v_next[:, None], ego_accel_mps2=ego_rate[:, None], ego_lane=ego_lane_next[:, None],
-        density=now.density[:, None], present=filled, dx_m=take(x_next), dlane=take(dlane_next),
-        dspeed_mps=take(v_next) - ego_v_next[:, None, None], daccel_mps2=take(rate) - ego_rate[:, None, None],
-        lane=take(lane_next), is_av=take(np.broadcast_to(is_av[:, None, :], (n, s, k))), **side)
+        ego_speed_mps=ego_v_u, ego_accel_mps2=ego_rate_u, ego_lane=ego_lane_u, density=now.density[ego_index],
+        present=filled, dx_m=take(x_u), dlane=take(dlane_next), dspeed_mps=take(v_next[pick]) - ego_v_u[:, None],
+        daccel_mps2=take(rate[pick]) - ego_rate_u[:, None], lane=take(lane_u), is_av=take(is_av[ego_index]), **side)
     return Counterfactual(out, source, crash)
 
 

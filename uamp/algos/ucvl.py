@@ -41,7 +41,7 @@ import numpy as np
 import torch
 
 from uamp import metrics
-from uamp.algos.counterfactual import counterfactual_transition, ego_motion, transition_kwargs
+from uamp.algos.counterfactual import counterfactual_pairs, ego_motion, transition_kwargs
 from uamp.algos.ppo_core import TDTarget
 from uamp.config import EnvConfig
 from uamp.env import features as F
@@ -176,15 +176,22 @@ def counterfactuals(critic_value, critic_in: np.ndarray, actions: np.ndarray, pr
         joint = np.concatenate([deviation_support_batch(probs, mask), joint], axis=1)
     s = joint.shape[1]  # W, the support's width
     cf_probs = sampled_support_batch(probs, mask, joint)
-    cf = counterfactual_transition(base, np.asarray(actions, dtype=np.int64), joint, **ctx.transition)
-    x = cf.obs  # [M, W, D0]
+    # f and the critic once per distinct support point of a step: a repeated joint intent (a
+    # sample equal to the mode or to a deviation, a deviation of a slot without an HDV) has the
+    # same successor, its value the same number. f ignores the intents outside the HDV slots.
+    first = first_equal_point(np.where(mask[:, None, :], joint, 0))  # [M, W]
+    pair = np.flatnonzero(first.reshape(-1) == np.arange(m * s))  # the distinct points, step-major [U]
+    pair_step = pair // s
+    cf = counterfactual_pairs(base, np.asarray(actions, dtype=np.int64), pair_step, joint.reshape(m * s, k)[pair],
+                              **ctx.transition)
+    x = cf.obs  # [U, D0]
     if ctx.append_intents:
-        src = cf.source_slot  # [M, S, K]
-        carried = np.take_along_axis(probs[:, None, :, :], np.maximum(src, 0)[..., None], axis=2)
+        src = cf.source_slot  # [U, K]
+        carried = np.take_along_axis(probs[pair_step], np.maximum(src, 0)[..., None], axis=1)
         carried = np.where((src >= 0)[..., None], carried, 0.0).astype(np.float32)
-        x = np.concatenate([x, carried.reshape(m, s, k * n_a)], axis=2)
-    if x.shape[2] != obs.shape[1]:
-        raise ValueError(f"counterfactual observations have width {x.shape[2]} but the critic's inputs have "
+        x = np.concatenate([x, carried.reshape(len(pair), k * n_a)], axis=1)
+    if x.shape[1] != obs.shape[1]:
+        raise ValueError(f"counterfactual observations have width {x.shape[1]} but the critic's inputs have "
                          f"{obs.shape[1]} + 1: UCVL needs a critic on the local observation and progress")
     tk = ctx.transition
     layout = F.ObservationLayout(ctx.max_neighbors, ctx.lanes, tk["speed_limit_mps"], ctx.radius_m, tk["lateral"])
@@ -192,14 +199,35 @@ def counterfactuals(critic_value, critic_in: np.ndarray, actions: np.ndarray, pr
                                 speed_limit_mps=tk["speed_limit_mps"], interval_s=tk["interval_s"],
                                 accel_mps2=tk["accel_mps2"], decel_mps2=tk["decel_mps2"], step_s=tk["step_s"])
     progress_next = np.minimum(progress + ego_dist / ctx.length_m, 1.0).astype(np.float32)
-    x = np.concatenate([x, np.broadcast_to(progress_next[:, None, None], (m, s, 1))], axis=2)
-    flat = x.reshape(m * s, -1)
+    flat = np.concatenate([x, progress_next[pair_step, None]], axis=1)
     values = np.concatenate([critic_value(flat[i:i + CRITIC_CHUNK]) for i in range(0, len(flat), CRITIC_CHUNK)]) \
         if len(flat) else np.zeros(0)
-    values = values.reshape(m, s).astype(np.float64)
+    # Every point takes its first equal point's successor: the index of that point among the distinct ones.
+    distinct_index = np.full(m * s, -1, dtype=np.int64)
+    distinct_index[pair] = np.arange(len(pair))
+    of_point = distinct_index[first.reshape(-1)].reshape(m, s)
+    values = values.astype(np.float64)[of_point] if len(pair) else np.zeros((m, s))
+    crash = cf.crash[of_point] if len(pair) else np.zeros((m, s), dtype=bool)
     if ctx.crash_value is not None:
-        values = np.where(cf.crash, ctx.crash_value, values)
-    return Counterfactuals(eps, cf_probs, values, joint, cf.crash)
+        values = np.where(crash, ctx.crash_value, values)
+    return Counterfactuals(eps, cf_probs, values, joint, crash)
+
+
+def first_equal_point(joint: np.ndarray) -> np.ndarray:
+    """``[M, W]`` int64: for each point ``w`` of each step's support ``joint [M, W, K]``, the flat index
+    ``m W + w'`` of the first point ``w' <= w`` of the same step with the same joint intent."""
+    m, w, k = joint.shape
+    flat = joint.reshape(m * w, k)
+    step = np.repeat(np.arange(m), w)
+    # Sort each step's points lexicographically; the sort is stable, so the first point of a group
+    # of equal ones leads it (no integer encoding of the rows, so any K and A work).
+    order = np.lexsort([flat[:, c] for c in range(k - 1, -1, -1)] + [step])  # the last key sorts first
+    same = np.zeros(m * w, dtype=bool)
+    same[1:] = (step[order][1:] == step[order][:-1]) & (flat[order][1:] == flat[order][:-1]).all(axis=1)
+    leader = order[np.flatnonzero(~same)][np.cumsum(~same) - 1]  # each sorted point's group leader
+    first = np.empty(m * w, dtype=np.int64)
+    first[order] = leader
+    return first.reshape(m, w)
 
 
 def learner_critic_value(learner) -> Any:
@@ -227,21 +255,21 @@ def ucvl_extras(learner: Any, trajectories: list[Any], ctx: UCVLContext, rng: np
                          np.concatenate([tr.actions for tr in trajectories]),
                          np.concatenate([tr.intents for tr in trajectories]), ctx, rng)
     n, s = len(trajectories), cf.cf_values.shape[1]
+    # Step i of the concatenation is decision t of trajectory j: its place in the [T_max, N] batch.
+    lengths = np.array([tr.length for tr in trajectories])
+    j = torch.from_numpy(np.repeat(np.arange(n), lengths))
+    t = torch.from_numpy(np.arange(len(j)) - np.repeat(np.cumsum(lengths) - lengths, lengths))
     cf_values = torch.zeros(t_max, n, s, dtype=torch.float64)
     cf_probs = torch.zeros(t_max, n, s, dtype=torch.float64)
     eps = torch.zeros(t_max, n, dtype=torch.float64)
-    start = 0
-    for j, tr in enumerate(trajectories):
-        T = tr.length
-        cf_values[:T, j] = torch.from_numpy(cf.cf_values[start:start + T])
-        cf_probs[:T, j] = torch.from_numpy(cf.cf_probs[start:start + T])
-        eps[:T, j] = torch.from_numpy(cf.eps[start:start + T])
-        start += T
+    cf_values[t, j] = torch.from_numpy(cf.cf_values)
+    cf_probs[t, j] = torch.from_numpy(cf.cf_probs)
+    eps[t, j] = torch.from_numpy(cf.eps)
     nominal, robust = cf.nominal_and_robust()
     has = cf.has_support
     # The observed next value of every step, in step order (for how far the counterfactuals sit from it).
-    observed = torch.cat([next_values[:tr.length, j] for j, tr in enumerate(trajectories)]).numpy()
-    live = torch.cat([1.0 - terminated[:tr.length, j] for j, tr in enumerate(trajectories)]).numpy() > 0.5
+    observed = next_values[t, j].numpy()
+    live = (1.0 - terminated[t, j]).numpy() > 0.5
     sel = has & live
     stats = {"ucvl/eps_mean": float(cf.eps.mean()), "ucvl/eps_p90": float(np.quantile(cf.eps, 0.9)),
              "ucvl/support_mean": float((cf.cf_probs > 0).sum(axis=1)[has].mean()) if has.any() else 0.0,
