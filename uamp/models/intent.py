@@ -116,7 +116,11 @@ def interaction_graph(obs: np.ndarray, *, radius_m: float, lanes: int, proximity
 
     ``radius_m`` and ``lanes`` undo the observation's scaling (dx / R, lane / (lanes-1)).
     """
-    seen = _decode(obs, radius_m=radius_m, lanes=lanes, lateral=lateral)
+    return _graph(_decode(obs, radius_m=radius_m, lanes=lanes, lateral=lateral), proximity_m, lane_reach)
+
+
+def _graph(seen: DecodedObs, proximity_m: float, lane_reach: int) -> np.ndarray:
+    """:func:`interaction_graph` of decoded observations."""
     node, x_m, lane = seen.hdv, seen.dx_m, seen.lane
     near = np.abs(x_m[:, :, None] - x_m[:, None, :]) <= proximity_m + 1e-6  # float32 obs: 40 m stays 40 m
     relevant = np.abs(lane[:, :, None] - lane[:, None, :]) <= lane_reach
@@ -433,9 +437,11 @@ class PredictorConfig:
 
     def graph_inputs(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(features [N, K, F], hdv mask [N, K], adjacency [N, K, K]) of an observation batch."""
-        return (neighbor_features(obs, self.max_neighbors, self.lateral), hdv_mask(obs, self.lateral),
-                interaction_graph(obs, radius_m=self.radius_m, lanes=self.lanes, proximity_m=self.proximity_m,
-                                  lane_reach=self.lane_reach, lateral=self.lateral))
+        # One decode for the mask and the graph (the tracker calls this at every decision): the
+        # mask reads no scale, so it is hdv_mask's.
+        seen = _decode(obs, radius_m=self.radius_m, lanes=self.lanes, lateral=self.lateral)
+        return (neighbor_features(obs, self.max_neighbors, self.lateral), seen.hdv,
+                _graph(seen, self.proximity_m, self.lane_reach))
 
 
 # -- online tracking -------------------------------------------------------------------
@@ -482,9 +488,8 @@ class IntentTracker:
         feats, mask, adj = self.config.graph_inputs(obs)
         self.last_inputs = (feats, mask, adj)
         k = feats.shape[1]
-        hc = self.net.initial_state(len(agents), k)
         ids_of: list[tuple[str, ...]] = []
-        for i, agent in enumerate(agents):
+        for agent in agents:
             info = infos.get(agent)
             if info is None or "neighbor_ids" not in info:
                 raise ValueError(f"infos[{agent!r}] has no 'neighbor_ids': the tracker keys states by vehicle id")
@@ -492,16 +497,20 @@ class IntentTracker:
             if len(ids) != k:
                 raise ValueError(f"infos[{agent!r}]['neighbor_ids'] has {len(ids)} entries for {k} slots")
             ids_of.append(ids)
-            for slot in np.flatnonzero(mask[i]):
-                if not ids[slot]:
-                    raise ValueError(f"{agent}: slot {slot} holds an HDV in the observation but no neighbor id")
-                state = self.states.get((agent, ids[slot]))
-                if state is not None:
-                    hc[i, slot] = state
+        # The HDV slots, agent by agent: their states are gathered and stored as one array each.
+        rows, slots = np.nonzero(mask)
+        keys = [(agents[i], ids_of[i][slot]) for i, slot in zip(rows.tolist(), slots.tolist())]
+        for (agent, vehicle), slot in zip(keys, slots.tolist()):
+            if not vehicle:
+                raise ValueError(f"{agent}: slot {slot} holds an HDV in the observation but no neighbor id")
+        hc = self.net.initial_state(len(agents), k)
+        known = [(j, state) for j, state in enumerate(map(self.states.get, keys)) if state is not None]
+        if known:
+            at = np.array([j for j, _ in known])
+            hc[rows[at], slots[at]] = np.stack([state for _, state in known])
         probs, hc_new = self.net.step(feats, hc, mask, adj)
         if commit:
-            self.states = {(agent, ids_of[i][slot]): hc_new[i, slot]
-                           for i, agent in enumerate(agents) for slot in np.flatnonzero(mask[i])}
+            self.states = dict(zip(keys, hc_new[rows, slots]))
         return {agent: probs[i] for i, agent in enumerate(agents)}
 
 
