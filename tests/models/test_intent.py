@@ -12,7 +12,7 @@ import torch
 
 from uamp.env import features as F
 from uamp.models.intent import (FEATURE_DIM, INTENT_FEATURES, GraphAttention, IntentPredictor, IntentTracker,
-                                state_runs,
+                                _lstm_shell, state_runs,
                                 NumpyIntentPredictor, PredictorConfig, PredictorError, hdv_mask, intent_probs, interaction_graph,
                                 load_predictor, neighbor_features, save_predictor, slot_distances_m)
 from uamp.scenarios.build import LANE_WIDTH_M
@@ -265,7 +265,10 @@ def test_unroll_is_forward_stepped_through_the_decisions():
     ref_grads = [q.grad.clone() for q in model.parameters()]
     model.zero_grad()
 
+    _lstm_shell.cache_clear()
+    rng_state = torch.get_rng_state()
     logits, hc_end = model.unroll(feats, hc0, m, adj, state_runs(prev, mask))
+    assert torch.equal(torch.get_rng_state(), rng_state)  # building the fused LSTM draws nothing
     logits.square().sum().backward()
     np.testing.assert_allclose(logits.detach().numpy(), ref_logits.detach().numpy(), atol=1e-6)
     np.testing.assert_allclose(hc_end.detach().numpy(), ref_hc.detach().numpy(), atol=1e-6)

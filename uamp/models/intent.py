@@ -258,8 +258,11 @@ def _lstm_shell(feature_dim: int, hidden: int) -> nn.LSTM:
     """An ``nn.LSTM`` whose own weights are never used: :meth:`IntentPredictor.unroll` calls it
     with the predictor's ``LSTMCell`` parameters (``torch.func.functional_call``), the same gate
     layout (i | f | g | o), so the fused LSTM is the cell's, and the predictor's parameters, its
-    ``state_dict`` and the files saved with it stay as they are."""
-    return nn.LSTM(feature_dim, hidden)
+    ``state_dict`` and the files saved with it stay as they are. Built under a forked RNG: its
+    (unused) initialisation must not move torch's global random stream, which the rest of a run
+    may draw from."""
+    with torch.random.fork_rng(devices=[]):
+        return nn.LSTM(feature_dim, hidden)
 
 
 @dataclass(frozen=True)
