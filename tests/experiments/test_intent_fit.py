@@ -120,3 +120,33 @@ def test_the_fused_fit_ends_on_the_weights_of_the_per_step_fit(batch_sequences, 
         np.testing.assert_allclose(p.numpy(), q.numpy(), atol=2e-6, err_msg=name)
     # both moved well beyond the tolerance, so equal weights are not both untouched ones
     assert max(float((p - start[name]).abs().max()) for name, p in fused.state_dict().items()) > 1e-2
+
+
+def per_step_predict(model: IntentPredictor, dataset: I.IntentDataset) -> np.ndarray:
+    """The reference prediction: each ego sequence alone, one ``model(...)`` call per decision."""
+    prev = torch.from_numpy(I.previous_slots(dataset))
+    feats, adj = torch.from_numpy(dataset.features), torch.from_numpy(dataset.adjacency)
+    mask = torch.from_numpy(dataset.hdv_mask)
+    out = np.zeros((dataset.rows, dataset.max_neighbors, 5), dtype=np.float32)
+    with torch.no_grad():
+        for seq in I.ego_sequences(dataset):
+            hc = model.initial_state(1, dataset.max_neighbors)
+            for row in seq.tolist():
+                p = prev[row:row + 1]
+                carried = torch.gather(hc, 1, p.clamp(min=0).unsqueeze(-1).expand(-1, -1, hc.shape[-1]))
+                logits, hc = model(feats[row:row + 1], carried * (p >= 0).unsqueeze(-1), mask[row:row + 1],
+                                   adj[row:row + 1])
+                out[row] = torch.softmax(logits, -1)[0].numpy() * dataset.hdv_mask[row][:, None]
+    return out
+
+
+def test_predict_dataset_is_the_per_step_prediction(monkeypatch):
+    monkeypatch.setattr(I, "PREDICT_CHUNK_STEPS", 4)  # several unrolls per sequence, the state carried across
+    dataset = random_dataset(np.random.default_rng(8))
+    torch.manual_seed(8)
+    model = IntentPredictor(7, hidden=8).eval()
+    got = I.predict_dataset(model, dataset, batch_sequences=3)
+    want = per_step_predict(model, dataset)
+    assert max(len(s) for s in I.ego_sequences(dataset)) > 3 * 4
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    np.testing.assert_allclose(got.sum(-1), dataset.hdv_mask.astype(np.float32), atol=1e-5)

@@ -400,9 +400,15 @@ def _meta_summary(meta: Mapping[str, Any]) -> dict[str, Any]:
     return {k: meta[k] for k in ("seed", "episodes", "policy", "style_mix", "source", "pooled") if k in meta}
 
 
+PREDICT_CHUNK_STEPS = 64
+"""decisions per :meth:`IntentPredictor.unroll` when predicting: its runs are laid out padded to the
+longest, so whole recorded sequences at once would hold [longest run, runs, H] floats"""
+
+
 def predict_dataset(model: IntentPredictor, dataset: IntentDataset, *, batch_sequences: int = 256) -> np.ndarray:
     """Intent distributions ``[N, K, A]`` of every row, each ego sequence unrolled from its start
-    (``batch_sequences`` sequences per :meth:`IntentPredictor.unroll`)."""
+    (``batch_sequences`` sequences side by side, :data:`PREDICT_CHUNK_STEPS` decisions per unroll,
+    the state carried on)."""
     seqs = ego_sequences(dataset)
     data = _Tensors.of(dataset, previous_slots(dataset, seqs))
     out = np.zeros((dataset.rows, dataset.max_neighbors, model.n_intents), dtype=np.float32)
@@ -411,9 +417,11 @@ def predict_dataset(model: IntentPredictor, dataset: IntentDataset, *, batch_seq
         for start in range(0, len(seqs), batch_sequences):
             idx = _time_index(seqs[start:start + batch_sequences], data.pad)
             hc = model.initial_state(idx.shape[1], dataset.max_neighbors)
-            logits, _ = _unroll_rows(model, data, idx, hc)
-            real = idx < data.pad
-            out[idx[real].numpy()] = intent_probs(logits, data.mask[idx])[real].numpy()
+            for c0 in range(0, idx.shape[0], PREDICT_CHUNK_STEPS):
+                r = idx[c0:c0 + PREDICT_CHUNK_STEPS]
+                logits, hc = _unroll_rows(model, data, r, hc)
+                real = r < data.pad
+                out[r[real].numpy()] = intent_probs(logits, data.mask[r])[real].numpy()
     return out
 
 
