@@ -38,7 +38,7 @@ def make_obs(speed_mps: float, neighbors: list[tuple[float, int, float]] = (), l
 
 
 def test_policies_satisfy_the_protocol_and_registry() -> None:
-    assert set(RULE_BASED) == {"mvcm", "idm", "random", "keep", "max-speed", "safe-follow"}
+    assert set(RULE_BASED) == {"mvcm", "idm", "random", "keep", "max-speed", "safe-follow", "primitive-ref"}
     assert REFERENCES == ("keep", "max-speed", "safe-follow")
     for name, cls in RULE_BASED.items():
         policy = cls(CFG)

@@ -98,6 +98,9 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from uamp.algos.primitive_reference import PrimitiveReferencePolicy
+from uamp.algos.safety import (braking_motion, downgrade, min_gap_while_braking, primitive_is_safe,  # noqa: F401 (re-exported)
+                               primitive_motion)
 from uamp.config import EnvConfig
 from uamp.env import features as F
 from uamp.primitives import N_PRIMITIVES, Primitive
@@ -172,67 +175,6 @@ def mvcm_acceleration(speed_mps: float, gaps_m: Sequence[float], past_gaps_m: Se
     remembered = np.isfinite(past)
     change = np.where(remembered, ov_now - ov(np.where(remembered, past, 0.0)), 0.0)
     return float(params.sensitivity_per_s * (w @ ov_now - speed_mps) + params.memory_gain_per_s * (w @ change))
-
-
-def primitive_motion(speed_mps: float, accel_mps2: float, *, interval_s: float, step_s: float,
-                     speed_limit_mps: float) -> tuple[float, float]:
-    """Distance [m] and end speed [m/s] of the AV over one primitive, as the env applies it:
-    the rate is clipped so the speed ends the interval within [0, limit] (constant over
-    the interval), keep holds min(v, limit); SUMO's Euler update moves each step by
-    the new speed, hence T (T + dt) / 2 instead of T^2 / 2."""
-    if accel_mps2 > 0 and speed_mps < speed_limit_mps:
-        a = min(accel_mps2, (speed_limit_mps - speed_mps) / interval_s)
-    elif accel_mps2 < 0 and speed_mps > 0:
-        a = -min(-accel_mps2, speed_mps / interval_s)
-    else:
-        v = min(speed_mps, speed_limit_mps)
-        return v * interval_s, v
-    return speed_mps * interval_s + a * interval_s * (interval_s + step_s) / 2.0, speed_mps + a * interval_s
-
-
-def braking_motion(speed_mps: float, brake_mps2: float, t_s: float) -> tuple[float, float]:
-    """Distance [m] and speed [m/s] after ``t_s`` of braking at ``brake_mps2`` until standstill."""
-    t = min(t_s, speed_mps / brake_mps2)
-    return speed_mps * t - brake_mps2 * t * t / 2.0, speed_mps - brake_mps2 * t
-
-
-def min_gap_while_braking(gap_m: float, ego_speed_mps: float, ego_brake_mps2: float,
-                          leader_speed_mps: float, leader_brake_mps2: float) -> float:
-    """Smallest net gap [m] when both vehicles brake at constant rates from now until they stop.
-
-    The gap is piecewise quadratic; its minimum is at the start, at the end
-    (both stopped), or where the relative speed is zero while both still move.
-    """
-    v_e, v_l = max(ego_speed_mps, 0.0), max(leader_speed_mps, 0.0)
-    t_e, t_l = v_e / ego_brake_mps2, v_l / leader_brake_mps2
-    times = [0.0, max(t_e, t_l)]
-    if leader_brake_mps2 != ego_brake_mps2:
-        t_eq = (v_l - v_e) / (leader_brake_mps2 - ego_brake_mps2)
-        if 0.0 < t_eq < min(t_e, t_l):
-            times.append(t_eq)
-    return min(gap_m + braking_motion(v_l, leader_brake_mps2, t)[0] - braking_motion(v_e, ego_brake_mps2, t)[0]
-               for t in times)
-
-
-def primitive_is_safe(accel_mps2: float, gap_m: float, speed_mps: float, leader_speed_mps: float, *,
-                      interval_s: float, step_s: float, speed_limit_mps: float, ego_brake_mps2: float,
-                      params: MVCMParams) -> bool:
-    """Safety rule (module docstring): with the leader braking at its worst-case rate from
-    now on, the gap after the primitive and the closest gap of the stop that follows
-    (the AV braking at ``ego_brake_mps2``) are both at least ``min_gap_m``.
-
-    The stop is modelled at a constant rate; the env's last, clipped decelerate
-    interval and its Euler steps add at most b T^2 / 8 + b T dt / 2 (0.5 m at
-    3 m/s^2, 1 s, 0.1 s) to it, which ``min_gap_m`` covers.
-    """
-    b_l = params.leader_brake_mps2
-    d_e, v_e = primitive_motion(speed_mps, accel_mps2, interval_s=interval_s, step_s=step_s,
-                                speed_limit_mps=speed_limit_mps)
-    d_l, v_l = braking_motion(max(leader_speed_mps, 0.0), b_l, interval_s)
-    gap_after = gap_m + d_l - d_e
-    if gap_after < params.min_gap_m:
-        return False
-    return min_gap_while_braking(gap_after, v_e, ego_brake_mps2, v_l, b_l) >= params.min_gap_m
 
 
 def nearest_primitive(desired_accel_mps2: float, speed_mps: float, *, interval_s: float,
@@ -317,13 +259,7 @@ def safety_rule(action: int, observation: np.ndarray, layout: F.ObservationLayou
     else:  # drive within sight: a stopped vehicle may be just beyond what the AV sees
         gap = sight_distance_m(observation, layout) - p.vehicle_length_m
         v_leader = 0.0
-    accel_of = {Primitive.ACCELERATE: cfg.accel_mps2, Primitive.KEEP: 0.0}
-    while action != Primitive.DECELERATE and not primitive_is_safe(
-            accel_of[action], gap, speed, v_leader, interval_s=cfg.decision_interval_s,
-            step_s=cfg.step_length_s, speed_limit_mps=cfg.scenario.speed_limit_mps, ego_brake_mps2=cfg.decel_mps2,
-            params=p):
-        action = Primitive.KEEP if action == Primitive.ACCELERATE else Primitive.DECELERATE
-    return int(action)
+    return downgrade(action, speed, gap, v_leader, cfg, p)
 
 
 # -- policies ------------------------------------------------------------------
@@ -488,7 +424,9 @@ class SafeFollowPolicy(MaxSpeedPolicy):
 REFERENCES: tuple[str, ...] = (KeepPolicy.name, MaxSpeedPolicy.name, SafeFollowPolicy.name)
 """the reference policies a learned method's actions are compared with (degenerate flag)"""
 
-RuleBasedPolicy = MVCMPolicy | IDMPolicy | RandomPolicy | KeepPolicy | MaxSpeedPolicy | SafeFollowPolicy
+RuleBasedPolicy = (MVCMPolicy | IDMPolicy | RandomPolicy | KeepPolicy | MaxSpeedPolicy | SafeFollowPolicy
+                   | PrimitiveReferencePolicy)
 RULE_BASED: dict[str, Callable[[EnvConfig], RuleBasedPolicy]] = {
-    cls.name: cls for cls in (MVCMPolicy, IDMPolicy, RandomPolicy, KeepPolicy, MaxSpeedPolicy, SafeFollowPolicy)}
+    cls.name: cls for cls in (MVCMPolicy, IDMPolicy, RandomPolicy, KeepPolicy, MaxSpeedPolicy, SafeFollowPolicy,
+                              PrimitiveReferencePolicy)}
 """Rule-based methods by name; each is built as ``cls(env_config)``."""
