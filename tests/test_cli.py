@@ -145,3 +145,19 @@ def test_python_dash_m_sees_every_command():
     assert all(cmd in out.stdout for cmd in ("env", "train", "learn"))
     top = subprocess.run([sys.executable, "-m", "uamp.cli", "--help"], capture_output=True, text=True, timeout=120)
     assert all(cmd in top.stdout for cmd in ("scenario", "eval", "train", "bench", "intent"))
+
+
+def test_eval_crashes_follows_every_rear_end_crash_back(runner, tmp_path):
+    out = tmp_path / "e.json"
+    result = runner.invoke(app, ["eval", "-m", "max-speed", "--scenario", "3lane", "--episodes", "4", "--crashes",
+                                 "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    s = json.loads(out.read_text())["methods"]["max-speed"]
+    assert s["collision_causes"]["rear-end"] > 0  # max-speed never brakes: it runs into slower traffic
+    # every rear-end crash is judged once (each had a vehicle ahead to follow back)
+    assert sum(s["rear_end_verdicts"].values()) == len(s["rear_end_approaches"]) == s["collision_causes"]["rear-end"]
+    for a in s["rear_end_approaches"]:
+        f = a["first_in_lane"]
+        if f is not None:  # the need is the closing speed shed at 3 m/s^2, plus 2 m
+            assert a["needed_gap_m"] == pytest.approx(max(f["ego_speed_mps"] - f["leader_speed_mps"], 0) ** 2 / 6 + 2)
+    assert "rear-end crashes by verdict" in result.output

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Annotated, Any, Optional
 
 import typer
+from rich import box
 from rich.table import Table
 
 from uamp.algos.ppo import PPOConfig
@@ -27,6 +28,7 @@ from uamp.cli.common import (METRIC_COLUMNS, JsonOpt, TrainProgress, UsageError,
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import STYLES, ScenarioConfig, check_seed, to_dict
 from uamp.experiments.evaluate import DEGENERATE_SHARE, EvalConfig, evaluate_policies
+from uamp.experiments.crashes import CrashWatch, verdict_counts
 from uamp.experiments.trace import Tracer
 from uamp.experiments.train import TrainConfig, Trainer, default_run_dir, read_metrics
 from uamp.metrics import COLLISION_CAUSES
@@ -90,6 +92,31 @@ def scenario(
         save_json(json_path, info)
 
 
+def _print_crashes(watches: dict[str, CrashWatch], results: dict[str, dict]) -> None:
+    """``uamp eval --crashes``: each rear-end crash from the first sighting of the vehicle hit
+    (uamp.experiments.crashes), into the table and the JSON results."""
+    table = Table(title="rear-end crashes: the vehicle hit, first seen and first seen in the AV's lane "
+                        "(decisions before the crash interval); at the latter, the net gap [m], the speeds [m/s] "
+                        "and the gap needed to shed the closing speed at the decelerate primitive's rate and at "
+                        "4.5 m/s²", box=box.SIMPLE_HEAD)
+    for header in ("Method", "seed/ep", "AV", "seen", "in lane", "gap", "v AV", "v hit", "need", "need 4.5",
+                   "verdict"):
+        table.add_column(header, justify="left" if header in ("Method", "AV", "verdict") else "right")
+    for m, watch in watches.items():
+        results[m]["rear_end_approaches"] = [a.as_dict() for a in watch.approaches]
+        results[m]["rear_end_verdicts"] = verdict_counts(watch.approaches)
+        for a in watch.approaches:
+            f = a.first_in_lane
+            at = ("–",) * 6 if f is None else (str(f.decisions_before), f"{f.gap_m:.1f}", f"{f.ego_speed_mps:.1f}",
+                                               f"{f.leader_speed_mps:.1f}", f"{a.needed_gap_m:.1f}",
+                                               f"{a.needed_gap_sumo_m:.1f}")
+            table.add_row(m, f"{a.seed}/{a.episode}", a.agent, str(a.first.decisions_before), *at, a.verdict)
+    console.print(table if table.row_count else "rear-end crashes: none")
+    for m, watch in watches.items():
+        console.print(f"{m}: rear-end crashes by verdict: "
+                      + ", ".join(f"{v} {n}" for v, n in results[m]["rear_end_verdicts"].items()))
+
+
 def eval_cmd(
     evaluation: Settings, overrides: Settings,
     checkpoint: Annotated[Optional[list[Path]], typer.Option(
@@ -98,6 +125,9 @@ def eval_cmd(
     trace: Annotated[Optional[Path], typer.Option(
         help="write every decision of the learned method here (JSON lines: intents, ε, nominal and robust "
              "values)")] = None,
+    crashes: Annotated[bool, typer.Option(
+        "--crashes", help="for every rear-end crash, the first sighting of the vehicle hit and whether the "
+                          "decelerate primitive could still have stopped in time")] = False,
     json_path: JsonOpt = None,
 ) -> None:
     """Evaluate methods on a scenario: the paper's metric table (mean ± 95% interval over seeds)."""
@@ -126,8 +156,10 @@ def eval_cmd(
             if tracer is not None and method == learned[0]:
                 tracer.end_episodes(episodes)  # each AV's last traced decision gets its trip's exit
 
+        watches = {m: CrashWatch(cfg) for m in policies} if crashes else {}
         results = evaluate_policies(policies, cfg, episodes=ev.episodes, seeds=ev.seeds, before_seed=before_seed,
-                                    after_seed=after_seed, progress=lambda m: progress.advance(tasks[m]))
+                                    after_seed=after_seed, progress=lambda m: progress.advance(tasks[m]),
+                                    observers=watches)
     title = (f"{ev.scenario}: {cfg.scenario.lanes} lanes, {cfg.scenario.density_vph:g} veh/h, "
              f"{cfg.scenario.num_avs} AVs — {ev.episodes} episode(s) x {len(ev.seeds)} seed(s)")
     table = Table(title=title)
@@ -166,6 +198,8 @@ def eval_cmd(
     console.print(causes)
     console.print(actions)
     console.print(references)
+    if watches:
+        _print_crashes(watches, results)
     if tracer is not None:
         tracer.write(trace)
         info = tracer.summary()

@@ -23,7 +23,7 @@ which keeps at the limit, in every decision.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Protocol, Sequence
 
 import numpy as np
 
@@ -105,11 +105,22 @@ def degenerate_reference(reference_match: Mapping[str, float], threshold: float 
     return best if best is not None and reference_match[best] >= threshold else None
 
 
+class EpisodeObserver(Protocol):
+    """Watches an evaluation without changing it (e.g. :class:`uamp.experiments.crashes.CrashWatch`)."""
+
+    def episode(self, seed: int, episode: int) -> None: ...
+
+    def decided(self, observations: Mapping[str, Any], infos: Mapping[str, Mapping[str, Any]]) -> None: ...
+
+    def stepped(self, infos: Mapping[str, Mapping[str, Any]]) -> None: ...
+
+
 def run_episodes(policy: Policy, config: EnvConfig, *, episodes: int, seed: int,
-                 progress: Callable[[], None] | None = None) -> list[EpisodeResult]:
+                 progress: Callable[[], None] | None = None,
+                 observer: EpisodeObserver | None = None) -> list[EpisodeResult]:
     """``episodes`` episodes of traffic seed sequence ``seed`` (reset(seed) then reset());
     each result also holds the policy's action counts and its matches with the reference
-    policies (module docstring)."""
+    policies (module docstring). ``observer`` is told of every episode, decision and step."""
     if episodes < 1:
         raise ValueError(f"invalid episodes={episodes}: at least 1")
     config = build_env_config(config, dict(policy.env_overrides))
@@ -127,8 +138,12 @@ def run_episodes(policy: Policy, config: EnvConfig, *, episodes: int, seed: int,
             recorder.reset(infos)
             counts = np.zeros(N_PRIMITIVES, dtype=np.int64)
             matches = dict.fromkeys(references, 0)
+            if observer is not None:
+                observer.episode(seed, ep)
             while env.agents:
                 live_obs, live_infos = {a: obs[a] for a in env.agents}, {a: infos[a] for a in env.agents}
+                if observer is not None:
+                    observer.decided(live_obs, live_infos)
                 actions = policy.act(live_obs, live_infos)
                 acting = list(env.agents)
                 # observed only: the references answer on the same inputs, nothing is simulated twice
@@ -145,6 +160,8 @@ def run_episodes(policy: Policy, config: EnvConfig, *, episodes: int, seed: int,
                                          for a in acting)
                 obs, _, _, _, infos = env.step(actions)
                 recorder.step(acting, infos)
+                if observer is not None:
+                    observer.stepped(infos)
             trips = recorder.trips(env.early_exits, env.early_exit_causes)
             summary = {**metrics.summarize(trips), "not_departed": len(env.not_departed)}
             results.append(EpisodeResult(seed, ep, trips, summary, tuple(int(c) for c in counts), matches,
@@ -193,11 +210,12 @@ def summarize_runs(results_by_seed: dict[int, list[EpisodeResult]]) -> dict[str,
 def evaluate_policies(policies: Mapping[str, Policy], config: EnvConfig, *, episodes: int, seeds: Sequence[int],
                       before_seed: Callable[[str, int], None] | None = None,
                       after_seed: Callable[[str, int, list[EpisodeResult]], None] | None = None,
-                      progress: Callable[[str], None] | None = None) -> dict[str, dict[str, Any]]:
+                      progress: Callable[[str], None] | None = None,
+                      observers: Mapping[str, EpisodeObserver] | None = None) -> dict[str, dict[str, Any]]:
     """Each policy on ``episodes`` episodes of every traffic seed sequence in ``seeds``: its
     :func:`summarize_runs`, by method name (what ``uamp eval`` and :func:`uamp.evaluate` report).
     ``before_seed(method, seed)`` as each sequence starts, ``after_seed(method, seed, results)`` as it
-    ends, ``progress(method)`` after each episode."""
+    ends, ``progress(method)`` after each episode; ``observers[method]`` watches that method's episodes."""
     results: dict[str, dict[str, Any]] = {}
     for method, policy in policies.items():
         by_seed = {}
@@ -205,7 +223,8 @@ def evaluate_policies(policies: Mapping[str, Policy], config: EnvConfig, *, epis
             if before_seed is not None:
                 before_seed(method, seed)
             by_seed[seed] = run_episodes(policy, config, episodes=episodes, seed=seed,
-                                         progress=(lambda m=method: progress(m)) if progress else None)
+                                         progress=(lambda m=method: progress(m)) if progress else None,
+                                         observer=(observers or {}).get(method))
             if after_seed is not None:
                 after_seed(method, seed, by_seed[seed])
         results[method] = summarize_runs(by_seed)
