@@ -11,6 +11,8 @@ import pytest
 from uamp.metrics import (
     COLLISION_CAUSES,
     EXITS,
+    RETURN_KEYS,
+    REWARD_TERMS,
     Trip,
     bootstrap_ci95,
     collision_causes,
@@ -18,6 +20,8 @@ from uamp.metrics import (
     hard_brakes,
     j_acc,
     mean_ci95,
+    mean_return,
+    mean_return_terms,
     min_ttc,
     paired_bootstrap_ci95,
     r_success,
@@ -31,8 +35,10 @@ from uamp.metrics import (
 def two_avs() -> list[Trip]:
     """av_0 arrives after 2 decisions, av_1 collides after 1."""
     return [
-        Trip("av_0", "arrived", speeds_mps=(10.0, 20.0), accels_mps2=(1.0, -1.0), min_ttc_s=3.5),
-        Trip("av_1", "collided", speeds_mps=(30.0,), accels_mps2=(2.0,), min_ttc_s=0.4, collision_cause="cut-in"),
+        Trip("av_0", "arrived", speeds_mps=(10.0, 20.0), accels_mps2=(1.0, -1.0), min_ttc_s=3.5,
+             return_terms={"efficiency": 1.25, "accel": -0.2, "jerk": -0.05}),
+        Trip("av_1", "collided", speeds_mps=(30.0,), accels_mps2=(2.0,), min_ttc_s=0.4, collision_cause="cut-in",
+             return_terms={"efficiency": 1.0, "collision": -20.0, "accel": -0.04}),
     ]
 
 
@@ -59,6 +65,39 @@ def test_trip_stores_sequences_as_float_tuples_and_is_hashable() -> None:
     assert isinstance(trip.speeds_mps, tuple) and all(isinstance(v, float) for v in trip.speeds_mps)
     assert hash(trip) == hash(Trip("av_0", "arrived", (10.0, 20.0), (1.0, -1.0)))
     assert trip.min_ttc_s == math.inf
+
+
+def test_a_trips_return_is_the_sum_of_its_terms_kept_in_the_terms_order() -> None:
+    arrived, collided = two_avs()
+    assert arrived.return_terms == (1.25, 0.0, 0.0, -0.2, -0.05)  # REWARD_TERMS order, a term left out is 0
+    assert arrived.return_ == pytest.approx(1.0) and collided.return_ == pytest.approx(-19.04)
+    assert list(collided.returns_by_term) == list(REWARD_TERMS) and collided.returns_by_term["collision"] == -20.0
+    assert Trip("av_0", "arrived", (10.0,), (0.0,)).return_ == 0.0  # none given: every term 0
+    same = Trip("av_0", "arrived", (10.0, 20.0), (1.0, -1.0), min_ttc_s=3.5, return_terms=[1.25, 0, 0, -0.2, -0.05])
+    assert same == arrived and hash(same) == hash(arrived)
+
+
+@pytest.mark.parametrize(("terms", "message"), [
+    ({"speed": 1.0}, "term 'speed'"), ((1.0, 2.0), "of 2 values"), ((math.nan, 0.0, 0.0, 0.0, 0.0), "finite"),
+    ({"collision": -math.inf}, "finite")])
+def test_trip_rejects_unknown_missing_or_non_finite_return_terms(terms, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        Trip("av_0", "collided", (10.0,), (0.0,), return_terms=terms)
+
+
+def test_a_trip_without_a_decision_has_return_0_in_every_term() -> None:
+    assert Trip("av_0", "collided", (), ()).return_terms == (0.0,) * len(REWARD_TERMS)
+    with pytest.raises(ValueError, match="without a decision"):
+        Trip("av_0", "collided", (), (), return_terms={"collision": -20.0})
+
+
+def test_return_is_the_mean_per_trip_an_early_exit_counting_0() -> None:
+    trips = [*two_avs(), Trip("av_2", "collided", (), ())]
+    assert mean_return(trips) == pytest.approx((1.0 - 19.04) / 3)
+    terms = mean_return_terms(trips)
+    assert list(terms) == list(RETURN_KEYS[1:]) and terms["Return_collision"] == pytest.approx(-20.0 / 3)
+    assert sum(terms.values()) == pytest.approx(mean_return(trips))
+    assert math.isnan(mean_return([])) and all(math.isnan(v) for v in mean_return_terms([]).values())
 
 
 def test_trip_rejects_unknown_exit_naming_allowed_values() -> None:
@@ -222,6 +261,12 @@ def test_summarize_two_avs() -> None:
         "T_travel": pytest.approx(2.0),
         "J_acc": pytest.approx(1.5),
         "R_success": pytest.approx(0.5),
+        "Return": pytest.approx((1.0 - 19.04) / 2),
+        "Return_efficiency": pytest.approx(1.125),
+        "Return_collision": pytest.approx(-10.0),
+        "Return_arrival": 0.0,
+        "Return_accel": pytest.approx(-0.12),
+        "Return_jerk": pytest.approx(-0.025),
         "collisions": 1,
         "teleports": 0,
         "timeouts": 0,
@@ -241,7 +286,7 @@ def test_summarize_reads_a_generator_once_only() -> None:
 
 def test_summarize_of_no_trips() -> None:
     summary = summarize([])
-    assert all(math.isnan(summary[k]) for k in ("V_avg", "T_travel", "J_acc", "R_success"))
+    assert all(math.isnan(summary[k]) for k in ("V_avg", "T_travel", "J_acc", "R_success", *RETURN_KEYS))
     assert summary["av_trips"] == 0
     assert summary["collisions"] == summary["arrived"] == summary["hard_brakes"] == 0
     assert summary["min_ttc_s"] == math.inf

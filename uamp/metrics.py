@@ -3,7 +3,9 @@
 This module owns the definitions of the four metrics of the paper's section 5
 ("Evaluation Metrics") and docs/design.md, "Metrics" -- ``V_avg``, ``T_travel``,
 ``J_acc``, ``R_success`` -- plus the extras the report shows beside them (exit
-counts, hard brakes, minimum time-to-collision), the Student-t 95%
+counts, hard brakes, minimum time-to-collision, and ``Return``, the objective
+the methods optimise: the undiscounted return per AV trip under the env's own
+reward, term by term), the Student-t 95%
 confidence interval used to report every figure over training seeds, and the
 percentile-bootstrap intervals over evaluated episodes (one run's figure, and
 paired differences between methods on the same episodes).
@@ -18,7 +20,7 @@ collision").
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +33,16 @@ EXITS: tuple[str, ...] = ("arrived", "collided", "teleported", "timeout")
 COLLISION_CAUSES: tuple[str, ...] = ("rear-end", "struck-from-behind", "own-lane-change", "cut-in")
 """Why a collided trip collided, one cause each (docs/design.md, "Exits";
 ``infos[agent]["collision_cause"]``, classified in :mod:`uamp.env.collisions`)."""
+
+REWARD_TERMS: tuple[str, ...] = ("efficiency", "collision", "arrival", "accel", "jerk")
+"""The named terms of the env's reward, whose sum is an AV's reward of a decision (docs/design.md,
+"Reward"; ``infos[agent]["rewards"]``). Computed in :mod:`uamp.env.rewards`, which takes the names
+from here, as :mod:`uamp.env.collisions` does the causes: a :class:`Trip` carries its return term by
+term and checks the names."""
+
+RETURN_KEYS: tuple[str, ...] = ("Return", *(f"Return_{term}" for term in REWARD_TERMS))
+"""The summary names of the return (:func:`summarize`): ``Return``, the mean undiscounted return per
+AV trip, then ``Return_<term>``, each term's mean sum per AV trip (they add up to ``Return``)."""
 
 HARD_BRAKE_MPS2: float = -4.0
 """Default hard-braking threshold [m/s^2]: SUMO's default passenger-car ``decel``
@@ -54,6 +66,10 @@ class Trip:
     collision_cause: str | None = None
     """why a collided trip collided, one of :data:`COLLISION_CAUSES` (the env gives every
     collision one); None for every other exit"""
+    return_terms: tuple[float, ...] = (0.0,) * len(REWARD_TERMS)
+    """each reward term summed over the trip's decisions, in :data:`REWARD_TERMS` order (the weighted
+    values of ``infos[agent]["rewards"]``); a mapping term -> sum may be given, a term it leaves out
+    summing 0. All 0 for a trip without a decision, which earned no reward"""
 
     def __post_init__(self) -> None:
         if not isinstance(self.agent, str):
@@ -88,11 +104,26 @@ class Trip:
         if math.isnan(min_ttc) or min_ttc < 0.0:
             raise ValueError(f"invalid min_ttc_s={self.min_ttc_s!r}: >= 0 [s], inf if never closing in")
         object.__setattr__(self, "min_ttc_s", min_ttc)
+        terms = _checked_return_terms(self.return_terms)
+        if not speeds and any(terms):
+            raise ValueError(f"invalid return_terms={terms!r} of a trip without a decision: all 0 (no reward)")
+        object.__setattr__(self, "return_terms", terms)
 
     @property
     def decisions(self) -> int:
         """Number of decision steps the AV took (the paper's active duration T_i)."""
         return len(self.speeds_mps)
+
+    @property
+    def return_(self) -> float:
+        """The trip's undiscounted return under the env's reward: its rewards summed over its
+        decisions, which is its terms' sums summed (0 for a trip without a decision)."""
+        return float(sum(self.return_terms))
+
+    @property
+    def returns_by_term(self) -> dict[str, float]:
+        """Each reward term's sum over the trip, by name (:data:`REWARD_TERMS` order)."""
+        return dict(zip(REWARD_TERMS, self.return_terms))
 
     @property
     def success(self) -> bool:
@@ -102,6 +133,24 @@ class Trip:
         lists it as arrived, so ``exit == "arrived"`` already excludes collisions.
         """
         return self.exit == "arrived"
+
+
+def _checked_return_terms(value: Any) -> tuple[float, ...]:
+    """A trip's ``return_terms`` as a tuple of finite floats in :data:`REWARD_TERMS` order, from that
+    tuple or from a mapping term -> sum (a term left out sums 0); a ValueError names what is wrong.
+    A tuple, not a dict, so that a Trip stays hashable and immutable."""
+    if isinstance(value, Mapping):
+        unknown = [name for name in value if name not in REWARD_TERMS]
+        if unknown:
+            raise ValueError(f"invalid return_terms term {unknown[0]!r}: one of {list(REWARD_TERMS)}")
+        value = [value.get(name, 0.0) for name in REWARD_TERMS]
+    terms = tuple(float(v) for v in value)
+    if len(terms) != len(REWARD_TERMS):
+        raise ValueError(f"invalid return_terms of {len(terms)} values: one per term of {list(REWARD_TERMS)}")
+    bad = [v for v in terms if not math.isfinite(v)]
+    if bad:
+        raise ValueError(f"invalid return_terms value {bad[0]!r}: finite")
+    return terms
 
 
 def v_avg(trips: Iterable[Trip]) -> float:
@@ -147,6 +196,28 @@ def r_success(trips: Iterable[Trip]) -> float:
     return float(np.mean(outcomes)) if outcomes else math.nan
 
 
+def mean_return(trips: Iterable[Trip]) -> float:
+    """Return: mean over AV trips of each trip's undiscounted return under the env's own reward
+    (:attr:`Trip.return_`), the objective the methods optimise, in reward units per trip.
+
+    Every trip counts, as for R_success: an AV that entered and left without a decision earned
+    nothing and counts with 0. nan if there are no trips.
+    """
+    returns = [t.return_ for t in trips]
+    return float(np.mean(returns)) if returns else math.nan
+
+
+def mean_return_terms(trips: Iterable[Trip]) -> dict[str, float]:
+    """Each reward term's mean sum per AV trip, under its summary name ``Return_<term>``
+    (:data:`RETURN_KEYS`, in :data:`REWARD_TERMS` order): where :func:`mean_return` comes from
+    (efficiency earned, collision penalties paid, comfort costs). They add up to it; over the same
+    trips, so an AV without a decision counts with 0 in each. nan for each if there are no trips."""
+    terms = [t.return_terms for t in trips]
+    if not terms:
+        return dict.fromkeys(RETURN_KEYS[1:], math.nan)
+    return {key: float(mean) for key, mean in zip(RETURN_KEYS[1:], np.mean(terms, axis=0))}
+
+
 def exit_counts(trips: Iterable[Trip]) -> dict[str, int]:
     """Number of trips ending in each exit; all of :data:`EXITS` are keys, in that order."""
     counts = dict.fromkeys(EXITS, 0)
@@ -186,6 +257,8 @@ def summarize(trips: Iterable[Trip]) -> dict[str, Any]:
         "T_travel": t_travel(trips),
         "J_acc": j_acc(trips),
         "R_success": r_success(trips),
+        "Return": mean_return(trips),
+        **mean_return_terms(trips),
         "collisions": counts["collided"],
         "teleports": counts["teleported"],
         "timeouts": counts["timeout"],
@@ -344,6 +417,8 @@ __all__ = [
     "COLLISION_CAUSES",
     "EXITS",
     "HARD_BRAKE_MPS2",
+    "RETURN_KEYS",
+    "REWARD_TERMS",
     "Trip",
     "bootstrap_ci95",
     "collision_causes",
@@ -351,6 +426,8 @@ __all__ = [
     "hard_brakes",
     "j_acc",
     "mean_ci95",
+    "mean_return",
+    "mean_return_terms",
     "min_ttc",
     "paired_bootstrap_ci95",
     "paired_relative_bootstrap_ci95",

@@ -53,8 +53,9 @@ from __future__ import annotations
 
 from uamp.config import RewardConfig
 from uamp.env.features import ACCEL_SCALE_MPS2
+from uamp.metrics import REWARD_TERMS  # the terms' names: a Trip carries its return term by term
 
-REWARD_TERMS: tuple[str, ...] = ("efficiency", "collision", "arrival", "accel", "jerk")
+__all__ = ["REWARD_TERMS", "reward_terms"]
 
 
 def reward_terms(cfg: RewardConfig, *, speed_mps: float, speed_limit_mps: float, accel_mps2: float,
