@@ -89,7 +89,8 @@ def test_eval_json_has_the_documented_keys_and_matches_the_table(runner, tmp_pat
                                  "--json", str(out)])
     assert result.exit_code == 0, result.output
     data = json.loads(out.read_text())
-    for key in ("V_avg", "T_travel", "J_acc", "R_success", "collisions", "teleports", "episodes", "av_trips"):
+    for key in ("V_avg", "T_travel", "J_acc", "R_success", "Return", "Return_efficiency", "Return_collision",
+                "collisions", "teleports", "episodes", "av_trips"):
         assert key in data, key
     assert data["episodes"] == 2 and data["av_trips"] == 6
     assert f"{data['V_avg']:.3f}" in result.output and "R_success" in result.output
@@ -132,6 +133,12 @@ def test_eval_several_methods_and_seeds_reports_intervals(runner, tmp_path):
     for m in ("mvcm", "idm"):
         ci = data["methods"][m]["ci95_over_seeds"]["R_success"]
         assert ci["low"] <= ci["mean"] <= ci["high"]
+        ret = data["methods"][m]["ci95_over_seeds"]["Return"]
+        per_seed = [data["methods"][m]["per_seed"][s]["Return"] for s in ("0", "1")]
+        assert ret["mean"] == pytest.approx(sum(per_seed) / 2) and ret["low"] < ret["mean"] < ret["high"]
+        # the table's Return column: mean ± half-width over the two seeds (the terminal may wrap after ±)
+        assert f"{ret['mean']:.2f} ±" in result.output
+    assert "Return ↑" in result.output and "return per AV trip by reward term" in result.output
 
 
 def test_python_dash_m_sees_every_command():

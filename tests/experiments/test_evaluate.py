@@ -12,8 +12,9 @@ from uamp.algos.registry import MethodError, env_overrides_for, make_policy
 from uamp.config import build_env_config
 from uamp.env import HighwayEnv
 from uamp.env.trips import TripRecorder
-from uamp.experiments.evaluate import (DEGENERATE_SHARE, applied_primitive, degenerate_reference, run_episodes,
-                                       summarize_runs)
+from uamp.experiments.evaluate import (DEGENERATE_SHARE, EpisodeResult, applied_primitive, degenerate_reference,
+                                       run_episodes, summarize_runs)
+from uamp.metrics import Trip, mean_ci95
 from uamp.primitives import ACTIONS, Primitive
 from uamp.scenarios import load_preset
 
@@ -85,6 +86,28 @@ def test_summary_over_seeds_has_a_95_interval(small):
     assert math.isclose(ci["mean"], sum(per_seed) / 3)
     assert ci["low"] < ci["mean"] < ci["high"]
     assert summary["episodes"] == 3 and summary["seeds"] == [0, 1, 2]
+
+
+def test_the_interval_of_return_over_seeds_is_mean_ci95_of_each_seeds_return_per_trip():
+    def trip(agent: str, efficiency: float, collided: bool = False) -> Trip:
+        return Trip(agent, "collided" if collided else "arrived", (10.0,), (0.0,),
+                    collision_cause="rear-end" if collided else None,
+                    return_terms={"efficiency": efficiency, "collision": -20.0 if collided else 0.0})
+
+    by_seed = {0: [EpisodeResult(0, 0, [trip("av_0", 14.0), trip("av_1", 3.0, collided=True)]),
+                   EpisodeResult(0, 1, [trip("av_0", 13.0), Trip("av_1", "collided", (), ())])],  # an early exit
+               1: [EpisodeResult(1, 0, [trip("av_0", 12.5), trip("av_1", 12.0)])],
+               2: [EpisodeResult(2, 0, [trip("av_0", 11.0), trip("av_1", 2.0, collided=True), trip("av_2", 14.0)])]}
+    for results in by_seed.values():
+        for r in results:
+            r.summary["not_departed"] = 0
+    per_seed = [(14.0 - 17.0 + 13.0 + 0.0) / 4, (12.5 + 12.0) / 2, (11.0 - 18.0 + 14.0) / 3]  # by hand
+    summary = summarize_runs(by_seed)
+    mean, low, high = mean_ci95(per_seed)
+    assert summary["ci95_over_seeds"]["Return"] == pytest.approx({"mean": mean, "low": low, "high": high})
+    assert [summary["per_seed"][str(s)]["Return"] for s in (0, 1, 2)] == pytest.approx(per_seed)
+    assert low < mean < high and summary["Return"] == pytest.approx((10.0 + 24.5 + 7.0) / 9)  # pooled over trips
+    assert summary["Return_collision"] == pytest.approx(-40.0 / 9)
 
 
 def test_episodes_must_be_positive(small):

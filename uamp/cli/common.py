@@ -368,8 +368,9 @@ def exit_if_failed(report: Any) -> None:
 
 
 METRIC_COLUMNS = (("V_avg", "V_avg ↑", "{:.3f}"), ("T_travel", "T_travel ↓", "{:.3f}"),
-                  ("J_acc", "J_acc ↓", "{:.3f}"), ("R_success", "R_success ↑", "{:.3f}"))
-"""the paper's metric columns: key, header, format"""
+                  ("J_acc", "J_acc ↓", "{:.3f}"), ("R_success", "R_success ↑", "{:.3f}"),
+                  ("Return", "Return ↑", "{:.2f}"))
+"""the paper's metric columns and the return per AV trip (the objective): key, header, format"""
 
 
 def format_metric(summary: dict[str, Any], key: str, fmt: str) -> str:

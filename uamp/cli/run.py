@@ -29,7 +29,7 @@ from uamp.config import STYLES, ScenarioConfig, check_seed, to_dict
 from uamp.experiments.evaluate import DEGENERATE_SHARE, EvalConfig, evaluate_policies
 from uamp.experiments.trace import Tracer
 from uamp.experiments.train import TrainConfig, Trainer, default_run_dir, read_metrics
-from uamp.metrics import COLLISION_CAUSES
+from uamp.metrics import COLLISION_CAUSES, REWARD_TERMS
 from uamp.primitives import ACTIONS
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
 from uamp.scenarios.build import build_scenario, generate_demand, write_routes as write_route_file
@@ -100,7 +100,8 @@ def eval_cmd(
              "values)")] = None,
     json_path: JsonOpt = None,
 ) -> None:
-    """Evaluate methods on a scenario: the paper's metric table (mean ± 95% interval over seeds)."""
+    """Evaluate methods on a scenario: the paper's metric table and the return per AV trip (mean ± 95% interval
+    over seeds), the return by reward term, exits, collision causes and actions."""
     ev = evaluation.build(EvalConfig)
     for m in ev.methods:
         check_method(m)
@@ -142,6 +143,7 @@ def eval_cmd(
         table.add_row(PAPER_NAMES[m], *(format_metric(s, k, f) for k, _, f in METRIC_COLUMNS))
         safety.add_row(PAPER_NAMES[m], str(s["collisions"]), str(s["teleports"]), str(s["timeouts"]),
                        str(s["av_trips"]), f"{s['min_ttc_s']:.2f}", str(s["hard_brakes"]))
+    returns = _returns_table(results)
     causes = Table(title="collision causes (collided trips)")
     causes.add_column("Method")
     for cause in COLLISION_CAUSES:
@@ -162,6 +164,7 @@ def eval_cmd(
         references.add_row(PAPER_NAMES[m], *(format_share(s["reference_match"][r]) for r in REFERENCES),
                            degenerate_text(m, s["degenerate"]))
     console.print(table)
+    console.print(returns)
     console.print(safety)
     console.print(causes)
     console.print(actions)
@@ -193,6 +196,20 @@ def eval_cmd(
         if len(results) == 1:
             payload.update(next(iter(results.values())))
         save_json(json_path, payload)
+
+
+def _returns_table(results: dict[str, dict[str, Any]]) -> Table:
+    """Where each method's Return comes from: each reward term's mean sum per AV trip (pooled over
+    every trip), which add up to the pooled Return."""
+    table = Table(title="return per AV trip by reward term (mean over all trips)")
+    table.add_column("Method")
+    for term in REWARD_TERMS:
+        table.add_column(term, justify="right")
+    table.add_column("Return", justify="right")
+    for m, s in results.items():
+        table.add_row(PAPER_NAMES[m], *(format_metric(s, f"Return_{term}", "{:.2f}") for term in REWARD_TERMS),
+                      format_metric({"Return": s["Return"]}, "Return", "{:.2f}"))
+    return table
 
 
 def _speed_band(band: dict[str, Any]) -> str:

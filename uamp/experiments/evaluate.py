@@ -36,6 +36,8 @@ from uamp.env.trips import TripRecorder
 from uamp.primitives import ACTIONS, N_PRIMITIVES, Primitive
 from uamp.scenarios import DEFAULT_PRESET
 
+CI_OVER_SEEDS = ("V_avg", "T_travel", "J_acc", "R_success", "Return")
+"""the figures :func:`summarize_runs` gives with a 95% interval over traffic seeds"""
 DEGENERATE_SHARE = 0.9
 """a learned method matching a reference policy in this share of its decisions or more is degenerate"""
 
@@ -173,14 +175,15 @@ def summarize_behaviour(results: Sequence[EpisodeResult]) -> dict[str, Any]:
 
 
 def summarize_runs(results_by_seed: dict[int, list[EpisodeResult]]) -> dict[str, Any]:
-    """Pooled metrics over every trip (with ``collision_causes``), plus mean and 95% interval
-    over seeds, and the policy's behaviour over every decision (:func:`summarize_behaviour`)."""
+    """Pooled metrics over every trip (with ``collision_causes`` and the return's terms), plus mean
+    and 95% interval over seeds of the paper's four and of ``Return`` (:data:`CI_OVER_SEEDS`), and the
+    policy's behaviour over every decision (:func:`summarize_behaviour`)."""
     all_trips = [t for results in results_by_seed.values() for r in results for t in r.trips]
     pooled = metrics.summarize(all_trips)
     per_seed = {seed: metrics.summarize([t for r in results for t in r.trips])
                 for seed, results in results_by_seed.items()}
     ci = {}
-    for key in ("V_avg", "T_travel", "J_acc", "R_success"):
+    for key in CI_OVER_SEEDS:
         mean, low, high = metrics.mean_ci95([s[key] for s in per_seed.values()])
         ci[key] = {"mean": mean, "low": low, "high": high}
     not_departed = sum(r.summary["not_departed"] for results in results_by_seed.values() for r in results)
