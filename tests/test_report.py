@@ -75,7 +75,7 @@ def test_a_report_shows_every_method_and_condition_with_intervals_and_figures(sm
     assert data["missing"] == []
     md = (tmp_path / "out" / "report.md").read_text()
     assert ("| Method | A: V_avg [m/s] ↑ | A: T_travel [decision steps] ↓ | A: J_acc [m/s²] ↓ | "
-            "A: R_success [share] ↑ | B: V_avg [m/s] ↑") in md
+            "A: R_success [share] ↑ | A: Return [reward per trip] ↑ | B: V_avg [m/s] ↑") in md
     rows = {line.split(" | ")[0].strip("| "): line for line in md.splitlines() if line.startswith("| ")}
     assert "MVCM" in rows and "IPPO" in rows
     # ippo has two seeds: mean ± half-width of the t interval of the per-seed values
@@ -87,6 +87,10 @@ def test_a_report_shows_every_method_and_condition_with_intervals_and_figures(sm
     # a J_acc interval reaching below 0 is cut there and shown by its bounds
     assert f"{mean:.3f} ± {(high - low) / 2:.3f}" in rows["IPPO"] if low >= 0 else \
         f"{mean:.3f} [0.000, {high:.3f}]" in rows["IPPO"]
+    # so is the Return, over the returns each cell recorded of its evaluation
+    mean_r, low_r, high_r = mean_ci95([r["returns"]["metrics"]["Return"] for r in results])
+    assert entry["return_seeds"] == 2 and entry["mean"]["Return"] == pytest.approx(mean_r)
+    assert rows["IPPO"].split(" | ")[5].strip("* ") == f"{mean_r:.2f} ± {(high_r - low_r) / 2:.2f}"
     # the best of each column is bold: for J_acc (lower is better) the smaller mean
     mv = data["table"]["A|mvcm"]["mean"]["J_acc"]
     best = "MVCM" if mv < mean else "IPPO"
@@ -319,7 +323,7 @@ def test_the_latex_tables_hold_the_same_rows_and_values_as_the_markdown(tmp_path
     md_tables = _md_tables((tmp_path / "out" / "report.md").read_text())
     ours, paper = md_tables[0], md_tables[1]
     assert _latex_tables(tex) == [ours, paper]
-    assert len(ours[1]) == 3 and len(ours[0]) == 13  # three methods, 3 conditions x 4 metrics
+    assert len(ours[1]) == 3 and len(ours[0]) == 16  # three methods, 3 conditions x (4 metrics + Return)
 
 
 class _Text(HTMLParser):

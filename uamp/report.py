@@ -6,9 +6,13 @@ of the study and each method, every metric is the mean over training seeds of
 the per-seed value (itself pooled over the held-out episodes), with a Student-t
 95% interval over seeds, clipped to the metric's range (``METRIC_RANGE``: a share
 of trips is never above 1, a speed or an acceleration never below 0); a
-rule-based method has one cell per condition and no interval. The best mean of
-each column is marked (bold), higher is better for V_avg and R_success, lower
-for T_travel and J_acc. Every header names its unit.
+rule-based method has one cell per condition and no interval. Beside the paper's
+four metrics the tables give ``Return``, the mean undiscounted return per AV
+trip under the env's reward (the objective the methods optimise; not in the
+paper), a dash for cells stored before it was recorded
+(:mod:`uamp.experiments.returns`). The best mean of each column is marked
+(bold), higher is better for V_avg, R_success and Return, lower for T_travel
+and J_acc. Every header names its unit.
 
 Where the paper prints numbers (main table, density and style tables) they
 are shown beside ours. Our absolute values are not the paper's: the road,
@@ -42,17 +46,22 @@ from uamp.experiments.grid import (Cell, FLATTENED_TOLERANCE, FLATTENED_WINDOW, 
 from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS
 from uamp.algos.rule_based import REFERENCES
 from uamp.experiments.evaluate import DEGENERATE_SHARE
+from uamp.experiments.returns import cell_return
 from uamp.experiments.studies import Profile, Study
 from uamp.metrics import BOOTSTRAP_RESAMPLES, COLLISION_CAUSES, mean_ci95, paired_bootstrap_ci95
 from uamp.primitives import ACTIONS
 
-HIGHER_IS_BETTER = {"V_avg": True, "T_travel": False, "J_acc": False, "R_success": True}
-UNITS = {"V_avg": "m/s", "T_travel": "decision steps", "J_acc": "m/s²", "R_success": "share"}
-"""docs/design.md, "Definitions": T_travel counts decisions of 1 s, R_success is a share of AV trips"""
+TABLE_METRICS = (*METRICS, "Return")
+"""the columns of the tables of results: the paper's four metrics, then the return per AV trip"""
+HIGHER_IS_BETTER = {"V_avg": True, "T_travel": False, "J_acc": False, "R_success": True, "Return": True}
+UNITS = {"V_avg": "m/s", "T_travel": "decision steps", "J_acc": "m/s²", "R_success": "share",
+         "Return": "reward per trip"}
+"""docs/design.md, "Definitions": T_travel counts decisions of 1 s, R_success is a share of AV trips,
+Return sums the env's rewards (dimensionless) over a trip"""
 HEADERS = {m: f"{m} [{UNITS[m]}] {'↑' if up else '↓'}" for m, up in HIGHER_IS_BETTER.items()}
-FORMATS = {"V_avg": "{:.3f}", "T_travel": "{:.2f}", "J_acc": "{:.3f}", "R_success": "{:.3f}"}
+FORMATS = {"V_avg": "{:.3f}", "T_travel": "{:.2f}", "J_acc": "{:.3f}", "R_success": "{:.3f}", "Return": "{:.2f}"}
 METRIC_RANGE = {"V_avg": (0.0, math.inf), "T_travel": (0.0, math.inf), "J_acc": (0.0, math.inf),
-                "R_success": (0.0, 1.0)}
+                "R_success": (0.0, 1.0), "Return": (-math.inf, math.inf)}
 """the values a metric can take: a t-interval over a few seeds reaches past them (R_success 0.95 ± 0.08)
 and is clipped to them"""
 
@@ -114,6 +123,9 @@ class Entry:
     ucvl_gaps: list[dict[str, float]] = field(default_factory=list)
     """per seed whose cell has them, in seed order, where its robustness gap sat over the last half
     of training (:func:`uamp.algos.ucvl.training_gap_summary`, with the cell's ``seed``)"""
+    return_seeds: int = 0
+    """the seeds whose cell records the return (the cells stored before it was recorded do not): its
+    mean and interval are over these"""
 
 
 def paper_name(method: str, study: Study | None = None) -> str:
@@ -137,7 +149,8 @@ def collect(study: Study, store: Path, profile: Profile | str) -> dict[tuple[str
         # a metric without data (T_travel when no trip arrived) is stored as null
         values = {m: [math.nan if r["metrics"][m] is None else float(r["metrics"][m]) for r in results]
                   for m in METRICS}
-        for m in METRICS:
+        values["Return"] = [cell_return(r) for r in results]  # nan for a cell stored before the return
+        for m in TABLE_METRICS:
             mu, lo, hi = mean_ci95(values[m])
             mean[m], (low[m], high[m]) = mu, clip_interval(m, lo, hi)
         table[group] = Entry(mean, low, high, len(results), int(results[0]["cell"]["steps"]),
@@ -151,7 +164,8 @@ def collect(study: Study, store: Path, profile: Profile | str) -> dict[tuple[str
                              seed_ids=[int(r["cell"]["seed"]) for r in results],
                              ucvl_gaps=sorted(({"seed": int(r["cell"]["seed"]), **g} for r in results
                                                if (g := (r.get("train") or {}).get("ucvl_gaps"))),
-                                              key=lambda g: g["seed"]))
+                                              key=lambda g: g["seed"]),
+                             return_seeds=sum(not math.isnan(v) for v in values["Return"]))
     return table
 
 
@@ -340,7 +354,16 @@ def _behaviour_rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tup
 def _cell_text(e: Entry | None, metric: str) -> str:
     if e is None:
         return "–"
-    return interval_text(metric, e.mean[metric], e.low[metric], e.high[metric], e.seeds)
+    return figure_text(metric, e.mean[metric], e.low[metric], e.high[metric], e.seeds, e.return_seeds)
+
+
+def figure_text(metric: str, mean: float, low: float, high: float, seeds: int, return_seeds: int) -> str:
+    """An entry's figure as the tables print it (:func:`interval_text`). The Return is over the
+    ``return_seeds`` whose cells record it, which it names when they are not all ``seeds``."""
+    if metric != "Return":
+        return interval_text(metric, mean, low, high, seeds)
+    text = interval_text(metric, mean, low, high, return_seeds)
+    return text + f" ({return_seeds} of {seeds} seeds)" if 0 < return_seeds < seeds else text
 
 
 def _best(table: Mapping[tuple[str, str], Entry], condition: str, methods: Sequence[str], metric: str) -> set[str]:
@@ -355,12 +378,12 @@ def _best(table: Mapping[tuple[str, str], Entry], condition: str, methods: Seque
 
 def _rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[str], list[list[str]]]:
     """Header and rows of the main table, the best of each column in bold (``**``)."""
-    header = ["Method"] + [f"{label}: {HEADERS[m]}" for label, _, _ in study.conditions for m in METRICS]
+    header = ["Method"] + [f"{label}: {HEADERS[m]}" for label, _, _ in study.conditions for m in TABLE_METRICS]
     rows = []
     for method in study.methods:
         row = [paper_name(method, study)]
         for label, _, _ in study.conditions:
-            for m in METRICS:
+            for m in TABLE_METRICS:
                 text = _cell_text(table.get((label, method)), m)
                 best = text != "–" and method in _best(table, label, study.methods, m)
                 row.append(f"**{text}**" if best else text)
@@ -730,7 +753,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     all_cells = study.cells(_profile(study, profile))
     cell_example = next((c for c in all_cells if c.learned), all_cells[0])  # its budget, not a rule-based 0
     ranges = ", ".join(f"{m} in [{lo:g}, {hi:g}]" if math.isfinite(hi) else f"{m} ≥ {lo:g}"
-                       for m, (lo, hi) in METRIC_RANGE.items())
+                       for m, (lo, hi) in METRIC_RANGE.items() if math.isfinite(lo))
     doc: list[Block] = [
         Heading(study.title, 1),
         Para(f"Study `{study.name}`, profile `{profile_name}`: {len(results)} cells from the store `{store}`."),
@@ -742,7 +765,10 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
              "traffic for every method), ± the half-width of the Student-t 95% interval over seeds; where that "
              f"interval reaches past the metric's range ({ranges}) it is clipped and shown as [low, high]. "
              "Rule-based methods have one cell per condition. Best mean per column in bold. T_travel counts "
-             "decisions of 1 s."),
+             "decisions of 1 s. Return, not in the paper, is the objective the methods optimise: the mean "
+             "undiscounted return per AV trip under the env's own reward (docs/design.md, 'Reward'), an AV "
+             "without a decision counting 0; a dash where the cells were stored before the return was "
+             "recorded."),
         Table(header, rows, caption=f"{study.title}: mean and 95% interval over training seeds"),
     ]
     if missing:
@@ -811,7 +837,7 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                                    "success_along": success_along(e) if e.budget else None,
                                    "collision_causes": e.collision_causes, "degenerate": e.degenerate,
                                    "reference_match": e.reference_match, "action_histogram": e.action_histogram,
-                                   "ucvl_gaps": e.ucvl_gaps or None,
+                                   "ucvl_gaps": e.ucvl_gaps or None, "return_seeds": e.return_seeds,
                                    "paired_vs": {"base": PAIRED_BASE, **paired[(c, m)]} if (c, m) in paired else None}
                       for (c, m), e in table.items()},
             "compute_s": {"total": sum(compute.values()), "by_row": compute}}

@@ -85,7 +85,7 @@ def test_a_finished_cell_is_skipped_and_the_tables_hold_every_episode(small, tmp
     # beside store format 1's keys, unchanged: the collision causes and what the policy did
     for r in load_results(tmp_path):
         assert set(r) == {"format", "version", "key", "cell", "label", "versions", "train", "train_wall_s",
-                          "eval_wall_s", "metrics", "episodes", "collision_causes", "behaviour"}
+                          "eval_wall_s", "metrics", "episodes", "collision_causes", "behaviour", "returns"}
         assert set(r["metrics"]) == {"V_avg", "T_travel", "J_acc", "R_success", "collisions", "teleports",
                                      "timeouts", "av_trips"}
         assert sum(r["collision_causes"].values()) == r["metrics"]["collisions"]
@@ -449,6 +449,16 @@ def test_compare_tells_identical_stores_from_ones_whose_numbers_differ(small, tm
     out = json.loads((tmp_path / "cmp.json").read_text())
     assert out["different"] == [{"cell": cells[0].label(), "parts": ["episodes"]}]
     assert out["only_a"] == [cells[1].label()] and out["same"] == [] and out["identical"] is False
+    # the return is compared where both stores record it, and only there (a store written before it has none)
+    shutil.copytree(tmp_path / "b", tmp_path / "d")
+    path = cell_dir(tmp_path / "d", cells[0]) / "result.json"
+    data = json.loads(path.read_text())
+    data["returns"]["episodes"][0]["Return"] += 1e-12
+    path.write_text(json.dumps(data))
+    assert compare_stores(tmp_path / "a", tmp_path / "d").different == [(cells[0].label(), ["returns"])]
+    del data["returns"]
+    path.write_text(json.dumps(data))
+    assert compare_stores(tmp_path / "a", tmp_path / "d").identical
     # a subset check needs at least one cell in common; an empty store is no evidence
     (tmp_path / "empty" / "cells").mkdir(parents=True)
     result = runner.invoke(app, ["grid", "compare", str(tmp_path / "a"), str(tmp_path / "empty"), "--subset"])

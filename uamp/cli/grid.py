@@ -31,7 +31,7 @@ from uamp.experiments.grid import (BackendSettings, Cell, check_backend, compare
                                    result_problem, run_grid)
 from uamp.experiments.studies import check_study, study
 from uamp.render import FPS, record_episode, write_animation, write_time_space, write_trace
-from uamp.report import HEADERS, interval_text, paper_name, write_report
+from uamp.report import HEADERS, figure_text, paper_name, write_report
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
 
 grid_app = typer.Typer(no_args_is_help=True, help="Run the paper's studies as grids of cells (resumable).")
@@ -370,7 +370,8 @@ def render_cmd(
 
 
 def _print_table(st: Any, data: dict[str, Any]) -> None:
-    """The report's table on the terminal, one block per condition: mean and 95% interval over seeds."""
+    """The report's table on the terminal, one block per condition: mean and 95% interval over seeds
+    of the paper's four metrics and the return per AV trip."""
     for label, _, _ in st.conditions:
         table = Table(title=f"{st.title}: {label}" if len(st.conditions) > 1 else st.title)
         table.add_column("Method")
@@ -380,8 +381,8 @@ def _print_table(st: Any, data: dict[str, Any]) -> None:
             e = data["table"].get(f"{label}|{method}")
             row = [paper_name(method, st)]
             for m in HEADERS:
-                row.append("–" if e is None else escape(interval_text(m, e["mean"][m], e["low"][m], e["high"][m],
-                                                                      e["seeds"])))
+                row.append("–" if e is None else escape(figure_text(m, e["mean"][m], e["low"][m], e["high"][m],
+                                                                    e["seeds"], e["return_seeds"])))
             table.add_row(*row)
         console.print(table)
 

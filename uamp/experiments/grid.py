@@ -63,6 +63,7 @@ from uamp.atomic import write_atomic, write_json
 from uamp.config import ConfigError, EnvConfig, from_dict, is_integer, to_dict
 from uamp.experiments.evaluate import run_episodes, summarize_behaviour
 from uamp.experiments.ray_backend import check_reachable, require_ray, run_cells_on_ray
+from uamp.experiments.returns import RETURNS, cell_returns, episode_returns, has_returns, returns_record
 from uamp.experiments.train import TrainConfig, Trainer, read_metrics
 from uamp.experiments.workers import (BOOTSTRAP_EXIT, MAIN_GUARD_HINT, MainNotGuarded, die_with_parent,
                                       refuse_while_bootstrapping, start_ignoring_sigint)
@@ -400,9 +401,11 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
         "episodes": [{"episode": ep.episode, "eval_seed": ep.seed,
                       **{k: ep.summary.get(k) for k in EPISODE_COLUMNS}} for ep in episodes],
         # added after store format 1, beside its keys (which stay as they were): cause -> collided
-        # trips, and decisions, action_histogram, reference_match, degenerate (evaluate.py)
+        # trips, and decisions, action_histogram, reference_match, degenerate (evaluate.py); the
+        # return per AV trip and its terms, pooled and per episode (returns.py)
         "collision_causes": pooled["collision_causes"],
         "behaviour": summarize_behaviour(episodes),
+        RETURNS: returns_record(pooled, episodes),
     }
     write_json(result_path, result)
     return result
@@ -779,7 +782,7 @@ def compare_stores(a: Path, b: Path) -> StoreComparison:
         diffs = ["cell"] if _settings(ra["cell"]) != _settings(rb["cell"]) else []
         diffs += [part for part in ("metrics", "episodes") if ra[part] != rb[part]]
         # what later stores also record (a store of format 1 has none of it): compared where both have it
-        diffs += [part for part in ("collision_causes", "behaviour") if part in ra and part in rb
+        diffs += [part for part in ("collision_causes", "behaviour", RETURNS) if part in ra and part in rb
                   and json.dumps(ra[part], sort_keys=True) != json.dumps(rb[part], sort_keys=True)]  # NaN == NaN here
         for part in ("agent_steps", "iterations", "curve", "train_curve"):
             if ra["train"].get(part) != rb["train"].get(part):
@@ -807,13 +810,17 @@ def _cell_columns(r: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def write_tables(store: Path) -> tuple[Path, Path]:
-    """Rebuild ``cells.csv`` and ``episodes.csv`` from the finished cells (atomically)."""
+    """Rebuild ``cells.csv`` and ``episodes.csv`` from the finished cells (atomically). The return's
+    columns come after the metrics once a cell records it, empty for the cells stored before; a
+    store of those only keeps the tables it had."""
     results = load_results(store)
+    returns = any(has_returns(r) for r in results)
     cells_rows, episode_rows = [], []
     for r in results:
         base = _cell_columns(r)
         v = r["versions"]
         cells_rows.append({**base, **{k: r["metrics"][k] for k in r["metrics"]},
+                           **(cell_returns(r) if returns else {}),
                            "agent_steps": r["train"].get("agent_steps", 0),
                            "flattened": r["train"].get("flattened", ""), "train_wall_s": round(r["train_wall_s"], 1),
                            "degenerate": (r.get("behaviour") or {}).get("degenerate") or "",
@@ -821,8 +828,8 @@ def write_tables(store: Path) -> tuple[Path, Path]:
                               for cause, n in (r.get("collision_causes") or {}).items()},
                            "uamp": v.get("uamp"), "sumo": v.get("eclipse-sumo"), "torch": v.get("torch"),
                            "git": v.get("git")})
-        for ep in r["episodes"]:
-            episode_rows.append({**base, **ep})
+        for ep, ep_returns in zip(r["episodes"], episode_returns(r)):
+            episode_rows.append({**base, **ep, **(ep_returns if returns else {})})
     store = Path(store)
     return _write_csv(store / "cells.csv", cells_rows), _write_csv(store / "episodes.csv", episode_rows)
 
