@@ -16,7 +16,7 @@ from uamp.atomic import write_json
 from uamp.experiments.grid import cell_dir, load_results, run_grid
 from uamp.experiments.studies import PROFILES, Profile, Study
 from uamp.metrics import mean_ci95
-from uamp.report import write_report
+from uamp.report import figure_text, write_report
 
 UNITS = {"V_avg": "[m/s]", "T_travel": "[decision steps]", "J_acc": "[m/s²]", "R_success": "[share]"}
 """docs/design.md, "Definitions": the unit of each metric (T_travel counts decisions)"""
@@ -263,6 +263,14 @@ def test_figures_keep_the_legend_off_the_panels_and_tick_labels_apart(tmp_path, 
                 assert min(gaps, default=math.inf) >= 4.0, f"{name} {axis}: {[t.get_text() for t in shown]}"
                 labelled[axis] += len(shown) >= 2
         assert labelled["x"] == len(fig.axes) and labelled["y"] >= 1  # shared y axes label the first panel only
+
+
+def test_the_return_is_over_the_seeds_whose_cells_record_it_which_it_names_when_not_all():
+    assert figure_text("Return", 12.5, 10.0, 15.0, 3, 3) == "12.50 ± 2.50"
+    assert figure_text("Return", 12.5, 12.5, 12.5, 3, 1) == "12.50 (1 of 3 seeds)"  # no interval from one seed
+    assert figure_text("Return", 12.5, 10.0, 15.0, 3, 2) == "12.50 ± 2.50 (2 of 3 seeds)"
+    assert figure_text("Return", math.nan, math.nan, math.nan, 3, 0) == "–"  # every cell stored before the return
+    assert figure_text("J_acc", 0.5, 0.4, 0.6, 3, 0) == "0.500 ± 0.100"  # the paper's metrics: over every seed
 
 
 def test_every_table_header_naming_a_metric_gives_its_unit(tmp_path):
