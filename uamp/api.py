@@ -78,9 +78,10 @@ def evaluate(methods: str | Sequence[str], scenario: str = DEFAULT_PRESET, *,
              ) -> dict[str, dict[str, Any]]:
     """Run methods for ``episodes`` episodes of each traffic seed and measure them: ``uamp eval``
     from Python. Returns, per method, what ``uamp eval --json`` writes under ``methods``: the
-    paper's metrics pooled over every trip (``V_avg``, ``T_travel``, ``J_acc``, ``R_success``),
-    their mean and 95% interval over seeds (``ci95_over_seeds``), exits, collision causes, the
-    action histogram, the reference matches and the ``degenerate`` flag.
+    paper's metrics pooled over every trip (``V_avg``, ``T_travel``, ``J_acc``, ``R_success``) and
+    the return per AV trip (``Return``, and each reward term's share ``Return_<term>``), their mean
+    and 95% interval over seeds (``ci95_over_seeds``, the return's too), exits, collision causes,
+    the action histogram, the reference matches and the ``degenerate`` flag.
 
     ``methods``: names (rule-based or learned, comma-separated or a list); a learned one needs
     ``checkpoint`` (one learned method per call). ``overrides``: scenario or env fields on top of
