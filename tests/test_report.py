@@ -16,7 +16,7 @@ from uamp.atomic import write_json
 from uamp.experiments.grid import cell_dir, load_results, run_grid
 from uamp.experiments.studies import PROFILES, Profile, Study
 from uamp.metrics import mean_ci95
-from uamp.report import write_report
+from uamp.report import figure_text, write_report
 
 UNITS = {"V_avg": "[m/s]", "T_travel": "[decision steps]", "J_acc": "[m/s²]", "R_success": "[share]"}
 """docs/design.md, "Definitions": the unit of each metric (T_travel counts decisions)"""
@@ -75,7 +75,7 @@ def test_a_report_shows_every_method_and_condition_with_intervals_and_figures(sm
     assert data["missing"] == []
     md = (tmp_path / "out" / "report.md").read_text()
     assert ("| Method | A: V_avg [m/s] ↑ | A: T_travel [decision steps] ↓ | A: J_acc [m/s²] ↓ | "
-            "A: R_success [share] ↑ | B: V_avg [m/s] ↑") in md
+            "A: R_success [share] ↑ | A: Return [reward per trip] ↑ | B: V_avg [m/s] ↑") in md
     rows = {line.split(" | ")[0].strip("| "): line for line in md.splitlines() if line.startswith("| ")}
     assert "MVCM" in rows and "IPPO" in rows
     # ippo has two seeds: mean ± half-width of the t interval of the per-seed values
@@ -87,6 +87,10 @@ def test_a_report_shows_every_method_and_condition_with_intervals_and_figures(sm
     # a J_acc interval reaching below 0 is cut there and shown by its bounds
     assert f"{mean:.3f} ± {(high - low) / 2:.3f}" in rows["IPPO"] if low >= 0 else \
         f"{mean:.3f} [0.000, {high:.3f}]" in rows["IPPO"]
+    # so is the Return, over the returns each cell recorded of its evaluation
+    mean_r, low_r, high_r = mean_ci95([r["returns"]["metrics"]["Return"] for r in results])
+    assert entry["return_seeds"] == 2 and entry["mean"]["Return"] == pytest.approx(mean_r)
+    assert rows["IPPO"].split(" | ")[5].strip("* ") == f"{mean_r:.2f} ± {(high_r - low_r) / 2:.2f}"
     # the best of each column is bold: for J_acc (lower is better) the smaller mean
     mv = data["table"]["A|mvcm"]["mean"]["J_acc"]
     best = "MVCM" if mv < mean else "IPPO"
@@ -261,6 +265,14 @@ def test_figures_keep_the_legend_off_the_panels_and_tick_labels_apart(tmp_path, 
         assert labelled["x"] == len(fig.axes) and labelled["y"] >= 1  # shared y axes label the first panel only
 
 
+def test_the_return_is_over_the_seeds_whose_cells_record_it_which_it_names_when_not_all():
+    assert figure_text("Return", 12.5, 10.0, 15.0, 3, 3) == "12.50 ± 2.50"
+    assert figure_text("Return", 12.5, 12.5, 12.5, 3, 1) == "12.50 (1 of 3 seeds)"  # no interval from one seed
+    assert figure_text("Return", 12.5, 10.0, 15.0, 3, 2) == "12.50 ± 2.50 (2 of 3 seeds)"
+    assert figure_text("Return", math.nan, math.nan, math.nan, 3, 0) == "–"  # every cell stored before the return
+    assert figure_text("J_acc", 0.5, 0.4, 0.6, 3, 0) == "0.500 ± 0.100"  # the paper's metrics: over every seed
+
+
 def test_every_table_header_naming_a_metric_gives_its_unit(tmp_path):
     main, profile, store = _main_like(tmp_path)
     density = Study("dens", "Density", (("Low", "3lane", {"density_vph": 800.0}),), ("mvcm", "rmappo", "uamp"),
@@ -319,7 +331,7 @@ def test_the_latex_tables_hold_the_same_rows_and_values_as_the_markdown(tmp_path
     md_tables = _md_tables((tmp_path / "out" / "report.md").read_text())
     ours, paper = md_tables[0], md_tables[1]
     assert _latex_tables(tex) == [ours, paper]
-    assert len(ours[1]) == 3 and len(ours[0]) == 13  # three methods, 3 conditions x 4 metrics
+    assert len(ours[1]) == 3 and len(ours[0]) == 16  # three methods, 3 conditions x (4 metrics + Return)
 
 
 class _Text(HTMLParser):
