@@ -24,8 +24,9 @@ def main(argv: list[str]) -> None:
     scenario, seeds, episodes = argv[0], [int(s) for s in argv[1].split(",")], int(argv[2])
     config = env_config_for(scenario)
     print(f"{scenario}, seeds {seeds}, {episodes} episodes each")
-    print("| setting | V_avg | T_travel | J_acc | R_success | collisions by cause | lane changes (left, right) | s |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| setting | V_avg | T_travel | J_acc | R_success | return per trip | collisions by cause | "
+          "lane changes (left, right) | s |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for text in argv[3:]:
         start = time.perf_counter()
         policy = PrimitiveReferencePolicy(config, PrimitiveReferenceParams(**json.loads(text)))
@@ -33,6 +34,7 @@ def main(argv: list[str]) -> None:
         causes = ", ".join(f"{k} {v}" for k, v in r["collision_causes"].items() if v) or "none"
         hist = r["action_histogram"]
         print(f"| `{text}` | {r['V_avg']:.2f} | {r['T_travel']:.2f} | {r['J_acc']:.2f} | {r['R_success']:.3f} | "
+              f"{r['Return']:.2f} | "
               f"{causes} | {hist['left']}, {hist['right']} | {time.perf_counter() - start:.0f} |", flush=True)
 
 
