@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+import uamp
 from uamp.algos.rule_based import MVCMPolicy
 from uamp.cli import app
 from uamp.config import ConfigError
@@ -110,3 +111,21 @@ def test_calibrate_prints_uamp_evals_figures_beside_the_papers(tmp_path):
     assert row["T_travel_deviation"] == pytest.approx(ev["T_travel"] / 38.40 - 1.0, rel=1e-12)
     assert "13.236" in result.output and "38.40" in result.output and f"{ev['V_avg']:.3f}" in result.output
     assert 0.0 < row["share_decisions_hdv_within_20m"] < 1.0 and math.isfinite(row["hdv_lane_changes_per_veh_km"])
+    # the J_acc column: uamp eval's figure beside the paper's 0.551 m/s^2
+    assert row["J_acc"] == ev["J_acc"]
+    assert row["J_acc_deviation"] == pytest.approx(ev["J_acc"] / 0.551 - 1.0, rel=1e-12)
+    assert "0.551" in result.output and f"{ev['J_acc']:.3f}" in result.output
+
+
+def test_calibrate_tries_other_primitive_magnitudes(tmp_path):
+    runner = CliRunner()
+    result = runner.invoke(app, ["calibrate", "--preset", "2lane", "--episodes", "1", "--accel-mps2", "1",
+                                 "--decel-mps2", "2", "--json", str(tmp_path / "cal.json")])
+    assert result.exit_code == 0, result.output
+    ev = uamp.evaluate("mvcm", "2lane", episodes=1, overrides={"accel_mps2": 1.0, "decel_mps2": 2.0})["mvcm"]
+    cal = json.loads((tmp_path / "cal.json").read_text())
+    assert cal["overrides"] == {"accel_mps2": 1.0, "decel_mps2": 2.0}
+    assert cal["presets"][0]["primitives_mps2"] == {"accel": 1.0, "decel": 2.0}
+    assert (cal["presets"][0]["V_avg"], cal["presets"][0]["J_acc"]) == (ev["V_avg"], ev["J_acc"])
+    # every interval-mean acceleration is within the primitives' magnitudes
+    assert cal["presets"][0]["J_acc"] <= 2.0 + 1e-9

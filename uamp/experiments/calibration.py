@@ -28,9 +28,10 @@ from uamp.env import features as F
 from uamp.experiments.evaluate import run_episodes, summarize_runs
 from uamp.scenarios import PRESETS, env_config_for
 
-PAPER_MVCM: dict[int, tuple[float, float]] = {2: (13.236, 38.40), 3: (14.739, 34.70), 4: (20.529, 25.50)}
-"""The paper's Table 1, MVCM: V_avg [m/s] and T_travel [decisions] by lane count (medium
-density, balanced mix, 10 AVs)."""
+PAPER_MVCM: dict[int, tuple[float, float, float]] = {2: (13.236, 38.40, 0.551), 3: (14.739, 34.70, 0.368),
+                                                     4: (20.529, 25.50, 0.617)}
+"""The paper's Table 1, MVCM: V_avg [m/s], T_travel [decisions] and J_acc [m/s^2] by lane count
+(medium density, balanced mix, 10 AVs)."""
 CALIBRATED_PRESETS: tuple[str, ...] = ("2lane", "3lane", "4lane")
 """the presets of the paper's main table"""
 PROXIMITY_M = 20.0
@@ -148,12 +149,14 @@ def calibrate_preset(preset: str, *, episodes: int, seed: int, overrides: Mappin
     if decisions != traffic.decisions:
         raise RuntimeError(f"{preset}: the evaluation saw {decisions} AV decisions, the traffic pass "
                            f"{traffic.decisions}; the episodes of seed {seed} are not reproducible")
-    paper_v, paper_t = PAPER_MVCM.get(sc.lanes, (float("nan"), float("nan")))
-    v, t = summary["V_avg"], summary["T_travel"]
+    paper_v, paper_t, paper_j = PAPER_MVCM.get(sc.lanes, (float("nan"),) * 3)
+    v, t, j = summary["V_avg"], summary["T_travel"], summary["J_acc"]
     return {
         "preset": preset, "lanes": sc.lanes,
         "V_avg": v, "paper_V_avg": paper_v, "V_avg_deviation": v / paper_v - 1.0,
         "T_travel": t, "paper_T_travel": paper_t, "T_travel_deviation": t / paper_t - 1.0,
+        "J_acc": j, "paper_J_acc": paper_j, "J_acc_deviation": j / paper_j - 1.0,
+        "primitives_mps2": {"accel": config.accel_mps2, "decel": config.decel_mps2},
         "hdv_lane_changes_per_veh_km": traffic.lane_changes_per_veh_km,
         "share_decisions_hdv_within_20m": traffic.share_hdv_within,
         "R_success": summary["R_success"], "collisions": summary["collisions"], "av_trips": summary["av_trips"],
