@@ -510,9 +510,10 @@ def test_a_report_gives_the_compute_its_cells_took(tmp_path):
 def test_the_budget_table_names_each_seed_whose_curve_had_not_flattened_with_the_means_it_compares(tmp_path):
     study = Study("flat", "Flat", (("3-Lane", "3lane", {}),), ("mvcm", "ippo"))
     profile = PROFILES["paper"]
-    rising = [0.3, 0.4, 0.5, 0.6, 0.7, 0.8]  # k = 3: 0.40 before, 0.70 last
-    falling = [0.9, 0.9, 0.9, 0.8, 0.8, 0.8]  # 0.90 before, 0.80 last
-    level = [0.9, 0.9, 0.91, 0.9, 0.92, 0.9]
+    # nine points: the thirds are three each
+    rising = [0.1, 0.2, 0.3, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]  # 0.40 before, 0.70 last
+    falling = [0.5, 0.6, 0.7, 0.9, 0.9, 0.9, 0.8, 0.8, 0.8]  # 0.90 before, 0.80 last
+    level = [0.5, 0.6, 0.7, 0.9, 0.9, 0.91, 0.9, 0.92, 0.9]  # 0.903 before, 0.907 last
 
     def curve(c):
         ys = {0: falling, 2: rising}.get(c.seed, level)

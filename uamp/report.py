@@ -41,7 +41,8 @@ import numpy as np
 
 from uamp.atomic import write_atomic, write_json
 from uamp.experiments.compute import cell_compute_s
-from uamp.experiments.grid import (Cell, FLATTENED_TOLERANCE, FLATTENED_WINDOW, METRICS, flattened, flattening_means,
+from uamp.experiments.convergence import FLAT_MIN_POINTS, FLAT_TOLERANCE
+from uamp.experiments.grid import (Cell, METRICS, flattened, flattening_means,
                                    load_results)
 from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS
 from uamp.algos.rule_based import REFERENCES
@@ -746,8 +747,8 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                                 f"{e.collisions}/{e.av_trips}"])
     budget_header = ["Condition", "Method", "budget [agent steps]", "training seeds",
                      "held-out success at a quarter / half / the end of training (mean over seeds)",
-                     f"curve flattened (mean of the last k held-out points within {FLATTENED_TOLERANCE:g} of the k before; "
-                     f"k = {FLATTENED_WINDOW}, 2 for short curves)",
+                     f"curve flattened (mean of the last third of the held-out points within {FLAT_TOLERANCE:g} "
+                     f"of the third before; at least {FLAT_MIN_POINTS} points)",
                      "collisions / AV trips"]
     paper = _paper_rows(study)
     all_cells = study.cells(_profile(study, profile))

@@ -412,15 +412,19 @@ def test_status_lists_every_cell_and_report_needs_a_store(tmp_path):
     assert not (tmp_path / "none").exists()
 
 
-def test_a_curve_has_flattened_when_its_last_points_match_the_ones_before():
-    from uamp.experiments.grid import flattened
+def test_a_curve_has_flattened_when_its_last_third_matches_the_third_before():
+    from uamp.experiments.grid import flattened, flattening_means
 
-    pts = lambda ys: [{"agent_steps": i, "eval_success": y} for i, y in enumerate(ys)]  # noqa: E731
-    assert flattened(pts([0.5, 0.9, 0.92, 0.9, 0.91, 0.93, 0.92])) is True  # 0.920 vs 0.907
-    assert flattened(pts([0.5, 0.9, 0.92, 0.9, 0.91, 0.93])) is False  # 0.913 vs 0.773
-    assert flattened(pts([0.5, 0.6, 0.7, 0.8, 0.9, 1.0])) is False
-    assert flattened(pts([0.8, 0.8, 0.82, 0.8])) is True  # a short curve compares 2 with 2
-    assert flattened(pts([0.8, 0.9, None, 0.9])) is None  # 3 real points
+    def pts(ys):
+        return [{"agent_steps": 1000 * (i + 1), "eval_success": y} for i, y in enumerate(ys)]
+    # nine points, thirds of three: 0.91 before, 0.92 last (within 0.02)
+    assert flattened(pts([0.5, 0.6, 0.7, 0.9, 0.91, 0.92, 0.92, 0.91, 0.93])) is True
+    # 0.88 before, 0.91 last: still rising by more than 0.02
+    assert flattened(pts([0.5, 0.6, 0.7, 0.87, 0.88, 0.89, 0.9, 0.91, 0.92])) is False
+    # ten points: thirds of three, the first point left out (0.9 before, 0.91 last)
+    assert flattening_means(pts([0.1, 0.5, 0.6, 0.7, 0.9, 0.9, 0.9, 0.91, 0.91, 0.91])) == pytest.approx((0.9, 0.91))
+    # eight real points are too few to tell (a None point is no point)
+    assert flattened(pts([0.9, 0.9, 0.9, 0.9, None, 0.9, 0.9, 0.9, 0.9])) is None
 
 
 def test_compare_tells_identical_stores_from_ones_whose_numbers_differ(small, tmp_path):
@@ -477,6 +481,7 @@ def test_cells_that_differ_in_any_result_setting_have_different_keys():
                 dc.replace(base, train=dc.replace(base.train, eval_episodes=20)),
                 dc.replace(base, train=dc.replace(base.train, eval_every=3)),
                 dc.replace(base, train=dc.replace(base.train, predictor="p.pt")),
+                dc.replace(base, train=dc.replace(base.train, until_flat=True)),
                 dc.replace(base, train=dc.replace(base.train, seed=1)),
                 dc.replace(base, train=dc.replace(base.train, ppo=dc.replace(base.train.ppo, lr=1e-3)))]
     keys = [c.key() for c in (base, *variants)]
@@ -485,7 +490,8 @@ def test_cells_that_differ_in_any_result_setting_have_different_keys():
     assert dc.replace(base, train=dc.replace(base.train, workers=2, hang_timeout_s=9.0)).key() == base.key()
     assert {f.name for f in dc.fields(TrainConfig)} <= {"method", "scenario", "overrides", "seed", "total_steps",
                                                           "episodes_per_iteration", "ppo", "eval_every",
-                                                          "eval_episodes", "predictor", "workers", "hang_timeout_s"}
+                                                          "eval_episodes", "predictor", "until_flat", "workers",
+                                                          "hang_timeout_s"}
 
 
 def test_ucvl_settings_key_the_cells_they_shape_and_no_others():

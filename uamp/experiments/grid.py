@@ -64,6 +64,9 @@ from uamp.config import ConfigError, EnvConfig, from_dict, is_integer, to_dict
 from uamp.experiments.evaluate import run_episodes, summarize_behaviour
 from uamp.experiments.ray_backend import check_reachable, require_ray, run_cells_on_ray
 from uamp.experiments.returns import RETURNS, cell_returns, episode_returns, has_returns, returns_record
+from uamp.experiments.convergence import curve_values
+from uamp.experiments.convergence import flattened as curve_flat
+from uamp.experiments.convergence import flattening_means as curve_means
 from uamp.experiments.train import TrainConfig, Trainer, read_metrics
 from uamp.experiments.workers import (BOOTSTRAP_EXIT, MAIN_GUARD_HINT, MainNotGuarded, die_with_parent,
                                       refuse_while_bootstrapping, start_ignoring_sigint)
@@ -98,12 +101,14 @@ class Cell:
     def of(cls, scenario: str, method: str, seed: int, overrides: Mapping[str, Any] | None = None, *,
            steps: int = TrainConfig.total_steps, episodes_per_iteration: int = TrainConfig.episodes_per_iteration,
            eval_episodes: int = EVAL_EPISODES, eval_seed: int = GRID_EVAL_SEED, ppo: Mapping[str, Any] | None = None,
-           curve: tuple[int, int] = (TrainConfig.eval_every, TrainConfig.eval_episodes)) -> "Cell":
+           curve: tuple[int, int] = (TrainConfig.eval_every, TrainConfig.eval_episodes),
+           until_flat: bool = False) -> "Cell":
         """A cell from a study's terms: PPO settings as overrides of :class:`PPOConfig`'s defaults;
-        ``curve`` = (every, episodes) of the held-out checks during training."""
+        ``curve`` = (every, episodes) of the held-out checks during training; ``until_flat``: train
+        until the curve has flattened, ``steps`` being the cap."""
         train = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), seed=seed,
                             total_steps=steps, episodes_per_iteration=episodes_per_iteration,
-                            eval_every=curve[0], eval_episodes=curve[1],
+                            eval_every=curve[0], eval_episodes=curve[1], until_flat=until_flat,
                             ppo=from_dict(PPOConfig, dict(ppo or {}), prefix="ppo."))
         return cls(train, eval_episodes=eval_episodes, eval_seed=eval_seed)
 
@@ -203,7 +208,7 @@ behaviour: a cell whose setting has that value keeps its format-1 key (its resul
 FORMAT1_PPO: dict[str, Any] = {"ucvl_support": "samples", "ucvl_horizon_s": None, "ucvl_crashes": False}
 """PPO settings added after store format 1, with the value that gives its behaviour. They shape only
 the UCVL target, so they are never part of the key of a method without one (its result is the same)"""
-FORMAT1_TRAINING: dict[str, Any] = {"eval_every": 10, "eval_episodes": 4, "predictor": None}
+FORMAT1_TRAINING: dict[str, Any] = {"eval_every": 10, "eval_episodes": 4, "predictor": None, "until_flat": False}
 """training settings every cell of store format 1 ran with; a cell that changes one is another cell"""
 RUN_ONLY = ("workers", "hang_timeout_s")
 """training settings that do not change a cell's result (the grid sets them when it runs)"""
@@ -379,6 +384,8 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
                  "train_curve": [{"agent_steps": r["agent_steps"], "success": r["rollout/success"],
                                   "return_per_av": r["rollout/return_per_av"]} for r in rows],
                  "flattened": flattened(curve),
+                 # added after store format 1: the run stopped at its flattening (TrainConfig.until_flat)
+                 "stopped_flat": trainer.stopped_flat,
                  # added after store format 1: the wall time of every iteration of the run, over all the
                  # sessions it took (train_wall_s below is this session's only), held-out checks as
                  # iterations_wall_s counts them
@@ -418,29 +425,16 @@ def iterations_wall_s(rows: Iterable[Mapping[str, Any]]) -> float:
     return float(sum(r["rollout/agent_steps"] / r["time/steps_per_s"] for r in rows if r.get("time/steps_per_s")))
 
 
-FLATTENED_WINDOW = 3
-"""held-out points whose mean is compared with the points before them"""
-FLATTENED_TOLERANCE = 0.05
-"""largest change of that mean [success rate] for a curve that has flattened"""
+def flattened(curve: list[dict[str, Any]]) -> bool | None:
+    """Had the held-out success curve flattened (:func:`uamp.experiments.convergence.flattened`)?
+    None: too few points to tell."""
+    return curve_flat(curve_values(curve))
 
 
-def flattened(curve: list[dict[str, Any]], window: int = FLATTENED_WINDOW,
-              tolerance: float = FLATTENED_TOLERANCE) -> bool | None:
-    """Had the held-out success curve flattened? The mean of its last ``k`` points is within
-    ``tolerance`` of the mean of the ``k`` before them, ``k = window`` or, for a short curve,
-    as many as fit (at least 2; None: fewer than 4 points)."""
-    means = flattening_means(curve, window)
-    return None if means is None else abs(means[1] - means[0]) <= tolerance
-
-
-def flattening_means(curve: list[dict[str, Any]], window: int = FLATTENED_WINDOW) -> tuple[float, float] | None:
-    """The two means :func:`flattened` compares: of the ``k`` held-out points before the last
-    ``k``, and of the last ``k`` (None: fewer than 4 points)."""
-    ys = [p["eval_success"] for p in curve if p.get("eval_success") is not None]
-    window = min(window, len(ys) // 2)
-    if window < 2:
-        return None
-    return sum(ys[-2 * window:-window]) / window, sum(ys[-window:]) / window
+def flattening_means(curve: list[dict[str, Any]]) -> tuple[float, float] | None:
+    """The two means :func:`flattened` compares: of the third of the held-out points before the
+    last third, and of the last (None: too few points)."""
+    return curve_means(curve_values(curve))
 
 
 class CellBusy(RuntimeError):

@@ -75,7 +75,8 @@ PAPER_TABLES = ("main", "density", "styles")
 """the paper's printed tables a study can be shown beside (Table 1, Table 2, Table 3)"""
 CONDITION_FIELDS = ("label", "preset", "overrides", "seeds", "steps")
 VARIANT_FIELDS = ("method", "ppo", "name")
-PROFILE_FIELDS = ("steps", "seeds", "eval_episodes", "episodes_per_iteration", "overrides", "ppo", "eval_seed")
+PROFILE_FIELDS = ("steps", "seeds", "eval_episodes", "episodes_per_iteration", "overrides", "ppo", "eval_seed",
+                  "until_flat")
 MAX_SEED = 2**31 - 1
 """training seeds stay below 2**31, so that they never meet the evaluation's traffic seed"""
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
@@ -114,6 +115,9 @@ class Profile:
     """PPOConfig overrides of every learned cell"""
     eval_seed: int = GRID_EVAL_SEED
     """traffic seed of every cell's held-out evaluation (the grid's, unless the profile fixes another)"""
+    until_flat: bool = False
+    """a learned cell trains until its held-out curve has flattened, ``steps`` being the cap
+    (docs/design.md, "Budgets that converge")"""
 
 
 @dataclass(frozen=True)
@@ -178,7 +182,8 @@ class Study:
                                        episodes_per_iteration=profile.episodes_per_iteration,
                                        eval_episodes=profile.eval_episodes, eval_seed=eval_seed,
                                        ppo={**profile.ppo, **ppo},
-                                       curve=self.curve.get(profile.name, DEFAULT_CURVE)))
+                                       curve=self.curve.get(profile.name, DEFAULT_CURVE),
+                                       until_flat=profile.until_flat))
         return out
 
     def row_of(self, cell: Cell, profile: Profile) -> str:
@@ -420,6 +425,12 @@ def _methods(value: Any, variants: Mapping[str, Any], source: str) -> tuple[str,
     return tuple(rows)
 
 
+def _flag(value: Any, where: str, source: str) -> bool:
+    if not isinstance(value, bool):
+        raise StudyError.invalid(source, where, value, "true or false")
+    return value
+
+
 def _profile(name: Any, value: Any, where: str, source: str) -> Profile:
     name = _name(name, where, source)
     _check_keys(value, where, PROFILE_FIELDS, PROFILE_FIELDS[:4], source)
@@ -432,7 +443,7 @@ def _profile(name: Any, value: Any, where: str, source: str) -> Profile:
                    episodes_per_iteration=_count(value["episodes_per_iteration"], f"{where}.episodes_per_iteration",
                                                  source),
                    overrides=overrides, ppo=dict(_mapping(value.get("ppo", {}), f"{where}.ppo", source)),
-                   eval_seed=eval_seed)
+                   eval_seed=eval_seed, until_flat=_flag(value.get("until_flat", False), f"{where}.until_flat", source))
 
 
 # -- checking a study at a profile, before anything runs -----------------------------------------

@@ -68,6 +68,7 @@ from uamp.algos.variants import VARIANTS
 from uamp.config import ConfigError, EnvConfig, from_dict, to_dict
 from uamp.env import HighwayEnv
 from uamp.env import features as F
+from uamp.experiments.convergence import flattened
 from uamp.experiments.evaluate import EpisodeResult, run_episodes, summarize_behaviour
 from uamp.experiments.intent import (IntentTrainConfig, accuracy, concat_datasets, fit_epochs,
                                      negative_log_likelihood)
@@ -109,6 +110,9 @@ class TrainConfig:
     """evaluate on held-out traffic every this many iterations (0: only at the end)"""
     eval_episodes: int = 4
     """held-out episodes per evaluation"""
+    until_flat: bool = False
+    """stop once the held-out curve has flattened (docs/design.md, "Budgets that converge"), the
+    steps being a cap"""
     hang_timeout_s: float = HANG_TIMEOUT_S
     """a worker silent this long is considered hung and restarted [s]"""
     predictor: str | None = None
@@ -130,6 +134,8 @@ class TrainConfig:
                    f"an integer from 0 to {EVAL_SEED_BASE - 1}"),
                   ("eval_every", integer(self.eval_every) and self.eval_every >= 0, "an integer >= 0 (0: only at the end)"),
                   ("eval_episodes", integer(self.eval_episodes) and self.eval_episodes >= 1, "an integer >= 1"),
+                  ("until_flat", isinstance(self.until_flat, bool) and (not self.until_flat or self.eval_every >= 1),
+                   "True or False; True needs held-out checks during training (eval_every >= 1)"),
                   ("hang_timeout_s", isinstance(self.hang_timeout_s, (int, float)) and not isinstance(
                       self.hang_timeout_s, bool) and self.hang_timeout_s > 0,
                    "a positive duration in s"))
@@ -315,6 +321,8 @@ class Trainer:
                      F.state_dim(sc.num_avs, sc.lanes, sc.length_m), N_PRIMITIVES,
                      feature_dim(self.env_config.lateral_obs))
         self.iteration = 0
+        self.stopped_flat = False
+        """the run stopped (or stops after the iteration running) because its curve flattened"""
         self.agent_steps = 0
         self.metrics_path = self.run_dir / "metrics.jsonl"
         self._lock: IO[str] | None = None
@@ -422,11 +430,12 @@ class Trainer:
              stop_after_iterations: int | None) -> dict[str, Any]:
         cfg = self.config
         last: dict[str, Any] = {}
+        self.stopped_flat = self._flat_now()  # before the undone check: it may be the final one
         self._pending = self._undone_check()
         with WorkerPool(cfg.workers, hang_timeout_s=cfg.hang_timeout_s) as pool:
             try:
                 ran = 0
-                while self.agent_steps < cfg.total_steps:
+                while self.agent_steps < cfg.total_steps and not self.stopped_flat:
                     if stop_after_iterations is not None and ran >= stop_after_iterations:
                         break
                     for last in self._iteration(pool):  # the lines this iteration completed
@@ -441,10 +450,10 @@ class Trainer:
                     last = self._complete_check(self._play_checks(pool, _weights_blob(self.learner)))
                     if progress:
                         progress(last)
-                elif not ran and self.agent_steps >= cfg.total_steps:
+                elif not ran and (self.agent_steps >= cfg.total_steps or self.stopped_flat):
                     # A run resumed with its budget already spent and evaluated: its last line stays.
                     last = dict((read_metrics(self.run_dir) or [{}])[-1])
-                if self.agent_steps >= cfg.total_steps:
+                if self.agent_steps >= cfg.total_steps or self.stopped_flat:
                     save_checkpoint(self.ckpt_dir / "final.pt", self.learner, method=cfg.method,
                                     env_config=to_dict(self.env_config), iteration=self.iteration,
                                     agent_steps=self.agent_steps, extra={"train_config": to_dict(cfg)})
@@ -578,9 +587,17 @@ class Trainer:
     # -- held-out checks ------------------------------------------------------------
     def _check_due(self, row: Mapping[str, Any]) -> bool:
         """Whether the weights after ``row``'s iteration get a held-out check: every ``eval_every``
-        iterations, and once the budget is spent (the final evaluation)."""
+        iterations, and once the budget is spent or the curve has flattened (the final evaluation)."""
         cfg = self.config
-        return bool(cfg.eval_every and row["iteration"] % cfg.eval_every == 0) or row["agent_steps"] >= cfg.total_steps
+        return (bool(cfg.eval_every and row["iteration"] % cfg.eval_every == 0)
+                or row["agent_steps"] >= cfg.total_steps or self.stopped_flat)
+
+    def _flat_now(self) -> bool:
+        """With ``until_flat``, whether the held-out curve logged so far has flattened
+        (:func:`uamp.experiments.convergence.flattened`): the run stops after the iteration running."""
+        if not self.config.until_flat:
+            return False
+        return flattened([r["eval/R_success"] for r in read_metrics(self.run_dir) if "eval/R_success" in r]) is True
 
     def _undone_check(self) -> dict[str, Any] | None:
         """The metrics line of the checkpointed iteration if its held-out check is due and not in
@@ -610,6 +627,7 @@ class Trainer:
         row = {**self._pending, **figures}
         self._log(row, replace_last=True, scalars=figures)
         self._pending = None
+        self.stopped_flat = self.stopped_flat or self._flat_now()
         return row
 
     # -- persistence --------------------------------------------------------------

@@ -8,6 +8,8 @@
 #   episodes_per_iteration  episodes collected per PPO iteration
 #   overrides               scenario / env settings of every cell, under each condition's own
 #   ppo                     PPOConfig settings of every learned cell, under a row variant's own
+#   until_flat              train each learned cell until its held-out curve has flattened, steps being
+#                           the cap (docs/design.md, "Budgets that converge"; default false)
 #
 # Numbers are written as they are meant (300.0 for a length): a cell's key hashes its settings.
 
