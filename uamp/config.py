@@ -274,6 +274,11 @@ class EnvConfig:
     """'roles': slots 0-5 hold the leader and follower in the ego's lane, the left lane and the right
     lane (each empty when absent, beyond the perception radius or when the lane does not exist),
     the other K - 6 slots the nearest of the rest; 'nearest': the nearest K by distance (wave 1)"""
+    role_gap_features: bool = False
+    """end the observation with two features per role slot (leader, follower, left_leader,
+    left_follower, right_leader, right_follower): the net gap, bumper to bumper, / R, and the bounded
+    inverse time to collision min(1 s / TTC, 1), 0 when not closing; zeros for an empty role
+    (uamp.env.features.role_gap_values); needs neighbor_order 'roles'"""
     accel_mps2: float = 2.0
     """acceleration of the 'accelerate' primitive [m/s^2]"""
     decel_mps2: float = 3.0
@@ -311,6 +316,10 @@ class EnvConfig:
                  f"an AV's lane change takes {AV_LANE_CHANGE_S:g} s and must end before the next decision")
         _require(self.neighbor_order in NEIGHBOR_ORDERS, "neighbor_order", self.neighbor_order,
                  " or ".join(repr(o) for o in NEIGHBOR_ORDERS))
+        _require(isinstance(self.role_gap_features, bool), "role_gap_features", self.role_gap_features,
+                 "True or False")
+        _require(not self.role_gap_features or self.neighbor_order == "roles", "role_gap_features",
+                 self.role_gap_features, "True only with neighbor_order='roles' (the features are the role slots')")
         _require(self.neighbor_order != "roles" or self.max_neighbors >= len(ROLE_SLOTS),
                  "max_neighbors", self.max_neighbors,
                  f"at least {len(ROLE_SLOTS)} with neighbor_order='roles' (one slot per role: "

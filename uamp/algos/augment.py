@@ -232,7 +232,7 @@ class Augmentation:
 
     def obs_dim(self, config: EnvConfig) -> int:
         """Width of the method's observation: the shared base plus :meth:`extra_dim`."""
-        return F.obs_dim(config.max_neighbors, config.lateral_obs) + self.extra_dim(config)
+        return F.obs_dim(config.max_neighbors, config.lateral_obs, config.role_gap_features) + self.extra_dim(config)
 
     def make(self, config: EnvConfig, predictor: IntentPredictor | None = None) -> ObservationAugmenter:
         if self.uses_predictor and predictor is None:

@@ -10,6 +10,7 @@ or observation layout is refused with a message saying what is wrong.
 from __future__ import annotations
 
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Mapping
 
 import numpy as np
@@ -18,11 +19,14 @@ import torch
 from uamp.algos.ppo import PPOConfig, PPOLearner
 from uamp.algos.variants import VARIANTS
 from uamp.atomic import plain, read_torch_payload, write_torch_payload
-from uamp.config import EnvConfig, from_dict, to_dict
+from uamp.config import EnvConfig, build_env_config, field_default, from_dict, to_dict
 from uamp.models.intent import FEATURE_DIM
 
 FORMAT = "uamp-checkpoint"
 VERSION = 1
+OBSERVATION_OPTIONS: tuple[str, ...] = ("role_gap_features",)
+"""env settings that change what an AV observes and nothing of the traffic: a learned policy is
+evaluated with its checkpoint's (:func:`observing_as_trained`, ``LearnedPolicy.env_overrides``)"""
 
 
 class CheckpointError(ValueError):
@@ -65,7 +69,8 @@ def learner_from_checkpoint(payload: Mapping[str, Any], *, method: str | None = 
         raise CheckpointError(f"checkpoint was trained with method {payload['method']!r}, not {method!r}")
     if obs_dim is not None and payload["obs_dim"] != obs_dim:
         raise CheckpointError(f"checkpoint expects observations of size {payload['obs_dim']}, but this "
-                              f"scenario gives {obs_dim} (max_neighbors or lateral_obs differ?)")
+                              f"scenario gives {obs_dim} (max_neighbors, lateral_obs or role_gap_features "
+                              f"differ?)")
     if state_dim is not None and VARIANTS[payload["variant"]].centralized_critic and payload["state_dim"] != state_dim:
         raise CheckpointError(f"checkpoint expects a global state of size {payload['state_dim']}, but this "
                               f"scenario gives {state_dim} (lanes, length or AV count differ?)")
@@ -80,6 +85,17 @@ def learner_from_checkpoint(payload: Mapping[str, Any], *, method: str | None = 
     return learner
 
 
+def observing_as_trained(env_config: EnvConfig, payload: Mapping[str, Any]) -> EnvConfig:
+    """``env_config`` with the :data:`OBSERVATION_OPTIONS` of the run a checkpoint was trained in
+    (a checkpoint without one: its default), so that its policy sees what it learned from. Left as
+    it is when the neighbour order differs: :func:`learner_from_checkpoint` refuses that, saying so."""
+    trained = payload.get("env_config", {})
+    if trained.get("neighbor_order", "nearest") != env_config.neighbor_order:
+        return env_config
+    return build_env_config(env_config, {name: trained.get(name, field_default(EnvConfig, name))
+                                         for name in OBSERVATION_OPTIONS})
+
+
 class LearnedPolicy:
     """A trained actor behind the :class:`~uamp.algos.policy.Policy` interface: greedy
     (most probable allowed primitive) unless ``deterministic=False``; one recurrent
@@ -91,6 +107,11 @@ class LearnedPolicy:
                  seed: int = 0) -> None:
         self.learner = learner
         self.name = name
+        self.env_overrides = MappingProxyType({
+            option: getattr(env_config, option) for option in OBSERVATION_OPTIONS
+            if getattr(env_config, option) != field_default(EnvConfig, option)})
+        """the observation options of ``env_config`` other than the defaults: the evaluation harness
+        builds this policy's env with them, whatever the scenario it is given"""
         self.augmenter = learner.variant.augmentation.make(env_config, learner.predictor)
         torch.set_num_threads(1)  # tiny per-step batches: threads only add spin-wait overhead
         self.deterministic = deterministic

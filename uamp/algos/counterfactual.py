@@ -154,13 +154,16 @@ def transition_kwargs(config: EnvConfig, *, hdv_accel_mps2: float = HDV_ACCEL_MP
     """The keyword arguments of :func:`counterfactual_transition` for an env config
     (``horizon_s``: None = one decision interval)."""
     duration = config.scenario.lane_change_duration_s
+    # role_gaps only when on: the keywords of a config without role gap features stay as they were
+    roles = dict(role_gaps=True) if config.role_gap_features else {}
     return dict(lanes=config.scenario.lanes, speed_limit_mps=config.scenario.speed_limit_mps,
                 radius_m=config.perception_radius_m, interval_s=config.decision_interval_s,
                 accel_mps2=config.accel_mps2, decel_mps2=config.decel_mps2,
                 hdv_accel_mps2=hdv_accel_mps2, hdv_decel_mps2=hdv_decel_mps2,
                 step_s=config.step_length_s, neighbor_order=config.neighbor_order, horizon_s=horizon_s,
                 lateral=config.lateral_obs,
-                lane_change_speed_mps=F.LANE_WIDTH_M / duration if config.lateral_obs and duration > 0 else None)
+                lane_change_speed_mps=F.LANE_WIDTH_M / duration if config.lateral_obs and duration > 0 else None,
+                **roles)
 
 
 def euler_distance_m(speed_mps: np.ndarray, rate_mps2: np.ndarray, *, interval_s: float,
@@ -201,19 +204,21 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
                               neighbor_order: str = EnvConfig.neighbor_order, horizon_s: float | None = None,
                               vehicle_length_m: float = VEHICLE_LENGTH_M, lateral: bool = False,
                               lane_change_speed_mps: float | None = None,
-                              vehicle_width_m: float = VEHICLE_WIDTH_M) -> Counterfactual:
+                              vehicle_width_m: float = VEHICLE_WIDTH_M, role_gaps: bool = False) -> Counterfactual:
     """Next observations [N, S, D], where each neighbour went and whether the ego crashed, for
     each of the S joint intents ``hdv_intents`` [N, S, K] (primitive per neighbour slot; ignored
     for padding and AV slots) and the egos' primitives ``ego_actions`` [N]; ``neighbor_order`` is
     the env's (``EnvConfig.neighbor_order``), the slots of ``obs`` and of the result; ``horizon_s``
     (None: ``interval_s``) how far f looks ahead; ``lateral``: the observations' blocks carry the
     lateral features (``EnvConfig.lateral_obs``); ``lane_change_speed_mps``: HDVs change lanes at
-    this lateral speed [m/s] (None: instantaneously; needs ``lateral``). Module docstring.
+    this lateral speed [m/s] (None: instantaneously; needs ``lateral``); ``role_gaps``: the
+    observations end with the role gap features (``EnvConfig.role_gap_features``), which the
+    result's get from its rebuilt role slots. Module docstring.
     Every (ego, joint intent) pair of :func:`counterfactual_pairs`."""
     hdv_intents = np.asarray(hdv_intents)
     n = len(obs)
     k = F.ObservationLayout.for_obs(obs, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m,
-                                    lateral=lateral).max_neighbors
+                                    lateral=lateral, role_gaps=role_gaps).max_neighbors
     if hdv_intents.ndim != 3 or hdv_intents.shape[0] != n or hdv_intents.shape[2] != k \
             or not np.issubdtype(hdv_intents.dtype, np.integer):
         raise ValueError(f"hdv_intents has shape {hdv_intents.shape} and dtype {hdv_intents.dtype}: "
@@ -224,7 +229,8 @@ def counterfactual_transition(obs: np.ndarray, ego_actions: np.ndarray, hdv_inte
                               accel_mps2=accel_mps2, decel_mps2=decel_mps2, hdv_accel_mps2=hdv_accel_mps2,
                               hdv_decel_mps2=hdv_decel_mps2, step_s=step_s, neighbor_order=neighbor_order,
                               horizon_s=horizon_s, vehicle_length_m=vehicle_length_m, lateral=lateral,
-                              lane_change_speed_mps=lane_change_speed_mps, vehicle_width_m=vehicle_width_m)
+                              lane_change_speed_mps=lane_change_speed_mps, vehicle_width_m=vehicle_width_m,
+                              role_gaps=role_gaps)
     return Counterfactual(cf.obs.reshape(n, s, -1), cf.source_slot.reshape(n, s, k), cf.crash.reshape(n, s))
 
 
@@ -234,7 +240,7 @@ def counterfactual_pairs(obs: np.ndarray, ego_actions: np.ndarray, ego_index: np
                          step_s: float = 0.0, neighbor_order: str = EnvConfig.neighbor_order,
                          horizon_s: float | None = None, vehicle_length_m: float = VEHICLE_LENGTH_M,
                          lateral: bool = False, lane_change_speed_mps: float | None = None,
-                         vehicle_width_m: float = VEHICLE_WIDTH_M) -> Counterfactual:
+                         vehicle_width_m: float = VEHICLE_WIDTH_M, role_gaps: bool = False) -> Counterfactual:
     """:func:`counterfactual_transition` of ``U`` (ego, joint intent) pairs: ego ``ego_index [U]`` (a row of
     ``obs [N, D]`` and ``ego_actions [N]``) under joint intent ``hdv_intents [U, K]``. Returns the
     :class:`Counterfactual` of each pair: ``obs [U, D]``, ``source_slot [U, K]``, ``crash [U]``.
@@ -246,7 +252,7 @@ def counterfactual_pairs(obs: np.ndarray, ego_actions: np.ndarray, ego_index: np
     Each number is computed by the same operations on the same values as for one pair alone.
     """
     layout = F.ObservationLayout.for_obs(obs, lanes=lanes, speed_limit_mps=speed_limit_mps, radius_m=radius_m,
-                                         lateral=lateral)
+                                         lateral=lateral, role_gaps=role_gaps)
     ego_actions = np.asarray(ego_actions)
     ego_index = np.asarray(ego_index)
     hdv_intents = np.asarray(hdv_intents)

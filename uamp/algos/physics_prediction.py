@@ -290,7 +290,8 @@ def _predict(obs: np.ndarray, config: EnvConfig, params: PhysicsParams) -> tuple
     HDV slots)."""
     sc = config.scenario
     layout = F.ObservationLayout.for_obs(obs, lanes=sc.lanes, speed_limit_mps=sc.speed_limit_mps,
-                                         radius_m=config.perception_radius_m, lateral=config.lateral_obs)
+                                         radius_m=config.perception_radius_m, lateral=config.lateral_obs,
+                                         role_gaps=config.role_gap_features)
     seen = layout.decode(obs)
     n, k = seen.present.shape
     m = k + 1  # vehicle 0 is the ego, 1..K the neighbour slots

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from uamp.algos.checkpoint import LearnedPolicy, learner_from_checkpoint, load_checkpoint
+from uamp.algos.checkpoint import LearnedPolicy, learner_from_checkpoint, load_checkpoint, observing_as_trained
 from uamp.algos.policy import Policy
 from uamp.algos.rule_based import RULE_BASED
 from uamp.algos.variants import VARIANTS
@@ -52,8 +52,10 @@ def make_policy(method: str, env_config: EnvConfig, checkpoint: Path | None = No
     if checkpoint is None:
         raise MethodError(f"method {method!r} is a learning method: give a trained --checkpoint "
                           f"(from `uamp train --method {method}`)")
+    payload = load_checkpoint(Path(checkpoint))
+    env_config = observing_as_trained(env_config, payload)  # e.g. role gap features: the policy's own input
     sc = env_config.scenario
-    learner = learner_from_checkpoint(load_checkpoint(Path(checkpoint)), method=method,
+    learner = learner_from_checkpoint(payload, method=method,
                                       obs_dim=VARIANTS[method].obs_dim(env_config),
                                       state_dim=F.state_dim(sc.num_avs, sc.lanes, sc.length_m),
                                       neighbor_order=env_config.neighbor_order)

@@ -107,7 +107,13 @@ class UCVLContext:
 
     @property
     def base_dim(self) -> int:
-        return F.obs_dim(self.max_neighbors, self.transition["lateral"])
+        """Width of the physical observation (the env's, role gap features included)."""
+        return F.obs_dim(self.max_neighbors, self.transition["lateral"], self.transition.get("role_gaps", False))
+
+    def blocks(self, obs: np.ndarray) -> np.ndarray:
+        """The ego and neighbour blocks of physical observations ``[M, base_dim]``: what the intent
+        predictor's functions (the HDV mask, the slot distances) read."""
+        return F.without_role_gaps(obs, self.max_neighbors, self.transition["lateral"])
 
 
 class Counterfactuals(NamedTuple):
@@ -137,7 +143,7 @@ class Counterfactuals(NamedTuple):
 
 def step_epsilon(obs: np.ndarray, probs: np.ndarray, ctx: UCVLContext) -> np.ndarray:
     """ε of each step ``[M]`` from the physical observations ``[M, D0+]`` and distributions ``[M, K, A]``."""
-    base = np.asarray(obs)[:, :ctx.base_dim]
+    base = ctx.blocks(np.asarray(obs)[:, :ctx.base_dim])
     mask = hdv_mask(base, ctx.transition["lateral"])
     dist = slot_distances_m(base, radius_m=ctx.radius_m, lanes=ctx.lanes, lateral=ctx.transition["lateral"])
     p = np.where(mask[..., None], probs, 0.0)
@@ -165,7 +171,7 @@ def counterfactuals(critic_value, critic_in: np.ndarray, actions: np.ndarray, pr
     if probs.shape != (m, k, n_a):
         raise ValueError(f"probs has shape {probs.shape}: expected ({m}, {k}, {n_a})")
     base = obs[:, :ctx.base_dim]
-    mask = hdv_mask(base, ctx.transition["lateral"])
+    mask = hdv_mask(ctx.blocks(base), ctx.transition["lateral"])
     probs = np.where(mask[..., None], np.asarray(probs, dtype=np.float64), 0.0)
     # Float32 softmax rows: renormalise in float64 so the sum checks hold to 1e-12.
     sums = probs.sum(axis=-1, keepdims=True)
@@ -194,7 +200,8 @@ def counterfactuals(critic_value, critic_in: np.ndarray, actions: np.ndarray, pr
         raise ValueError(f"counterfactual observations have width {x.shape[1]} but the critic's inputs have "
                          f"{obs.shape[1]} + 1: UCVL needs a critic on the local observation and progress")
     tk = ctx.transition
-    layout = F.ObservationLayout(ctx.max_neighbors, ctx.lanes, tk["speed_limit_mps"], ctx.radius_m, tk["lateral"])
+    layout = F.ObservationLayout(ctx.max_neighbors, ctx.lanes, tk["speed_limit_mps"], ctx.radius_m, tk["lateral"],
+                                 tk.get("role_gaps", False))
     ego_dist, _, _ = ego_motion(layout.decode(base).ego_speed_mps, np.asarray(actions),
                                 speed_limit_mps=tk["speed_limit_mps"], interval_s=tk["interval_s"],
                                 accel_mps2=tk["accel_mps2"], decel_mps2=tk["decel_mps2"], step_s=tk["step_s"])

@@ -26,7 +26,7 @@ from uamp.algos.ucvl import training_gap_summary
 from uamp.cli.common import (METRIC_COLUMNS, JsonOpt, TrainProgress, UsageError, console, err_console,
                              format_metric, one_line_errors, progress_bar, save_json)
 from uamp.cli.options import Group, Settings, with_settings
-from uamp.config import STYLES, ScenarioConfig, check_seed, to_dict
+from uamp.config import STYLES, EnvConfig, ScenarioConfig, build_env_config, check_seed, to_dict
 from uamp.experiments.evaluate import DEGENERATE_SHARE, EvalConfig, evaluate_policies
 from uamp.experiments.crashes import CrashWatch, verdict_counts
 from uamp.experiments.trace import Tracer
@@ -41,6 +41,8 @@ SCENARIO_OVERRIDES = Group(ScenarioConfig, override=True)
 
 TRAIN_FIELDS = Group(TrainConfig, exclude=("overrides", "ppo"))
 PPO_FIELDS = Group(PPOConfig)
+ENV_OVERRIDES = Group(EnvConfig, override=True, only=("role_gap_features",))
+"""the env fields ``uamp train`` takes as options over the preset (the observation's search dimensions)"""
 
 
 @dataclass(frozen=True)
@@ -157,7 +159,9 @@ def eval_cmd(
             if tracer is not None and method == learned[0]:
                 tracer.end_episodes(episodes)  # each AV's last traced decision gets its trip's exit
 
-        watches = {m: CrashWatch(cfg) for m in policies} if crashes else {}
+        # each method's own env: a learned policy's observation options (role gap features) widen its observations
+        watches = {m: CrashWatch(build_env_config(cfg, dict(p.env_overrides))) for m, p in policies.items()} \
+            if crashes else {}
         results = evaluate_policies(policies, cfg, episodes=ev.episodes, seeds=ev.seeds, before_seed=before_seed,
                                     after_seed=after_seed, progress=lambda m: progress.advance(tasks[m]),
                                     observers=watches)
@@ -282,7 +286,7 @@ def degenerate_text(method: str, flag: str | None) -> str:
 
 
 def train(
-    run: Settings, ppo: Settings, overrides: Settings,
+    run: Settings, ppo: Settings, overrides: Settings, env: Settings,
     run_dir: Annotated[Optional[Path], typer.Option(help="run folder (default runs/METHOD-SCENARIO-sSEED)")] = None,
     resume: Annotated[Optional[Path], typer.Option(help="continue the stopped run in this folder")] = None,
 ) -> None:
@@ -291,7 +295,8 @@ def train(
     if resume is not None:
         allowed = {"workers", "total_steps", "method", "seed", "scenario"}
         extra = [run.flag(f) for f in sorted(run.given - allowed)] + [ppo.flag(f) for f in sorted(ppo.given)] + \
-            [overrides.flag(f) for f in sorted(overrides.given)] + (["--run-dir"] if run_dir is not None else [])
+            [overrides.flag(f) for f in sorted(overrides.given)] + [env.flag(f) for f in sorted(env.given)] + \
+            (["--run-dir"] if run_dir is not None else [])
         if extra:
             raise UsageError(f"--resume continues a run in its own folder with its own settings; drop "
                              f"{', '.join(extra)} (only --workers and --steps may change)")
@@ -301,7 +306,7 @@ def train(
             total_steps=run.values["total_steps"] if "total_steps" in run.given else None,
             expect={k: run.values[k] for k in ("method", "seed", "scenario") if k in run.given})
     else:
-        cfg = run.build(TrainConfig, overrides=overrides.overrides(), ppo=ppo.build(PPOConfig))
+        cfg = run.build(TrainConfig, overrides={**overrides.overrides(), **env.overrides()}, ppo=ppo.build(PPOConfig))
         cfg.env_config()  # validate the scenario before anything starts
         folder = run_dir or default_run_dir(cfg)
         trainer = Trainer(cfg, folder)
@@ -354,5 +359,5 @@ def register(app: typer.Typer) -> None:
     app.command("eval")(one_line_errors(with_settings(evaluation=Group(EvalConfig), overrides=SCENARIO_OVERRIDES)(
         eval_cmd)))
     app.command("train")(one_line_errors(with_settings(run=TRAIN_FIELDS, ppo=PPO_FIELDS,
-                                                       overrides=SCENARIO_OVERRIDES)(train)))
+                                                       overrides=SCENARIO_OVERRIDES, env=ENV_OVERRIDES)(train)))
 

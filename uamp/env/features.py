@@ -16,6 +16,10 @@ every feature scaled to about [-1, 1]:
                     dlat / 1.6 m (the vehicle's offset from its lane's centre line,
                     + = left), vlat / 1 m/s (its lateral speed, + = left) and its
                     blinker (+1 left, -1 right, 0 off)
+    roles (12):     with ``EnvConfig.role_gap_features``, after the blocks, per role slot of
+                    :data:`ROLE_SLOTS` the :data:`ROLE_GAP_FEATURES`: the net gap
+                    (bumper to bumper) / R and min(1 s / TTC, 1), the bounded inverse time to
+                    collision (0 when not closing); zeros for an empty role (:func:`role_gap_values`)
 
 ``R`` is the perception radius, ``v_lim`` the speed limit. Which vehicle sits
 in which slot is :func:`select_slots`' (``EnvConfig.neighbor_order``), among the
@@ -29,7 +33,10 @@ width, :func:`slot_distance_m`):
 
 Empty slots are zeros (present = 0). The width and the meaning of every
 feature are the same under both orders: only the assignment of vehicles to
-slots differs, so the codec (:class:`ObservationLayout`) serves both.
+slots differs, so the codec (:class:`ObservationLayout`) serves both. The role
+features need the roles order (slots 0-5 hold the roles). They come last, so the
+ego and neighbour blocks are the same columns with or without them
+(:func:`without_role_gaps`).
 """
 
 from __future__ import annotations
@@ -52,6 +59,12 @@ LATERAL_FEATURES: tuple[str, ...] = ("dlat", "vlat", "blinker")
 before the lane index switches (docs/design.md, 'Observation')"""
 NEIGHBOR_FEATURES: tuple[str, ...] = BASE_NEIGHBOR_FEATURES + LATERAL_FEATURES
 """the columns of a neighbour block with lateral features; without, its first 7"""
+ROLE_GAP_FEATURES: tuple[str, ...] = ("gap", "ttc")
+"""the features of each role slot the observation ends with under ``EnvConfig.role_gap_features``
+(docs/design.md, 'Observation'), role by role in :data:`ROLE_SLOTS`' order: the net gap / R and
+the bounded inverse time to collision (:func:`role_gap_values`)"""
+ROLE_GAP_COLUMN: Mapping[str, int] = MappingProxyType({name: i for i, name in enumerate(ROLE_GAP_FEATURES)})
+"""index of each role gap feature in a role's pair of columns"""
 EGO_COLUMN: Mapping[str, int] = MappingProxyType({name: i for i, name in enumerate(EGO_FEATURES)})
 """index of each ego feature in the observation"""
 NEIGHBOR_COLUMN: Mapping[str, int] = MappingProxyType({name: i for i, name in enumerate(NEIGHBOR_FEATURES)})
@@ -68,6 +81,8 @@ _ROLE_OF = np.full((6, 2), -1, dtype=np.int64)
 lookup table"""
 for _i, _role in enumerate(ROLE_SLOTS):
     _ROLE_OF[_ROLE_GEOMETRY[_role][0] + 2, int(not _ROLE_GEOMETRY[_role][1])] = _i
+_ROLE_AHEAD = np.array([_ROLE_GEOMETRY[role][1] for role in ROLE_SLOTS], dtype=np.bool_)
+"""per role slot: the role's vehicle is ahead of the ego (a leader), else behind (a follower)"""
 _ROLE_INDEX = np.arange(len(ROLE_SLOTS))[:, None]
 LATERAL_OFFSET_SCALE_M = LANE_WIDTH_M / 2.0
 """lateral offset from the lane's centre that maps to 1.0: half a lane [m]"""
@@ -80,12 +95,19 @@ JAM_SPACING_M = 7.5
 """road length one vehicle occupies in a jam (5 m car + 2.5 m gap) [m]; density 1.0 = jammed"""
 STATE_CELL_M = 50.0
 """length of one cell of the global state's HDV occupancy grid [m]"""
+VEHICLE_LENGTH_M = 5.0
+"""length of every vehicle [m]: SUMO's passenger default, which no vType of the scenarios changes;
+positions are front bumpers, so a net gap is the front-to-front distance minus one length"""
+TTC_SCALE_S = 1.0
+"""the time to collision whose inverse feature is 1.0, and below which it stays 1.0 [s]: the
+feature is min(TTC_SCALE_S / TTC, 1) (:func:`role_gap_values`)"""
 
 _N_EGO = len(EGO_FEATURES)
 _N_NB = len(BASE_NEIGHBOR_FEATURES)
 # The order uamp.env.kernels writes the columns in (it cannot import this module: this one imports it).
 assert NEIGHBOR_FEATURES == ("present", "dx", "dlane", "dspeed", "daccel", "lane", "is_av", "dlat", "vlat", "blinker")
 assert EGO_FEATURES == ("speed", "accel", "lane", "density")
+assert ROLE_GAP_FEATURES == ("gap", "ttc")  # the kernel writes a role's gap, then its ttc
 
 
 def block_width(lateral: bool = False) -> int:
@@ -93,8 +115,58 @@ def block_width(lateral: bool = False) -> int:
     return _N_NB + (len(LATERAL_FEATURES) if lateral else 0)
 
 
-def obs_dim(max_neighbors: int, lateral: bool = False) -> int:
-    return _N_EGO + max_neighbors * block_width(lateral)
+def role_gaps_width(role_gaps: bool = False) -> int:
+    """Columns of the role gap features the observation ends with: 12, or none without them."""
+    return len(ROLE_SLOTS) * len(ROLE_GAP_FEATURES) if role_gaps else 0
+
+
+def obs_dim(max_neighbors: int, lateral: bool = False, role_gaps: bool = False) -> int:
+    return _N_EGO + max_neighbors * block_width(lateral) + role_gaps_width(role_gaps)
+
+
+def without_role_gaps(obs: np.ndarray, max_neighbors: int, lateral: bool = False) -> np.ndarray:
+    """The ego and neighbour blocks of observations ``[..., D]`` (a view): the observations
+    themselves, or without the role gap features they end with (``EnvConfig.role_gap_features``).
+    What reads only the blocks (the intent predictor, the proximity weights of epsilon) reads
+    this, the same columns under both settings."""
+    obs = np.asarray(obs)
+    width = obs.shape[-1] if obs.ndim else -1
+    base = obs_dim(max_neighbors, lateral)
+    if width == base:
+        return obs
+    if width == base + role_gaps_width(True):
+        return obs[..., :base]
+    raise ValueError(f"obs has shape {obs.shape}: expected [..., {base}] (K = {max_neighbors} blocks"
+                     f"{' with the lateral features' if lateral else ''}) or [..., {base + role_gaps_width(True)}] "
+                     f"(then the role gap features)")
+
+
+def role_gap_values(dx_m: np.ndarray, dspeed_mps: np.ndarray, present: np.ndarray, radius_m: float) -> np.ndarray:
+    """The role gap features ``[..., 6, 2]`` (float64, scaled) of the role slots, from the slot
+    fields ``[..., K]`` (K >= 6, slots 0-5 the :data:`ROLE_SLOTS`) of :class:`DecodedObs`: per role
+
+    * ``gap``: the net gap (bumper to bumper) / R: dx - L for a role ahead (the vehicle's rear to
+      the ego's front), -dx - L for one behind (the ego's rear to the vehicle's front), L =
+      :data:`VEHICLE_LENGTH_M`; negative while the two overlap along the road (a vehicle alongside
+      in the next lane), so within [-L / R, 1];
+    * ``ttc``: min(TTC_SCALE_S / TTC, 1) with TTC = gap / closing speed, the closing speed v_ego - v
+      for a role ahead and v - v_ego for one behind: 0 when not closing (closing speed <= 0), 1
+      at TTC <= 1 s and when closing while overlapping (gap <= 0), so within [0, 1];
+
+    both times ``present``: zeros for an empty role. This is the definition the env's compiled
+    encoder (:mod:`uamp.env.kernels`) follows operation for operation."""
+    present = np.asarray(present, dtype=bool)
+    n = len(ROLE_SLOTS)
+    if present.shape[-1] < n:
+        raise ValueError(f"present has shape {present.shape}: the role gap features need the {n} role slots")
+    on = present[..., :n]
+    dx = np.broadcast_to(np.asarray(dx_m, dtype=np.float64), present.shape)[..., :n]
+    dv = np.broadcast_to(np.asarray(dspeed_mps, dtype=np.float64), present.shape)[..., :n]
+    gap = np.where(_ROLE_AHEAD, dx - VEHICLE_LENGTH_M, -dx - VEHICLE_LENGTH_M)
+    closing = np.where(_ROLE_AHEAD, -dv, dv)
+    inverse = np.where(closing > 0.0, np.where(gap > 0.0, np.minimum(
+        TTC_SCALE_S * closing / np.where(gap > 0.0, gap, 1.0), 1.0), 1.0), 0.0)
+    return np.stack([gap / radius_m * on, inverse * on], axis=-1)
 
 
 def slot_distance_m(dx_m: np.ndarray, dlane: np.ndarray) -> np.ndarray:
@@ -104,17 +176,21 @@ def slot_distance_m(dx_m: np.ndarray, dlane: np.ndarray) -> np.ndarray:
     return np.hypot(dx_m, dlane * LANE_WIDTH_M)
 
 
-def neighbor_blocks(obs: np.ndarray, max_neighbors: int | None = None, *, lateral: bool = False) -> np.ndarray:
+def neighbor_blocks(obs: np.ndarray, max_neighbors: int | None = None, *, lateral: bool = False,
+                    role_gaps: bool = False) -> np.ndarray:
     """The neighbour blocks ``[..., K, block_width(lateral)]`` of observations ``[..., D]``, as
-    they are stored (scaled, same dtype); K from the width, or checked against ``max_neighbors``."""
+    they are stored (scaled, same dtype); K from the width, or checked against ``max_neighbors``;
+    ``role_gaps``: the observations end with the role gap features (not part of a block)."""
     obs = np.asarray(obs)
-    width = block_width(lateral)
-    k, rest = divmod((obs.shape[-1] if obs.ndim else 0) - _N_EGO, width)
+    width, tail = block_width(lateral), role_gaps_width(role_gaps)
+    k, rest = divmod((obs.shape[-1] if obs.ndim else 0) - _N_EGO - tail, width)
     if obs.ndim < 1 or rest or k < 0 or (max_neighbors is not None and k != max_neighbors):
-        raise ValueError(f"obs has shape {obs.shape}: expected [..., {_N_EGO} + K * {width}]"
+        raise ValueError(f"obs has shape {obs.shape}: expected [..., {_N_EGO} + K * {width}"
+                         + (f" + {tail}]" if tail else "]")
                          + (" (neighbour blocks with the lateral features)" if lateral else "")
+                         + (" (then the role gap features)" if tail else "")
                          + (f" with K = max_neighbors = {max_neighbors}" if max_neighbors is not None else ""))
-    return obs[..., _N_EGO:].reshape(*obs.shape[:-1], k, width)
+    return obs[..., _N_EGO:_N_EGO + k * width].reshape(*obs.shape[:-1], k, width)
 
 
 class DecodedObs(NamedTuple):
@@ -160,6 +236,13 @@ class DecodedObs(NamedTuple):
     """[..., K] the vehicle's lateral speed [m/s], + = left (0 without lateral features)"""
     blinker: np.ndarray
     """[..., K] int64 its blinker: +1 left, -1 right, 0 off (0 without lateral features)"""
+    role_gap_m: np.ndarray
+    """[..., 6] per role slot (:data:`ROLE_SLOTS`) the net gap, bumper to bumper [m], negative
+    while overlapping along the road; 0 for an empty role and without role gap features"""
+    role_inv_ttc_per_s: np.ndarray
+    """[..., 6] per role slot the inverse time to collision [1/s], capped at 1 / TTC_SCALE_S
+    (reached also when closing while overlapping); 0 when not closing, for an empty role and
+    without role gap features"""
 
     @property
     def hdv(self) -> np.ndarray:
@@ -189,13 +272,20 @@ class ObservationLayout:
     """R, the perception radius and the scale of dx [m]"""
     lateral: bool = False
     """the blocks end with the :data:`LATERAL_FEATURES` (``EnvConfig.lateral_obs``)"""
+    role_gaps: bool = False
+    """the observation ends with the :data:`ROLE_GAP_FEATURES` of the six role slots
+    (``EnvConfig.role_gap_features``; slots 0-5 hold the roles, ``neighbor_order='roles'``)"""
 
     def __post_init__(self) -> None:
         checks = (("max_neighbors", _is_int(self.max_neighbors) and self.max_neighbors >= 0, "an integer >= 0"),
                   ("lanes", _is_int(self.lanes) and self.lanes >= 1, "an integer >= 1"),
                   ("speed_limit_mps", self.speed_limit_mps > 0, "a positive speed in m/s"),
                   ("radius_m", self.radius_m > 0, "a positive distance in m"),
-                  ("lateral", isinstance(self.lateral, (bool, np.bool_)), "True or False"))
+                  ("lateral", isinstance(self.lateral, (bool, np.bool_)), "True or False"),
+                  ("role_gaps", isinstance(self.role_gaps, (bool, np.bool_)), "True or False"),
+                  ("max_neighbors", not self.role_gaps or (_is_int(self.max_neighbors)
+                                                           and self.max_neighbors >= len(ROLE_SLOTS)),
+                   f"at least {len(ROLE_SLOTS)} with role gap features (one slot per role)"))
         for name, ok, allowed in checks:
             if not ok:
                 raise ValueError(f"invalid {name}={getattr(self, name)!r}: {allowed}")
@@ -205,22 +295,29 @@ class ObservationLayout:
         """The layout of the env's observations."""
         sc = config.scenario
         return cls(config.max_neighbors, sc.lanes, sc.speed_limit_mps, config.perception_radius_m,
-                   config.lateral_obs)
+                   config.lateral_obs, config.role_gap_features)
 
     @classmethod
     def for_obs(cls, obs: np.ndarray, *, lanes: int, speed_limit_mps: float, radius_m: float,
-                lateral: bool = False) -> ObservationLayout:
+                lateral: bool = False, role_gaps: bool = False) -> ObservationLayout:
         """The layout of an observation batch ``[N, D]``, K from its width."""
         shape = np.shape(obs)
-        width = block_width(lateral)
-        if len(shape) != 2 or shape[1] < _N_EGO or (shape[1] - _N_EGO) % width:
-            raise ValueError(f"obs has shape {shape}: expected [N, {_N_EGO} + K * {width}]"
-                             + (" (neighbour blocks with the lateral features)" if lateral else ""))
-        return cls((shape[1] - _N_EGO) // width, lanes, speed_limit_mps, radius_m, lateral)
+        width, tail = block_width(lateral), role_gaps_width(role_gaps)
+        if len(shape) != 2 or shape[1] < _N_EGO + tail or (shape[1] - _N_EGO - tail) % width:
+            raise ValueError(f"obs has shape {shape}: expected [N, {_N_EGO} + K * {width}"
+                             + (f" + {tail}]" if tail else "]")
+                             + (" (neighbour blocks with the lateral features)" if lateral else "")
+                             + (" (then the role gap features)" if tail else ""))
+        return cls((shape[1] - _N_EGO - tail) // width, lanes, speed_limit_mps, radius_m, lateral, role_gaps)
 
     @property
     def dim(self) -> int:
         """D, the width of one observation."""
+        return obs_dim(self.max_neighbors, self.lateral, self.role_gaps)
+
+    @property
+    def role_gaps_column(self) -> int:
+        """The first column of the role gap features (the end of the blocks)."""
         return obs_dim(self.max_neighbors, self.lateral)
 
     @property
@@ -230,7 +327,16 @@ class ObservationLayout:
 
     def blocks(self, obs: np.ndarray) -> np.ndarray:
         """The stored neighbour blocks ``[..., K, len(features)]`` of observations ``[..., D]``."""
-        return neighbor_blocks(obs, self.max_neighbors, lateral=self.lateral)
+        return neighbor_blocks(obs, self.max_neighbors, lateral=self.lateral, role_gaps=self.role_gaps)
+
+    def role_gap_columns(self, obs: np.ndarray) -> np.ndarray:
+        """The stored role gap features ``[..., 6, 2]`` of observations ``[..., D]`` (a layout
+        with ``role_gaps``)."""
+        if not self.role_gaps:
+            raise ValueError("this layout has no role gap features (role_gaps=False)")
+        obs = np.asarray(obs)
+        self.blocks(obs)  # checks the width
+        return obs[..., self.role_gaps_column:].reshape(*obs.shape[:-1], len(ROLE_SLOTS), len(ROLE_GAP_FEATURES))
 
     @property
     def lane_scale(self) -> int:
@@ -245,7 +351,8 @@ class ObservationLayout:
         """Observations ``[..., D]`` float32 from the fields of :class:`DecodedObs`: the slot
         fields ``[..., K]``, the ego fields broadcast against their leading shape ``[...]``.
         Slots that are not ``present`` are stored as zeros. The lateral fields are required
-        with ``lateral`` and refused without it."""
+        with ``lateral`` and refused without it. With ``role_gaps`` the role gap features are
+        computed from the role slots' fields (:func:`role_gap_values`)."""
         given = [name for name, value in (("dlat_m", dlat_m), ("vlat_mps", vlat_mps), ("blinker", blinker))
                  if value is not None]
         if self.lateral and len(given) < 3:
@@ -269,7 +376,10 @@ class ObservationLayout:
                         blinker=np.asarray(blinker).astype(np.float64))
         block = np.stack([np.broadcast_to(slot[name], present.shape) for name in self.features],
                          axis=-1) * present[..., None]
-        obs[..., _N_EGO:] = block.reshape(*lead, -1)
+        obs[..., _N_EGO:self.role_gaps_column] = block.reshape(*lead, -1)
+        if self.role_gaps:
+            obs[..., self.role_gaps_column:] = role_gap_values(dx_m, dspeed_mps, present,
+                                                               self.radius_m).reshape(*lead, -1)
         return obs
 
     def encode_rows(self, *, x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,
@@ -301,7 +411,8 @@ class ObservationLayout:
             none if lat_speed_mps is None else np.ascontiguousarray(lat_speed_mps, dtype=np.float64),
             np.zeros(0, dtype=np.int64) if blinker is None else np.ascontiguousarray(blinker, dtype=np.int64),
             float(self.speed_limit_mps), float(self.lane_scale), float(self.radius_m), ACCEL_SCALE_MPS2,
-            LATERAL_OFFSET_SCALE_M, LATERAL_SPEED_SCALE_MPS, obs)
+            LATERAL_OFFSET_SCALE_M, LATERAL_SPEED_SCALE_MPS, bool(self.role_gaps), _ROLE_AHEAD, VEHICLE_LENGTH_M,
+            TTC_SCALE_S, obs)
         return obs
 
     def decode(self, obs: np.ndarray) -> DecodedObs:
@@ -318,6 +429,12 @@ class ObservationLayout:
         dx_m = slot["dx"] * self.radius_m
         dlane = np.rint(slot["dlane"] * scale).astype(np.int64)
         dspeed = slot["dspeed"] * v_lim
+        if self.role_gaps:
+            roles = self.role_gap_columns(obs)
+            role_gap_m = roles[..., ROLE_GAP_COLUMN["gap"]] * self.radius_m
+            role_inv_ttc = roles[..., ROLE_GAP_COLUMN["ttc"]] / TTC_SCALE_S
+        else:
+            role_gap_m = role_inv_ttc = np.zeros((*obs.shape[:-1], len(ROLE_SLOTS)))
         return DecodedObs(
             ego_speed_mps=ego_speed,
             ego_accel_mps2=ego["accel"] * ACCEL_SCALE_MPS2,
@@ -336,6 +453,8 @@ class ObservationLayout:
             dlat_m=slot["dlat"] * LATERAL_OFFSET_SCALE_M,
             vlat_mps=slot["vlat"] * LATERAL_SPEED_SCALE_MPS,
             blinker=np.rint(slot["blinker"]).astype(np.int64),
+            role_gap_m=role_gap_m,
+            role_inv_ttc_per_s=role_inv_ttc,
         )
 
 
@@ -416,7 +535,7 @@ class Neighborhood:
 
 
 def neighborhood(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, ego_rows: np.ndarray, *,
-                 radius_m: float, k: int, lanes: int, vehicle_length_m: float = 5.0,
+                 radius_m: float, k: int, lanes: int, vehicle_length_m: float = VEHICLE_LENGTH_M,
                  neighbor_order: str = EnvConfig.neighbor_order) -> Neighborhood:
     """Neighbour slots (:func:`select_slots`), local density and time to collision of each ego
     row among the snapshot's vehicles, by one compiled loop over egos and vehicles
@@ -444,11 +563,14 @@ def neighborhood(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, ego_r
 def observations(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,
                  is_av: np.ndarray, ego_rows: np.ndarray, neighbor_rows: np.ndarray, density: np.ndarray, *,
                  lanes: int, speed_limit_mps: float, radius_m: float, lat_m: np.ndarray | None = None,
-                 lat_speed_mps: np.ndarray | None = None, blinker: np.ndarray | None = None) -> np.ndarray:
+                 lat_speed_mps: np.ndarray | None = None, blinker: np.ndarray | None = None,
+                 role_gaps: bool = False) -> np.ndarray:
     """Observation vectors [A, obs_dim] for the ego rows (module docstring); with the per-vehicle
     ``lat_m``, ``lat_speed_mps`` and ``blinker`` (:class:`~uamp.sim.highway.Snapshot`) the blocks
-    carry the lateral features."""
-    layout = ObservationLayout(neighbor_rows.shape[1], lanes, speed_limit_mps, radius_m, lat_m is not None)
+    carry the lateral features; with ``role_gaps`` (slots 0-5 the role slots) the observation ends
+    with the role gap features."""
+    layout = ObservationLayout(neighbor_rows.shape[1], lanes, speed_limit_mps, radius_m, lat_m is not None,
+                               role_gaps)
     return layout.encode_rows(x_m=x_m, lane=lane, speed_mps=speed_mps, accel_mps2=accel_mps2, is_av=is_av,
                               ego_rows=ego_rows, slot_rows=neighbor_rows, density=density, lat_m=lat_m,
                               lat_speed_mps=lat_speed_mps, blinker=blinker)

@@ -414,7 +414,8 @@ class HighwayEnv(ParallelEnv):
         obs_arr = F.observations(snap.x_m, snap.lane, snap.speed_mps, snap.accel_mps2, snap.is_av, ego_rows,
                                  nbr_rows, hood.density, lanes=sc.lanes, speed_limit_mps=sc.speed_limit_mps,
                                  radius_m=cfg.perception_radius_m, lat_m=snap.lat_m,
-                                 lat_speed_mps=snap.lat_speed_mps, blinker=snap.blinker)
+                                 lat_speed_mps=snap.lat_speed_mps, blinker=snap.blinker,
+                                 role_gaps=cfg.role_gap_features)
         ttc = hood.ttc_s
         obs: dict[str, np.ndarray] = {}
         out: dict[str, dict] = {}

@@ -104,12 +104,16 @@ def encode_kernel(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, acce
                   is_av: np.ndarray, ego_rows: np.ndarray, slot_rows: np.ndarray, density: np.ndarray,
                   lateral: bool, lat_m: np.ndarray, lat_speed_mps: np.ndarray, blinker: np.ndarray,
                   speed_limit_mps: float, lane_scale: float, radius_m: float, accel_scale_mps2: float,
-                  lat_scale_m: float, lat_speed_scale_mps: float, obs: np.ndarray) -> None:
+                  lat_scale_m: float, lat_speed_scale_mps: float, role_gaps: bool, role_ahead: np.ndarray,
+                  vehicle_length_m: float, ttc_scale_s: float, obs: np.ndarray) -> None:
     """:meth:`uamp.env.features.ObservationLayout.encode_rows` into ``obs`` [A, D] float32.
 
     An empty slot is the zero that encode stores: its row-0 values times 0.0, which keeps their
-    sign (the counterfactual model's 'nearest' order reads it)."""
+    sign (the counterfactual model's 'nearest' order reads it). With ``role_gaps`` the row ends
+    with :func:`uamp.env.features.role_gap_values` of slots 0-5 (``role_ahead`` [6]: the role is
+    ahead of the ego), the same operations in the same order."""
     width = 10 if lateral else 7
+    tail = _N_EGO + slot_rows.shape[1] * width
     for a in range(ego_rows.shape[0]):
         e = ego_rows[a]
         obs[a, 0] = speed_mps[e] / speed_limit_mps
@@ -133,6 +137,21 @@ def encode_kernel(x_m: np.ndarray, lane: np.ndarray, speed_mps: np.ndarray, acce
                 obs[a, c + _DLAT] = lat_m[r] / lat_scale_m * on
                 obs[a, c + _VLAT] = lat_speed_mps[r] / lat_speed_scale_mps * on
                 obs[a, c + _BLINKER] = float(blinker[r]) * on
+            if role_gaps and s < role_ahead.shape[0]:
+                dx = x_m[r] - x_m[e]
+                dv = speed_mps[r] - speed_mps[e]
+                if role_ahead[s]:
+                    gap = dx - vehicle_length_m
+                    closing = -dv
+                else:
+                    gap = -dx - vehicle_length_m
+                    closing = dv
+                if closing > 0.0:
+                    inverse = min(ttc_scale_s * closing / gap, 1.0) if gap > 0.0 else 1.0
+                else:
+                    inverse = 0.0
+                obs[a, tail + 2 * s] = gap / radius_m * on
+                obs[a, tail + 2 * s + 1] = inverse * on
 
 
 @njit(cache=True)

@@ -197,7 +197,8 @@ class Cell:
 
 FORMAT1_ENV: dict[str, Any] = {"neighbor_order": "nearest", "reward.efficiency_exponent": 1.0,
                                "scenario.hdv_speed_factor": 1.0, "scenario.hdv_speed_dev": 0.1,
-                               "scenario.lane_change_duration_s": 0.0, "lateral_obs": False}
+                               "scenario.lane_change_duration_s": 0.0, "lateral_obs": False,
+                               "role_gap_features": False}
 """env settings added after store format 1, by dotted path, with the value that gives format 1's
 behaviour: a cell whose setting has that value keeps its format-1 key (its result is the same)"""
 FORMAT1_PPO: dict[str, Any] = {"ucvl_support": "samples", "ucvl_horizon_s": None, "ucvl_crashes": False}

@@ -27,7 +27,8 @@ from uamp.algos.rollout import progress_of
 from uamp.algos.ucvl import (UCVLContext, counterfactuals, crash_soon, gap_diagnostics, learner_critic_value,
                              step_epsilon)
 from uamp.atomic import jsonable, write_atomic
-from uamp.config import EnvConfig
+from uamp.config import EnvConfig, build_env_config
+from uamp.env import features as F
 from uamp.models.intent import hdv_mask, slot_distances_m
 from uamp.primitives import ACTIONS
 
@@ -66,7 +67,8 @@ class Tracer:
         aug = policy.augmenter
         has_predictor = isinstance(aug, PredictedIntents)
         act = np.array([actions[a] for a in agents], dtype=np.int64)
-        cfg = self.env_config
+        # the env the harness built for this policy (its observation options, e.g. role gap features)
+        cfg = build_env_config(self.env_config, dict(policy.env_overrides))
         base_dim = obs.shape[1] - aug.extra_dim
         base = obs[:, :base_dim]
         values = np.full(len(agents), np.nan)
@@ -86,8 +88,9 @@ class Tracer:
             if not variant.centralized_critic and not variant.recurrent:
                 cf = counterfactuals(learner_critic_value(learner), critic_in, act, probs, ctx, self.rng)
                 nominal, robust = cf.nominal_and_robust()
-            mask = hdv_mask(base, cfg.lateral_obs)
-            dist = slot_distances_m(base, radius_m=cfg.perception_radius_m, lanes=cfg.scenario.lanes,
+            blocks = F.without_role_gaps(base, cfg.max_neighbors, cfg.lateral_obs)
+            mask = hdv_mask(blocks, cfg.lateral_obs)
+            dist = slot_distances_m(blocks, radius_m=cfg.perception_radius_m, lanes=cfg.scenario.lanes,
                                     lateral=cfg.lateral_obs)
         for i, a in enumerate(agents):
             info = infos[a]

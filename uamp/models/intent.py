@@ -40,7 +40,8 @@ from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 from uamp.atomic import plain, read_torch_payload, write_torch_payload
 from uamp.config import EnvConfig, from_dict
-from uamp.env.features import EGO_COLUMN, LATERAL_FEATURES, NEIGHBOR_COLUMN, DecodedObs, ObservationLayout, neighbor_blocks
+from uamp.env.features import (EGO_COLUMN, LATERAL_FEATURES, NEIGHBOR_COLUMN, DecodedObs, ObservationLayout,
+                               neighbor_blocks, without_role_gaps)
 from uamp.primitives import N_PRIMITIVES
 from uamp.scenarios.build import LANE_WIDTH_M
 
@@ -435,11 +436,19 @@ class PredictorConfig:
                    max_neighbors=env_config.max_neighbors, radius_m=env_config.perception_radius_m,
                    lanes=env_config.scenario.lanes, lateral=env_config.lateral_obs)
 
+    def blocks_part(self, obs: np.ndarray) -> np.ndarray:
+        """The ego and neighbour blocks of observations ``[N, D]``, the predictor's whole input: without
+        the role gap features (``EnvConfig.role_gap_features``), which it does not read, so that a
+        predictor serves observations with and without them."""
+        return without_role_gaps(obs, self.max_neighbors, self.lateral)
+
     def build(self) -> IntentPredictor:
         return IntentPredictor(self.feature_dim, self.hidden, self.n_intents)
 
     def graph_inputs(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(features [N, K, F], hdv mask [N, K], adjacency [N, K, K]) of an observation batch."""
+        """(features [N, K, F], hdv mask [N, K], adjacency [N, K, K]) of an observation batch
+        (with or without the role gap features it may end with: the predictor reads the blocks)."""
+        obs = self.blocks_part(obs)
         # One decode for the mask and the graph (the tracker calls this at every decision): the
         # mask reads no scale, so it is hdv_mask's.
         seen = _decode(obs, radius_m=self.radius_m, lanes=self.lanes, lateral=self.lateral)

@@ -158,7 +158,8 @@ class IntentRowRecorder:
         c["features"].append(feats)
         c["adjacency"].append(adj)
         c["hdv_mask"].append(mask)
-        c["dist_m"].append(slot_distances_m(obs, radius_m=pcfg.radius_m, lanes=pcfg.lanes, lateral=pcfg.lateral))
+        c["dist_m"].append(slot_distances_m(pcfg.blocks_part(obs), radius_m=pcfg.radius_m, lanes=pcfg.lanes,
+                                            lateral=pcfg.lateral))
         track_of = self._track_of
         c["track_ids"].append(np.array([[track_of.setdefault(v, len(track_of)) if v else -1
                                          for v in infos[a]["neighbor_ids"]] for a in agents], dtype=np.int32))
