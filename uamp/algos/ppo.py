@@ -2,7 +2,8 @@
 
 Seams as in Stable-Baselines3 (``collect_rollouts -> compute_returns_and_advantage
 -> train``), without its class tower: :class:`PPOLearner` owns the networks,
-the optimiser and the value normaliser; :func:`build_batch` turns finished
+the optimiser, the value normaliser and (``PPOConfig.obs_norm``) the input
+normaliser :class:`InputNorm`; :func:`build_batch` turns finished
 trajectories into chunked tensors with GAE over the variant's TD target;
 :meth:`PPOLearner.update` runs the clipped-surrogate epochs. Rollouts live in
 :mod:`uamp.algos.rollout`; processes and logging in :mod:`uamp.experiments.train`.
@@ -18,8 +19,8 @@ import torch
 from torch import Tensor
 from torch.distributions import Categorical
 
-from uamp.algos.ppo_core import (TDTarget, ValueNorm, compute_advantages_and_returns, normalize_advantages,
-                                 ppo_losses)
+from uamp.algos.ppo_core import (RunningMeanStd, TDTarget, ValueNorm, compute_advantages_and_returns,
+                                 normalize_advantages, normalize_numpy, ppo_losses)
 from uamp.algos.ppo_config import PPOConfig
 from uamp.algos.ucvl import UCVLContext
 from uamp.algos.variants import Variant
@@ -71,6 +72,27 @@ class Batch(NamedTuple):
     stats: dict[str, float]
 
 
+class InputNorm(torch.nn.Module):
+    """The running normalisation of the actor's inputs (the method's observation) and of the
+    critic's (``PPOConfig.obs_norm``): one :class:`~uamp.algos.ppo_core.RunningMeanStd` each.
+
+    Part of the learner: rollout workers get it with the weights and never update it, so every
+    episode of an iteration (and its held-out check) is normalised alike; :meth:`update` folds in
+    an iteration's batch in the main process, after the PPO update that batch fed (which, like the
+    rollouts, used the statistics before it), and checkpoints hold it."""
+
+    def __init__(self, actor_dim: int, critic_dim: int) -> None:
+        super().__init__()
+        self.actor = RunningMeanStd(actor_dim)
+        self.critic = RunningMeanStd(critic_dim)
+
+    def update(self, batch: "Batch") -> None:
+        """Fold in the real steps of ``batch`` (its padding left out)."""
+        real = batch.valid > 0
+        self.actor.update(batch.obs[real])
+        self.critic.update(batch.critic_in[real])
+
+
 class Acting:
     """The learner's actor and critic frozen for acting, in numpy (:class:`NumpySequenceNet`).
 
@@ -82,12 +104,19 @@ class Acting:
     def __init__(self, learner: PPOLearner) -> None:
         self.actor = NumpySequenceNet(learner.actor)
         self.critic = NumpySequenceNet(learner.critic)
+        norm = learner.obs_norm
+        self._actor_norm = norm.actor.float32_parameters() if norm is not None else None
+        self._critic_norm = norm.critic.float32_parameters() if norm is not None else None
+        """(mean, std) float32 of the input normaliser, frozen with the weights (None: no normalisation)"""
 
     def act(self, obs: np.ndarray, action_mask: np.ndarray, actor_h: np.ndarray, rng: np.random.Generator | None,
             deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Actions and their log-probabilities for ``N`` agents; ``obs [N, D]``, ``action_mask [N, A]``,
         ``actor_h [N, Ha]`` -> (actions [N] int64, logp [N] float32, new hidden); ``rng`` samples
-        (unused when ``deterministic``: the most probable allowed action)."""
+        (unused when ``deterministic``: the most probable allowed action). ``obs`` as the env and
+        the augmentation give them: normalised here with ``PPOConfig.obs_norm``."""
+        if self._actor_norm is not None:
+            obs = normalize_numpy(obs, *self._actor_norm)
         logits, h = self.actor.step(obs, actor_h)
         logits = np.where(np.asarray(action_mask) > 0, logits, np.float32(-1e9))
         shifted = logits - logits.max(axis=-1, keepdims=True)
@@ -105,6 +134,8 @@ class Acting:
 
     def value(self, critic_in: np.ndarray, critic_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Critic outputs ``[N]`` (normalised space if ValueNorm) and its new hidden state."""
+        if self._critic_norm is not None:
+            critic_in = normalize_numpy(critic_in, *self._critic_norm)
         v, h = self.critic.step(critic_in, critic_h)
         return v[:, 0], h
 
@@ -126,6 +157,8 @@ class PPOLearner:
         self.optimizer = torch.optim.Adam([*self.actor.parameters(), *self.critic.parameters()], lr=config.lr,
                                           eps=1e-5, foreach=True)  # one fused op per step, not one per tensor
         self.value_norm = ValueNorm() if variant.values.value_norm else None
+        self.obs_norm = InputNorm(obs_dim, self.critic_dim) if config.obs_norm else None
+        """the running normalisation of the actor's and critic's inputs (``PPOConfig.obs_norm``), or None"""
         self.predictor: IntentPredictor | None = None
         self.predictor_optimizer: torch.optim.Optimizer | None = None
         if variant.uses_predictor:
@@ -153,9 +186,17 @@ class PPOLearner:
     @torch.inference_mode()
     def value(self, critic_in: np.ndarray, critic_h: Tensor) -> tuple[np.ndarray, Tensor]:
         """Critic outputs ``[N]`` (normalised space if ValueNorm) and its new hidden state."""
-        x = torch.as_tensor(critic_in, dtype=torch.float32).unsqueeze(0)
+        x = self.critic_input(torch.as_tensor(critic_in, dtype=torch.float32).unsqueeze(0))
         v, h = self.critic(x, critic_h, torch.zeros(1, x.shape[1]))
         return v[0, :, 0].numpy(), h
+
+    def actor_input(self, obs: Tensor) -> Tensor:
+        """The actor's input from observations ``[..., D]``: normalised with ``PPOConfig.obs_norm``."""
+        return self.obs_norm.actor.normalize(obs) if self.obs_norm is not None else obs
+
+    def critic_input(self, critic_in: Tensor) -> Tensor:
+        """The critic's input from its raw inputs ``[..., C]``: normalised with ``PPOConfig.obs_norm``."""
+        return self.obs_norm.critic.normalize(critic_in) if self.obs_norm is not None else critic_in
 
     # -- learning ---------------------------------------------------------------
     def set_progress(self, fraction_done: float) -> float:
@@ -167,8 +208,13 @@ class PPOLearner:
         return lr
 
     def update(self, batch: Batch, generator: torch.Generator) -> dict[str, float]:
-        """Clipped-surrogate epochs over shuffled minibatches of chunks."""
+        """Clipped-surrogate epochs over shuffled minibatches of chunks; then, with
+        ``PPOConfig.obs_norm``, the batch is folded into the input statistics (:class:`InputNorm`):
+        the epochs normalise with those the rollouts used."""
         cfg = self.config
+        raw = batch
+        if self.obs_norm is not None:
+            batch = batch._replace(obs=self.actor_input(batch.obs), critic_in=self.critic_input(batch.critic_in))
         n_chunks = batch.actions.shape[1]
         n_mb = min(cfg.minibatches, n_chunks)
         sums: dict[str, float] = {}
@@ -180,6 +226,8 @@ class PPOLearner:
                 for k, v in stats.items():
                     sums[k] = sums.get(k, 0.0) + v
                 count += 1
+        if self.obs_norm is not None:
+            self.obs_norm.update(raw)
         return {k: v / count for k, v in sums.items()}
 
     def _minibatch_step(self, b: Batch, idx: Tensor) -> dict[str, float]:
@@ -210,6 +258,8 @@ class PPOLearner:
         state = {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
                  "optimizer": self.optimizer.state_dict(),
                  "value_norm": self.value_norm.state_dict() if self.value_norm is not None else None}
+        if self.obs_norm is not None:  # only then: the state of a learner without it is as it always was
+            state["obs_norm"] = self.obs_norm.state_dict()
         if self.predictor is not None:
             state["predictor"] = self.predictor.state_dict()
             state["predictor_optimizer"] = self.predictor_optimizer.state_dict()
@@ -222,6 +272,10 @@ class PPOLearner:
             self.optimizer.load_state_dict(state["optimizer"])
         if self.value_norm is not None:
             self.value_norm.load_state_dict(state["value_norm"])
+        if self.obs_norm is not None:
+            if state.get("obs_norm") is None:
+                raise KeyError("obs_norm: the state holds no input normalisation statistics")
+            self.obs_norm.load_state_dict(state["obs_norm"])
         if self.predictor is not None:
             if "predictor" not in state:
                 raise KeyError("predictor: the state holds no intent predictor")
@@ -230,11 +284,15 @@ class PPOLearner:
                 self.predictor_optimizer.load_state_dict(state["predictor_optimizer"])
 
     def weights(self) -> dict[str, Any]:
-        """What a rollout worker needs: the networks and the value normaliser, no optimisers."""
+        """What a rollout worker needs: the networks and the value and input normalisers, no optimisers."""
         state = self.state_dict()
         state.pop("optimizer")
         state.pop("predictor_optimizer", None)
         return state
+
+    def load_weights(self, weights: dict[str, Any]) -> None:
+        """Take the :meth:`weights` of a learner of the same settings (a rollout worker's)."""
+        self.load_state_dict(weights)
 
 
 def build_batch(learner: PPOLearner, trajectories: list[Trajectory], ucvl: UCVLContext | None = None,

@@ -46,6 +46,10 @@ class PPOConfig:
     hidden: tuple[int, ...] = (128, 128)
     """hidden layer widths of actor and critic (MAPPO's reference uses 64; 64 peaked as high on
     3lane but then fell from 1.0 to 0.8 held-out success by 600k steps, 128 stayed at 0.975)"""
+    obs_norm: bool = False
+    """normalise the actor's and the critic's inputs per feature by their running mean and std
+    (clip to +-10, as SB3's VecNormalize), every feature, masks and one-hots included; the statistics
+    are updated from each iteration's batch after its update, and saved in checkpoints"""
     # -- the paper's method (variants with a learned predictor / UCVL) --
     ucvl_target: str = "anchored"
     """UCVL TD target: 'anchored' (V(o_t+1) minus the robustness gap), 'literal' (paper eq. 13) or 'centred'
@@ -90,6 +94,7 @@ class PPOConfig:
             ("chunk_len", integer(self.chunk_len) and self.chunk_len >= 1, "an integer >= 1"),
             ("hidden", isinstance(self.hidden, tuple) and len(self.hidden) >= 1
              and all(integer(h) and h >= 1 for h in self.hidden), "one or more layer widths, integers >= 1"),
+            ("obs_norm", isinstance(self.obs_norm, bool), "true or false"),
             ("ucvl_target", self.ucvl_target in UCVL_TARGETS, f"one of {', '.join(UCVL_TARGETS)}"),
             ("ucvl_samples", integer(self.ucvl_samples) and self.ucvl_samples >= 1, "an integer >= 1"),
             ("ucvl_support", self.ucvl_support in UCVL_SUPPORTS, f"one of {', '.join(UCVL_SUPPORTS)}"),

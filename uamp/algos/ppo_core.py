@@ -35,12 +35,16 @@ from __future__ import annotations
 
 from typing import Mapping, Protocol, runtime_checkable
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from uamp.checks import require_same_shape
 
 __all__ = [
+    "OBS_NORM_CLIP",
+    "OBS_NORM_EPSILON",
+    "RunningMeanStd",
     "TDTarget",
     "ValueNorm",
     "compute_advantages_and_returns",
@@ -328,3 +332,92 @@ class ValueNorm(torch.nn.Module):
         self._reduced_axes(x)
         mean, var = self.running_mean_var()
         return (x.to(torch.float64) * var.sqrt() + mean).to(x.dtype)
+
+
+# --------------------------------------------------------------------------- input normalisation
+
+OBS_NORM_CLIP = 10.0
+"""normalised inputs are clipped to +-this (Stable-Baselines3's VecNormalize ``clip_obs``)"""
+OBS_NORM_EPSILON = 1e-8
+"""added to the variance before its square root, so a constant feature is not divided by 0"""
+
+
+class RunningMeanStd(torch.nn.Module):
+    """Per-feature running mean and variance of every row seen, and the normalisation they give:
+    ``clip((x - mean) / sqrt(var + epsilon), -clip, clip)`` (PPOConfig.obs_norm; docs/design.md,
+    "Input normalisation").
+
+    :meth:`update` folds in a batch ``[N, D]`` by the parallel algorithm of Chan et al. (the
+    ``RunningMeanStd`` of OpenAI Baselines and Stable-Baselines3), so after any sequence of
+    batches the statistics are the mean and the population variance (ddof 0) of all their rows,
+    to float64 rounding. Before the first batch there are no samples: mean 0 and variance 1,
+    which leaves inputs as they are (Baselines starts from a count of 1e-4 instead, which weighs
+    that prior in a little; here the first batch replaces it). The state is three float64 buffers
+    (``mean``, ``var``, ``count``), so ``state_dict`` round-trips through checkpoints.
+
+    Normalising is float32 arithmetic on the float32 mean and ``sqrt(var + epsilon)`` of
+    :meth:`float32_parameters`, the same operations in torch (:meth:`normalize`) and numpy
+    (:meth:`normalize_numpy`), so the two give the same bits.
+    """
+
+    mean: Tensor
+    var: Tensor
+    count: Tensor
+
+    def __init__(self, dim: int, epsilon: float = OBS_NORM_EPSILON, clip: float = OBS_NORM_CLIP) -> None:
+        super().__init__()
+        if not (isinstance(dim, int) and dim >= 0):
+            raise ValueError(f"dim = {dim!r} must be an integer >= 0")
+        if not (epsilon > 0.0 and clip > 0.0):
+            raise ValueError(f"epsilon = {epsilon!r} and clip = {clip!r} must be positive")
+        self.dim, self.epsilon, self.clip = dim, float(epsilon), float(clip)
+        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: Tensor | np.ndarray) -> None:
+        """Fold the rows of ``x`` ``[N, D]`` into the statistics (no rows: nothing changes)."""
+        x64 = torch.as_tensor(np.asarray(x, dtype=np.float64) if not isinstance(x, Tensor) else x,
+                              dtype=torch.float64)
+        if x64.dim() != 2 or x64.shape[1] != self.dim:
+            raise ValueError(f"x has shape {tuple(x64.shape)}: expected [N, {self.dim}]")
+        n = x64.shape[0]
+        if n == 0:
+            return
+        batch_mean = x64.mean(dim=0)
+        batch_var = x64.var(dim=0, unbiased=False)
+        if float(self.count) == 0.0:  # no samples yet: the batch's own moments, exactly
+            self.mean.copy_(batch_mean)
+            self.var.copy_(batch_var)
+            self.count.fill_(float(n))
+            return
+        count = self.count.clone()
+        total = count + n
+        delta = batch_mean - self.mean
+        m2 = self.var * count + batch_var * n + delta ** 2 * count * n / total
+        self.mean.add_(delta * n / total)
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+    def float32_parameters(self) -> tuple[np.ndarray, np.ndarray]:
+        """(mean, sqrt(var + epsilon)) ``[D]`` as float32 arrays: what normalising subtracts and divides by."""
+        with torch.no_grad():
+            return (self.mean.numpy().astype(np.float32),
+                    np.sqrt(self.var.numpy() + self.epsilon).astype(np.float32))
+
+    def normalize(self, x: Tensor) -> Tensor:
+        """``x [..., D]`` normalised and clipped, float32."""
+        mean, std = (torch.from_numpy(a) for a in self.float32_parameters())
+        return ((x.to(torch.float32) - mean) / std).clamp(-self.clip, self.clip)
+
+    def normalize_numpy(self, x: np.ndarray) -> np.ndarray:
+        """:meth:`normalize` in numpy, bit for bit (float32)."""
+        return normalize_numpy(x, *self.float32_parameters(), self.clip)
+
+
+def normalize_numpy(x: np.ndarray, mean: np.ndarray, std: np.ndarray, clip: float = OBS_NORM_CLIP) -> np.ndarray:
+    """``clip((x - mean) / std, -clip, clip)`` in float32, with the float32 ``mean`` and ``std`` of
+    :meth:`RunningMeanStd.float32_parameters` (a frozen copy for acting)."""
+    z = (np.asarray(x, dtype=np.float32) - mean) / std
+    return np.clip(z, np.float32(-clip), np.float32(clip))

@@ -167,7 +167,8 @@ class Cell:
         The layout is that of store format 1, so stores written before cells wrapped a
         TrainConfig keep their keys; training settings that format did not vary enter the
         key only when they differ from the values it used (:data:`FORMAT1_TRAINING`,
-        :data:`FORMAT1_PPO`)."""
+        :data:`FORMAT1_PPO`), and so do PPO settings added later with the value that gives the
+        behaviour from before them (:data:`LATER_PPO`)."""
         d = self.record()
         d.pop("scenario")
         env = self.env_config()
@@ -177,6 +178,9 @@ class Cell:
             counterfactual = VARIANTS[self.method].target.counterfactual
             for name, value in FORMAT1_PPO.items():
                 if not counterfactual or ppo[name] == value:
+                    del ppo[name]
+            for name, value in LATER_PPO.items():
+                if ppo[name] == value:
                     del ppo[name]
             d["ppo"] = ppo
             if counterfactual and transition_kwargs(env)["lane_change_speed_mps"] is not None:
@@ -204,6 +208,10 @@ behaviour: a cell whose setting has that value keeps its format-1 key (its resul
 FORMAT1_PPO: dict[str, Any] = {"ucvl_support": "samples", "ucvl_horizon_s": None, "ucvl_crashes": False}
 """PPO settings added after store format 1, with the value that gives its behaviour. They shape only
 the UCVL target, so they are never part of the key of a method without one (its result is the same)"""
+LATER_PPO: dict[str, Any] = {"obs_norm": False}
+"""PPO settings added after store format 1 that shape every learned method, with the value that gives
+the behaviour from before they existed (their default): a cell with that value keeps its key, one
+with another value is another cell"""
 FORMAT1_TRAINING: dict[str, Any] = {"eval_every": 10, "eval_episodes": 4, "predictor": None}
 """training settings every cell of store format 1 ran with; a cell that changes one is another cell"""
 RUN_ONLY = ("workers", "hang_timeout_s")

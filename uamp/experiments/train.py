@@ -238,13 +238,9 @@ def _worker_env_and_learner(args: Mapping[str, Any]) -> tuple[HighwayEnv, PPOLea
     learner: PPOLearner = _CACHE["learner"]
     blob = args["weights"]  # pickled once per iteration by the parent (:func:`_weights_blob`)
     if _CACHE.get("weights") != blob or _CACHE.get("weights_learner") is not learner:
-        weights = pickle.loads(blob)  # an iteration's tasks share one blob: load it once per worker
-        learner.actor.load_state_dict(weights["actor"])
-        learner.critic.load_state_dict(weights["critic"])
-        if learner.value_norm is not None:
-            learner.value_norm.load_state_dict(weights["value_norm"])
-        if learner.predictor is not None:
-            learner.predictor.load_state_dict(weights["predictor"])
+        # an iteration's tasks share one blob: load it once per worker (networks, value and input
+        # normalisers, predictor: the worker never updates the normalisers itself)
+        learner.load_weights(pickle.loads(blob))
         _CACHE["weights"], _CACHE["weights_learner"] = blob, learner
     return _CACHE["env"], learner
 
