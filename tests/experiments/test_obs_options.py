@@ -174,3 +174,30 @@ def test_a_rollout_worker_normalises_with_the_statistics_of_the_weights_it_was_s
         assert np.array_equal(worker.acting().act(x, mask, h, None, True)[1], source.acting().act(x, mask, h, None, True)[1])
     finally:
         train_mod._CACHE.get("env") and train_mod._CACHE["env"].close()
+
+
+def test_a_study_searches_both_options_as_a_condition_and_a_variant(tmp_path):
+    from uamp.experiments.studies import check_study, load_study
+
+    path = tmp_path / "obs-options.yaml"
+    path.write_text("""name: obs-options
+title: observation options
+conditions:
+  - {label: Plain, preset: 3lane, overrides: {role_gap_features: false}}
+  - {label: Gaps, preset: 3lane, overrides: {role_gap_features: true}}
+methods: [ippo, ippo-norm]
+variants:
+  ippo-norm: {method: ippo, ppo: {obs_norm: true}, name: "IPPO, input normalisation"}
+profiles:
+  tiny: {steps: 1000, seeds: [0], eval_episodes: 1, episodes_per_iteration: 2}
+""")
+    st = load_study(path)
+    profile = st.profile("tiny")
+    check_study(st, profile)
+    cells = st.cells(profile)
+    assert len({c.key() for c in cells}) == len({c.label() for c in cells}) == 4
+    assert {(c.env_config().role_gap_features, c.train.ppo.obs_norm) for c in cells} == \
+        {(False, False), (False, True), (True, False), (True, True)}
+    plain = next(c for c in cells if st.condition_of(c) == "Plain" and st.row_of(c, profile) == "ippo")
+    assert plain.key() == Cell.of("3lane", "ippo", 0, steps=1000, episodes_per_iteration=2, eval_episodes=1).key()
+    assert "3lane[role_gap_features=True]/ippo[obs_norm=True]/s0" in {c.label() for c in cells}

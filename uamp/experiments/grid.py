@@ -247,8 +247,9 @@ def _without_format1_values(settings: dict[str, Any], format1: Mapping[str, Any]
 """training settings that do not change a cell's result (the grid sets them when it runs)"""
 
 
-CONDITION_KEYS = ("density_vph", "num_avs", "style_mix")
-"""overrides that define a study's conditions (the rest is the profile's road setting)"""
+CONDITION_KEYS = ("density_vph", "num_avs", "style_mix", "role_gap_features")
+"""overrides that define a study's conditions (the rest is the profile's road setting); a cell's
+label names them"""
 
 
 # -- one cell -----------------------------------------------------------------------------
