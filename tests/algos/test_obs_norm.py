@@ -169,3 +169,29 @@ def test_acting_normalises_as_the_torch_networks_and_the_state_round_trips() -> 
     assert Acting(off)._actor_norm is None
     with pytest.raises(Exception, match="ppo.obs_norm"):
         PPOConfig(obs_norm=1)
+
+
+def test_padding_enters_neither_the_statistics_nor_the_update() -> None:
+    import copy
+
+    obs_dim, state_dim = 6, 4
+    torch.manual_seed(4)
+    a = PPOLearner(VARIANTS["ippo"], obs_dim, state_dim, 5, SMALL)
+    rng = np.random.default_rng(5)
+    a.obs_norm.actor.update(rng.normal(0.0, 1.0, (20, obs_dim)))
+    a.obs_norm.critic.update(rng.normal(0.0, 1.0, (20, a.critic_dim)))
+    b = copy.deepcopy(a)
+    batch = build_batch(a, _trajectories(rng, obs_dim, a.critic_dim, [5, 3, 6]))  # chunks of 4: padded
+    pad = (batch.valid == 0)[..., None]
+    assert pad.any()
+    gen = torch.Generator().manual_seed(6)
+    garbled = batch._replace(obs=torch.where(pad, 50.0 * torch.randn(batch.obs.shape, generator=gen), batch.obs),
+                             critic_in=torch.where(pad, 50.0 * torch.randn(batch.critic_in.shape, generator=gen),
+                                                   batch.critic_in))
+    a.update(batch, torch.Generator().manual_seed(0))
+    b.update(garbled, torch.Generator().manual_seed(0))
+    for key, value in a.obs_norm.state_dict().items():
+        assert torch.equal(value, b.obs_norm.state_dict()[key]), key
+    assert float(a.obs_norm.actor.count) == 20 + 14
+    for pa, pb in zip([*a.actor.parameters(), *a.critic.parameters()], [*b.actor.parameters(), *b.critic.parameters()]):
+        torch.testing.assert_close(pa, pb, rtol=0.0, atol=1e-7)
