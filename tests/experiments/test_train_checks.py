@@ -5,6 +5,7 @@ uninterrupted one."""
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 from pathlib import Path
 
@@ -14,11 +15,15 @@ import torch
 from uamp.algos.checkpoint import LearnedPolicy, learner_from_checkpoint, load_checkpoint
 from uamp.algos.ppo import PPOConfig
 from uamp.atomic import jsonable
+from uamp.config import EnvConfig, from_dict
+from uamp.env.rewards import reward_terms
 from uamp.experiments import train as train_mod
-from uamp.experiments.evaluate import evaluate_policies
+from uamp.experiments.evaluate import EpisodeResult, evaluate_policies
 from uamp.experiments.train import EVAL_FN, EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics
 from uamp.experiments.workers import WorkerPool
+from uamp.metrics import RETURN_KEYS, REWARD_TERMS, Trip
 from uamp.primitives import ACTIONS
+from uamp.scenarios import env_config_for
 
 # A high learning rate, so that one iteration changes what the greedy policy does and a check of
 # the wrong iteration's weights shows in its figures (asserted below, not assumed).
@@ -70,14 +75,15 @@ def _eval_figures(row) -> dict:
 
 def _direct_figures(checkpoint: Path, trainer: Trainer, episodes: int) -> dict:
     """The check's figures from a direct evaluation (uamp.experiments.evaluate, in this process) of
-    the checkpoint's weights on held-out episodes EVAL_SEED_BASE + k, one episode each."""
+    the checkpoint's weights on held-out episodes EVAL_SEED_BASE + k, one episode each, under the
+    scenario's standard reward."""
     payload = load_checkpoint(checkpoint)
     method = trainer.config.method
     policy = LearnedPolicy(learner_from_checkpoint(payload, method=method), method, trainer.env_config)
-    s = evaluate_policies({method: policy}, trainer.env_config, episodes=1,
+    s = evaluate_policies({method: policy}, trainer.check_env_config, episodes=1,
                           seeds=[EVAL_SEED_BASE + k for k in range(episodes)])[method]
     figures = {f"eval/{k}": s[k] for k in ("R_success", "V_avg", "T_travel", "J_acc", "collisions", "timeouts",
-                                            "av_trips", "degenerate")}
+                                            "av_trips", *RETURN_KEYS, "degenerate")}
     figures.update({f"eval/actions/{a}": n for a, n in s["action_histogram"].items()})
     figures.update({f"eval/match/{r}": share for r, share in s["reference_match"].items()})
     return jsonable(figures)  # as metrics.jsonl holds them (a nan is null)
@@ -152,3 +158,41 @@ def test_a_run_stopped_before_its_check_ended_plays_it_on_resume_and_ends_identi
         assert [e.step for e in events.Scalars("rollout/success")] == [r["agent_steps"] for r in straight], run
         assert [(e.step, e.value) for e in events.Scalars("eval/av_trips")] == \
             [(r["agent_steps"], r["eval/av_trips"]) for r in straight if "eval/av_trips" in r], run
+
+
+def test_a_check_plays_under_the_standard_reward_whatever_the_run_trains_with(small, tmp_path, monkeypatch):
+    """A run trained with other reward weights (a tuned collision weight) is scored on the scenario's
+    standard reward: its check's episodes are played under the preset's weights, so the return of a
+    crash is the standard penalty, by hand, not the trained one."""
+    cfg = _config(small, overrides={**small, "reward.collision": 80.0, "reward.accel": 0.5})
+    trainer = Trainer(cfg, tmp_path / "run")
+    try:
+        tasks = trainer._check_tasks(train_mod._weights_blob(trainer.learner))
+    finally:
+        trainer.close()
+    standard = env_config_for("3lane").reward
+    assert trainer.env_config.reward.collision == 80.0 and standard.collision == 20.0
+    assert train_mod.standard_reward(cfg) == standard
+    assert [from_dict(EnvConfig, t.args["env"]) for t in tasks] == \
+        [dataclasses.replace(trainer.env_config, reward=standard)] * cfg.eval_episodes
+
+    def play(policy, config, *, episodes, seed, **_kw):
+        """One AV at the limit for two decisions, crashing in the second, paid by the env's reward."""
+        v = config.scenario.speed_limit_mps
+        paid = [reward_terms(config.reward, speed_mps=v, speed_limit_mps=v, accel_mps2=0.0, jerk_mps3=0.0,
+                             collided=crash, arrived=False) for crash in (False, True)]
+        trip = Trip("av_0", "collided", (v, v), (0.0, 0.0), collision_cause="rear-end",
+                    return_terms={k: sum(p[k] for p in paid) for k in REWARD_TERMS})
+        return [EpisodeResult(seed, 0, [trip])]
+
+    monkeypatch.setattr(train_mod, "run_episodes", play)
+    threads = torch.get_num_threads()
+    try:
+        episodes = [ep for t in tasks for ep in train_mod.eval_job(t.args, 0, 0)]
+    finally:
+        torch.set_num_threads(threads)  # the worker function sets one thread
+    figures = train_mod.held_out_figures(episodes)
+    # efficiency 1.0 * (v / v_lim)^2 = 1 per decision, twice; the standard collision penalty 20 (trained: 80)
+    assert figures["eval/Return_efficiency"] == 2.0 and figures["eval/Return_collision"] == -20.0
+    assert figures["eval/Return"] == -18.0 and figures["eval/Return_accel"] == 0.0
+    assert figures["eval/R_success"] == 0.0 and figures["eval/av_trips"] == cfg.eval_episodes

@@ -65,7 +65,7 @@ from uamp.algos.ppo import PPOConfig, PPOLearner, build_batch
 from uamp.algos.registry import MethodError, check_method
 from uamp.algos.rollout import EpisodeRollout, run_episode
 from uamp.algos.variants import VARIANTS
-from uamp.config import ConfigError, EnvConfig, from_dict, to_dict
+from uamp.config import ConfigError, EnvConfig, RewardConfig, from_dict, to_dict
 from uamp.env import HighwayEnv
 from uamp.env import features as F
 from uamp.experiments.evaluate import EpisodeResult, run_episodes, summarize_behaviour
@@ -82,7 +82,7 @@ EVAL_SEED_BASE = 2**31
 """evaluation traffic seeds are EVAL_SEED_BASE + k; training seeds are below it"""
 EVAL_FN = "uamp.experiments.train:eval_job"
 """the worker task that plays one held-out episode of a check during training ('module:function')"""
-HPARAM_METRICS = ("eval/R_success", "eval/V_avg", "eval/T_travel", "eval/J_acc", "rollout/success",
+HPARAM_METRICS = ("eval/R_success", "eval/V_avg", "eval/T_travel", "eval/J_acc", "eval/Return", "rollout/success",
                   "rollout/return_per_av")
 """the scalars TensorBoard's HParams dashboard shows beside each run's settings"""
 
@@ -148,6 +148,14 @@ class TrainConfig:
 
     def env_config(self) -> EnvConfig:
         return env_config_for(self.scenario, self.overrides)
+
+
+def standard_reward(config: TrainConfig) -> RewardConfig:
+    """The scenario's standard reward: its preset's weights, whatever ``reward.*`` overrides the run
+    trains with. The held-out checks during training are played under it (their ``eval/Return``), so
+    that runs trained with other weights (a tuned collision weight) are scored on one scale. The
+    reward changes no observation and no action, so a check plays the same episodes under either."""
+    return env_config_for(config.scenario).reward
 
 
 def default_run_dir(config: TrainConfig) -> Path:
@@ -280,12 +288,15 @@ def eval_job(args: Mapping[str, Any], attempt: int, skip: int) -> Iterator[Episo
 
 def held_out_figures(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
     """The ``eval/`` figures of a metrics line from a held-out check's episodes, in episode order
-    (the pooled trips' metrics, exits, actions, reference matches and the degenerate flag)."""
+    (the pooled trips' metrics, exits, the return per AV trip and its terms, actions, reference
+    matches and the degenerate flag). The return is the trips' own, so under the reward the episodes
+    were played with: the scenario's standard one in a check (:func:`standard_reward`)."""
     s = metrics.summarize([t for ep in episodes for t in ep.trips])
     b = summarize_behaviour(episodes)
     return {"eval/R_success": s["R_success"], "eval/V_avg": s["V_avg"], "eval/T_travel": s["T_travel"],
             "eval/J_acc": s["J_acc"], "eval/collisions": s["collisions"], "eval/timeouts": s["timeouts"],
-            "eval/av_trips": s["av_trips"], "eval/degenerate": b["degenerate"],
+            "eval/av_trips": s["av_trips"], **{f"eval/{k}": s[k] for k in metrics.RETURN_KEYS},
+            "eval/degenerate": b["degenerate"],
             **{f"eval/actions/{a}": n for a, n in b["action_histogram"].items()},
             **{f"eval/match/{r}": share for r, share in b["reference_match"].items()}}
 
@@ -310,6 +321,8 @@ class Trainer:
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.env_config = config.env_config()
         sc = self.env_config.scenario
+        # the held-out checks' env: the run's, under the scenario's standard reward (its eval/Return)
+        self.check_env_config = dataclasses.replace(self.env_config, reward=standard_reward(config))
         # (observation, global state, primitives, intent-predictor input): the widths of the learner
         self.dims = (VARIANTS[config.method].obs_dim(self.env_config),
                      F.state_dim(sc.num_avs, sc.lanes, sc.length_m), N_PRIMITIVES,
@@ -592,9 +605,11 @@ class Trainer:
 
     def _check_tasks(self, weights: bytes) -> list[Task]:
         """The held-out check of ``weights``: one task per episode, so that free workers share
-        them out; episode k's traffic is EVAL_SEED_BASE + k whichever worker plays it."""
+        them out; episode k's traffic is EVAL_SEED_BASE + k whichever worker plays it. Played under
+        the scenario's standard reward (:func:`standard_reward`), which changes the episodes' returns
+        only: the same traffic, observations and actions as under the run's own reward."""
         cfg = self.config
-        base = {"env": to_dict(self.env_config), "variant": cfg.method, "method": cfg.method,
+        base = {"env": to_dict(self.check_env_config), "variant": cfg.method, "method": cfg.method,
                 "ppo": to_dict(cfg.ppo), "dims": list(self.dims), "weights": weights}
         return [Task(EVAL_FN, {**base, "first": k, "episodes": 1}, units=1) for k in range(cfg.eval_episodes)]
 
