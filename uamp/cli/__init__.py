@@ -8,7 +8,7 @@ help text lives in one place, the dataclass field.
 
 ``scenario``, ``eval``, ``train`` (:mod:`uamp.cli.run`); ``bench ...``
 (:mod:`uamp.cli.bench`); ``intent ...`` (:mod:`uamp.cli.intent`); ``grid ...``,
-``report``, ``claims``, ``render`` (:mod:`uamp.cli.grid`).
+``report``, ``claims``, ``render`` (:mod:`uamp.cli.grid`); ``tune`` (:mod:`uamp.cli.tune`).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import sys
 
 import typer
 
-from uamp.cli import bench, calibrate, grid, intent, run
+from uamp.cli import bench, calibrate, grid, intent, run, tune
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Uncertainty-aware motion planning for AVs in mixed traffic, on SUMO.")
@@ -26,6 +26,7 @@ app.add_typer(bench.bench_app, name="bench")
 app.add_typer(intent.intent_app, name="intent", help="The intent predictor: record data, train, evaluate calibration.")
 grid.register(app)
 calibrate.register(app)
+tune.register(app)
 
 __all__ = ["app"]
 

@@ -33,6 +33,7 @@ from uamp.config import ConfigError
 from uamp.experiments.intent import IntentDataError
 from uamp.experiments.ray_backend import RayNotInstalled
 from uamp.experiments.train import RunFolderBusy
+from uamp.experiments.tune import TuneError
 from uamp.experiments.workers import WorkerError
 from uamp.models.intent import PredictorError
 from uamp.render import RenderError
@@ -48,7 +49,7 @@ class UsageError(Exception):
 
 
 USER_ERRORS = (ConfigError, MethodError, CheckpointError, IntentDataError, PredictorError, UsageError, WorkerError,
-               RenderError, RayNotInstalled, OutputPathError, RunFolderBusy)
+               RenderError, RayNotInstalled, OutputPathError, RunFolderBusy, TuneError)
 """errors that are the user's input, not a bug: printed as one line"""
 
 
