@@ -38,15 +38,16 @@ FAKE = textwrap.dedent('''
         """A trial's held-out return: best at lr 5e-4, lower with a high collision weight."""
         return -abs(math.log10(config.ppo.lr / 5e-4)) - config.overrides.get("reward.collision", 20.0) / 100
 
-    def fake_train(config, run_dir, on_row, quality=None):
-        """Metrics rows as a Trainer writes them: an iteration of 100 agent steps per episode, a
-        held-out check every eval_every iterations and at the end, rising to the trial's value."""
+    def fake_train(config, run_dir, on_row, quality=None, jitter=0):
+        """Metrics rows as a Trainer writes them: an iteration of 100 (+ jitter) agent steps per
+        episode, a held-out check every eval_every iterations and at the end, rising to the trial's
+        value."""
         Path(run_dir).mkdir(parents=True, exist_ok=True)
         value = curve(config) if quality is None else quality
         rows, steps, it = [], 0, 0
         while steps < config.total_steps:
             it += 1
-            steps += 100 * config.episodes_per_iteration
+            steps += (100 + jitter) * config.episodes_per_iteration
             row = {"iteration": it, "agent_steps": steps}
             if it % config.eval_every == 0 or steps >= config.total_steps:
                 row.update({"eval/Return": value * min(steps / config.total_steps, 1.0), "eval/R_success": 0.9,
@@ -82,8 +83,10 @@ class Recorder:
             on_row(row)
 
         try:
+            # episodes of other lengths in every training: its checks fall at agent steps of their own
             return fake["fake_train"](config, run_dir, counted,
-                                      None if self.quality is None else self.quality(len(self.calls) - 1))
+                                      None if self.quality is None else self.quality(len(self.calls) - 1),
+                                      jitter=3 * len(self.calls))
         finally:
             self.rows.append(len(emitted))
 
@@ -233,7 +236,7 @@ def test_pruning_stops_a_trial_whose_intermediate_values_are_bad(tmp_path):
     for t in result.trials[:2] + result.trials[3:]:
         assert sorted(t.intermediate_values) == grid, t.params
     pruned = result.trials[2]
-    full = math.ceil(cfg.total_steps / (100 * pruned.params["episodes_per_iteration"]))
+    full = math.ceil(cfg.total_steps / (109 * pruned.params["episodes_per_iteration"]))
     assert recorder.rows[2] < full  # its training was stopped
     assert pruned.user_attrs["pruned_at"]["agent_steps"] >= cfg.warmup_share * cfg.total_steps
     assert max(pruned.intermediate_values) < cfg.total_steps

@@ -71,7 +71,11 @@ def tune_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = None)
     cfg = settings.build(TuneConfig, overrides=overrides.overrides())
 
     def on_event(kind: str, data: Mapping[str, Any]) -> None:
-        if kind == "trial":
+        if kind == "open":
+            rerun = f"; trials {', '.join(map(str, data['rerun']))} were stopped and run again" if data["rerun"] else ""
+            console.print(escape(f"search folder: {cfg.out} (study {cfg.out / 'tune.db'}): {data['finished']} of "
+                                 f"{data['trials']} trials finished{rerun}"), soft_wrap=True, highlight=False)
+        elif kind == "trial":
             text = ", ".join(f"{k}={_number(v) if not isinstance(v, tuple) else 'x'.join(map(str, v))}"
                              for k, v in data["params"].items())
             console.print(escape(f"trial {data['number']}: {text}"), soft_wrap=True, highlight=False)
@@ -84,11 +88,11 @@ def tune_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = None)
         elif kind == "done":
             t = data["trial"]
             figures = t.user_attrs.get("figures", {})
-            what = f"value {_number(t.value)}" if t.value is not None else f"held-out return {_number(figures.get('Return'))}"
+            what = (f"value {_number(t.value)}" if t.value is not None
+                    else f"held-out return {_number(figures.get('Return'))}")
             console.print(escape(f"trial {t.number} {t.state.name.lower()}: {what} ({data['finished']}/"
                                  f"{data['trials']} trials finished)"), soft_wrap=True, highlight=False)
 
-    console.print(f"search folder: {cfg.out} (study {cfg.out / 'tune.db'})")
     try:
         result = run_search(cfg, on_event=on_event)
     except KeyboardInterrupt:

@@ -184,9 +184,9 @@ def check_space(base: TrainConfig, space: Mapping[str, Dimension]) -> None:
     """Every dimension names a setting a trial may take and every bound or option is a valid value
     of it (checked before the search starts, so that no trial fails on its settings)."""
     fixed = {f.name for f in dataclasses.fields(TrainConfig)} - set(TRAIN_SETTINGS)
+    ppo_fields = {f"ppo.{f.name}" for f in dataclasses.fields(PPOConfig)}
     for name, dim in space.items():
-        if name in fixed or name == "reward" or (name.startswith("ppo.") and
-                                                 name[len("ppo."):] not in {f.name for f in dataclasses.fields(PPOConfig)}):
+        if name in fixed or name == "reward" or (name.startswith("ppo.") and name not in ppo_fields):
             raise ConfigError(f"search space {name}", dim.describe(),
                               "a PPO field (ppo.NAME), " + ", ".join(TRAIN_SETTINGS) + " or an env override "
                               "(reward.TERM, a scenario or env field); the budget and checks are the search's own")
@@ -581,6 +581,10 @@ def run_search(cfg: TuneConfig, *, space: Mapping[str, Dimension] | None = None,
                                   "trials": cfg.trials})
 
         write_outputs(cfg, study, space, session_s=0.0)
+        if on_event is not None:
+            queued = study.get_trials(deepcopy=False, states=(TrialState.WAITING,))
+            rerun = [t.user_attrs["retry_of"] for t in queued if "retry_of" in t.user_attrs]
+            on_event("open", {"finished": cfg.trials - left, "trials": cfg.trials, "rerun": rerun})
         if left > 0:
             try:
                 study.optimize(objective, n_trials=left, timeout=cfg.timeout_s, callbacks=[after_trial],
@@ -720,12 +724,13 @@ def write_outputs(cfg: TuneConfig, study: optuna.Study, space: Mapping[str, Dime
                  row["J_acc"], row["T_travel"], row["agent_steps"], None if wall is None else round(wall)]
         lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
     if best is not None:
+        best_yaml = yaml.safe_dump(jsonable(best_data), sort_keys=False, default_flow_style=None)
         lines += ["", f"Best: trial {best.number}, value {best.value:.4g}; its settings are in best.yaml:", "",
-                  "```yaml", yaml.safe_dump(jsonable(best_data), sort_keys=False, default_flow_style=None).rstrip(), "```"]
+                  "```yaml", best_yaml.rstrip(), "```"]
         header_text = (f"# uamp tune {cfg.method} on {cfg.scenario}: trial {best.number} of {len(finished)} finished, "
                        f"value {best.value:.4g}\n# (mean held-out return per AV trip, standard reward). "
                        f"uamp.train(**this), or its ppo: in a study file\n")
-        text = header_text + yaml.safe_dump(jsonable(best_data), sort_keys=False, default_flow_style=None)
+        text = header_text + best_yaml
         write_atomic(out / "best.yaml", lambda tmp: tmp.write_text(text))
     write_atomic(out / "tune.md", lambda tmp: tmp.write_text("\n".join(lines) + "\n"))
 
