@@ -190,7 +190,7 @@ def _cli_dataclasses() -> set[type]:
     return found
 
 
-VALID = {"GridSettings": {"study": "demo"}, "EvalConfig": {"methods": ("keep",)}}
+VALID = {"GridSettings": {"study": "demo"}, "EvalConfig": {"methods": ("keep",)}, "TuneConfig": {"out": Path("search")}}
 """values of the fields whose default does not pass (there is none, or it is empty), by class"""
 
 
