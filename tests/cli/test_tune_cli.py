@@ -32,7 +32,7 @@ def _one_line_error(result, text: str) -> None:
 
 
 @pytest.mark.parametrize("args, text", [
-    (["-m", "nope"], "unknown method 'nope': one of"),
+    (["-m", "nope"], "invalid --method='nope': a learning method to tune: one of ippo, rmappo"),
     (["-m", "mvcm"], "invalid --method='mvcm': a learning method to tune: one of ippo, rmappo"),
     (["--trials", "0"], "invalid --trials=0: an integer >= 1"),
     (["--train-seeds", "0"], "invalid --train-seeds=0: an integer >= 1"),

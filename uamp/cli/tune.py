@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import sys
 from typing import Any, Mapping
 
 from rich.markup import escape
@@ -69,6 +71,7 @@ def tune_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = None)
     TPE, pruning on the held-out curve; every trial is scored by its held-out return per AV trip under the
     scenario's standard reward. Resumable: run the same command again."""
     cfg = settings.build(TuneConfig, overrides=overrides.overrides())
+    os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])  # each trial's config.json records it
 
     def on_event(kind: str, data: Mapping[str, Any]) -> None:
         if kind == "open":

@@ -54,7 +54,6 @@ import yaml
 from optuna.trial import FrozenTrial, TrialState
 
 from uamp.algos.ppo import PPOConfig
-from uamp.algos.registry import check_method
 from uamp.algos.variants import VARIANTS
 from uamp.atomic import jsonable, write_atomic, write_json
 from uamp.config import ConfigError, from_dict, is_integer, to_dict
@@ -235,8 +234,7 @@ class TuneConfig:
     """points of the common grid of agent steps at which a trial reports its score for pruning"""
 
     def __post_init__(self) -> None:
-        check_method(self.method)
-        if self.method not in VARIANTS:
+        if self.method not in VARIANTS:  # an unknown name, or a rule-based method (nothing to tune)
             raise ConfigError("method", self.method, f"a learning method to tune: one of {', '.join(VARIANTS)}")
         positive = (("trials", self.trials), ("total_steps", self.total_steps), ("train_seeds", self.train_seeds),
                     ("eval_every", self.eval_every), ("eval_episodes", self.eval_episodes),
