@@ -17,7 +17,7 @@ One search tunes one learning method on one scenario preset, at one budget per t
   common grid of agent steps (:func:`report_steps`), so that trials whose checks fall at other
   agent steps (episodes vary in length, and ``episodes_per_iteration`` is searched) compare at
   the same steps; Optuna's median pruner then stops a trial below the median of the finished
-  ones, once ``startup_trials`` trials have finished and a seed is past ``warmup_share`` of
+  ones, once ``startup_trials`` trials have completed and a seed is past ``warmup_share`` of
   its budget. The training stops cleanly: its checkpoint stays, its lock goes.
 * **Resuming**: the study lives in ``OUT/tune.db`` (SQLite, transactional: a kill at any moment
   leaves it whole). A search run again with the same settings carries on: finished trials are
@@ -227,7 +227,7 @@ class TuneConfig:
     last_checks: int = 3
     """a seed's score is its mean held-out return over this many last checks (the final one included)"""
     startup_trials: int = 10
-    """trials TPE draws at random before it models the space; none is pruned before this many finished"""
+    """trials TPE draws at random before it models the space; none is pruned before this many completed"""
     warmup_share: float = 0.25
     """no pruning before a training seed has run this share of its budget"""
     report_points: int = 20
