@@ -5,7 +5,7 @@ One search tunes one learning method on one scenario preset, at one budget per t
 * **The space** is :data:`SEARCH_SPACE`, one table of setting -> distribution. A setting is named
   as it is configured: ``ppo.<field>`` a :class:`~uamp.algos.ppo.PPOConfig` field, a bare
   :class:`~uamp.experiments.train.TrainConfig` field (``episodes_per_iteration``), anything else
-  an env override (``reward.collision``, or an env field such as a future ``obs_norm``), so a
+  an env override (``reward.collision``, or an env field such as ``role_gap_features``), so a
   dimension is added in one line.
 * **The objective** is the held-out mean return per AV trip under the scenario's *standard*
   reward, whatever reward weights the trial trained with: the trainer plays its held-out checks
@@ -140,8 +140,9 @@ SEARCH_SPACE: dict[str, Dimension] = {
     "ppo.hidden": Choice(((64, 64), (128, 128), (256, 256))),
     # reward shaping: the collision weight a trial trains with; every trial is scored on the standard reward
     "reward.collision": Float(5.0, 100.0, log=True),
-    # one line per dimension, e.g. the observation's options once they exist:
-    #   "obs_norm": Choice((False, True)),
+    # the two observation options (docs/design.md, "Input normalisation" and "Observation")
+    "ppo.obs_norm": Choice((False, True)),
+    "role_gap_features": Choice((False, True)),
 }
 """The search space: setting -> distribution. ``ppo.<field>``: a PPOConfig field; a bare name of
 :data:`TRAIN_SETTINGS`: a TrainConfig field; any other name: an env override (a scenario or env
