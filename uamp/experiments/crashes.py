@@ -15,6 +15,9 @@ with. A crash whose first in-lane sighting was closer than the primitive's need 
 by any choice of primitives from then on: what the action space (its braking) and the perception
 radius stop, not the policy. The leader is assumed to hold its speed, so "needed" is a lower
 bound: a leader that brakes makes the crash harder to avoid, never easier.
+
+Not judged: an AV that crashed before its first decision (an early exit: no observation to look
+back over), and one that saw nothing ahead at its last decision.
 """
 
 from __future__ import annotations
