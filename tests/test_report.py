@@ -240,8 +240,11 @@ def test_figures_keep_the_legend_off_the_panels_and_tick_labels_apart(tmp_path, 
     study, profile, store = _main_like(tmp_path)
     saved = saved_figures
     write_report(study, store, tmp_path / "out", profile=profile)
-    figures = {("curves" if "learning curves" in f._suptitle.get_text() else "bars"): f for f in saved}
-    assert set(figures) == {"curves", "bars"}
+    def kind(fig) -> str:
+        title = fig._suptitle.get_text()
+        return "curves" if "learning curves" in title else "profiles" if "Performance profiles" in title else "bars"
+    figures = {kind(f): f for f in saved}
+    assert set(figures) == {"curves", "bars", "profiles"}
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     for name, fig in figures.items():
@@ -600,3 +603,46 @@ def test_a_report_rebuilt_from_the_same_store_is_the_same_files(tmp_path):
     assert any(n.suffix == ".pdf" for n in names)
     for name in names:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+def test_a_report_gives_run_level_statistics_over_training_runs_and_a_rule_based_methods_episodes(tmp_path):
+    study = Study("runs", "Runs", (("A", "3lane", {}),), ("mvcm", "rmappo", "ippo"))
+    profile = PROFILES["paper"]
+    success = {"rmappo": (0.5, 0.8, 1.0), "ippo": (0.9, 0.9, 0.9)}
+    mvcm_episodes = (1.0, 0.5, 0.75, 1.0)
+
+    def metrics(c):
+        r = success[c.method][c.seed] if c.learned else float(np.mean(mvcm_episodes))
+        return {"V_avg": 15.0, "T_travel": 30.0, "J_acc": 0.3, "R_success": r}
+
+    store = _store(tmp_path / "store", study, profile, metrics)
+    for r in load_results(store):  # the rule-based cell's held-out episodes, each with its own success
+        if r["cell"]["method"] == "mvcm":
+            r["episodes"] = [{"eval_seed": 7, "episode": k, "V_avg": 15.0, "T_travel": 30.0, "J_acc": 0.3,
+                              "R_success": v} for k, v in enumerate(mvcm_episodes)]
+            write_json(store / "cells" / r["key"] / "result.json", r)
+    data = write_report(study, store, tmp_path / "out", profile=profile)
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "## Run-level statistics" in md
+    header, rows = next(t for t in _md_tables(md) if t[0][:3] == ["Condition", "Method", "unit (n)"])
+    assert "mean R_success [share] ↑" in header and "IQM R_success [share] ↑" in header
+    by_method = {row[1]: row for row in rows}
+    assert by_method["rMAPPO"][2] == "training runs (3)" and by_method["MVCM"][2] == "episodes (4)"
+    col = header.index("mean R_success [share] ↑")
+    # three runs: the interval is their range; three equal runs: no width
+    assert by_method["rMAPPO"][col] == f"{np.mean(success['rmappo']):.3f} [0.500, 1.000]"
+    assert by_method["IPPO"][col] == "0.900 [0.900, 0.900]"
+    assert by_method["MVCM"][col].startswith(f"{np.mean(mvcm_episodes):.3f} [")
+    run_level = data["run_level"]
+    assert run_level["resamples"] == 2000 and run_level["entries"]["A|mvcm"]["unit"] == "episodes"
+    assert run_level["entries"]["A|rmappo"]["R_success"]["mean_low"] == pytest.approx(0.5)
+    # P(rMAPPO over IPPO): of rMAPPO's 0.5, 0.8, 1.0 against IPPO's three 0.9, only 1.0 wins: 3 of 9 pairs
+    pair = run_level["improvement"]["pairs"]["A|rmappo|ippo"]
+    assert pair["p"] == pytest.approx(3 / 9) and pair["runs_x"] == pair["runs_y"] == 3
+    header, rows = next(t for t in _md_tables(md) if t[0][:3] == ["Condition", "X", "Y"])
+    assert rows == [["A", "rMAPPO", "IPPO", f"{3 / 9:.2f} [{pair['low']:.2f}, {pair['high']:.2f}]", "3 / 3"]]
+    assert run_level["performance_profiles"] == "figures/performance_profiles.png"
+    for ext in ("png", "pdf"):
+        assert (tmp_path / "out" / "figures" / f"performance_profiles.{ext}").stat().st_size > 1000
+    assert "figures/performance_profiles.png" in md and "figures/performance_profiles.png" in \
+        (tmp_path / "out" / "report.html").read_text()

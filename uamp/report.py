@@ -23,6 +23,10 @@ The report is built once as a list of blocks (headings, paragraphs, tables,
 figures, code) and written from it as ``report.md`` and ``report.html``, so the
 two say the same; its tables of results also go to ``report.tex`` (booktabs).
 
+A section "Run-level statistics" takes the training run as the unit instead (:mod:`uamp.stats`, with
+rliable): mean and IQM with stratified-bootstrap intervals over runs, the probability of improvement
+between learned methods and performance profiles; a rule-based method is resampled over its episodes.
+
 Output (``--out``, default ``docs/results/STUDY-PROFILE``): ``report.md``,
 ``report.html``, ``report.tex``, ``figures/*.png`` and ``*.pdf``, ``table.json``.
 """
@@ -49,6 +53,7 @@ from uamp.algos.rule_based import REFERENCES
 from uamp.experiments.evaluate import DEGENERATE_SHARE
 from uamp.experiments.returns import cell_return
 from uamp.experiments.studies import Profile, Study
+from uamp import stats
 from uamp.metrics import BOOTSTRAP_RESAMPLES, COLLISION_CAUSES, mean_ci95, paired_bootstrap_ci95
 from uamp.primitives import ACTIONS
 
@@ -792,9 +797,13 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                      f"pairs ({BOOTSTRAP_RESAMPLES:,} resamples). Each episode counts once, whatever its trips, so "
                      "a difference need not equal the difference of the pooled figures above. † marks an interval "
                      "that excludes 0. The bootstrap treats the seeds' episodes as exchangeable: with few seeds it "
-                     "understates the spread between training runs, which the seed intervals above show."),
+                     "understates the spread between training runs, which the seed intervals above show. These "
+                     "pooled (seed, episode) intervals are secondary: the run-level statistics below take the "
+                     "training run as the unit."),
                 Table(*_paired_rows(study, paired),
                       caption=f"{study.title}: paired differences from {paper_name(PAIRED_BASE, study)}")]
+    run_level, run_data = _run_level(study, table, out)
+    doc += run_level
     behaviour_header, behaviour_rows = _behaviour_rows(study, table)
     doc += [Heading("Collision causes and degenerate policies"),
             Para("Every collided trip has one cause (docs/design.md, \"Exits\"): `own-lane-change` (the AV changed "
@@ -841,9 +850,48 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                                    "ucvl_gaps": e.ucvl_gaps or None, "return_seeds": e.return_seeds,
                                    "paired_vs": {"base": PAIRED_BASE, **paired[(c, m)]} if (c, m) in paired else None}
                       for (c, m), e in table.items()},
-            "compute_s": {"total": sum(compute.values()), "by_row": compute}}
+            "compute_s": {"total": sum(compute.values()), "by_row": compute}, "run_level": run_data}
     write_json(out / "table.json", data)
     return data
+
+
+def _run_level(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) -> tuple[list[Block], dict[str, Any]]:
+    """The report's run-level statistics (:mod:`uamp.stats`): its blocks and its part of table.json."""
+    labels, names = [label for label, _, _ in study.conditions], {m: paper_name(m, study) for m in study.methods}
+    by_entry = stats.study_stats(labels, study.methods, table, TABLE_METRICS)
+    improvements = stats.study_improvements(labels, study.methods, table, stats.IMPROVEMENT_METRIC,
+                                            HIGHER_IS_BETTER[stats.IMPROVEMENT_METRIC])
+    figure = stats.profile_figure(labels, study.methods, table, out / "figures", names) if by_entry else None
+    data = {"resamples": stats.RUN_RESAMPLES, "seed": stats.RUN_SEED, "confidence": stats.CONFIDENCE,
+            "entries": {f"{c}|{m}": s for (c, m), s in by_entry.items()},
+            "improvement": {"metric": stats.IMPROVEMENT_METRIC,
+                            "pairs": {f"{c}|{x}|{y}": d for (c, x, y), d in improvements.items()}},
+            "performance_profiles": f"figures/{figure}" if figure else None}
+    if not by_entry:
+        return [], data
+    blocks: list[Block] = [
+        Heading("Run-level statistics"),
+        Para("The training run as the unit (docs/design.md, 'Confidence intervals and seeds'): each seed's cell "
+             "value is one score, and the 95% intervals come from rliable's stratified bootstrap over the runs "
+             f"of each condition (percentile, {stats.RUN_RESAMPLES:,} resamples, seed {stats.RUN_SEED}). IQM is the "
+             "interquartile mean, the mean of the middle half of the runs (with fewer than 4 runs it is the "
+             "mean). A rule-based method has no training run: its units are its held-out episodes (each "
+             "episode's value, an episode's R_success the share of its trips), so its intervals resample "
+             "episodes only and it is labelled `episodes`. With 3 runs an interval spans at most the runs' "
+             "range."),
+        Table(*stats.stats_rows(labels, study.methods, by_entry, TABLE_METRICS, names, HEADERS, FORMATS))]
+    if improvements:
+        blocks += [Para(f"Probability of improvement on {stats.IMPROVEMENT_METRIC}: the chance that a training run "
+                        "of X has a higher value than one of Y, ties counting half (rliable's "
+                        "`probability_of_improvement`, the Mann-Whitney U over the runs' pairs), with the 95% "
+                        "interval of rliable's independent stratified bootstrap of the two sets of runs; every "
+                        "pair of learned methods per condition (P of Y over X is 1 − P). 0.5 is no difference."),
+                   Table(*stats.improvement_rows(improvements, names, HEADERS[stats.IMPROVEMENT_METRIC]))]
+    if figure:
+        blocks.append(Figure(f"Performance profiles: the share of runs (a rule-based method: of episodes) whose "
+                             f"{stats.PROFILE_METRIC} exceeds τ, with 95% stratified-bootstrap bands",
+                             f"figures/{figure}"))
+    return blocks, data
 
 
 def _compute_by_row(study: Study, profile: Profile, cells: Sequence[Cell],
