@@ -646,3 +646,22 @@ def test_a_report_gives_run_level_statistics_over_training_runs_and_a_rule_based
         assert (tmp_path / "out" / "figures" / f"performance_profiles.{ext}").stat().st_size > 1000
     assert "figures/performance_profiles.png" in md and "figures/performance_profiles.png" in \
         (tmp_path / "out" / "report.html").read_text()
+
+
+def test_the_run_level_statistics_give_each_learned_method_over_all_conditions_as_tasks(tmp_path):
+    study, profile, store = _main_like(tmp_path)
+    data = write_report(study, store, tmp_path / "out", profile=profile)
+    md = (tmp_path / "out" / "report.md").read_text()
+    header, rows = next(t for t in _md_tables(md) if t[0][:3] == ["Conditions", "Method", "training runs × conditions"])
+    assert header[3:] == ["mean R_success [share] ↑", "IQM R_success [share] ↑"]
+    by_method = {row[1]: row for row in rows}
+    assert set(by_method) == {"rMAPPO", "IPPO"}  # MVCM is rule-based: no training run
+    assert by_method["rMAPPO"][2:4] == ["3 × 3", "0.900 [0.900, 0.900]"]
+    ippo = data["run_level"]["all_conditions"]["by_method"]["ippo"]
+    # each condition's three runs resampled on their own: the lowest mean needs all of 0.8 in all three conditions
+    # (chance 27^-3), so the interval is narrower than one condition's, [0.8, 1.0]
+    assert ippo["mean"] == pytest.approx(np.mean(SEEDS["R_success"])) and 0.8 < ippo["mean_low"] < ippo["mean"]
+    assert ippo["mean_high"] <= 1.0
+    # the per-condition pairs of learned methods: rMAPPO against IPPO under each of the three
+    assert sorted(data["run_level"]["improvement"]["pairs"]) == [f"{c}|rmappo|ippo" for c in ("2-Lane", "3-Lane",
+                                                                                              "4-Lane")]

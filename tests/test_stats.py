@@ -122,3 +122,25 @@ def test_the_performance_profiles_are_one_figure_of_the_study(tmp_path):
     for ext in ("png", "pdf"):
         assert (tmp_path / f"performance_profiles.{ext}").stat().st_size > 1000
     assert stats.profile_figure(["A"], ["x"], {}, tmp_path / "none", {}) is None
+
+
+def test_over_all_conditions_each_condition_is_a_task_whose_runs_are_resampled_on_their_own():
+    a = np.array([0.2, 0.4, 0.5, 0.9, 0.95])
+    b = np.array([0.6, 0.7, 0.75, 0.8, 1.0])
+    table = {("A", "x"): SimpleNamespace(learned=True, values={"R_success": list(a)}, episodes={}),
+             ("B", "x"): SimpleNamespace(learned=True, values={"R_success": list(b)}, episodes={}),
+             ("A", "y"): SimpleNamespace(learned=True, values={"R_success": [0.5, 0.6]}, episodes={}),
+             ("B", "y"): SimpleNamespace(learned=True, values={"R_success": [0.5]}, episodes={}),  # not rectangular
+             ("A", "r"): _rule_based([1.0, 0.0]), ("B", "r"): _rule_based([1.0, 1.0])}
+    agg = stats.study_aggregate(["A", "B"], ["x", "y", "r"], table)
+    assert list(agg) == ["x"] and agg["x"]["runs"] == 5 and agg["x"]["tasks"] == 2
+    assert agg["x"]["mean"] == pytest.approx((a.mean() + b.mean()) / 2)
+    both = np.sort(np.concatenate([a, b]))  # 10 scores: the IQM drops the 2 lowest and the 2 highest
+    assert agg["x"]["iqm"] == pytest.approx(both[2:8].mean())
+    # a numpy stratified bootstrap: each condition's runs resampled on their own
+    rng = np.random.default_rng(3)
+    means = np.array([a[rng.integers(0, 5, 5)].mean() / 2 + b[rng.integers(0, 5, 5)].mean() / 2
+                      for _ in range(4000)])
+    assert (agg["x"]["mean_low"], agg["x"]["mean_high"]) == pytest.approx(
+        (np.percentile(means, 2.5), np.percentile(means, 97.5)), abs=0.02)
+    assert stats.study_aggregate(["A"], ["x"], table) == {}

@@ -861,11 +861,13 @@ def _run_level(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) 
     by_entry = stats.study_stats(labels, study.methods, table, TABLE_METRICS)
     improvements = stats.study_improvements(labels, study.methods, table, stats.IMPROVEMENT_METRIC,
                                             HIGHER_IS_BETTER[stats.IMPROVEMENT_METRIC])
+    aggregate = stats.study_aggregate(labels, study.methods, table, stats.PROFILE_METRIC)
     figure = stats.profile_figure(labels, study.methods, table, out / "figures", names) if by_entry else None
     data = {"resamples": stats.RUN_RESAMPLES, "seed": stats.RUN_SEED, "confidence": stats.CONFIDENCE,
             "entries": {f"{c}|{m}": s for (c, m), s in by_entry.items()},
             "improvement": {"metric": stats.IMPROVEMENT_METRIC,
                             "pairs": {f"{c}|{x}|{y}": d for (c, x, y), d in improvements.items()}},
+            "all_conditions": {"metric": stats.PROFILE_METRIC, "by_method": aggregate},
             "performance_profiles": f"figures/{figure}" if figure else None}
     if not by_entry:
         return [], data
@@ -880,6 +882,13 @@ def _run_level(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) 
              "episodes only and it is labelled `episodes`. With 3 runs an interval spans at most the runs' "
              "range."),
         Table(*stats.stats_rows(labels, study.methods, by_entry, TABLE_METRICS, names, HEADERS, FORMATS))]
+    if aggregate:
+        blocks += [Para(f"{stats.PROFILE_METRIC} over all conditions, each condition one of rliable's tasks: the "
+                        "score matrix is training runs × conditions, the mean is the mean of the conditions' means, "
+                        "the IQM is over all its runs, and the stratified bootstrap resamples each condition's runs "
+                        "on its own. Learned methods with as many runs in every condition."),
+                   Table(*stats.aggregate_rows(aggregate, names, HEADERS[stats.PROFILE_METRIC],
+                                               FORMATS[stats.PROFILE_METRIC]))]
     if improvements:
         blocks += [Para(f"Probability of improvement on {stats.IMPROVEMENT_METRIC}: the chance that a training run "
                         "of X has a higher value than one of Y, ties counting half (rliable's "

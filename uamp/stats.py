@@ -164,6 +164,43 @@ def study_stats(conditions: Sequence[str], methods: Sequence[str], table: Mappin
     return out
 
 
+def study_aggregate(conditions: Sequence[str], methods: Sequence[str], table: Mapping[tuple[str, str], Any],
+                    metric: str = PROFILE_METRIC, *, resamples: int = RUN_RESAMPLES, seed: int = RUN_SEED
+                    ) -> dict[str, dict[str, Any]]:
+    """method -> ``{"runs", "tasks", "mean", "mean_low", "mean_high", "iqm", "iqm_low", "iqm_high"}`` of
+    ``metric`` over the study's conditions as rliable's tasks: the score matrix is runs × conditions, the
+    mean is the mean of the conditions' means and the IQM is over all its runs, and the stratified
+    bootstrap resamples each condition's runs on its own. For each learned method with a value in every
+    run of every condition and as many runs in each (rliable's matrix is rectangular); only with two or
+    more conditions."""
+    from rliable import library, metrics  # seconds to import: only when used
+
+    out: dict[str, dict[str, Any]] = {}
+    if len(conditions) < 2:
+        return out
+    for method in methods:
+        entries = [table.get((label, method)) for label in conditions]
+        if any(e is None or not e.learned for e in entries):
+            continue
+        columns = [unit_scores(e, [metric])[1][:, 0] for e in entries]
+        if len({len(c) for c in columns}) != 1 or not len(columns[0]) or any(np.isnan(c).any() for c in columns):
+            continue
+        scores = np.stack(columns, axis=1)
+        point = [metrics.aggregate_mean(scores), metrics.aggregate_iqm(scores)]
+        if scores.shape[0] < 2:
+            low = high = [math.nan, math.nan]
+        else:
+            with seeded(seed):
+                _, ci = library.get_interval_estimates(
+                    {"s": scores}, lambda x: np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)]),
+                    reps=resamples, confidence_interval_size=CONFIDENCE)
+            low, high = ci["s"][0], ci["s"][1]
+        out[method] = {"runs": int(scores.shape[0]), "tasks": int(scores.shape[1]),
+                       "mean": float(point[0]), "mean_low": float(low[0]), "mean_high": float(high[0]),
+                       "iqm": float(point[1]), "iqm_low": float(low[1]), "iqm_high": float(high[1])}
+    return out
+
+
 def study_improvements(conditions: Sequence[str], methods: Sequence[str], table: Mapping[tuple[str, str], Any],
                        metric: str = IMPROVEMENT_METRIC, higher_is_better: bool = True, *,
                        resamples: int = RUN_RESAMPLES, seed: int = RUN_SEED
@@ -221,6 +258,15 @@ def stats_rows(conditions: Sequence[str], methods: Sequence[str], stats: Mapping
     return header, rows
 
 
+def aggregate_rows(aggregate: Mapping[str, Mapping[str, Any]], names: Mapping[str, str], header_metric: str,
+                   fmt: str) -> tuple[list[str], list[list[str]]]:
+    """The report's table over all conditions: per learned method, runs × conditions, mean and IQM [CI]."""
+    header = ["Conditions", "Method", "training runs × conditions", f"mean {header_metric}", f"IQM {header_metric}"]
+    rows = [["all", names.get(m, m), f"{d['runs']} × {d['tasks']}", _interval(fmt, d["mean"], d["mean_low"], d["mean_high"]),
+             _interval(fmt, d["iqm"], d["iqm_low"], d["iqm_high"])] for m, d in aggregate.items()]
+    return header, rows
+
+
 def improvement_rows(improvements: Mapping[tuple[str, str, str], Mapping[str, float]], names: Mapping[str, str],
                      header_metric: str) -> tuple[list[str], list[list[str]]]:
     """The report's probability-of-improvement table: per condition and pair, P [95 % CI] and the runs."""
@@ -239,6 +285,7 @@ def profile_figure(conditions: Sequence[str], methods: Sequence[str], table: Map
     95 % band. Written as ``fig_dir/NAME.png`` and ``.pdf`` (no date in the PDF); returns the PNG's name,
     or None when no entry has a unit."""
     scores: dict[str, dict[str, np.ndarray]] = {}
+    color_of: dict[str, int] = {}  # the method's place in the study, as the report's other figures colour it
     for label in conditions:
         for method in methods:
             e = table.get((label, method))
@@ -249,6 +296,7 @@ def profile_figure(conditions: Sequence[str], methods: Sequence[str], table: Map
             if s.shape[0]:
                 tag = names.get(method, method) + ("" if unit == RUN else " (episodes)")
                 scores.setdefault(label, {})[tag] = s
+                color_of[tag] = list(methods).index(method)
     if not scores:
         return None
     import matplotlib  # heavy: only when a figure is drawn
@@ -257,8 +305,7 @@ def profile_figure(conditions: Sequence[str], methods: Sequence[str], table: Map
     import matplotlib.pyplot as plt
     from rliable import library, plot_utils  # seconds to import: only when used
 
-    tags = list(dict.fromkeys(t for by in scores.values() for t in by))
-    colors = {t: plt.get_cmap("tab10")(i % 10) for i, t in enumerate(tags)}
+    colors = {t: plt.get_cmap("tab10")(i % 10) for t, i in color_of.items()}
     panels = [c for c in conditions if c in scores]
     fig, axes = plt.subplots(1, len(panels), figsize=(max(4.2 * len(panels), 7.0), 3.4), squeeze=False, sharey=True)
     for ax, label in zip(axes[0], panels):
@@ -269,6 +316,7 @@ def profile_figure(conditions: Sequence[str], methods: Sequence[str], table: Map
                                              xticks=[0.0, 0.25, 0.5, 0.75, 1.0], xlabel=f"{metric} threshold τ",
                                              ylabel="share of runs > τ" if ax is axes[0][0] else "",
                                              labelsize="small", ticklabelsize="small")
+        ax.set_xticks([0.0, 0.25, 0.5, 0.75, 1.0], labels=["0", "0.25", "0.5", "0.75", "1"])
         ax.set_title(label, fontsize=9)
     handles, labels = {}, []
     for ax in axes[0]:
