@@ -439,7 +439,8 @@ class Trainer:
              stop_after_iterations: int | None) -> dict[str, Any]:
         cfg = self.config
         last: dict[str, Any] = {}
-        self.stopped_flat = self._flat_now()  # before the undone check: it may be the final one
+        # before the undone check, which may be the final one; a run at its cap stopped for that
+        self.stopped_flat = self.agent_steps < cfg.total_steps and self._flat_now()
         self._pending = self._undone_check()
         with WorkerPool(cfg.workers, hang_timeout_s=cfg.hang_timeout_s) as pool:
             try:
@@ -638,7 +639,7 @@ class Trainer:
         row = {**self._pending, **figures}
         self._log(row, replace_last=True, scalars=figures)
         self._pending = None
-        self.stopped_flat = self.stopped_flat or self._flat_now()
+        self.stopped_flat = self.stopped_flat or (self.agent_steps < self.config.total_steps and self._flat_now())
         return row
 
     # -- persistence --------------------------------------------------------------
