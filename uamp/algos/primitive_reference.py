@@ -62,7 +62,7 @@ class PrimitiveReferenceParams:
     """worst-case braking of a leader [m/s^2] (SUMO's passenger ``decel``, as MVCM assumes)"""
     min_gap_m: float = 2.0
     """smallest net gap allowed, now and in every stopping manoeuvre [m]"""
-    vehicle_length_m: float = 5.0
+    vehicle_length_m: float = F.VEHICLE_LENGTH_M
     """length of every vehicle (SUMO's passenger car) [m]"""
     unseen_leader_speed_mps: float = 28.0
     """speed of the vehicle assumed at the edge of sight when none is seen ahead [m/s]; 0 is

@@ -28,19 +28,18 @@ from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
+from uamp.algos.rule_based import MVCMParams
 from uamp.config import EnvConfig
 from uamp.env import features as F
 
 WINDOW_DECISIONS = 10
 """how many of an AV's last decisions are searched for the first sighting of the vehicle it hit"""
-MIN_GAP_M = 2.0
+MIN_GAP_M = MVCMParams().min_gap_m
 """the net gap a stop must leave (the safety rule's, docs/design.md "MVCM")"""
 SUMO_BRAKE_MPS2 = 4.5
 """SUMO's passenger-car ``decel``, the ``idm`` reference's braking"""
 VERDICTS: tuple[str, ...] = ("unseen cut-in", "beyond 4.5", "beyond decel", "avoidable")
 """what a first sighting allowed (:attr:`Approach.verdict`)"""
-VEHICLE_LENGTH_M = 5.0
-"""SUMO's passenger-car length: front-to-front distance minus this is the net gap"""
 
 
 class Sighting(NamedTuple):
@@ -121,7 +120,7 @@ class CrashWatch:
         for agent, obs in observations.items():
             seen = self.layout.decode(obs)
             ids = infos[agent].get("neighbor_ids", ())
-            now = {ids[k]: Sighting(0, float(seen.dx_m[k]) - VEHICLE_LENGTH_M, float(seen.ego_speed_mps),
+            now = {ids[k]: Sighting(0, float(seen.dx_m[k]) - F.VEHICLE_LENGTH_M, float(seen.ego_speed_mps),
                                     float(seen.speed_mps[k]), int(seen.dlane[k]) == 0)
                    for k in np.flatnonzero(seen.present) if k < len(ids) and ids[k] and seen.dx_m[k] > 0}
             self._seen.setdefault(agent, deque(maxlen=WINDOW_DECISIONS)).append(now)
