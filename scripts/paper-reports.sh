@@ -13,4 +13,5 @@ store=${1:-docs/results/paper-store}
 for study in main ablation density penetration styles; do
   ./run uamp report "$study" --profile paper --store "$store" --out "docs/results/$study-paper"
 done
-./run uamp claims --store "$store" --traffic calibrated --out docs/results/claims.md
+./run uamp claims --store "$store" --traffic calibrated --out docs/results/claims.md \
+    --previous docs/results/previous/claims-pooled.json

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -11,8 +12,8 @@ import yaml
 from typer.testing import CliRunner
 
 from uamp.atomic import write_json
-from uamp.claims import (CONFIRMED, INCONCLUSIVE, NOT_MEASURED, NOT_TESTED, REFUTED, Claim, claims_document, judge,
-                         load_claims, verdict, write_claims)
+from uamp.claims import (DIRECTION, INCONCLUSIVE, NOT_MEASURED, NOT_TESTED, REFUTED, REPRODUCED, Claim, Margin,
+                         claims_document, judge, load_claims, write_claims)
 from uamp.cli import app
 from uamp.experiments.grid import cell_dir
 from uamp.experiments.studies import PROFILES, STUDIES
@@ -70,9 +71,13 @@ EPISODES = {
                for s, t in {0: (40.0, 42.0), 1: (41.0, 39.0), 2: (40.0, 40.0)}.items()},
     "ippo": {s: ({"V_avg": 9.0, "T_travel": 35.0, "J_acc": 0.2, "R_success": 1.0},
                  {"V_avg": 9.0, "T_travel": 35.0, "J_acc": 0.25, "R_success": 1.0}) for s in (0, 1, 2)},
+    "pdrl": {s: ({"V_avg": 11.0, "T_travel": 35.0, "J_acc": 0.29, "R_success": 1.0},
+                 {"V_avg": 11.0, "T_travel": 35.0, "J_acc": 0.29, "R_success": 1.0}) for s in (0, 1, 2)},
     "mvcm": {0: ({"V_avg": 11.0, "T_travel": 36.0, "J_acc": 0.6, "R_success": 1.0},
                  {"V_avg": 11.0, "T_travel": 36.0, "J_acc": 0.6, "R_success": 1.0})},
 }
+MARGINS = {"V_avg": Margin(relative=0.05), "T_travel": Margin(relative=0.05), "J_acc": Margin(relative=0.05),
+           "R_success": Margin(absolute=0.02)}
 
 
 def _store(root: Path, episodes=EPISODES, condition: str = "2-Lane") -> Path:
@@ -89,82 +94,211 @@ def _store(root: Path, episodes=EPISODES, condition: str = "2-Lane") -> Path:
     return root
 
 
-def _claim(id_: str, kind: str, metric: str, methods: tuple[str, ...], paper, condition: str = "2-Lane") -> Claim:
+def _claim(id_: str, kind: str, metric: str, methods: tuple[str, ...], paper, condition: str = "2-Lane",
+           test: str = "") -> Claim:
     return Claim(id_, id_, "§4.2", kind, paper, study="main", condition=condition, metric=metric, methods=methods,
-                 profile="paper")
+                 profile="paper", test=test or ("equivalence" if kind == "level" else "superiority"))
 
 
-def test_a_claimed_reduction_is_confirmed_refuted_or_inconclusive_as_the_hand_computed_interval_says(tmp_path):
+def test_each_verdict_level_as_the_hand_computed_interval_over_training_runs_says(tmp_path):
     store = _store(tmp_path / "store")
     claims = [
         _claim("travel", "relative_change", "T_travel", ("uamp", "rmappo"), -34.8),
         _claim("comfort", "relative_change", "J_acc", ("uamp", "ippo"), -41.2),
         _claim("speed", "ordering", "V_avg", ("uamp", "mvcm"), (15.242, 13.236)),
-        _claim("calmer", "ordering", "J_acc", ("uamp", "mvcm"), (0.143, 0.551)),
+        _claim("calmer", "ordering", "J_acc", ("uamp", "mvcm"), (0.3, 0.6)),
+        _claim("calmer-paper", "ordering", "J_acc", ("uamp", "mvcm"), (0.143, 0.551)),
         _claim("quicker", "ordering", "T_travel", ("rmappo", "uamp"), "qualitative"),
         _claim("success", "level", "R_success", ("mvcm",), 1.0),
         _claim("elsewhere", "ordering", "T_travel", ("uamp", "rmappo"), "qualitative", condition="3-Lane"),
     ]
-    rows = {r.claim.id: r for r in judge(claims, store, resamples=4000)}
+    rows = {r.claim.id: r for r in judge(claims, store, margins=MARGINS, resamples=4000)}
 
-    # T_travel: UAMP's six episodes sum to 182, rMAPPO's to 242 (seed s against seed s): (182 - 242) / 242.
-    # Every pair differs by exactly -10 and rMAPPO's episodes lie in [39, 42], so every resample's change lies
-    # in [-10/39, -10/42]: below 0, as claimed, and far from the paper's -34.8%.
+    # T_travel, one value per training run (the mean of its two episodes): UAMP 31, 30, 30 against rMAPPO 41, 40,
+    # 40, so (91 - 121) / 121 = -24.79%; every run is 10 shorter, so every resample is -10 / (rMAPPO's mean, in
+    # [40, 41]): below 0 as claimed, far from the paper's -34.8%: the direction, not the size
     travel = rows["travel"]
-    assert travel.measure.value == pytest.approx(100 * (182 - 242) / 242)  # -24.79%
-    assert -100 * 10 / 39 - 1e-9 <= travel.measure.low <= travel.measure.high <= -100 * 10 / 42 + 1e-9
-    assert (travel.verdict, travel.paper_inside, travel.measure.pairs) == (CONFIRMED, False, 6)
+    assert travel.measure.value == pytest.approx(100 * (91 - 121) / 121)
+    assert -100 * 10 / 40 - 1e-9 <= travel.measure.low <= travel.measure.high <= -100 * 10 / 41 + 1e-9
+    assert (travel.verdict, travel.paper_inside, travel.measure.n, travel.measure.unit) == (DIRECTION, False, (3,),
+                                                                                             "runs")
+    # the pooled figure of the reports stays beside it, over the six (seed, episode) pairs
+    assert travel.measure.pooled.pairs == 6 and travel.measure.pooled.value == pytest.approx(100 * (182 - 242) / 242)
 
-    # J_acc: UAMP 0.3 on every episode, IPPO 0.2 and 0.25: (0.3 - 0.225) / 0.225 = +33.3%, every resample
-    # between (0.3 - 0.25) / 0.25 = +20% and (0.3 - 0.2) / 0.2 = +50%: above 0, against a claimed reduction.
+    # J_acc: UAMP 0.3, IPPO 0.225 in every run: +33.3% in every resample, against a claimed reduction
     comfort = rows["comfort"]
-    assert comfort.measure.value == pytest.approx(100 * 0.075 / 0.225)
-    assert 20.0 - 1e-9 <= comfort.measure.low <= comfort.measure.high <= 50.0 + 1e-9
-    assert comfort.verdict == REFUTED
+    assert comfort.measure.value == pytest.approx(100 * 0.075 / 0.225) and comfort.verdict == REFUTED
+    assert comfort.measure.low == pytest.approx(comfort.measure.high)
 
-    # V_avg: MVCM's one cell (11, 11) meets each of UAMP's three seeds (10, 12): differences -1, +1 three
-    # times, mean 0; the interval holds 0.
+    # V_avg: MVCM's one cell (11 on both episodes) meets each UAMP run (10 and 12: 11): 0 in every run, so no
+    # resample leaves 0 (p = 1) and the table's +2.006 is outside [0, 0]
     speed = rows["speed"]
-    assert (speed.measure.value, speed.measure.pairs) == (0.0, 6)
-    assert speed.measure.low < 0 < speed.measure.high and speed.verdict == INCONCLUSIVE
-    assert speed.paper_inside is False  # the table's +2.006 is outside [-1, 1]
+    assert (speed.measure.value, speed.measure.low, speed.measure.high) == (0.0, 0.0, 0.0)
+    assert speed.verdict == INCONCLUSIVE and speed.paper_inside is False and speed.measure.p == 1.0
 
-    # orderings carry the metric's direction: J_acc 0.3 - 0.6 on every pair, lower is better: as claimed;
-    # T_travel rMAPPO - UAMP = +10 on every pair, lower is better: rMAPPO is not the quicker one
-    assert rows["calmer"].measure.value == pytest.approx(-0.3) and rows["calmer"].verdict == CONFIRMED
-    assert rows["calmer"].paper_inside is False  # the table's 0.143 - 0.551 = -0.408
+    # J_acc 0.3 - 0.6 = -0.3 in every run, lower is better: the paper's -0.3 lies in [-0.3, -0.3] (reproduced),
+    # the table's 0.143 - 0.551 = -0.408 does not (its direction only)
+    assert rows["calmer"].measure.value == pytest.approx(-0.3) and rows["calmer"].verdict == REPRODUCED
+    assert rows["calmer-paper"].verdict == DIRECTION and rows["calmer-paper"].paper_inside is False
+    # every resample lies on the claim's side: p = 2 x (0 + 1) / (4000 + 1)
+    assert rows["calmer"].measure.p == pytest.approx(2 / 4001)
+    # T_travel rMAPPO - UAMP = +10 in every run, lower is better: rMAPPO is not the quicker one
     assert rows["quicker"].measure.value == pytest.approx(10.0) and rows["quicker"].verdict == REFUTED
     assert rows["quicker"].paper_inside is None  # qualitative: no value to compare
 
-    assert rows["success"].verdict == CONFIRMED and rows["success"].measure.value == 1.0
+    # a rule-based level is measured over its episodes: 1.0 and 1.0, inside 1.000 ± 0.02
+    success = rows["success"]
+    assert (success.verdict, success.measure.value, success.measure.n, success.measure.unit) == (
+        REPRODUCED, 1.0, (2,), "episodes")
+    assert success.measure.boundary == "[0.98, 1.02]"
 
-    # no 3-Lane cell in the store: named, not guessed
-    gone = rows["elsewhere"]
-    assert gone.verdict == NOT_MEASURED and gone.measure is None
+    gone = rows["elsewhere"]  # no 3-Lane cell in the store: named, not guessed
+    assert gone.verdict == NOT_MEASURED and gone.measure is None and gone.holm == NOT_MEASURED
     assert gone.note == "missing in main / 3-Lane: UAMP (3 of 3 cells), rMAPPO (3 of 3 cells)"
 
-    # the table counts the verdicts above by metric (the order of METRICS) and by section (all seven are §4.2)
+    # the table counts the verdicts by metric (the order of METRICS) and by section (all eight are §4.2)
     md = to_markdown(claims_document(list(rows.values()), [], store=store, traffic="calibrated", profile="paper",
                                      cells=(0, 0), command="c"))
-    assert ("By metric: V_avg 1 inconclusive at this power (1 claim); T_travel 1 confirmed, 1 refuted, 1 not "
-            "measured yet (3 claims); J_acc 1 confirmed, 1 refuted (2 claims); R_success 1 confirmed (1 claim).") in md
-    assert "\n3 confirmed, 2 refuted, 1 inconclusive at this power, 1 not measured yet (7 claims).\n" in md
+    assert ("V_avg 1 inconclusive (1 claim); 1 inconclusive (1 claim); T_travel 1 direction confirmed, 1 refuted, 1 not "
+            "measured yet (3 claims);") in md
+    assert "\nRaw: 2 reproduced, 2 direction confirmed, 1 inconclusive, 2 refuted, 1 not measured yet (8 claims)." in md
+
+
+def test_a_level_is_reproduced_inside_the_margin_refuted_outside_and_inconclusive_across_its_end(tmp_path):
+    store = _store(tmp_path / "store")
+    rows = {r.claim.id: r for r in judge([
+        _claim("rmappo-at-0.75", "level", "R_success", ("rmappo",), 0.75),  # every run 0.75: inside 0.75 ± 0.02
+        _claim("rmappo-at-0.9", "level", "R_success", ("rmappo",), 0.9),  # 0.75 < 0.88: outside
+        _claim("ippo-comfort", "level", "J_acc", ("ippo",), 0.2),  # 0.225 in every run: above 0.2 + 5% = 0.21
+        _claim("uamp-speed", "level", "V_avg", ("uamp",), 11.5),  # 11 in every run, inside 11.5 ± 0.575
+    ], store, margins=MARGINS, resamples=2000)}
+    assert rows["rmappo-at-0.75"].verdict == REPRODUCED and rows["rmappo-at-0.75"].measure.unit == "runs"
+    assert rows["rmappo-at-0.9"].verdict == REFUTED
+    assert rows["ippo-comfort"].verdict == REFUTED and rows["ippo-comfort"].measure.boundary == "[0.19, 0.21]"
+    assert rows["uamp-speed"].verdict == REPRODUCED
+
+
+def test_a_non_inferiority_margin_confirms_a_tie_and_a_small_loss_that_superiority_cannot(tmp_path):
+    store = _store(tmp_path / "store")
+    rows = {r.claim.id: r for r in judge([
+        # R_success UAMP 1.0 against IPPO 1.0 in every run: a tie, as the paper's 1.000 vs 1.000
+        _claim("tie", "ordering", "R_success", ("uamp", "ippo"), (1.0, 1.0), test="non_inferiority"),
+        _claim("tie-strict", "ordering", "R_success", ("uamp", "ippo"), (1.0, 1.0)),
+        # J_acc UAMP 0.3 against P-DRL 0.29: 0.01 worse (lower is better), inside 5% of 0.29 = 0.0145
+        _claim("small-loss", "ordering", "J_acc", ("uamp", "pdrl"), "qualitative", test="non_inferiority"),
+        _claim("small-loss-strict", "ordering", "J_acc", ("uamp", "pdrl"), "qualitative"),
+        # R_success rMAPPO 0.75 against UAMP 1.0: 0.25 worse, beyond the 0.02
+        _claim("big-loss", "ordering", "R_success", ("rmappo", "uamp"), "qualitative", test="non_inferiority"),
+    ], store, margins=MARGINS, resamples=2000)}
+    assert rows["tie"].verdict == REPRODUCED and rows["tie"].measure.boundary == "-0.02"
+    assert rows["tie-strict"].verdict == INCONCLUSIVE  # strict superiority can never confirm a tie
+    small = rows["small-loss"]
+    assert small.measure.value == pytest.approx(0.01) and small.measure.boundary == "+0.0145"
+    assert small.verdict == REPRODUCED and rows["small-loss-strict"].verdict == REFUTED
+    assert rows["big-loss"].verdict == REFUTED
+
+
+def test_a_seed_heavy_case_the_pooled_interval_settles_and_the_run_level_one_does_not(tmp_path):
+    # 3 runs of 20 episodes each: two runs 1.0 faster than MVCM on every episode, one 0.5 slower. Over the 60
+    # (seed, episode) pairs the mean +0.5 is far from 0 (the pooled interval excludes it); over runs, a resample
+    # draws run 3 three times with probability 1/27 (-0.5) and twice with 6/27 (0.0): P(<= 0) = 7/27, so the
+    # percentile interval is [-0.5, +1.0] and the test two-sided p = 2 x 7/27
+    mvcm = {0: tuple({"V_avg": 10.0 + 0.01 * k, "T_travel": 30.0, "J_acc": 0.3, "R_success": 1.0} for k in range(20))}
+    uamp = {s: tuple({**ep, "V_avg": ep["V_avg"] + d} for ep in mvcm[0]) for s, d in ((0, 1.0), (1, 1.0), (2, -0.5))}
+    store = _store(tmp_path / "store", {"mvcm": mvcm, "uamp": uamp})
+    (row,) = judge([_claim("faster", "ordering", "V_avg", ("uamp", "mvcm"), "qualitative")], store, resamples=20000)
+    got = row.measure
+    assert got.pooled.pairs == 60 and got.pooled.low > 0  # the pooled figure would call it confirmed
+    assert got.value == pytest.approx(0.5) and (got.low, got.high) == (pytest.approx(-0.5), pytest.approx(1.0))
+    assert got.p == pytest.approx(2 * 7 / 27, abs=0.02) and row.verdict == INCONCLUSIVE and got.n == (3,)
+
+
+def test_holms_step_down_on_a_family_worked_by_hand():
+    from uamp.claims.measure import Measure, Row, adjusted
+    from uamp.stats import holm
+
+    # p = 0.01, 0.04, 0.03, 0.005 (m = 4): sorted 0.005 x 4 = 0.02, 0.01 x 3 = 0.03, 0.03 x 2 = 0.06,
+    # 0.04 x 1 = 0.04, raised to the running maximum 0.06
+    assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    rows = [Row(_claim(f"c{i}", "ordering", "V_avg", ("uamp", "mvcm"), "qualitative"), outcome,
+                Measure(1.0, 0.5, 1.5, "runs", (3,), p, outcome, "0", 0.5, 1.0))
+            for i, (p, outcome) in enumerate(((0.01, REPRODUCED), (0.04, REFUTED), (0.03, DIRECTION),
+                                              (0.005, REFUTED)))]
+    rows.append(Row(_claim("untested", "ordering", "V_avg", ("uamp", "mvcm"), "qualitative"), NOT_MEASURED))
+    got = adjusted(rows)
+    assert [r.holm for r in got] == [REPRODUCED, INCONCLUSIVE, INCONCLUSIVE, REFUTED, NOT_MEASURED]
+    assert [r.verdict for r in got[:4]] == [REPRODUCED, REFUTED, DIRECTION, REFUTED]  # the raw ones stay
+    assert got[1].more is not None and got[0].more is None  # what more runs would buy the inconclusive only
+
+
+def test_what_more_runs_would_buy_from_the_measured_spread():
+    from scipy.stats import norm
+
+    from uamp.claims.measure import Measure, more_runs
+
+    # spread 0.1 over 3 runs, interval [-0.05, 0.15] (width 0.2), 0.05 from its boundary: halving the half-width
+    # 0.1 to 0.05 takes (z 0.1 / 0.05)^2 runs; deciding takes z 0.1 / sqrt(n) < 0.05; family-wise over 10 claims
+    # z is Bonferroni's, Phi^-1(1 - 0.05 / 20)
+    z, z10 = norm.ppf(0.975), norm.ppf(1 - 0.05 / 20)
+    got = more_runs(Measure(0.05, -0.05, 0.15, "runs", (3,), 0.3, REPRODUCED, "0", 0.1, 0.05), family=10)
+    assert (got.halve, got.decide, got.decide_family) == (math.ceil((z * 0.1 / 0.05) ** 2),
+                                                          math.ceil((z * 0.1 / 0.05) ** 2), math.ceil((z10 * 2) ** 2))
+    assert (got.halve, got.decide_family) == (16, 32)
+    # an effect on the boundary is never decided; no spread, nothing to say
+    assert more_runs(Measure(0.0, -0.1, 0.1, "runs", (3,), 1.0, REPRODUCED, "0", 0.1, 0.0), family=10).decide is None
+    assert more_runs(Measure(0.0, 0.0, 0.0, "runs", (3,), 1.0, REPRODUCED, "0", 0.0, 0.0), family=10) is None
+
+
+def test_the_bootstrap_tails_and_tests_by_hand():
+    import numpy as np
+
+    from uamp.stats import band_test, boundary_test, tail
+
+    dist = np.array([-1.0, 0.0, 1.0, 2.0])
+    assert tail(dist, below=0.0) == pytest.approx(3 / 5) and tail(dist, above=0.0) == pytest.approx(4 / 5)
+    assert boundary_test(dist, 0.0) == (1.0, 1)  # 2 x 3/5 capped at 1; the lower tail is the smaller
+    ones = np.ones(9)
+    assert boundary_test(ones, 0.0) == (pytest.approx(0.2), 1) and boundary_test(ones, 2.0) == (pytest.approx(0.2), -1)
+    assert band_test(ones, 0.9, 1.1) == (pytest.approx(0.2), True)  # inside: both tails outside are empty
+    assert band_test(ones, 1.5, 2.0) == (pytest.approx(0.2), False)  # wholly below the band
+    assert band_test(np.array([0.0, 1.0, 2.0, 3.0]), 0.5, 1.5)[0] == 1.0  # straddles: no verdict
+
+
+def test_the_run_level_interval_is_rliables_stratified_bootstrap_of_the_paired_runs():
+    import numpy as np
+    from rliable import library, metrics
+
+    from uamp.stats import paired_distribution, percentile_interval, seeded
+
+    a, b = np.array([1.0, 2.0, 3.0, 5.0]), np.array([0.0, 2.5, 1.0, 1.0])
+    mine = percentile_interval(paired_distribution(lambda x, y: float(np.mean(x - y)), a, b, resamples=2000, seed=3))
+    with seeded(3):  # rliable on the per-run differences, with the same draws
+        _, ci = library.get_interval_estimates({"s": (a - b)[:, None]},
+                                               lambda s: np.array([metrics.aggregate_mean(s)]), reps=2000)
+    assert mine == pytest.approx((ci["s"][0][0], ci["s"][1][0]))
 
 
 def test_a_partial_store_is_measured_on_the_seeds_it_has_and_says_which_cells_are_missing(tmp_path):
     partial = {**EPISODES, "uamp": {s: e for s, e in EPISODES["uamp"].items() if s != 2}}
     rows = judge([_claim("travel", "relative_change", "T_travel", ("uamp", "rmappo"), -34.8)],
                  _store(tmp_path / "store", partial), resamples=1000)
-    # seeds 0 and 1: UAMP 30 + 32 + 31 + 29 = 122, rMAPPO 40 + 42 + 41 + 39 = 162
-    assert rows[0].measure.value == pytest.approx(100 * (122 - 162) / 162) and rows[0].measure.pairs == 4
-    assert rows[0].note == "missing in main / 2-Lane: UAMP (1 of 3 cells)" and rows[0].verdict == CONFIRMED
+    # runs 0 and 1: UAMP 31 and 30, rMAPPO 41 and 40
+    assert rows[0].measure.value == pytest.approx(100 * (61 - 81) / 81) and rows[0].measure.n == (2,)
+    assert rows[0].note == "missing in main / 2-Lane: UAMP (1 of 3 cells)" and rows[0].verdict == DIRECTION
+
+
+def test_one_training_run_gives_no_interval_and_no_verdict(tmp_path):
+    alone = {**EPISODES, "uamp": {0: EPISODES["uamp"][0]}}
+    (row,) = judge([_claim("travel", "relative_change", "T_travel", ("uamp", "rmappo"), -34.8)],
+                   _store(tmp_path / "store", alone), resamples=100)
+    assert row.verdict == INCONCLUSIVE and row.measure.n == (1,) and row.measure.p != row.measure.p  # nan
+    assert row.note.endswith("1 runs: no interval")
 
 
 def test_a_gap_change_compares_the_advantage_in_two_conditions_resampled_apart(tmp_path):
     # 3-Lane: UAMP's trips 4 decision steps shorter than rMAPPO's on episode 0 and 6 on episode 1 of every seed
-    # (its advantage: 5 on average); 2-Lane (EPISODES): 10 shorter on every pair. So the advantage shrinks from 10
-    # to 5, a change of -5, and as every resample of 2-Lane's advantages is exactly 10 and every one of 3-Lane's
-    # lies in [4, 6], the interval lies in [-6, -4]: below 0.
+    # (its advantage per run: 5); 2-Lane (EPISODES): 10 shorter in every run. So the advantage shrinks from 10
+    # to 5 in every resample of either condition's runs: -5
     lane3 = {"rmappo": EPISODES["rmappo"], "uamp": {
         s: tuple({**ep, "T_travel": ep["T_travel"] - d} for ep, d in zip(EPISODES["rmappo"][s], (4.0, 6.0)))
         for s in (0, 1, 2)}}
@@ -172,24 +306,23 @@ def test_a_gap_change_compares_the_advantage_in_two_conditions_resampled_apart(t
 
     def gap(id_: str, paper: str, to: str, metric: str = "T_travel", methods=("uamp", "rmappo")) -> Claim:
         return Claim(id_, id_, "§4.4", "gap_change", paper, study="main", condition="2-Lane", to=to,
-                     metric=metric, methods=methods, profile="paper")
+                     metric=metric, methods=methods, profile="paper", test="superiority")
 
     rows = {r.claim.id: r for r in judge([gap("smaller", "smaller", "3-Lane"), gap("larger", "larger", "3-Lane"),
                                           gap("lag", "smaller", "3-Lane", methods=("rmappo", "uamp")),
                                           gap("speed", "smaller", "3-Lane", metric="V_avg"),
                                           gap("elsewhere", "smaller", "4-Lane")], store, resamples=2000)}
     got = rows["smaller"].measure
-    assert got.value == pytest.approx(-5.0) and got.pairs == 12
-    assert -6.0 - 1e-9 <= got.low < got.value < got.high <= -4.0 + 1e-9
-    assert rows["smaller"].verdict == CONFIRMED and rows["larger"].verdict == REFUTED
+    assert got.value == pytest.approx(-5.0) and got.n == (3, 3) and got.units_text == "3 + 3 runs"
+    assert got.low == pytest.approx(-5.0) and got.high == pytest.approx(-5.0)
+    assert rows["smaller"].verdict == REPRODUCED and rows["larger"].verdict == REFUTED
     assert rows["smaller"].paper_inside is None  # 'smaller' is no number
+    # the pooled figure resamples the 12 pairs of both conditions apart, as the reports do
+    assert got.pooled.pairs == 12 and -6.0 - 1e-9 <= got.pooled.low < got.pooled.high <= -4.0 + 1e-9
     # rMAPPO's advantage over UAMP is -10 and then -5: it grows by 5 (a lag that shrinks is no smaller advantage)
     assert rows["lag"].measure.value == pytest.approx(5.0) and rows["lag"].verdict == REFUTED
-    # V_avg, higher is better: UAMP - rMAPPO is +1 or +3 on 2-Lane's pairs (mean 2, every resample's in [1, 3]) and
-    # 0 on 3-Lane's (UAMP's episodes there are rMAPPO's but for T_travel): the advantage shrinks by 2, within [1, 3]
-    speed = rows["speed"].measure
-    assert speed.value == pytest.approx(-2.0) and -3.0 - 1e-9 <= speed.low < speed.high <= -1.0 + 1e-9
-    assert rows["speed"].verdict == CONFIRMED
+    # V_avg, higher is better: UAMP - rMAPPO is +2 per run on 2-Lane and 0 on 3-Lane: the advantage shrinks by 2
+    assert rows["speed"].measure.value == pytest.approx(-2.0) and rows["speed"].verdict == REPRODUCED
     assert rows["elsewhere"].verdict == NOT_MEASURED
     assert rows["elsewhere"].note == "missing in main / 4-Lane: UAMP (3 of 3 cells), rMAPPO (3 of 3 cells)"
 
@@ -208,13 +341,13 @@ def test_the_two_sample_interval_resamples_each_side_on_its_own():
     # weight 1/16 each), so the interval is [-2, 2]; drawn with the same indices every difference would be 0
     assert two_sample_bootstrap_ci95([1.0, 3.0], [1.0, 3.0], resamples=4000) == (0.0, -2.0, 2.0)
     assert all(v != v for v in two_sample_bootstrap_ci95([], [1.0, 2.0]))
+    from uamp.stats import independent_distribution, percentile_interval
+    import numpy as np
 
-
-def test_the_verdict_rules():
-    assert verdict(-1, -0.3, -0.1) == CONFIRMED and verdict(+1, 0.1, 0.3) == CONFIRMED
-    assert verdict(-1, 0.1, 0.3) == REFUTED and verdict(+1, -0.3, -0.1) == REFUTED
-    assert verdict(-1, -0.3, 0.1) == INCONCLUSIVE and verdict(+1, 0.0, 0.2) == INCONCLUSIVE
-    assert verdict(+1, float("nan"), float("nan")) == INCONCLUSIVE
+    # rliable's independent bootstrap, the same: [1, 3] against itself spans [-2, 2]
+    dist = independent_distribution(lambda x, y: float(np.mean(x) - np.mean(y)), np.array([1.0, 3.0]),
+                                    np.array([1.0, 3.0]), resamples=4000)
+    assert percentile_interval(dist) == (-2.0, 2.0)
 
 
 def test_the_claims_file_names_existing_studies_conditions_methods_and_metrics():
@@ -330,19 +463,24 @@ def test_the_command_writes_the_table_and_its_json_with_store_profile_and_comman
     assert "## What the paper itself gets inconsistent" in md
     rows = {c["id"]: c for c in data["claims"]}
     assert len(rows) == len(load_claims().claims) and data["profile"] == "paper"
-    assert rows["rl-2lane-ttravel-rmappo"]["verdict"] == CONFIRMED  # the synthetic 2-Lane cells above
-    assert rows["rl-3lane-ttravel-rmappo"]["verdict"] == NOT_MEASURED and rows["rl-vavg-comparable"]["verdict"] == NOT_TESTED
+    assert rows["rl-2lane-ttravel-rmappo"]["verdict"] == DIRECTION  # the synthetic 2-Lane cells above
+    assert rows["rl-2lane-ttravel-rmappo"]["verdict_holm"] == DIRECTION
+    assert rows["rl-3lane-ttravel-rmappo"]["verdict"] == NOT_MEASURED
+    assert rows["abl-efficiency-preserved"]["verdict"] == NOT_TESTED
+    assert data["counts"]["raw"][DIRECTION] >= 1 and sum(data["counts"]["holm"].values()) == len(rows)
     claim_lines = [line for line in md.splitlines() if line.startswith("| `") and line.count("`") >= 2]
     rows_md = [line for line in claim_lines if line.split("`")[1] in rows]
-    assert len(rows_md) == len(rows) and all(line.count("|") == 11 for line in rows_md)  # 10 cells, no stray pipe
+    assert len(rows_md) == len(rows) and all(line.count("|") == 15 for line in rows_md)  # 14 cells, no stray pipe
     line = next(line for line in md.splitlines() if line.startswith("| `rl-2lane-ttravel-rmappo`"))
-    assert "| -34.8% | -24.8% [" in line and "| **confirmed** | no | 6 |" in line
-    assert "confirmed" in result.output and str(out) in result.output
+    assert "| superiority vs 0 | -34.8% | -24.8% [" in line and "| 3 runs |" in line
+    assert "| **direction confirmed** | **direction confirmed** | no | -24.8% [" in line and "(6 pairs)" in line
+    assert "direction confirmed" in result.output and str(out) in result.output
 
 
 @pytest.mark.parametrize("case", ["no store", "unknown study", "unknown condition", "unknown traffic", "json is a folder",
                                   "gap to itself", "gap without a direction", "gap with a list", "ordering with a to",
-                                  "untested with a to"])
+                                  "untested with a to", "negative margin", "level without a margin",
+                                  "gap as non-inferiority", "previous not json"])
 def test_bad_input_is_one_line_naming_it_and_writes_nothing(tmp_path, case):
     store = _store(tmp_path / "store")
     out = tmp_path / "claims.md"
@@ -357,8 +495,25 @@ def test_bad_input_is_one_line_naming_it_and_writes_nothing(tmp_path, case):
                 "gap without a direction": "invalid claims[0].paper='shrinks': smaller or larger",
                 "gap with a list": "invalid claims[0].paper=[1, 2]: smaller or larger",
                 "ordering with a to": "claims[0].to: only a gap_change compares two conditions",
-                "untested with a to": "claims[0].to: only a gap_change compares two conditions"}[case]
-    if case.startswith("gap") or case.endswith("with a to"):
+                "untested with a to": "claims[0].to: only a gap_change compares two conditions",
+                "negative margin": "invalid margins.V_avg={'abs': -1}: {abs: x} or {rel: x}, a number x >= 0",
+                "level without a margin": "claims[0].test: equivalence needs a margin of V_avg in margins",
+                "gap as non-inferiority": "invalid claims[0].test='non_inferiority': for a gap_change: superiority",
+                "previous not json": "invalid --previous="}[case]
+    if case in ("negative margin", "level without a margin", "gap as non-inferiority"):
+        data = {"claims": [claim]}
+        if case == "negative margin":
+            data["margins"] = {"V_avg": {"abs": -1}}
+        elif case == "level without a margin":
+            claim.update({"kind": "level", "methods": ["mvcm"], "paper": 11.0})
+        else:
+            claim.update({"kind": "gap_change", "to": "3-Lane", "paper": "smaller", "test": "non_inferiority"})
+        (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data))
+        args += ["--claims", str(tmp_path / "bad.yaml")]
+    elif case == "previous not json":
+        (tmp_path / "old.json").write_text("not json")
+        args += ["--previous", str(tmp_path / "old.json")]
+    elif case.startswith("gap") or case.endswith("with a to"):
         claim.update({"to": "2-Lane" if case == "gap to itself" else "3-Lane"})
         if case.startswith("gap"):
             claim.update({"kind": "gap_change", "paper": {"gap to itself": "smaller", "gap with a list": [1, 2]}.get(

@@ -35,7 +35,7 @@ LAZY_IMPORTS_ALLOWED: dict[str, set[str]] = {
     "uamp.experiments.workers": {"ctypes"},
     "uamp.render": {"matplotlib", "matplotlib.lines", "matplotlib.pyplot", "matplotlib.animation"},
     "uamp.report": {"matplotlib", "matplotlib.pyplot"},
-    "uamp.stats": {"rliable", "matplotlib", "matplotlib.pyplot"},  # rliable takes seconds to import
+    "uamp.stats": {"rliable", "matplotlib", "matplotlib.pyplot", "statsmodels.stats.multitest"},  # seconds to import
     "uamp.sim.session": {"libsumo", "sumolib.miscutils", "traci.connection"},
     "uamp.sumo_install": {"sumo"},
 }

@@ -19,6 +19,8 @@ from uamp.metrics import mean_ci95
 from uamp.report import figure_text, write_report
 
 UNITS = {"V_avg": "[m/s]", "T_travel": "[decision steps]", "J_acc": "[m/s²]", "R_success": "[share]"}
+PAPER_UNITS = {"V_avg": "[m/s]", "T_travel": "[time steps]", "J_acc": "[m/s²]", "R_success": "[share of episodes]"}
+"""the paper's units (its §4.1): time steps of a length it never states, a share of episodes"""
 """docs/design.md, "Definitions": the unit of each metric (T_travel counts decisions)"""
 
 
@@ -287,7 +289,12 @@ def test_every_table_header_naming_a_metric_gives_its_unit(tmp_path):
         headers = [h for header, _ in _md_tables(md) for h in header]
         named = [(h, m) for h in headers for m in UNITS if m in h]
         assert len(named) >= 8  # ours and the paper's
-        assert [h for h, m in named if UNITS[m] not in h] == []
+        # the paper's table in its units (its T_travel counts time steps, its R_success episodes), ours in ours
+        paper = [h for header, _ in _md_tables(md) if any("time steps" in h or "share of episodes" in h
+                                                          for h in header) for h in header]
+        assert paper and all("decision steps" not in h for h in paper)
+        assert [h for h, m in named if UNITS[m] not in h and PAPER_UNITS.get(m, "?") not in h] == []
+        assert any(f"T_travel {UNITS['T_travel']}" in h for h in headers)
 
 
 def _latex_tables(tex: str) -> list[tuple[list[str], list[list[str]]]]:

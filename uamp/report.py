@@ -65,6 +65,10 @@ UNITS = {"V_avg": "m/s", "T_travel": "decision steps", "J_acc": "m/s²", "R_succ
 """docs/design.md, "Definitions": T_travel counts decisions of 1 s, R_success is a share of AV trips,
 Return sums the env's rewards (dimensionless) over a trip"""
 HEADERS = {m: f"{m} [{UNITS[m]}] {'↑' if up else '↓'}" for m, up in HIGHER_IS_BETTER.items()}
+PAPER_UNITS = {"V_avg": "m/s", "T_travel": "time steps", "J_acc": "m/s²", "R_success": "share of episodes"}
+"""the paper's units of its tables' columns (its §4.1, "Evaluation Metrics"): its T_travel counts time steps of a
+length it never states, and its R_success is the share of episodes, not of trips, without a collision"""
+PAPER_HEADERS = {m: f"{m} [{unit}] {'↑' if HIGHER_IS_BETTER[m] else '↓'}" for m, unit in PAPER_UNITS.items()}
 FORMATS = {"V_avg": "{:.3f}", "T_travel": "{:.2f}", "J_acc": "{:.3f}", "R_success": "{:.3f}", "Return": "{:.2f}"}
 METRIC_RANGE = {"V_avg": (0.0, math.inf), "T_travel": (0.0, math.inf), "J_acc": (0.0, math.inf),
                 "R_success": (0.0, 1.0), "Return": (-math.inf, math.inf)}
@@ -218,20 +222,25 @@ Pair = tuple[dict[str, float], dict[str, float]]
 """one held-out episode's metrics under two methods (the same traffic)"""
 
 
-def paired_episodes(a: Entry, b: Entry) -> list[Pair]:
-    """The held-out episodes ``a`` and ``b`` both played, as (a's metrics, b's metrics), ordered by
-    training seed, then (eval seed, episode).
+def paired_runs(a: Entry, b: Entry) -> list[list[Pair]]:
+    """The held-out episodes ``a`` and ``b`` both played, as (a's metrics, b's metrics), one list per
+    meeting of their cells, ordered by training seed, then (eval seed, episode) within each.
 
     Two learned methods meet seed by seed (a's seed s against b's seed s, the seeds both have); a
     rule-based method has one cell, which meets every seed of the other (two rule-based methods:
-    their one cell each)."""
+    their one cell each, one meeting)."""
     if a.learned and b.learned:
         cells = [(a.episodes[s], b.episodes[s]) for s in sorted(a.episodes.keys() & b.episodes.keys())]
     elif b.learned:
         cells = [(a_eps, b.episodes[s]) for a_eps in list(a.episodes.values())[:1] for s in sorted(b.episodes)]
     else:
         cells = [(a.episodes[s], b_eps) for b_eps in list(b.episodes.values())[:1] for s in sorted(a.episodes)]
-    return [(mine[k], theirs[k]) for mine, theirs in cells for k in sorted(mine.keys() & theirs.keys())]
+    return [[(mine[k], theirs[k]) for k in sorted(mine.keys() & theirs.keys())] for mine, theirs in cells]
+
+
+def paired_episodes(a: Entry, b: Entry) -> list[Pair]:
+    """:func:`paired_runs`' pairs in one list: every held-out episode both played, seed by seed."""
+    return [pair for run in paired_runs(a, b) for pair in run]
 
 
 def paired_differences(study: Study, table: Mapping[tuple[str, str], Entry], base: str = PAIRED_BASE, *,
@@ -400,7 +409,7 @@ def _rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[st
 def _paper_rows(study: Study) -> tuple[list[str], list[list[str]]] | None:
     labels = [label for label, _, _ in study.conditions]
     if study.paper_table == "main":
-        header = ["Method"] + [f"{label}: {HEADERS[m]}" for label in labels for m in METRICS]
+        header = ["Method"] + [f"{label}: {PAPER_HEADERS[m]}" for label in labels for m in METRICS]
         rows = [[paper_name(method, study)] + [FORMATS[m].format(PAPER_MAIN[method][label][i])
                                                if label in PAPER_MAIN[method] else "–"
                                                for label in labels for i, m in enumerate(METRICS)]
@@ -409,7 +418,7 @@ def _paper_rows(study: Study) -> tuple[list[str], list[list[str]]] | None:
     if study.paper_table in PAPER_TRAVEL_JACC:
         data = PAPER_TRAVEL_JACC[study.paper_table]
         methods = ("mvcm", "rmappo", "uamp")
-        header = ["Condition"] + [f"{HEADERS[metric]}: {paper_name(m, study)}" for metric in ("T_travel", "J_acc")
+        header = ["Condition"] + [f"{PAPER_HEADERS[metric]}: {paper_name(m, study)}" for metric in ("T_travel", "J_acc")
                                   for m in methods]
         rows = [[label] + [f"{data[label][m][0]:.3f}" for m in methods] + [f"{data[label][m][1]:.3f}" for m in methods]
                 for label in data]

@@ -228,6 +228,71 @@ def study_improvements(conditions: Sequence[str], methods: Sequence[str], table:
     return out
 
 
+# -- tests of claims: bootstrap distributions over runs, p-values, Holm's step-down -------------------------------
+def paired_distribution(statistic: Any, *units: np.ndarray, resamples: int = RUN_RESAMPLES, seed: int = RUN_SEED
+                        ) -> np.ndarray:
+    """``statistic(*units)`` over ``resamples`` of rliable's stratified bootstrap of the units (one task): every
+    resample draws one set of unit indices for all of ``units`` (equal lengths), so unit i of each stays together,
+    as a training run's seed pairs A's run with B's."""
+    from rliable import library  # seconds to import: only when used
+
+    cols = [np.asarray(u, dtype=float).reshape(-1, 1) for u in units]
+    with seeded(seed):
+        dist = library.StratifiedBootstrap(*cols).apply(
+            lambda *xs: np.array([statistic(*(x[:, 0] for x in xs))]), reps=resamples)
+    return np.asarray(dist, dtype=float).ravel()
+
+
+def independent_distribution(statistic: Any, x: np.ndarray, y: np.ndarray, *, resamples: int = RUN_RESAMPLES,
+                             seed: int = RUN_SEED) -> np.ndarray:
+    """``statistic(x, y)`` over ``resamples`` of rliable's independent stratified bootstrap: x's and y's units
+    (of any lengths) resampled apart, as two conditions' runs are different traffic."""
+    from rliable import library  # seconds to import: only when used
+
+    cols = [np.asarray(u, dtype=float).reshape(-1, 1) for u in (x, y)]
+    with seeded(seed):
+        dist = library.StratifiedIndependentBootstrap(*cols).apply(
+            lambda a, b: np.array([statistic(a[:, 0], b[:, 0])]), reps=resamples)
+    return np.asarray(dist, dtype=float).ravel()
+
+
+def percentile_interval(dist: np.ndarray) -> tuple[float, float]:
+    """The percentile 95 % interval of a bootstrap distribution."""
+    low, high = np.percentile(dist, [100 * (1 - CONFIDENCE) / 2, 100 * (1 + CONFIDENCE) / 2])
+    return float(low), float(high)
+
+
+def tail(dist: np.ndarray, below: float | None = None, above: float | None = None) -> float:
+    """The bootstrap's one-sided p-value (count + 1) / (resamples + 1) of the resamples at or below ``below``
+    (or at or above ``above``): never 0, as a finite bootstrap cannot rule a tail out."""
+    hits = np.sum(dist <= below) if below is not None else np.sum(dist >= above)
+    return float((hits + 1) / (len(dist) + 1))
+
+
+def boundary_test(dist: np.ndarray, boundary: float) -> tuple[float, int]:
+    """(p, side) of the two-sided test of the statistic against ``boundary``: p = 2 x the smaller tail (at most
+    1), side +1 when the distribution lies above the boundary (its lower tail is the smaller), -1 below."""
+    low, high = tail(dist, below=boundary), tail(dist, above=boundary)
+    return min(1.0, 2 * min(low, high)), (1 if low < high else -1)
+
+
+def band_test(dist: np.ndarray, low: float, high: float) -> tuple[float, bool]:
+    """(p, inside) of the equivalence test of the statistic against the band [low, high]: inside, p = 2 x the
+    larger of the tails outside the band (both one-sided tests of TOST at 2.5 %); outside, p = 2 x the smaller of
+    the tails towards the band (the statistic clearly above ``high`` or below ``low``); the smaller p of the two."""
+    p_in = min(1.0, 2 * max(tail(dist, below=low), tail(dist, above=high)))
+    p_out = min(1.0, 2 * min(tail(dist, below=high), tail(dist, above=low)))
+    return (p_in, True) if p_in <= p_out else (p_out, False)
+
+
+def holm(pvalues: Sequence[float]) -> np.ndarray:
+    """Holm–Bonferroni's step-down adjusted p-values of a family (statsmodels' ``multipletests``), in its order."""
+    from statsmodels.stats.multitest import multipletests  # a second to import: only when used
+
+    p = np.asarray(pvalues, dtype=float)
+    return multipletests(p, alpha=1 - CONFIDENCE, method="holm")[1] if len(p) else p
+
+
 # -- the report's tables and figure ------------------------------------------------------------------------------
 def _interval(fmt: str, value: float, low: float, high: float) -> str:
     if math.isnan(value):

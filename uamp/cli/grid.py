@@ -22,7 +22,7 @@ from rich.progress import Progress, TextColumn
 from rich.table import Table
 
 from uamp.algos.registry import PAPER_NAMES, check_method, make_policy
-from uamp.claims import VERDICTS, ClaimsSettings, write_claims
+from uamp.claims import ClaimsSettings, write_claims
 from uamp.cli.common import JsonOpt, cell_progress, console, err_console, exit_if_failed, one_line_errors, save_json
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ConfigError, ScenarioConfig, build_env_config, check_seed, is_integer
@@ -333,16 +333,19 @@ def claims_cmd(
              "docs/results/freeflow/claims.md)")] = None,
     claims: Annotated[Optional[Path], typer.Option(
         help="a claims file of the form of uamp/experiments/claims.yaml (default that file)")] = None,
+    previous: Annotated[Optional[Path], typer.Option(
+        help="an earlier claims.json: the table ends with how its verdicts moved")] = None,
 ) -> None:
     """Measure the paper's claims on the results store: one row per claim (the paper's number, ours with
-    a 95% interval, the verdict) and what the paper's own tables contradict."""
+    a 95% interval over training runs, the test's raw and Holm-adjusted verdicts) and what the paper's own
+    tables contradict."""
     c = where.build(ClaimsSettings)
     target = out or Path("docs") / "results" / ("claims.md" if c.traffic == "calibrated" else f"{c.traffic}/claims.md")
-    data = write_claims(c.store, target, claims_path=claims, traffic=c.traffic, profile=c.profile)
-    counts = {v: sum(row["verdict"] == v for row in data["claims"]) for v in VERDICTS}
-    console.print(", ".join(f"{n} {v}" for v, n in counts.items()) + f" ({len(data['claims'])} claims, "
-                  f"{len(data['inconsistencies'])} checks of the paper against itself): {target} and "
-                  f"{target.with_suffix('.json')}")
+    data = write_claims(c.store, target, claims_path=claims, traffic=c.traffic, profile=c.profile, previous=previous)
+    for kind, title in (("raw", "raw"), ("holm", "Holm")):
+        console.print(f"{title}: " + ", ".join(f"{n} {v}" for v, n in data["counts"][kind].items() if n))
+    console.print(f"({len(data['claims'])} claims, {len(data['inconsistencies'])} checks of the paper against "
+                  f"itself): {target} and {target.with_suffix('.json')}")
 
 
 def render_cmd(

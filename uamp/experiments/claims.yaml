@@ -1,5 +1,5 @@
 # Every quantitative claim of the paper's results section (§4.2-§4.4), as data: `uamp claims` measures
-# each on a results store and writes docs/results/claims.md (uamp/claims.py; docs/design.md, "Claims").
+# each on a results store and writes docs/results/claims.md (uamp/claims/; docs/design.md, "Claims table").
 #
 # profile            the budget profile of the cells the claims are measured on (a claim may name its own)
 # claims[]:
@@ -21,6 +21,12 @@
 #   to               a gap_change's second condition (a label of the same study)
 #   metric           V_avg, T_travel, J_acc or R_success
 #   methods          [A, B] (level: [A]): rows of the study
+#   test             superiority (the default of a percentage, an ordering, a gap change): the effect on the
+#                    paper's side of 0; non_inferiority (an ordering: the paper's ties and its "not lower",
+#                    "without sacrificing", "comparable"): A not worse than B by more than the metric's margin;
+#                    equivalence (always, for a level): our value within the margin of the paper's
+# margins            metric -> {abs: x} (in the metric's units) or {rel: x} (a share of B's mean, or of the
+#                    paper's level): the largest difference a non-inferiority or equivalence test allows
 # inconsistencies[]: what the paper's text and tables say against each other, worked out by hand from
 #   Tables 1-3 (T1, T2, T3 below): id, what, where, arithmetic, finding, verdict (consistent: the
 #   printed number follows from the table; rounding: within one unit of its last digit; inconsistent;
@@ -28,6 +34,14 @@
 #   `claim` where it checks the printed number of a claim above.
 
 profile: paper
+
+# What a tie, a "not lower" and a level allow: 2 points of success, 5% of time, speed or acceleration cost;
+# smaller than any effect the paper claims (its smallest: UAMP's 2.0% more success than P-DRL).
+margins:
+  V_avg: {rel: 0.05}
+  T_travel: {rel: 0.05}
+  J_acc: {rel: 0.05}
+  R_success: {abs: 0.02}
 
 claims:
   # -- §4.2, "Comparison with Rule-Based Method" -------------------------------------------------
@@ -58,22 +72,22 @@ claims:
   - {id: rule-4lane-jacc-mvcm, kind: ordering, study: main, condition: 4-Lane, metric: J_acc, methods: [uamp, mvcm],
      paper: [0.567, 0.617], where: "§4.2 rule-based; Table 1",
      text: "MVCM has noticeably higher acceleration fluctuations than UAMP (4-Lane)"}
-  - {id: rule-2lane-success-uamp-mvcm, kind: ordering, study: main, condition: 2-Lane, metric: R_success,
+  - {id: rule-2lane-success-uamp-mvcm, kind: ordering, test: non_inferiority, study: main, condition: 2-Lane, metric: R_success,
      methods: [uamp, mvcm], paper: [1.000, 1.000], where: "§4.2 rule-based; Table 1",
      text: "UAMP's uncertainty-aware values bring improved safety over MVCM (2-Lane)"}
-  - {id: rule-3lane-success-uamp-mvcm, kind: ordering, study: main, condition: 3-Lane, metric: R_success,
+  - {id: rule-3lane-success-uamp-mvcm, kind: ordering, test: non_inferiority, study: main, condition: 3-Lane, metric: R_success,
      methods: [uamp, mvcm], paper: [1.000, 1.000], where: "§4.2 rule-based; Table 1",
      text: "UAMP's uncertainty-aware values bring improved safety over MVCM (3-Lane)"}
-  - {id: rule-4lane-success-uamp-mvcm, kind: ordering, study: main, condition: 4-Lane, metric: R_success,
+  - {id: rule-4lane-success-uamp-mvcm, kind: ordering, test: non_inferiority, study: main, condition: 4-Lane, metric: R_success,
      methods: [uamp, mvcm], paper: [1.000, 1.000], where: "§4.2 rule-based; Table 1",
      text: "UAMP's uncertainty-aware values bring improved safety over MVCM (4-Lane)"}
-  - {id: rule-2lane-ttravel-mvcm, kind: ordering, study: main, condition: 2-Lane, metric: T_travel,
+  - {id: rule-2lane-ttravel-mvcm, kind: ordering, test: non_inferiority, study: main, condition: 2-Lane, metric: T_travel,
      methods: [uamp, mvcm], paper: [38.400, 38.400], where: "§4.2 rule-based; Table 1",
      text: "UAMP does not sacrifice efficiency to MVCM: its trips are shorter (2-Lane)"}
-  - {id: rule-3lane-ttravel-mvcm, kind: ordering, study: main, condition: 3-Lane, metric: T_travel,
+  - {id: rule-3lane-ttravel-mvcm, kind: ordering, test: non_inferiority, study: main, condition: 3-Lane, metric: T_travel,
      methods: [uamp, mvcm], paper: [31.600, 34.700], where: "§4.2 rule-based; Table 1",
      text: "UAMP does not sacrifice efficiency to MVCM: its trips are shorter (3-Lane)"}
-  - {id: rule-4lane-ttravel-mvcm, kind: ordering, study: main, condition: 4-Lane, metric: T_travel,
+  - {id: rule-4lane-ttravel-mvcm, kind: ordering, test: non_inferiority, study: main, condition: 4-Lane, metric: T_travel,
      methods: [uamp, mvcm], paper: [21.300, 25.500], where: "§4.2 rule-based; Table 1",
      text: "UAMP does not sacrifice efficiency to MVCM: its trips are shorter (4-Lane)"}
 
@@ -102,10 +116,10 @@ claims:
   - {id: rl-4lane-ttravel-ippo, kind: ordering, study: main, condition: 4-Lane, metric: T_travel,
      methods: [uamp, ippo], paper: [21.300, 23.500], where: "§4.2 RL-based; Table 1",
      text: "RL-based methods take substantially longer to reach the destination (IPPO, 4-Lane)"}
-  - {id: rl-2lane-success-rmappo, kind: ordering, study: main, condition: 2-Lane, metric: R_success,
+  - {id: rl-2lane-success-rmappo, kind: ordering, test: non_inferiority, study: main, condition: 2-Lane, metric: R_success,
      methods: [uamp, rmappo], paper: [1.000, 0.850], where: "§4.2 RL-based; Table 1",
      text: "UAMP shortens rMAPPO's trips at no loss of success: its success rate is not lower (2-Lane)"}
-  - {id: rl-3lane-success-rmappo, kind: ordering, study: main, condition: 3-Lane, metric: R_success,
+  - {id: rl-3lane-success-rmappo, kind: ordering, test: non_inferiority, study: main, condition: 3-Lane, metric: R_success,
      methods: [uamp, rmappo], paper: [1.000, 0.910], where: "§4.2 RL-based; Table 1",
      text: "UAMP shortens rMAPPO's trips at no loss of success: its success rate is not lower (3-Lane)"}
   - {id: rl-3lane-jacc-ippo, kind: ordering, study: main, condition: 3-Lane, metric: J_acc,
@@ -120,10 +134,56 @@ claims:
   - {id: rl-4lane-jacc-rmappo, kind: ordering, study: main, condition: 4-Lane, metric: J_acc,
      methods: [uamp, rmappo], paper: [0.567, 0.855], where: "§4.2 RL-based; Table 1",
      text: "In ride comfort UAMP demonstrates consistent improvements over rMAPPO (4-Lane)"}
-  - {id: rl-vavg-comparable, kind: untested, paper: qualitative, where: "§4.2 RL-based and prediction-based; Table 1",
-     text: "UAMP maintains comparable or higher average speed across all configurations",
-     reason: "'comparable' names no margin, so no interval can refute it; the paired V_avg differences from UAMP
-       are in the main study's report"}
+  # "UAMP maintains comparable or higher average speed across all configurations": against each learned
+  # baseline in each configuration, not slower by more than the V_avg margin
+  - {id: rl-vavg-comparable-2lane-rmappo, kind: ordering, test: non_inferiority, study: main, condition: 2-Lane,
+     metric: V_avg, methods: [uamp, rmappo], paper: [15.242, 7.993],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than rMAPPO (2-Lane)"}
+  - {id: rl-vavg-comparable-2lane-ippo, kind: ordering, test: non_inferiority, study: main, condition: 2-Lane,
+     metric: V_avg, methods: [uamp, ippo], paper: [15.242, 14.514],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than IPPO (2-Lane)"}
+  - {id: rl-vavg-comparable-2lane-pdrl, kind: ordering, test: non_inferiority, study: main, condition: 2-Lane,
+     metric: V_avg, methods: [uamp, pdrl], paper: [15.242, 11.894],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than P-DRL (2-Lane)"}
+  - {id: rl-vavg-comparable-2lane-mappo-pis, kind: ordering, test: non_inferiority, study: main, condition: 2-Lane,
+     metric: V_avg, methods: [uamp, mappo-pis], paper: [15.242, 11.840],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than MAPPO-PIS (2-Lane)"}
+  - {id: rl-vavg-comparable-3lane-rmappo, kind: ordering, test: non_inferiority, study: main, condition: 3-Lane,
+     metric: V_avg, methods: [uamp, rmappo], paper: [17.472, 15.135],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than rMAPPO (3-Lane)"}
+  - {id: rl-vavg-comparable-3lane-ippo, kind: ordering, test: non_inferiority, study: main, condition: 3-Lane,
+     metric: V_avg, methods: [uamp, ippo], paper: [17.472, 13.373],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than IPPO (3-Lane)"}
+  - {id: rl-vavg-comparable-3lane-pdrl, kind: ordering, test: non_inferiority, study: main, condition: 3-Lane,
+     metric: V_avg, methods: [uamp, pdrl], paper: [17.472, 14.505],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than P-DRL (3-Lane)"}
+  - {id: rl-vavg-comparable-3lane-mappo-pis, kind: ordering, test: non_inferiority, study: main, condition: 3-Lane,
+     metric: V_avg, methods: [uamp, mappo-pis], paper: [17.472, 12.301],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than MAPPO-PIS (3-Lane)"}
+  - {id: rl-vavg-comparable-4lane-rmappo, kind: ordering, test: non_inferiority, study: main, condition: 4-Lane,
+     metric: V_avg, methods: [uamp, rmappo], paper: [20.286, 21.443],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than rMAPPO (4-Lane)"}
+  - {id: rl-vavg-comparable-4lane-ippo, kind: ordering, test: non_inferiority, study: main, condition: 4-Lane,
+     metric: V_avg, methods: [uamp, ippo], paper: [20.286, 22.579],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than IPPO (4-Lane)"}
+  - {id: rl-vavg-comparable-4lane-pdrl, kind: ordering, test: non_inferiority, study: main, condition: 4-Lane,
+     metric: V_avg, methods: [uamp, pdrl], paper: [20.286, 18.955],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than P-DRL (4-Lane)"}
+  - {id: rl-vavg-comparable-4lane-mappo-pis, kind: ordering, test: non_inferiority, study: main, condition: 4-Lane,
+     metric: V_avg, methods: [uamp, mappo-pis], paper: [20.286, 20.623],
+     where: "§4.2 RL-based and prediction-based; Table 1",
+     text: "UAMP maintains comparable or higher average speed than MAPPO-PIS (4-Lane)"}
 
   # -- §4.2, "Comparison with Deterministic Prediction-Based RL Methods" ---------------------------
   - {id: pred-2lane-success-pdrl, kind: relative_change, study: main, condition: 2-Lane, metric: R_success,
@@ -141,7 +201,7 @@ claims:
   - {id: pred-3lane-success-mappo-pis, kind: ordering, study: main, condition: 3-Lane, metric: R_success,
      methods: [uamp, mappo-pis], paper: [1.000, 0.960], where: "§4.2 prediction-based; Table 1",
      text: "UAMP consistently achieves higher success rates than MAPPO-PIS (3-Lane)"}
-  - {id: pred-4lane-success-mappo-pis, kind: ordering, study: main, condition: 4-Lane, metric: R_success,
+  - {id: pred-4lane-success-mappo-pis, kind: ordering, test: non_inferiority, study: main, condition: 4-Lane, metric: R_success,
      methods: [uamp, mappo-pis], paper: [1.000, 1.000], where: "§4.2 prediction-based; Table 1",
      text: "UAMP consistently achieves higher success rates than MAPPO-PIS (4-Lane)"}
   - {id: pred-2lane-jacc-pdrl, kind: relative_change, study: main, condition: 2-Lane, metric: J_acc,
@@ -466,7 +526,7 @@ inconsistencies:
      what: "\"UAMP adapts its decisions ..., enabling smoother interactions and improved safety\" (against MVCM)",
      arithmetic: "T1 R_success, MVCM and UAMP: 1.000 and 1.000 in 2-, 3- and 4-Lane",
      finding: "no safety gain over MVCM is shown: both succeed on every trip", verdict: inconsistent}
-  - {id: vavg-comparable-4lane, claim: rl-vavg-comparable, where: "§4.2 RL-based and prediction-based; T1 4-Lane V_avg",
+  - {id: vavg-comparable-4lane, claim: rl-vavg-comparable-4lane-ippo, where: "§4.2 RL-based and prediction-based; T1 4-Lane V_avg",
      what: "\"UAMP maintains comparable or higher average speed across all configurations\"",
      arithmetic: "T1 4-Lane V_avg: UAMP 20.286; IPPO 22.579: (20.286 - 22.579) / 22.579 = -10.16%; rMAPPO 21.443:
        -5.40%; MAPPO-PIS 20.623: -1.63%; MVCM 20.529: -1.18%; P-DRL 18.955: +7.02%",
