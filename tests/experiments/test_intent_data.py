@@ -4,9 +4,12 @@ majority class on held-out traffic, and the ``intent`` commands."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
+from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 import pytest
@@ -98,6 +101,129 @@ def test_ece_pools_samples_of_a_bin_and_puts_confidence_one_in_the_last_bin():
 def test_normalized_entropy_spans_zero_to_one():
     h = I.normalized_entropy(np.array([[0.2] * 5, [1, 0, 0, 0, 0], [0] * 5, [0.5, 0.5, 0, 0, 0]]))
     np.testing.assert_allclose(h, [1.0, 0.0, 0.0, math.log(2) / math.log(5)])
+
+
+# -- lane changes by lead time ------------------------------------------------------------------
+@dataclass(frozen=True)
+class Track:
+    """One ego's one HDV in a scripted dataset: the decisions it holds a slot at, and what happens there."""
+
+    ego: int
+    slot: int
+    vehicle: int
+    style: str
+    steps: Sequence[int]
+    """decisions at which it is in the slot, ascending"""
+    moving: tuple[int, ...] = ()
+    """decisions at which it moves sideways (right, 0.8 m/s)"""
+    blinker: tuple[int, ...] = ()
+    called: tuple[int, ...] = ()
+    """decisions at which the predictor says lane change (P(left) + P(right) = 0.8)"""
+    label: tuple[int, ...] = ()
+    """decisions whose label is a lane change (right)"""
+
+
+LATERAL_DIM = 10  # INTENT_FEATURES and the LATERAL_INTENT_FEATURES dlat, vlat, blinker
+VLAT, BLINKER = 8, 9
+
+
+def scripted(tracks: list[Track], decision_interval_s: float = 1.0) -> tuple[I.IntentDataset, np.ndarray]:
+    """A dataset of one episode with ``tracks`` (two slots per ego; each ego decides at every step up to
+    its tracks' last), and the predictions ``[N, K, A]`` that call lane changes where the tracks say."""
+    last = {e: max(t.steps[-1] for t in tracks if t.ego == e) for e in {t.ego for t in tracks}}
+    row_of = {(e, s): i for i, (e, s) in enumerate((e, s) for e in sorted(last) for s in range(last[e] + 1))}
+    n, k = len(row_of), 2
+    features = np.zeros((n, k, LATERAL_DIM), np.float32)
+    tids, labels, styles = np.full((n, k), -1, np.int32), np.full((n, k), -1, np.int8), np.full((n, k), -1, np.int8)
+    probs = np.zeros((n, k, 5), np.float32)
+    probs[..., 0] = 1.0
+    for t in tracks:
+        for s in t.steps:
+            r = row_of[(t.ego, s)]
+            tids[r, t.slot], styles[r, t.slot] = t.vehicle, I.STYLE_CODE[t.style]
+            labels[r, t.slot] = 4 if s in t.label else 0
+            features[r, t.slot, VLAT] = -0.8 if s in t.moving else 0.0
+            features[r, t.slot, BLINKER] = -1.0 if s in t.blinker else 0.0
+            if s in t.called:
+                probs[r, t.slot] = [0.2, 0.0, 0.0, 0.4, 0.4]
+    hdv = tids >= 0
+    keys = sorted(row_of, key=row_of.get)
+    ds = I.IntentDataset(features=features, adjacency=np.zeros((n, k, k), bool), hdv_mask=hdv, track_ids=tids,
+                         labels=labels, styles=styles, dist_m=np.where(hdv, 10.0, np.inf).astype(np.float32),
+                         episode=np.zeros(n, np.int32), ego=np.array([e for e, _ in keys], np.int32),
+                         step=np.array([s for _, s in keys], np.int32),
+                         meta={"format": I.DATA_FORMAT, "version": I.DATA_VERSION, "style_mix": [0.2, 0.6, 0.2],
+                               "env_config": {"decision_interval_s": decision_interval_s}})
+    return ds, probs
+
+
+# Motion starts (first decision moving sideways after a still one): A at 4, B at 2, C at 1; D is under
+# way from its track's first decision (start unseen). Each label is one decision after the start.
+MANOEUVRES = [
+    Track(ego=0, slot=0, vehicle=5, style="normal", steps=range(0, 8), moving=(4, 5, 6, 7), blinker=(3, 4, 5, 6, 7),
+          called=(0, 3, 5), label=(5,)),
+    Track(ego=0, slot=1, vehicle=6, style="aggressive", steps=range(0, 10), moving=(2, 3, 4, 5),
+          blinker=(2, 3, 4, 5), called=(0, 2, 6), label=(3,)),
+    Track(ego=1, slot=1, vehicle=7, style="normal", steps=range(0, 4), moving=(1, 2, 3), blinker=(1, 2, 3),
+          called=(0,), label=(2,)),
+    Track(ego=1, slot=0, vehicle=8, style="cautious", steps=range(0, 4), moving=(0, 1, 2, 3), blinker=(0, 1, 2, 3),
+          called=(1,), label=(1,)),
+]
+
+
+def by_lead(tracks: list[Track], style: int | None = None) -> dict:
+    ds, probs = scripted(tracks)
+    return I.lane_change_by_lead(I.lead_samples(ds, probs, I.lead_steps(ds.meta, "scripted")), style)
+
+
+def test_lane_changes_by_lead_on_a_scripted_traffic():
+    m = by_lead(MANOEUVRES)
+    # three starts seen (A, B, C), D under way when tracked; quiet decisions (still, no start within
+    # 2 decisions, the track 2 more decisions long): A at 0, 1 and B at 6, 7, false alarms at A 0 and B 6
+    assert (m["manoeuvres"], m["start_unseen"], m["quiet_decisions"], m["false_alarms"]) == (3, 1, 4, 2)
+    leads = m["leads"]
+    assert list(leads) == ["0", "1", "2"]
+    # lead 0 (A 4, B 2, C 1): B called; lead 1 (A 3, B 1, C 0): A and C; lead 2 (A 2, B 0; C's would
+    # be step -1, before its track): B
+    assert [leads[L]["manoeuvres"] for L in leads] == [3, 3, 2] and [leads[L]["left_out"] for L in leads] == [0, 0, 1]
+    assert [leads[L]["recall"] for L in leads] == pytest.approx([1 / 3, 2 / 3, 1 / 2])
+    assert [leads[L]["precision"] for L in leads] == pytest.approx([1 / 3, 2 / 4, 1 / 3])  # hits / (hits + 2)
+    assert [leads[L]["blinker_share"] for L in leads] == pytest.approx([1.0, 1 / 3, 0.0])  # A blinks at 3
+    normal = by_lead(MANOEUVRES, I.STYLE_CODE["normal"])  # A and C; quiet A 0 and 1, one false alarm
+    assert (normal["manoeuvres"], normal["quiet_decisions"], normal["false_alarms"]) == (2, 2, 1)
+    assert [normal["leads"][L]["recall"] for L in leads] == [0.0, 1.0, 0.0]
+    assert [normal["leads"][L]["precision"] for L in leads] == pytest.approx([0.0, 2 / 3, 0.0])
+    aggressive = by_lead(MANOEUVRES, I.STYLE_CODE["aggressive"])
+    assert [aggressive["leads"][L]["recall"] for L in leads] == [1.0, 0.0, 1.0]
+    assert [aggressive["leads"][L]["precision"] for L in leads] == pytest.approx([0.5, 0.0, 0.5])
+    cautious = by_lead(MANOEUVRES, I.STYLE_CODE["cautious"])
+    assert cautious["manoeuvres"] == 0 and cautious["start_unseen"] == 1
+    assert all(math.isnan(f["recall"]) and math.isnan(f["precision"]) for f in cautious["leads"].values())
+
+
+def test_the_lead_is_counted_from_the_lateral_motion_not_from_the_label():
+    # Motion from decision 3; the label says lane change at 4. The one call is at 2: one decision before
+    # the motion shows (and two before the label), so it is a hit at 1 s and a miss at 0 s and 2 s.
+    track = Track(ego=0, slot=0, vehicle=1, style="normal", steps=range(0, 8), moving=(3, 4, 5, 6), called=(2,),
+                  label=(4,))
+    recall = {L: f["recall"] for L, f in by_lead([track])["leads"].items()}
+    assert recall == {"0": 0.0, "1": 1.0, "2": 0.0}
+    # the labels do not enter: none, or one at the motion's first decision, give the same figures
+    for label in ((), (3,)):
+        assert by_lead([dataclasses.replace(track, label=label)]) == by_lead([track])
+    # an HDV out of the ego's slots at decision 4 is back at 5 on a new track: the manoeuvre under way
+    # from 3 counts once, seen; one that began while it was out (at 4) counts as a start not seen
+    gap = by_lead([dataclasses.replace(track, steps=(0, 1, 2, 3, 5, 6, 7))])
+    assert (gap["manoeuvres"], gap["start_unseen"]) == (1, 1)
+    late = by_lead([dataclasses.replace(track, steps=(0, 1, 2, 3, 5, 6, 7), moving=(4, 5, 6, 7))])
+    assert (late["manoeuvres"], late["start_unseen"]) == (0, 1)
+
+
+def test_lead_times_are_whole_decisions_of_the_recording():
+    assert I.lead_steps({"env_config": {"decision_interval_s": 0.5}}, "x.npz") == [0, 2, 4]
+    assert I.lead_steps({}, "old.npz") == [0, 1, 2]  # no env config: EnvConfig's 1 s
+    with pytest.raises(I.IntentDataError, match=r"dataset x.npz decides every 0.8 s: .*\(decision_interval_s\)"):
+        I.lead_steps({"env_config": {"decision_interval_s": 0.8}}, "x.npz")
 
 
 # -- dataset and sequences ----------------------------------------------------------------

@@ -17,7 +17,9 @@ accuracy, negative log-likelihood (nats), multi-class Brier score (sum over
 classes, in [0, 2]), expected calibration error over 10 equal-width bins of the
 top-label confidence (bin b holds confidences in [b/10, (b+1)/10), the last bin
 includes 1), and the normalised entropy H / ln|A| in [0, 1] that docs/design.md
-section 4 uses as the scale of ε.
+section 4 uses as the scale of ε. With lateral features, :func:`lane_change_by_lead` also
+asks whether a lane change was foreseen or only seen under way: recall and precision at lead
+times before the manoeuvre's lateral motion shows, from each ego's track of each HDV.
 """
 
 from __future__ import annotations
@@ -43,8 +45,9 @@ from uamp.config import SEED_ALLOWED, EnvConfig, build_env_config, from_dict, is
 from uamp.primitives import ACTIONS, N_PRIMITIVES, Primitive
 from uamp.uncertainty import DEFAULT_ALPHA_PER_M, epsilon
 from uamp.env import HighwayEnv
-from uamp.models.intent import (HIDDEN, INTENT_FEATURES, LATERAL_INTENT_FEATURES, IntentPredictor, PredictorConfig,
-                                feature_dim, intent_probs, state_runs)
+from uamp.env.features import LATERAL_SPEED_SCALE_MPS
+from uamp.models.intent import (FEATURE_DIM, HIDDEN, INTENT_FEATURES, LATERAL_INTENT_FEATURES, IntentPredictor,
+                                PredictorConfig, feature_dim, intent_probs, state_runs)
 # The row layout and its container live with the recorder; they stay importable from here.
 from uamp.models.intent_rows import (ARRAYS, DATA_FORMAT, DATA_VERSION, STYLE_CODE, IntentDataset,
                                      IntentRowRecorder)
@@ -557,13 +560,148 @@ def classification_metrics(probs: np.ndarray, labels: np.ndarray, bins: int = 10
     return out
 
 
+# == foreseen or seen: lane changes by lead time ==================================================
+LEADS_S: tuple[int, ...] = (0, 1, 2)
+"""lead times [s] before a lane change's lateral motion shows at which :func:`lane_change_by_lead`
+scores the predictor: 0 is the first decision that shows the motion, 1 and 2 come before any"""
+LATERAL_MOTION_MPS = 0.1
+"""lateral speed above which a vehicle moves sideways [m/s]: an HDV changing lane moves at
+3.2 m / ``lane_change_duration_s`` (0.8 m/s for 4 s), one keeping its lane at 0"""
+_VLAT = FEATURE_DIM + LATERAL_INTENT_FEATURES.index("vlat")
+_BLINKER = FEATURE_DIM + LATERAL_INTENT_FEATURES.index("blinker")
+
+
+def lateral_motion(features: np.ndarray) -> np.ndarray:
+    """``[N, K]`` bool: the slot's vehicle moves sideways (|lateral speed| > :data:`LATERAL_MOTION_MPS`)
+    in features ``[N, K, F]`` that hold the :data:`LATERAL_INTENT_FEATURES`."""
+    return np.abs(features[..., _VLAT] * LATERAL_SPEED_SCALE_MPS) > LATERAL_MOTION_MPS
+
+
+def _tracks(dataset: IntentDataset) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The HDV slots of ``dataset`` in track order, as (rows, slots, first, last) ``[E]``: a track is one
+    ego's one HDV over consecutive decisions (episode, ego, track id, step), and ``first`` / ``last``
+    are the positions of each element's track's first and last element."""
+    rows, slots = np.nonzero(dataset.hdv_mask)
+    key = np.stack([dataset.episode[rows], dataset.ego[rows], dataset.track_ids[rows, slots], dataset.step[rows]])
+    order = np.lexsort(key[::-1])
+    key = key[:, order]
+    cut = np.flatnonzero(np.any(np.diff(key[:3], axis=1) != 0, axis=0) | (np.diff(key[3]) != 1)) + 1
+    begins, ends = np.r_[0, cut], np.r_[cut, len(order)]
+    track = np.repeat(np.arange(len(begins)), ends - begins)
+    return rows[order], slots[order], begins[track], ends[track] - 1
+
+
+@dataclass(frozen=True)
+class LeadSamples:
+    """What :func:`lane_change_by_lead` counts, from one dataset (:func:`lead_samples`) or several
+    (:meth:`concat`); styles are :data:`STYLE_CODE` codes."""
+
+    style: np.ndarray
+    """[M] style of the vehicle of each manoeuvre whose start was seen"""
+    observed: np.ndarray
+    """[M, leads] the decision at that lead lies in the track (not before its first decision)"""
+    said: np.ndarray
+    """[M, leads] and the predictor called a lane change there (P(left) + P(right) >= 0.5)"""
+    blinker: np.ndarray
+    """[M, leads] and the vehicle's blinker was on there"""
+    unseen: np.ndarray
+    """[U] style of the vehicle of each manoeuvre already under way at its track's first decision"""
+    quiet: np.ndarray
+    """[B] style of the vehicle of each quiet decision: no lateral motion, none starting within the
+    largest lead, the track observed that long"""
+    alarm: np.ndarray
+    """[B] the predictor called a lane change at that quiet decision (a false alarm)"""
+
+    @classmethod
+    def concat(cls, parts: Sequence["LeadSamples"]) -> "LeadSamples":
+        return cls(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(cls)})
+
+
+def lead_samples(dataset: IntentDataset, probs: np.ndarray, lead_steps: Sequence[int]) -> LeadSamples:
+    """The manoeuvres and quiet decisions of ``dataset`` (with lateral features), and the calls of the
+    predictions ``probs [N, K, A]`` (:func:`predict_dataset`) ``lead_steps`` decisions before each
+    manoeuvre's start (:func:`lane_change_by_lead` defines them)."""
+    rows, slots, first, last = _tracks(dataset)
+    idx = np.arange(len(rows))
+    moving = lateral_motion(dataset.features)[rows, slots]
+    said = probs[rows, slots][:, list(LANE_CHANGES)].sum(axis=-1) >= 0.5
+    blinker = dataset.features[rows, slots, _BLINKER] != 0
+    style = dataset.styles[rows, slots].astype(np.int64)
+    still_before = (idx > first) & ~np.r_[True, moving[:-1]]
+    start = moving & still_before
+    s = np.flatnonzero(start)
+    at = s[:, None] - np.asarray(lead_steps, dtype=np.int64)[None, :]
+    observed = at >= first[s][:, None]
+    at = np.where(observed, at, s[:, None])
+    horizon = max(lead_steps)
+    next_start = np.minimum.accumulate(np.where(start, idx, len(idx))[::-1])[::-1]
+    quiet = ~moving & (last - idx >= horizon) & (next_start - idx > horizon)
+    return LeadSamples(style=style[s], observed=observed, said=said[at] & observed, blinker=blinker[at] & observed,
+                       unseen=style[moving & (idx == first)], quiet=style[quiet], alarm=said[quiet])
+
+
+def lane_change_by_lead(samples: LeadSamples, style: int | None = None,
+                        leads_s: Sequence[int] = LEADS_S) -> dict[str, Any]:
+    """Whether lane changes are foreseen or only seen under way: recall and precision of the
+    lane-change call (P(left) + P(right) >= 0.5, as in :func:`lane_change_metrics`) at each lead
+    time before a manoeuvre's lateral motion shows, over ``samples`` (of one ``style``, or all).
+
+    A track is one ego's one HDV over consecutive decisions (the predictor's state lives as long).
+    A manoeuvre is a run of decisions of a track at which the HDV moves sideways (|lateral speed|
+    > :data:`LATERAL_MOTION_MPS`, as the observation records it); its start is the run's first
+    decision, counted only when the track has the decision before it, without lateral motion
+    (else ``start_unseen``). The motion began within the interval before the start; the lane
+    index switches 2 s into a 4 s manoeuvre, so the label says "lane change" at the decision
+    after the start (at the start itself when the motion began right after the decision before
+    it). The decision at lead L is the L-th before the start (at 1 s decisions, L s): lead 0 is
+    the start, the motion visible for up to 1 s; at leads 1 and 2 nothing moves sideways yet,
+    though the blinker may be on. The labels do not enter.
+
+    - ``leads[L]["recall"]``: the share of manoeuvres called a lane change at lead L, over those
+      whose lead-L decision lies in their track (``manoeuvres``); the others are ``left_out``.
+    - ``leads[L]["precision"]``: hits at lead L / (hits at lead L + ``false_alarms``), the false
+      alarms being the calls at ``quiet_decisions``: no lateral motion, no manoeuvre starting
+      within the largest lead, the track observed that long. Calls at other leads and during a
+      manoeuvre count neither way: the precision of a caller that speaks only at lead-L decisions
+      and quiet ones; the false alarms are the same at every lead, so it changes with the hits.
+    - ``leads[L]["blinker_share"]``: the share of the counted manoeuvres whose blinker was on at lead L.
+
+    A manoeuvre counts once per ego that tracked its start, as :func:`lane_change_metrics` counts
+    slots. NaN where a figure has no denominator."""
+    def of_style(codes: np.ndarray) -> np.ndarray:
+        return np.ones(len(codes), bool) if style is None else codes == style
+
+    m, q = of_style(samples.style), of_style(samples.quiet)
+    alarms = int(samples.alarm[q].sum())
+    leads: dict[str, dict[str, Any]] = {}
+    for i, lead in enumerate(leads_s):
+        seen = samples.observed[m, i]
+        n, hits, blinks = int(seen.sum()), int(samples.said[m, i].sum()), int(samples.blinker[m, i].sum())
+        leads[f"{lead:g}"] = {"manoeuvres": n, "left_out": int((~seen).sum()),
+                              "recall": hits / n if n else math.nan,
+                              "precision": hits / (hits + alarms) if hits + alarms else math.nan,
+                              "blinker_share": blinks / n if n else math.nan}
+    return {"manoeuvres": int(m.sum()), "start_unseen": int(of_style(samples.unseen).sum()),
+            "quiet_decisions": int(q.sum()), "false_alarms": alarms, "leads": leads}
+
+
+def lead_steps(meta: Mapping[str, Any], source: str, leads_s: Sequence[int] = LEADS_S) -> list[int]:
+    """The lead times ``leads_s`` [s] in decisions of the recording ``source`` with metadata ``meta``."""
+    interval = float((meta.get("env_config") or {}).get("decision_interval_s", EnvConfig.decision_interval_s))
+    steps = [round(lead / interval) for lead in leads_s]
+    if any(abs(k * interval - lead) > 1e-9 for k, lead in zip(steps, leads_s)):
+        raise IntentDataError(f"dataset {source} decides every {interval:g} s: the lead times {tuple(leads_s)} s "
+                              f"need a decision interval that divides them (decision_interval_s)")
+    return steps
+
+
 # == evaluation ================================================================================
 @dataclass(frozen=True)
 class IntentEvaluation:
     """Figures of :func:`evaluate_predictor` and the pooled labelled samples they come from."""
 
     summary: dict[str, Any]
-    """JSON-ready figures: overall, per_style, train_prior, datasets, reliability"""
+    """JSON-ready figures: overall, per_style, train_prior, datasets, reliability, lane_change_by_lead_s"""
     probs: np.ndarray
     """[M, A] predicted distributions of the labelled HDV slots"""
     labels: np.ndarray
@@ -578,16 +716,21 @@ def evaluate_predictor(model: IntentPredictor, datasets: Mapping[str, IntentData
     """Metrics of ``model`` on labelled HDV slots, pooled over ``datasets`` and per
     driving style; per dataset (one style mix each) the mean normalised entropy of
     every tracked HDV and the mean ε per ego decision with proximity decay
-    ``alpha_per_m`` [1/m] (:func:`uamp.uncertainty.epsilon`)."""
+    ``alpha_per_m`` [1/m] (:func:`uamp.uncertainty.epsilon`); with lateral features, the
+    lane changes by lead time before their lateral motion (:func:`lane_change_by_lead`),
+    overall and per style (``lane_change_by_lead_s``, None without them)."""
     if not datasets:
         raise IntentDataError("no dataset to evaluate on")
     pooled_p, pooled_y, pooled_s = [], [], []
-    per_dataset = []
+    per_dataset, lead_parts = [], []
+    lateral = model.feature_dim == feature_dim(True)
     for name, ds in datasets.items():
         if ds.features.shape[2] != model.feature_dim:
             raise IntentDataError(f"dataset {name} has {ds.features.shape[2]} features per slot, the predictor "
                                   f"takes {model.feature_dim}")
         probs = predict_dataset(model, ds)
+        if lateral:
+            lead_parts.append(lead_samples(ds, probs, lead_steps(ds.meta, name)))
         lab = ds.labelled
         pooled_p.append(probs[lab])
         pooled_y.append(ds.labels[lab].astype(np.int64))
@@ -608,12 +751,20 @@ def evaluate_predictor(model: IntentPredictor, datasets: Mapping[str, IntentData
                               "per_style": {style: classification_metrics(p[s == code], y[s == code], bins)
                                             for style, code in STYLE_CODE.items()},
                               "datasets": per_dataset, "alpha_per_m": alpha_per_m,
-                              "reliability": {k: v.tolist() for k, v in reliability_bins(p, y, bins).items()}}
+                              "reliability": {k: v.tolist() for k, v in reliability_bins(p, y, bins).items()},
+                              "lane_change_by_lead_s": _by_lead(LeadSamples.concat(lead_parts)) if lateral else None}
     if label_prior is not None and len(y):
         prior = np.broadcast_to(np.asarray(label_prior, dtype=np.float64), p.shape)
         result["train_prior"] = {"accuracy": accuracy(prior, y), "nll": negative_log_likelihood(prior, y),
                                  "brier": brier_score(prior, y), "ece": expected_calibration_error(prior, y, bins)}
     return IntentEvaluation(result, p, y, s)
+
+
+def _by_lead(samples: LeadSamples) -> dict[str, Any]:
+    """:func:`lane_change_by_lead` overall and per style, with the threshold of lateral motion."""
+    return {"overall": lane_change_by_lead(samples),
+            "per_style": {style: lane_change_by_lead(samples, code) for style, code in STYLE_CODE.items()},
+            "lateral_motion_mps": LATERAL_MOTION_MPS}
 
 
 def plot_reliability(probs: np.ndarray, labels: np.ndarray, styles: np.ndarray, path: Path, *,
