@@ -8,6 +8,7 @@ import dataclasses
 import json
 import math
 import os
+import types
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -224,6 +225,26 @@ def test_lead_times_are_whole_decisions_of_the_recording():
     assert I.lead_steps({}, "old.npz") == [0, 1, 2]  # no env config: EnvConfig's 1 s
     with pytest.raises(I.IntentDataError, match=r"dataset x.npz decides every 0.8 s: .*\(decision_interval_s\)"):
         I.lead_steps({"env_config": {"decision_interval_s": 0.8}}, "x.npz")
+
+
+def test_eval_reports_lane_changes_by_lead(tmp_path, monkeypatch):
+    """``uamp intent eval`` on the scripted traffic, with its predictions: the JSON holds
+    ``lane_change_by_lead_s`` overall and per style, and the text a row per group and lead."""
+    ds, probs = scripted(MANOEUVRES)
+    path = I.save_dataset(ds, tmp_path / "scripted.npz")
+    monkeypatch.setattr(C, "load_predictor", lambda p: (types.SimpleNamespace(feature_dim=LATERAL_DIM), None, {}))
+    monkeypatch.setattr(I, "predict_dataset", lambda model, d: probs)
+    result = CliRunner().invoke(C.intent_app, ["eval", "p.pt", "--data", str(path), "--json", str(tmp_path / "e.json")],
+                                env={"COLUMNS": "120"})
+    assert result.exit_code == 0, result.output
+    data = json.loads((tmp_path / "e.json").read_text())["lane_change_by_lead_s"]
+    expected = json.loads(json.dumps(by_lead(MANOEUVRES)))
+    assert data["overall"] == expected and data["lateral_motion_mps"] == I.LATERAL_MOTION_MPS
+    assert data["per_style"]["aggressive"]["leads"]["0"]["recall"] == 1.0
+    assert set(data["per_style"]) == set(I.STYLE_CODE)
+    assert "lane changes by lead time before their lateral motion" in result.output
+    lines = [line for line in result.output.splitlines() if " s │" in line]
+    assert len(lines) == 4 * 3 and "0.667" in lines[1] and "all HDVs" in lines[0]
 
 
 # -- dataset and sequences ----------------------------------------------------------------

@@ -12,7 +12,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any, Callable, Optional
 
 import numpy as np
 import typer
@@ -162,6 +162,8 @@ def eval_cmd(
                         fmt(m["lane_change_precision"]), fmt(m["lane_change_recall_at_precision"]),
                         fmt(m["lane_change_auc"]))
     console.print(changes)
+    if result["lane_change_by_lead_s"] is not None:
+        console.print(_lead_table(result["lane_change_by_lead_s"], fmt))
     mixes = Table(title="per dataset (style mix): uncertainty of the predictions")
     for col in ("dataset", "style mix a/n/c", "labelled", "accuracy", "mean H/ln5", f"mean ε (α={alpha_per_m:g}/m)"):
         mixes.add_column(col, justify="left" if col == "dataset" else "right")
@@ -178,6 +180,25 @@ def eval_cmd(
         console.print(f"reliability diagram: {', '.join(map(str, written))}")
     if json_path:
         save_json(json_path, {"predictor": str(predictor), **result})
+
+
+def _lead_table(by_lead: dict[str, Any], fmt: Callable[[Any], str]) -> Table:
+    """``lane_change_by_lead_s`` as a table: one row per slots and lead time, the counts that every
+    lead of a group shares (manoeuvres under way when tracked, false alarms) in the caption."""
+    groups = (("all HDVs", by_lead["overall"]), *by_lead["per_style"].items())
+    table = Table(title="lane changes by lead time before their lateral motion (0 s: the first decision that "
+                        "shows it), called at P(left) + P(right) >= 0.5",
+                  caption="not counted, already under way when tracked: "
+                          + ", ".join(f"{name} {m['start_unseen']}" for name, m in groups)
+                          + "; precision against the false alarms at quiet decisions: "
+                          + ", ".join(f"{name} {m['false_alarms']} of {m['quiet_decisions']}" for name, m in groups))
+    for col in ("slots", "lead", "counted", "left out", "recall ↑", "precision ↑", "blinker on"):
+        table.add_column(col, justify="right" if col != "slots" else "left")
+    for name, m in groups:
+        for i, (lead, f) in enumerate(m["leads"].items()):
+            table.add_row(name if i == 0 else "", f"{lead} s", str(f["manoeuvres"]), str(f["left_out"]),
+                          fmt(f["recall"]), fmt(f["precision"]), fmt(f["blinker_share"]))
+    return table
 
 
 intent_app.command("record")(one_line_errors(with_settings(settings=Group(RecordSettings),
