@@ -18,7 +18,8 @@ from typer.testing import CliRunner
 
 from uamp.cli import app
 from uamp.config import ConfigError, build_env_config, to_dict
-from uamp.experiments.grid import Cell, cell_dir, compare_stores, load_results, read_csv, run_grid
+from uamp.experiments.grid import (Cell, cell_dir, compare_stores, key_digest, load_results, read_csv, run_grid,
+                                   settings_text)
 from uamp.experiments.studies import PROFILES, STUDIES
 from uamp.experiments.studies import study as load_study
 from uamp.scenarios import load_preset
@@ -70,6 +71,7 @@ def test_a_finished_cell_is_skipped_and_the_tables_hold_every_episode(small, tmp
     assert stamps == {c.key(): (cell_dir(tmp_path, c) / "result.json").stat().st_mtime_ns for c in cells}
     rows = read_csv(tmp_path / "cells.csv")
     assert sorted(r["method"] for r in rows) == ["ippo", "mvcm", "uamp"]
+    assert {r["method"]: r["settings"] for r in rows} == {c.method: settings_text(c.settings()) for c in cells}
     assert all(0.0 <= float(r["R_success"]) <= 1.0 and r["key"] and r["sumo"] == "1.28.0" for r in rows)
     episodes = read_csv(tmp_path / "episodes.csv")
     assert len(episodes) == 3 and {e["eval_seed"] for e in episodes} == {str(cells[0].eval_seed)}
@@ -84,8 +86,10 @@ def test_a_finished_cell_is_skipped_and_the_tables_hold_every_episode(small, tmp
     assert [r for r in load_results(tmp_path) if r["cell"]["method"] == "ippo"][0]["train"]["ucvl_gaps"] is None
     # beside store format 1's keys, unchanged: the collision causes and what the policy did
     for r in load_results(tmp_path):
-        assert set(r) == {"format", "version", "key", "cell", "label", "versions", "train", "train_wall_s",
-                          "eval_wall_s", "metrics", "episodes", "collision_causes", "behaviour", "returns"}
+        assert set(r) == {"format", "version", "key", "cell", "key_data", "label", "versions", "train",
+                          "train_wall_s", "eval_wall_s", "metrics", "episodes", "collision_causes", "behaviour",
+                          "returns"}
+        assert key_digest(r["key_data"]) == r["key"]  # what the key hashes, from which the tables tell the settings
         assert set(r["metrics"]) == {"V_avg", "T_travel", "J_acc", "R_success", "collisions", "teleports",
                                      "timeouts", "av_trips"}
         assert sum(r["collision_causes"].values()) == r["metrics"]["collisions"]
@@ -516,3 +520,86 @@ def test_the_version_of_fs_lane_change_model_keys_the_cells_whose_counterfactual
     monkeypatch.setattr(grid, "LANE_CHANGE_MODEL", grid.LANE_CHANGE_MODEL + 1)
     after = {name: c.key() for name, c in cells.items()}
     assert {name for name in cells if before[name] != after[name]} == {"uamp", "uamp-no-intent"}
+
+
+def _store_result(store: Path, cell: Cell, *, key_data: bool = True) -> None:
+    """A finished cell's ``result.json`` with made-up numbers and two evaluated episodes, as
+    :func:`run_cell` writes it (``key_data=False``: as results were written before they held it)."""
+    from uamp.experiments.grid import KEY_DATA, METRICS, RESULT_METRICS
+
+    episode = {"V_avg": 10.0, "T_travel": 30.0, "J_acc": 0.5, "R_success": 1.0, "av_trips": 3, "collisions": 0,
+               "teleports": 0, "timeouts": 0, "not_departed": 0}
+    result = {"format": "uamp-grid-cell", "version": 1, "key": cell.key(), "cell": cell.record(),
+              **({KEY_DATA: cell.key_data()} if key_data else {}), "label": cell.label(), "versions": {},
+              "train": {}, "train_wall_s": 0.0, "metrics": {k: episode.get(k, 0) for k in (*METRICS, *RESULT_METRICS)},
+              "episodes": [{"episode": i, "eval_seed": cell.eval_seed + i, **episode} for i in range(2)]}
+    path = cell_dir(store, cell) / "result.json"
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(result))
+
+
+def _settings_by_key(store: Path) -> tuple[dict[str, str], dict[str, list[str]]]:
+    """(key -> its settings in cells.csv, key -> the settings of each of its rows in episodes.csv)."""
+    episodes: dict[str, list[str]] = {}
+    for row in read_csv(store / "episodes.csv"):
+        episodes.setdefault(row["key"], []).append(row["settings"])
+    return {row["key"]: row["settings"] for row in read_csv(store / "cells.csv")}, episodes
+
+
+def test_cells_that_differ_only_in_a_ppo_setting_differ_in_the_settings_column_by_it(tmp_path):
+    from uamp.experiments.grid import write_tables
+
+    # 3-lane UAMP seed 0 at 300k: at the defaults; and twice with 5 AVs and the paper profile's held-out
+    # checks during training, the second with the centred UCVL target
+    default = Cell.of("3lane", "uamp", 0, steps=300_000)
+    variant = Cell.of("3lane", "uamp", 0, {"num_avs": 5}, steps=300_000, curve=(20, 20))
+    centred = Cell.of("3lane", "uamp", 0, {"num_avs": 5}, steps=300_000, curve=(20, 20),
+                      ppo={"ucvl_target": "centred"})
+    for c in (default, variant, centred):
+        _store_result(tmp_path, c)
+    write_tables(tmp_path)
+    cells, episodes = _settings_by_key(tmp_path)
+    assert cells == {default.key(): "",
+                     variant.key(): "env.scenario.num_avs=5; train.eval_episodes=20; train.eval_every=20",
+                     centred.key(): "env.scenario.num_avs=5; ppo.ucvl_target=centred; train.eval_episodes=20; "
+                                    "train.eval_every=20"}
+    assert episodes == {key: [text, text] for key, text in cells.items()}
+    # the rows of the two cells differ in their key and settings, in nothing else
+    rows = {row["key"]: row for row in read_csv(tmp_path / "cells.csv")}
+    assert [k for k in rows[variant.key()] if rows[variant.key()][k] != rows[centred.key()][k]] == ["key", "settings"]
+    assert list(rows[default.key()])[:3] == ["key", "settings", "scenario"]
+
+
+def test_a_result_stored_before_results_held_their_key_data_gets_its_settings_from_a_cell_of_its_key(tmp_path):
+    from uamp.experiments.grid import UNVERIFIED, write_tables
+
+    centred = Cell.of("3lane", "uamp", 0, {"num_avs": 5}, steps=300_000, curve=(20, 20),
+                      ppo={"ucvl_target": "centred"})
+    mvcm = Cell.of("3lane", "mvcm", 0, {"num_avs": 5})
+    for c in (centred, mvcm):
+        _store_result(tmp_path, c, key_data=False)
+    # the cell of its key, given (as `uamp grid run` and `uamp grid tables` give the studies' cells)
+    write_tables(tmp_path, {centred.key(): centred})
+    cells, _ = _settings_by_key(tmp_path)
+    assert cells == {centred.key(): "env.scenario.num_avs=5; ppo.ucvl_target=centred; train.eval_episodes=20; "
+                                    "train.eval_every=20",
+                     mvcm.key(): "env.scenario.num_avs=5"}  # its record gives its key: the record holds it all
+    # without it, the record lacks the held-out checks during training: it does not give the key
+    write_tables(tmp_path)
+    assert _settings_by_key(tmp_path)[0][centred.key()] == \
+        f"{UNVERIFIED}; env.scenario.num_avs=5; ppo.ucvl_target=centred"
+
+
+def test_built_in_cells_of_the_same_columns_and_settings_are_one_cell():
+    """The settings column tells apart every two cells the other columns do not: it is made of the
+    key's own data, so a setting that changes the key shows."""
+    from uamp.experiments.grid import settings_text
+    from uamp.experiments.studies import known_cells
+
+    seen: dict[tuple, str] = {}
+    for key, c in known_cells().items():
+        columns = (c.scenario, c.method, c.seed if c.learned else 0, c.steps if c.learned else 0, c.eval_episodes,
+                   c.eval_seed, settings_text(c.settings()))
+        assert seen.setdefault(columns, key) == key, columns
+    assert len(seen) == len(known_cells()) > 500
+

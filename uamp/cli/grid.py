@@ -29,7 +29,7 @@ from uamp.config import ConfigError, ScenarioConfig, build_env_config, check_see
 from uamp.experiments.compute import plan, rates_from as rates_from_stores
 from uamp.experiments.grid import (BackendSettings, Cell, check_backend, compare_stores, copy_done_cells, is_done,
                                    result_problem, run_grid)
-from uamp.experiments.studies import check_study, study
+from uamp.experiments.studies import check_study, known_cells, study
 from uamp.render import FPS, record_episode, write_animation, write_time_space, write_trace
 from uamp.report import HEADERS, figure_text, paper_name, write_report
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
@@ -142,9 +142,10 @@ def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: Backend
             order.setdefault(c.key(), c)
     cells = list(order.values())
     todo = [c for c in cells if not done[c.key()]]
+    known = known_cells(st for st, _ in studies)
     with cell_progress(todo, len(cells) - len(todo)) as hooks:
         report = run_grid(cells, store, workers=b.workers, cells_at_once=b.cells_at_once, backend=b.backend,
-                          address=b.address, seed_major=False, **hooks)
+                          address=b.address, seed_major=False, known=known, **hooks)
     busy = f", {len(report.busy)} left to another grid running them" if report.busy else ""
     console.print(f"{len(report.done)} cells run, {len(report.skipped)} skipped (done before){busy}, "
                   f"{len(report.failed)} failed; tables: {store / 'cells.csv'}, {store / 'episodes.csv'}")

@@ -44,7 +44,7 @@ from uamp.algos.variants import VARIANTS
 from uamp.config import ConfigError, EnvConfig, check_seed, from_dict, to_dict
 from uamp.experiments.evaluate import degenerate_reference
 from uamp.experiments.grid import BackendSettings, Cell, GridReport, UnreadableResult, cell_dir, read_result, run_grid
-from uamp.experiments.studies import Profile, Study, check_study, study
+from uamp.experiments.studies import Profile, Study, check_study, known_cells, study
 from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics
 from uamp.experiments.workers import die_with_parent, start_ignoring_sigint
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
@@ -512,7 +512,7 @@ def bench_learn(settings: LearnBench = LearnBench(), overrides: Mapping[str, Any
     st, profile, cells = learn_cells(settings, overrides, episodes_per_iteration=episodes_per_iteration)
     report = run_grid(cells, settings.store, workers=settings.workers, cells_at_once=settings.cells_at_once,
                       on_cell=on_cell, on_start=on_start,
-                      on_iteration=on_iteration, on_episode=on_episode)
+                      on_iteration=on_iteration, on_episode=on_episode, known=known_cells())
     # a cell another grid is running is missing from this summary: the benchmark did not complete
     report.failed += [(c, f"{error}; run the benchmark again when it is done") for c, error in report.busy]
     summary = summarize_learn(st, profile, settings.store)

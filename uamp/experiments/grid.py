@@ -14,7 +14,7 @@ The results store (``--store``, default ``results/``)::
     cells/<key>/run/          the training run (config.json, metrics.jsonl, tb/, checkpoints/)
     cells/<key>/result.json   written last, atomically: the cell is done
     cells/<key>/result.json.unreadable   one that did not read, set aside when the cell ran again
-    cells.csv                 one row per finished cell: config, hash, versions, metrics
+    cells.csv                 one row per finished cell: hash, settings, config, versions, metrics
     episodes.csv              one row per evaluated episode of every finished cell
 
 A finished cell (its ``result.json`` reads as a result: :func:`read_result`) is
@@ -24,7 +24,9 @@ read (truncated, empty, garbled, another cell's, a directory) means the cell is
 not done: it is set aside as ``result.json.unreadable`` and the cell runs again
 (its training resumes from the run's checkpoint, so only the evaluation is
 repeated). The CSV tables are rebuilt from the readable ``result.json`` files
-after every cell; the report reads only them, through :func:`load_results`.
+after every cell (:func:`write_tables`), their ``settings`` column made from the
+data the key hashes (:func:`result_settings`); the report reads only the results,
+through :func:`load_results`.
 
 Backends: ``local`` runs the cells one after another in this process, each with
 its own pool of rollout workers, or ``cells_at_once`` of them at a time, each in
@@ -161,17 +163,17 @@ class Cell:
             d.update(seed=0, steps=0, episodes_per_iteration=0, ppo={})
         return d
 
-    def key(self) -> str:
-        """Hash of what determines the result: the resolved env config (so that an override
+    def key_data(self) -> dict[str, Any]:
+        """What the key hashes, as JSON values: the resolved env config (so that an override
         equal to the preset's value names the same cell), the method, seeds, budgets and the
         whole resolved PPOConfig. New or changed PPO defaults therefore re-key every learned
         cell they apply to (it runs again rather than pass off a result of other settings); the
-        code version is not part of the key, but every result records it, and a counterfactual
+        code version is not part of it, but every result records it, and a counterfactual
         target's model of lane changes that take time is (``LANE_CHANGE_MODEL``).
 
         The layout is that of store format 1, so stores written before cells wrapped a
-        TrainConfig keep their keys; training settings that format did not vary enter the
-        key only when they differ from the values it used (:data:`FORMAT1_TRAINING`,
+        TrainConfig keep their keys; training settings that format did not vary enter it
+        only when they differ from the values it used (:data:`FORMAT1_TRAINING`,
         :data:`FORMAT1_PPO`), and so do PPO settings added later with the value that gives the
         behaviour from before them (:data:`LATER_PPO`)."""
         d = self.record()
@@ -192,7 +194,22 @@ class Cell:
                 d["counterfactual.lane_change_model"] = LANE_CHANGE_MODEL  # f's code, which the settings miss
             d.update({f"train.{k}": getattr(self.train, k) for k, v in FORMAT1_TRAINING.items()
                       if getattr(self.train, k) != v})
-        return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        return json.loads(json.dumps(d, sort_keys=True, default=str))
+
+    def key(self) -> str:
+        """The cell's name in a store: the hash of :meth:`key_data` (:func:`key_digest`)."""
+        return key_digest(self.key_data())
+
+    def baseline(self) -> "Cell":
+        """The cell of the same scenario, method, seed, budget and held-out evaluation (the tables'
+        columns) with every other setting at its default: what :meth:`settings` are told from."""
+        return Cell.of(self.scenario, self.method, self.seed, steps=self.steps, eval_episodes=self.eval_episodes,
+                       eval_seed=self.eval_seed)
+
+    def settings(self) -> dict[str, Any]:
+        """The settings of the key that differ from the :meth:`baseline`'s, by dotted name
+        (:func:`settings_against`): empty for a cell that runs the defaults."""
+        return settings_against(self.key_data(), self.baseline().key_data())
 
     def label(self) -> str:
         """``scenario[condition]/method[ppo settings]/s<seed>``: the condition's overrides, and the PPO
@@ -252,6 +269,63 @@ def _without_format1_values(settings: dict[str, Any], format1: Mapping[str, Any]
 """training settings that do not change a cell's result (the grid sets them when it runs)"""
 
 
+def key_digest(data: Mapping[str, Any]) -> str:
+    """A cell's key from its key data (:meth:`Cell.key_data`): the first 16 hex digits of the
+    SHA-256 of its JSON text, names sorted."""
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+KEY_COLUMNS = ("method", "seed", "steps", "eval_episodes", "eval_seed")
+"""the parts of a cell's key data the tables show as columns of their own (the scenario's name is
+one too), so not in its settings"""
+SETTING_NAMES = {"overrides": "env", "episodes_per_iteration": "train.episodes_per_iteration"}
+"""the dotted name of a part of the key data in the settings, where it is not the part's own name
+(``ppo``, ``train.eval_every``, ``counterfactual.lane_change_model``)"""
+KEY_IMPLIED: dict[str, Any] = json.loads(json.dumps({
+    **{f"env.{path}": v for path, v in FORMAT1_ENV.items()},
+    **{f"ppo.{name}": v for name, v in {**FORMAT1_PPO, **LATER_PPO}.items()},
+    **{f"train.{name}": v for name, v in FORMAT1_TRAINING.items()}}))
+"""the settings the key data leaves out when they have the value that keeps a key of before them,
+with that value"""
+
+
+def key_settings(data: Mapping[str, Any]) -> dict[str, Any]:
+    """Every setting a cell's key data holds but the columns, by dotted name (``env.scenario.num_avs``,
+    ``ppo.lr``, ``train.eval_every``), those it leaves out at the value that leaves them out
+    (:data:`KEY_IMPLIED`)."""
+    flat: dict[str, Any] = {}
+
+    def put(name: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                put(f"{name}.{k}", v)
+        else:
+            flat[name] = value
+    for part, value in data.items():
+        if part not in KEY_COLUMNS:
+            put(SETTING_NAMES.get(part, part), value)
+    return {**KEY_IMPLIED, **flat}
+
+
+def settings_against(data: Mapping[str, Any], baseline: Mapping[str, Any]) -> dict[str, Any]:
+    """The settings of key data ``data`` whose value is not that of key data ``baseline``, by
+    dotted name, values compared as JSON (so 1 is not True); one only ``baseline`` holds is None."""
+    mine, theirs = key_settings(data), key_settings(baseline)
+
+    def text(value: Any) -> str:
+        return json.dumps(value, sort_keys=True, default=str)
+    return {name: mine.get(name) for name in sorted(mine.keys() | theirs.keys())
+            if name not in mine or name not in theirs or text(mine[name]) != text(theirs[name])}
+
+
+def settings_text(settings: Mapping[str, Any]) -> str:
+    """Settings as the tables print them: ``name=value`` sorted by name, joined by ``; `` (a text
+    as it is, any other value as JSON: ``ppo.ucvl_target=centred; train.eval_every=20``); empty
+    for none."""
+    return "; ".join(f"{name}={v if isinstance(v, str) else json.dumps(v, default=str)}"
+                     for name, v in sorted(settings.items()))
+
+
 CONDITION_KEYS = ("density_vph", "num_avs", "style_mix", "role_gap_features")
 """overrides that define a study's conditions (the rest is the profile's road setting); a cell's
 label names them"""
@@ -271,6 +345,8 @@ RESULT_FIELDS: dict[str, type | tuple[type, ...]] = {
     "episodes": list}
 """what a result must hold for the tables, the report and the comparisons to read it (the writer,
 :func:`run_cell`, also writes ``version``, ``label`` and more)"""
+KEY_DATA = "key_data"
+"""the part of a result (added after store format 1) that holds its cell's key data (:meth:`Cell.key_data`)"""
 RESULT_CELL_FIELDS = ("scenario", "method", "seed", "overrides", "steps", "eval_seed", "eval_episodes")
 RESULT_METRICS = (*METRICS, "collisions", "teleports", "timeouts", "av_trips")
 
@@ -412,6 +488,8 @@ def _run_cell(cell: Cell, store: Path, workers: int, progress: Callable[[dict[st
     pooled = metrics.summarize([t for ep in episodes for t in ep.trips])
     result = {
         "format": "uamp-grid-cell", "version": RESULT_VERSION, "key": cell.key(), "cell": cell.record(),
+        # added after store format 1: what the key hashes, from which the tables tell the cell's settings
+        KEY_DATA: cell.key_data(),
         "label": cell.label(), "versions": versions(), "train": train, "train_wall_s": train_s,
         "eval_wall_s": time.perf_counter() - t1,
         "metrics": {k: pooled[k] for k in (*METRICS, "collisions", "teleports", "timeouts", "av_trips")},
@@ -537,13 +615,17 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
              backend: str = BackendSettings.backend, address: str | None = None, on_cell: Callable[[Cell, str], None] | None = None,
              on_start: Callable[[Cell], None] | None = None,
              on_iteration: Callable[[Cell, dict[str, Any]], None] | None = None,
-             on_episode: Callable[[Cell, int], None] | None = None, seed_major: bool = True) -> GridReport:
+             on_episode: Callable[[Cell, int], None] | None = None, seed_major: bool = True,
+             known: Mapping[str, Cell] | None = None) -> GridReport:
     """Run every cell not yet done, seed-major (else in the order given); ``on_cell(cell, status)`` after each ('done', 'skipped',
     'failed: ...'); locally also ``on_start(cell)``, ``on_iteration(cell, metrics row)`` and
     ``on_episode(cell, agent steps)`` as each training episode arrives. A cell whose
     ``result.json`` does not read is not done: it runs again, and its status says why
     ('done (run again: ...)'). ``cells_at_once`` > 1 (local only): that many lanes, each a
-    process taking the next cell in order (:func:`_run_lanes`); the hooks still run here."""
+    process taking the next cell in order (:func:`_run_lanes`); the hooks still run here. The
+    tables are rebuilt after every cell, the settings of a result stored before results held their
+    key data told from the cell of ``cells`` or ``known`` (cells by key) of its key
+    (:func:`write_tables`)."""
     refuse_while_bootstrapping("a grid")
     check_backend(backend, address)
     BackendSettings(workers=workers, cells_at_once=cells_at_once, backend=backend, address=address)
@@ -552,6 +634,7 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
     unique: dict[str, Cell] = {}
     for c in cells:
         unique.setdefault(c.key(), c)
+    by_key = {**(known or {}), **unique}
     todo: list[Cell] = []
     skipped: list[Cell] = []
     unreadable: dict[str, str] = {}  # key -> why its result.json does not read
@@ -583,7 +666,7 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
         else:
             report.done.append(c)
             status = "done"
-        write_tables(store)
+        write_tables(store, by_key)
         if on_cell:
             on_cell(c, status + why(c))
     if backend == "local" and cells_at_once > 1 and len(todo) > 1:
@@ -607,7 +690,7 @@ def run_grid(cells: Iterable[Cell], store: Path, *, workers: int = BackendSettin
                 ended(c, "failed", f"{type(error).__name__}: {text.splitlines()[0] if text else ''}")
 
         run_cells_on_ray(todo, store, run_cell, cell_dir, workers=workers, address=address, on_cell=finished)
-    write_tables(store)
+    write_tables(store, by_key)
     return report
 
 
@@ -619,7 +702,8 @@ def copy_done_cells(cells: Iterable[Cell], store: Path, sources: Iterable[Path])
     cell not done. The copy keeps the result's own record of the code that made it."""
     store = Path(store)
     copied: list[tuple[Cell, Path]] = []
-    for c in {c.key(): c for c in cells}.values():
+    unique = {c.key(): c for c in cells}
+    for c in unique.values():
         if is_done(store, c):
             continue
         for source in sources:
@@ -634,7 +718,7 @@ def copy_done_cells(cells: Iterable[Cell], store: Path, sources: Iterable[Path])
             copied.append((c, Path(source)))
             break
     if copied:
-        write_tables(store)
+        write_tables(store, unique)
     return copied
 
 
@@ -804,24 +888,66 @@ def _settings(record: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in record.items() if k != "scenario"}
 
 
-def _cell_columns(r: Mapping[str, Any]) -> dict[str, Any]:
+UNVERIFIED = "unverified"
+"""the first entry of a result's settings when no cell's key data gives its key (a result stored
+before results held their key data, of a cell the tables were not given): the rest is told from
+the cell its record describes, which may lack settings the key holds"""
+
+
+def _record_cell(record: Mapping[str, Any], *, settings: bool = True) -> Cell | None:
+    """The cell a result's record describes (None: one this code cannot make); ``settings=False``:
+    its :meth:`Cell.baseline`, from the record's columns alone. A record of before results held
+    their key data lacks the held-out checks during training, the predictor and until_flat, and
+    its PPO settings are those that differed from the defaults of its time."""
+    learned = record["method"] not in RULE_BASED_METHODS  # a rule-based record has no training (zeros)
+    extra = {"overrides": record["overrides"], "ppo": record.get("ppo") or {},
+             "episodes_per_iteration": record.get("episodes_per_iteration") or TrainConfig.episodes_per_iteration}
+    try:
+        cell = Cell.of(record["scenario"], record["method"], record["seed"], **(extra if settings else {}),
+                       steps=record["steps"] if learned else TrainConfig.total_steps,
+                       eval_episodes=record["eval_episodes"], eval_seed=record["eval_seed"])
+        cell.env_config()
+    except ValueError:  # a method, preset or setting this code no longer has (ConfigError, MethodError)
+        return None
+    return cell
+
+
+def result_settings(result: Mapping[str, Any], known: Mapping[str, Cell]) -> str:
+    """A result's ``settings`` column (:func:`settings_text`): the settings of its key data that
+    differ from its cell's :meth:`Cell.baseline`. The key data is the result's own when it gives
+    its key, else that of the cell of ``known`` with its key, else that of the cell its record
+    describes if that gives its key; otherwise the text starts with :data:`UNVERIFIED`."""
+    key, stored = result["key"], result.get(KEY_DATA)
+    if isinstance(stored, dict) and key_digest(stored) == key:
+        baseline = _record_cell(result["cell"], settings=False)
+        return UNVERIFIED if baseline is None else settings_text(settings_against(stored, baseline.key_data()))
+    cell = known.get(key) or _record_cell(result["cell"])
+    if cell is None:
+        return UNVERIFIED
+    text = settings_text(cell.settings())
+    return text if cell.key() == key else "; ".join(t for t in (UNVERIFIED, text) if t)
+
+
+def _cell_columns(r: Mapping[str, Any], settings: str) -> dict[str, Any]:
     c = r["cell"]
     ov = c["overrides"]
-    return {"key": r["key"], "scenario": c["scenario"], "method": c["method"], "seed": c["seed"],
+    return {"key": r["key"], "settings": settings, "scenario": c["scenario"], "method": c["method"], "seed": c["seed"],
             "density_vph": ov.get("density_vph", ""), "num_avs": ov.get("num_avs", ""),
             "style_mix": ov.get("style_mix", ""), "overrides": json.dumps(ov, sort_keys=True),
             "steps": c["steps"], "eval_seed": c["eval_seed"], "eval_episodes": c["eval_episodes"]}
 
 
-def write_tables(store: Path) -> tuple[Path, Path]:
-    """Rebuild ``cells.csv`` and ``episodes.csv`` from the finished cells (atomically). The return's
-    columns come after the metrics once a cell records it, empty for the cells stored before; a
-    store of those only keeps the tables it had."""
+def write_tables(store: Path, known: Mapping[str, Cell] | None = None) -> tuple[Path, Path]:
+    """Rebuild ``cells.csv`` and ``episodes.csv`` from the finished cells (atomically). Beside the
+    key, ``settings`` names every setting of the key that differs from the defaults
+    (:func:`result_settings`; ``known``: cells by key, for results stored before results held
+    their key data). The return's columns come after the metrics once a cell records it, empty
+    for the cells stored before; a store of those only keeps the tables it had."""
     results = load_results(store)
     returns = any(has_returns(r) for r in results)
     cells_rows, episode_rows = [], []
     for r in results:
-        base = _cell_columns(r)
+        base = _cell_columns(r, result_settings(r, known or {}))
         v = r["versions"]
         cells_rows.append({**base, **{k: r["metrics"][k] for k in r["metrics"]},
                            **(cell_returns(r) if returns else {}),

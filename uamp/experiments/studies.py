@@ -43,7 +43,7 @@ import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 import yaml
 
@@ -185,6 +185,10 @@ class Study:
                                        curve=self.curve.get(profile.name, DEFAULT_CURVE),
                                        until_flat=profile.until_flat))
         return out
+
+    def all_cells(self) -> list[Cell]:
+        """Its cells at every profile it runs at (:attr:`profile_names`)."""
+        return [c for name in self.profile_names for c in self.cells(self.profile(name))]
 
     def row_of(self, cell: Cell, profile: Profile) -> str:
         """The row label of one of this study's cells."""
@@ -570,3 +574,11 @@ PROFILES: dict[str, Profile] = {name: _profile(name, value, name, "profiles.yaml
 """the shared budget profiles of ``profiles.yaml``: smoke, demo, paper"""
 STUDIES: dict[str, Study] = {name: parse_study(_package_file(name), f"{name}.yaml") for name in BUILTIN_STUDIES}
 """the built-in studies, by name"""
+
+
+def known_cells(studies: Iterable[Study] = ()) -> dict[str, Cell]:
+    """The cells a store's tables tell the settings of results stored before results held their key
+    data from (:func:`uamp.experiments.grid.write_tables`): those of the built-in studies and of
+    ``studies`` (a user's files), at every profile, by key."""
+    every = (*(STUDIES[name] for name in BUILTIN_STUDIES), *studies)
+    return {c.key(): c for st in every for c in st.all_cells()}
