@@ -41,7 +41,7 @@ def test_every_command_is_seen():
     # the commands the README documents; a new one must be added here and to the README
     assert set(COMMANDS) == {"scenario", "eval", "train", "calibrate", "report", "claims", "render", "bench env",
                              "bench train", "bench infer", "bench learn", "intent record", "intent train", "intent eval",
-                             "grid run", "grid status", "grid compare", "grid plan", "tune"}
+                             "grid run", "grid status", "grid compare", "grid plan", "grid tables", "tune"}
 
 
 @pytest.mark.parametrize("name", sorted(COMMANDS))

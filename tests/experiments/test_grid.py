@@ -603,3 +603,25 @@ def test_built_in_cells_of_the_same_columns_and_settings_are_one_cell():
         assert seen.setdefault(columns, key) == key, columns
     assert len(seen) == len(known_cells()) > 500
 
+
+def test_grid_tables_rewrites_a_stores_tables_from_its_results_naming_the_settings_it_cannot_verify(tmp_path):
+    study = tmp_path / "checks.yaml"
+    study.write_text("name: checks\ntitle: Checks\nconditions:\n  - {label: A, preset: 3lane, overrides: {num_avs: 5}}"
+                     "\nmethods: [uamp]\ncurve: {smoke: {every: 20, episodes: 20}}\n")
+    (cell,) = load_study(str(study)).cells(PROFILES["smoke"])
+    store = tmp_path / "s"
+    _store_result(store, cell, key_data=False)  # its record lacks the held-out checks: it gives no key
+    runner = CliRunner()
+    result = runner.invoke(app, ["grid", "tables", "--store", str(store)])
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert "1 cells:" in text and "1 cells' settings unverified" in text
+    assert _settings_by_key(store)[0][cell.key()].startswith("unverified; ")
+    (store / "cells.csv").unlink()
+    result = runner.invoke(app, ["grid", "tables", str(study), "--store", str(store)])
+    assert result.exit_code == 0 and "unverified" not in result.output, result.output
+    assert _settings_by_key(store)[0] == {cell.key(): settings_text(cell.settings())}
+    assert "train.eval_every=20" in settings_text(cell.settings())
+    assert not (cell_dir(store, cell) / "run").exists()  # nothing ran
+    result = runner.invoke(app, ["grid", "tables", "--store", str(tmp_path / "none")])
+    assert result.exit_code == 2 and "a results store" in result.output

@@ -27,8 +27,8 @@ from uamp.cli.common import JsonOpt, cell_progress, console, err_console, exit_i
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ConfigError, ScenarioConfig, build_env_config, check_seed, is_integer
 from uamp.experiments.compute import plan, rates_from as rates_from_stores
-from uamp.experiments.grid import (BackendSettings, Cell, check_backend, compare_stores, copy_done_cells, is_done,
-                                   result_problem, run_grid)
+from uamp.experiments.grid import (UNVERIFIED, BackendSettings, Cell, check_backend, compare_stores, copy_done_cells,
+                                   is_done, read_csv, result_problem, run_grid, write_tables)
 from uamp.experiments.studies import check_study, known_cells, study
 from uamp.render import FPS, record_episode, write_animation, write_time_space, write_trace
 from uamp.report import HEADERS, figure_text, paper_name, write_report
@@ -178,6 +178,30 @@ def _print_unreadable(cells: Any, problems: dict[str, str | None], then: str) ->
         if problem:
             err_console.print(f"[yellow]not done[/] {escape(c.label())}: {escape(problem)}; {escape(then)}",
                               soft_wrap=True)
+
+
+@dataclass(frozen=True)
+class TablesSettings:
+    """Which store ``uamp grid tables`` rewrites the tables of."""
+
+    studies: tuple[str, ...] = field(default=(), metadata={"cli_argument": True})
+    """study files (or built-in names) whose cells the store may hold from before results recorded their key
+    data, so that the tables tell those cells' settings (the built-in studies' are always known)"""
+    store: Path = Path("results")
+    """results store (cells/, cells.csv, episodes.csv)"""
+
+
+def grid_tables(where: Settings) -> None:
+    """Rewrite the store's cells.csv and episodes.csv from its result.json files (atomically); nothing runs."""
+    t = where.build(TablesSettings)
+    if not (t.store / "cells").is_dir():
+        raise ConfigError("store", str(t.store), "a results store (a folder with cells/)")
+    cells_csv, episodes_csv = write_tables(t.store, known_cells(study(name) for name in t.studies))
+    rows = read_csv(cells_csv)
+    unverified = sum(r["settings"].startswith(UNVERIFIED) for r in rows)
+    console.print(f"{len(rows)} cells: {cells_csv}, {episodes_csv}"
+                  + (f"; {unverified} cells' settings {UNVERIFIED} (stored before results recorded their key data, "
+                     "and of no study given: name their study files)" if unverified else ""))
 
 
 def grid_compare(
@@ -393,6 +417,7 @@ grid_app.command("run")(one_line_errors(with_settings(where=Group(RunSettings), 
                                                       reuse=Group(ReuseSettings))(grid_run)))
 grid_app.command("status")(one_line_errors(with_settings(where=GRID)(grid_status)))
 grid_app.command("compare")(one_line_errors(grid_compare))
+grid_app.command("tables")(one_line_errors(with_settings(where=Group(TablesSettings))(grid_tables)))
 grid_app.command("plan")(one_line_errors(with_settings(where=Group(PlanSettings))(grid_plan)))
 
 

@@ -24,9 +24,9 @@ read (truncated, empty, garbled, another cell's, a directory) means the cell is
 not done: it is set aside as ``result.json.unreadable`` and the cell runs again
 (its training resumes from the run's checkpoint, so only the evaluation is
 repeated). The CSV tables are rebuilt from the readable ``result.json`` files
-after every cell (:func:`write_tables`), their ``settings`` column made from the
-data the key hashes (:func:`result_settings`); the report reads only the results,
-through :func:`load_results`.
+after every cell (:func:`write_tables`; ``uamp grid tables`` rewrites them, nothing
+run), their ``settings`` column made from the data the key hashes (:func:`result_settings`);
+the report reads only the results, through :func:`load_results`.
 
 Backends: ``local`` runs the cells one after another in this process, each with
 its own pool of rollout workers, or ``cells_at_once`` of them at a time, each in
