@@ -142,3 +142,16 @@ def test_json_output_onto_a_fifo_a_symlink_a_device_or_a_directory(kind, tmp_pat
     elif kind == "symlink":
         assert os.readlink(target) == "real.json"
         assert json.loads((tmp_path / "real.json").read_text())["length_m"] == 300.0
+
+
+def test_a_plain_file_is_replaced_by_a_rename_never_written_over_in_place(tmp_path):
+    # a reader that opened the old file before the write still reads the old content, and the name points at
+    # a new inode: the new content was written beside it and renamed over it, so no reader ever sees half of it
+    target = tmp_path / "result.json"
+    target.write_text('{"old": 1}')
+    before = target.stat().st_ino
+    with open(target) as held:
+        write_json(target, {"new": 2})
+        assert held.read() == '{"old": 1}'
+    assert target.stat().st_ino != before and json.loads(target.read_text()) == {"new": 2}
+    assert [p.name for p in tmp_path.iterdir()] == ["result.json"]  # no spool left beside it

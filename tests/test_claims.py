@@ -206,7 +206,10 @@ def test_a_seed_heavy_case_the_pooled_interval_settles_and_the_run_level_one_doe
     mvcm = {0: tuple({"V_avg": 10.0 + 0.01 * k, "T_travel": 30.0, "J_acc": 0.3, "R_success": 1.0} for k in range(20))}
     uamp = {s: tuple({**ep, "V_avg": ep["V_avg"] + d} for ep in mvcm[0]) for s, d in ((0, 1.0), (1, 1.0), (2, -0.5))}
     store = _store(tmp_path / "store", {"mvcm": mvcm, "uamp": uamp})
-    (row,) = judge([_claim("faster", "ordering", "V_avg", ("uamp", "mvcm"), "qualitative")], store, resamples=20000)
+    row, sized = judge([_claim("faster", "ordering", "V_avg", ("uamp", "mvcm"), "qualitative"),
+                        _claim("by-half", "ordering", "V_avg", ("uamp", "mvcm"), (10.5, 10.0))], store, resamples=20000)
+    # the paper's +0.5 lies in [-0.5, +1.0], but so does 0: not reproduced, inconclusive
+    assert sized.paper_inside is True and sized.verdict == INCONCLUSIVE and sized.holm == INCONCLUSIVE
     got = row.measure
     assert got.pooled.pairs == 60 and got.pooled.low > 0  # the pooled figure would call it confirmed
     assert got.value == pytest.approx(0.5) and (got.low, got.high) == (pytest.approx(-0.5), pytest.approx(1.0))
@@ -550,6 +553,16 @@ def test_a_written_table_is_complete_even_when_every_cell_is_missing(tmp_path):
     data = write_claims(tmp_path / "empty", tmp_path / "claims.md", resamples=10)
     assert {c["verdict"] for c in data["claims"]} == {NOT_MEASURED, NOT_TESTED}
     assert data["cells"]["in_store"] == 0 and data["cells"]["of_studies"] > 0
+
+
+def test_the_relative_change_interval_is_the_2_5_and_97_5_percentiles_of_its_resamples():
+    from uamp.metrics import paired_relative_bootstrap_ci95
+
+    # a = 0, 3, 3 against b = 1, 1, 1: a resample's change is (its mean of a) - 1, -1 when it draws the first pair
+    # three times (1/27 = 3.7%, more than 2.5% and less than 5%) and +2 when it never does (8/27): so the 2.5%
+    # percentile is -1 (a 5% one would be 0) and the 97.5% one is +2
+    assert paired_relative_bootstrap_ci95([0.0, 3.0, 3.0], [1.0, 1.0, 1.0], resamples=20000) == (
+        pytest.approx(1.0), -1.0, 2.0)
 
 
 def test_the_relative_change_leaves_out_pairs_with_a_nan_and_has_no_value_over_a_zero_mean():

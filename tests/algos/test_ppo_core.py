@@ -343,3 +343,15 @@ def test_value_norm_state_dict_round_trips() -> None:
     assert_close(restored.denormalize(x), norm.denormalize(x), rtol=0.0, atol=0.0)
     # before any update: mean 0, var clamped to 1e-2 (MAPPO's behaviour), so normalize multiplies by 10
     assert_close(ValueNorm().normalize(t(1.0, -2.0)), t(10.0, -20.0))
+
+
+def test_advantages_stop_at_a_truncated_end_not_only_at_a_terminal():
+    # two trajectories in one column: the first truncated at t = 1 (episode_end 1, terminated 0), the second
+    # terminated at t = 3; a reward of 1 at t = 2 only. With V = 0 everywhere, gamma = lam = 1: the second
+    # trajectory's advantages are 1 at t = 2 and 0 at t = 3; nothing may flow back into the first (masked on
+    # terminated instead, A_1 = A_0 = 1)
+    rewards, zeros = t(0.0, 0.0, 1.0, 0.0), t(0.0, 0.0, 0.0, 0.0)
+    adv, ret = compute_advantages_and_returns(standard_td_target, rewards, zeros, zeros, terminated=t(0, 0, 0, 1),
+                                              episode_end=t(0, 1, 0, 1), gamma=1.0, lam=1.0)
+    assert_close(adv, t(0.0, 0.0, 1.0, 0.0))
+    assert_close(ret, t(0.0, 0.0, 1.0, 0.0))

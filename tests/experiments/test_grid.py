@@ -487,6 +487,8 @@ def test_cells_that_differ_in_any_result_setting_have_different_keys():
                 dc.replace(base, train=dc.replace(base.train, predictor="p.pt")),
                 dc.replace(base, train=dc.replace(base.train, until_flat=True)),
                 dc.replace(base, train=dc.replace(base.train, seed=1)),
+                dc.replace(base, train=dc.replace(base.train, total_steps=3_000)),
+                dc.replace(base, train=dc.replace(base.train, episodes_per_iteration=base.train.episodes_per_iteration + 1)),
                 dc.replace(base, train=dc.replace(base.train, ppo=dc.replace(base.train.ppo, lr=1e-3)))]
     keys = [c.key() for c in (base, *variants)]
     assert len(set(keys)) == len(keys)
