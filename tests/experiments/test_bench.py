@@ -407,6 +407,11 @@ def test_bench_train_splits_each_iteration_into_collection_and_the_serial_update
     assert out["agent_steps_per_s_side_by_side"] == pytest.approx(3000 / 6.0)
     assert out["side_by_side_scaling"] == pytest.approx(500 / (1000 / 2.4))
     assert out["collect_s_1"] == pytest.approx(2.0) and out["collect_s_2"] == pytest.approx(1.25)
+    # the collection alone: 2 x 1000 steps in 2 x 2.0 s (1 worker), in 2 x 1.25 s (2), over 500
+    assert out["collect_efficiency_1"] == pytest.approx(1000 / 2.0 / 500)
+    assert out["collect_efficiency_2"] == pytest.approx(1000 / 1.25 / 500)
+    # 1000 steps per iteration of the default 8 episodes; the yardstick's 100 decisions over 2 episodes x 2 AVs
+    assert out["agent_steps_per_episode_1"] == pytest.approx(1000 / 8) and out["bare_agent_decisions_per_episode"] == 100
     assert out["update_s_1"] == pytest.approx(0.4) and out["update_s_2"] == pytest.approx(0.3)
     assert out["scaling"] == pytest.approx(2.4 / 1.55)  # 1000 steps in 2.4 s against 1000 in 1.55 s
     assert out["collect_scaling"] == pytest.approx(1.6)

@@ -93,11 +93,16 @@ def bench_train_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt 
     table.add_row("update s per iteration", f"{result['update_s_1']:.2f}", f"{result['update_s_2']:.2f}")
     table.add_row("efficiency: agent steps/s over bare libsumo's", f"{result['efficiency_1']:.3f}",
                   f"{result['efficiency_2']:.3f}")
+    table.add_row("the same, collection alone", f"{result['collect_efficiency_1']:.3f}",
+                  f"{result['collect_efficiency_2']:.3f}")
+    table.add_row("agent steps per training episode", f"{result['agent_steps_per_episode_1']:.0f}",
+                  f"{result['agent_steps_per_episode_2']:.0f}")
     console.print(table)
     bare = result["bare"]
     console.print(f"bare libsumo on the same scenario: {result['bare_agent_decisions_per_s']:.0f} agent decisions/s "
                   f"({bare['bare_decisions_per_s']:.0f} decisions/s x {bare['mean_active_avs']:.2f} live AVs per "
-                  f"decision, {bare['episodes']} episodes, best of {len(bare['bare_seconds'])})")
+                  f"decision, {bare['episodes']} episodes, best of {len(bare['bare_seconds'])}; "
+                  f"{result['bare_agent_decisions_per_episode']:.0f} agent decisions per episode)")
     console.print(f"scaling 2 workers / 1 worker: {result['scaling']:.2f}x (collection alone "
                   f"{result['collect_scaling']:.2f}x; with the update serial, a collection exactly twice as "
                   f"fast would give {result['scaling_bound']:.2f}x)")

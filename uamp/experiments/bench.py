@@ -334,7 +334,10 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
     The yardstick: :func:`bench_env` on the same scenario (``bare_episodes`` episodes from
     traffic seed ``seed``, best of ``bare_repeats``), its :func:`bare_agent_decisions_per_s`
     under ``bare_agent_decisions_per_s``, and each worker count's agent steps per second over
-    it as ``efficiency_1`` and ``efficiency_2`` (the parts under ``bare``).
+    it as ``efficiency_1`` and ``efficiency_2`` (the parts under ``bare``); the collection's agent steps per
+    second alone over it as ``collect_efficiency_1|2`` (what a free update would leave), and the agent steps
+    of a training episode (``agent_steps_per_episode_1|2``) beside the yardstick's
+    (``bare_agent_decisions_per_episode``): short episodes pay SUMO's start and the warm-up more often.
 
     Then two 1-worker runs of the same settings side by side, each in its own
     process, as a grid runs two cells at once (``--cells-at-once 2``, or Ray):
@@ -369,6 +372,8 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
         # Per iteration: collection (workers busy, this process waiting) and the update that follows
         # (this process busy, the workers waiting). Both runs play the same episodes (seeds by index).
         out[f"collect_s_{workers}"] = float(np.mean([r["time/collect_s"] for r in rows]))
+        out[f"collect_agent_steps_per_s_{workers}"] = steps / sum(r["time/collect_s"] for r in rows)
+        out[f"agent_steps_per_episode_{workers}"] = steps / (len(rows) * episodes_per_iteration)
         out[f"update_s_{workers}"] = float(np.mean([r["time/update_s"] + r["time/predictor_s"] for r in rows]))
     out["scaling"] = out["agent_steps_per_s_2"] / out["agent_steps_per_s_1"]
     out["collect_scaling"] = out["collect_s_1"] / out["collect_s_2"]
@@ -389,6 +394,12 @@ def bench_train(method: str = TrainBench.method, scenario: str = TrainBench.scen
     out["bare_agent_decisions_per_s"] = bare_agent_decisions_per_s(bare)
     for workers in (1, 2):
         out[f"efficiency_{workers}"] = out[f"agent_steps_per_s_{workers}"] / out["bare_agent_decisions_per_s"]
+        # the collection alone (the workers' episodes, no update): what a faster update could reach at most
+        out[f"collect_efficiency_{workers}"] = (out[f"collect_agent_steps_per_s_{workers}"]
+                                                / out["bare_agent_decisions_per_s"])
+    # the yardstick's episodes (MVCM's, full length) against the training episodes (an untrained policy's, which
+    # end early): each episode's fixed cost, SUMO's start and the warm-up, weighs per decision as their ratio
+    out["bare_agent_decisions_per_episode"] = bare["decisions"] / bare["episodes"] * bare["mean_active_avs"]
     # What a grid does with the two cores instead: two 1-worker runs side by side (--cells-at-once 2,
     # two grids on one store, or Ray), each one's update overlapping the other's collection.
     one = TrainConfig(method=method, scenario=scenario, overrides=dict(overrides or {}), total_steps=10**12,
