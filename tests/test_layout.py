@@ -19,7 +19,7 @@ LAYERS: dict[str, int] = {
     "uamp.metrics": 0, "uamp.sumo_install": 0, "uamp.uncertainty": 0, "uamp.stats": 0,
     # the house, bottom up
     "uamp.scenarios": 1, "uamp.sim": 2, "uamp.env": 3, "uamp.models": 4, "uamp.algos": 5, "uamp.experiments": 6,
-    "uamp.render": 7, "uamp.report": 7, "uamp.claims": 7, "uamp.api": 7, "uamp.cli": 8,
+    "uamp.render": 7, "uamp.report": 7, "uamp.claims": 7, "uamp.api": 7, "uamp.single_agent": 7, "uamp.cli": 8,
 }
 """rank of each part: a module imports only parts of its rank or below"""
 

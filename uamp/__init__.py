@@ -2,15 +2,34 @@
 
 The Python API: :func:`make_env` (the PettingZoo env of a scenario), :func:`train` and
 :func:`evaluate` (``uamp train`` and ``uamp eval`` from Python, :mod:`uamp.api`).
+Importing it registers the Gymnasium ids of :data:`GYMNASIUM_IDS`, so that
+``gymnasium.make("uamp/3lane-v0")`` builds the single-agent view (:mod:`uamp.single_agent`).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from gymnasium.envs.registration import register, registry
+
 from uamp.scenarios import DEFAULT_PRESET
 
 __version__ = "0.1.0"
+
+GYMNASIUM_IDS: dict[str, str] = {"uamp/2lane-v0": "2lane", "uamp/3lane-v0": "3lane", "uamp/4lane-v0": "4lane"}
+"""Gymnasium id -> scenario preset of the single-agent view (``gymnasium.make(id, **overrides)``)"""
+SINGLE_AGENT_ENTRY_POINT = "uamp.single_agent:SingleAgentEnv"
+"""what the ids build, as a string: Gymnasium imports it (with SUMO's and the policies' modules) on make"""
+
+
+def _register_gymnasium_ids() -> None:
+    """Register every id of GYMNASIUM_IDS with Gymnasium (once: importing uamp again adds nothing)."""
+    for env_id, preset in GYMNASIUM_IDS.items():
+        if env_id not in registry:
+            register(id=env_id, entry_point=SINGLE_AGENT_ENTRY_POINT, kwargs={"scenario": preset})
+
+
+_register_gymnasium_ids()
 
 
 def make_env(scenario: str = DEFAULT_PRESET, seed: int | None = None, render_mode: str | None = None,
@@ -47,4 +66,4 @@ def __dir__() -> list[str]:
     return sorted([*globals(), *_API])
 
 
-__all__ = ["TrainResult", "__version__", "evaluate", "make_env", "train"]
+__all__ = ["GYMNASIUM_IDS", "TrainResult", "__version__", "evaluate", "make_env", "train"]
