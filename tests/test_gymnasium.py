@@ -82,13 +82,14 @@ def test_check_env_passes_on_libsumo_without_the_second_env(small):
     assert env.unwrapped.config.scenario.lanes == 2
 
 
-def test_reset_waits_for_the_ego_and_the_episode_ends_with_its_exit(small):
-    env = gymnasium.make("uamp/3lane-v0", others="keep", **small)
+@pytest.mark.parametrize("ego", ["av_0", "av_2"])
+def test_reset_waits_for_the_ego_and_the_episode_ends_with_its_exit(small, ego):
+    env = gymnasium.make("uamp/3lane-v0", others="keep", **({} if ego == "av_0" else {"ego": ego}), **small)
     inner = env.unwrapped
     try:
         obs, info = env.reset(seed=3)
-        ego_depart = next(d.depart_s for d in inner.parallel_env.demand if d.veh_id == "av_0")
-        assert inner.ego == "av_0" and "av_0" in inner.parallel_env.agents
+        ego_depart = next(d.depart_s for d in inner.parallel_env.demand if d.veh_id == ego)
+        assert inner.ego == ego and ego in inner.parallel_env.agents
         assert inner.parallel_env.sim_time_s >= ego_depart
         assert obs.dtype == np.float32 and obs.shape == env.observation_space.shape
         assert set(info) >= {"action_mask", "neighbor_ids", "speed_mps"}
@@ -102,6 +103,21 @@ def test_reset_waits_for_the_ego_and_the_episode_ends_with_its_exit(small):
             inner.step(0)
     finally:
         env.close()
+
+
+def test_the_horizon_truncates_the_egos_episode(small):
+    """An ego that brakes to a standstill and stays there is still on the road at the horizon:
+    its episode is truncated, not terminated, and says timeout."""
+    env = gymnasium.make("uamp/3lane-v0", others="keep", **small)
+    try:
+        ret, terminated, truncated, info, steps = _episode(env, lambda o, i: 2, seed=0)
+        config, ended_s = env.unwrapped.config, env.unwrapped.parallel_env.sim_time_s
+    finally:
+        env.close()
+    assert (terminated, truncated, info["exit"]) == (False, True, "timeout")
+    horizon_s = config.scenario.horizon_s  # the first decision point at or past it ends the episode
+    assert horizon_s <= ended_s < horizon_s + config.decision_interval_s
+    assert np.isfinite(ret) and steps > 0
 
 
 def test_the_ego_alone_follows_the_actions_the_others_follow_their_policy(small):
