@@ -53,6 +53,10 @@ def test_import_uamp_registers_the_ids_and_stays_light():
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+    # A process that never imported uamp (a vectoriser's worker) names the module in the id.
+    code = "import gymnasium; env = gymnasium.make('uamp:uamp/2lane-v0'); print(env.spec.id); env.close()"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "uamp/2lane-v0"
 
 
 def test_check_env_passes_on_gymnasium_make(small):
