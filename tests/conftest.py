@@ -1,4 +1,4 @@
-"""Shared fixtures: a per-session scenario cache, SUMO-leak guards, short scenarios and an episode runner.
+"""Shared fixtures: a per-session scenario cache, SUMO-leak guards, short scenarios, an episode runner and a sandbox for SB3 training.
 
 libsumo is one simulation per process (docs/design.md, "One simulation per process"), so every test
 closes its envs; ``no_leaked_sumo`` fails the test that leaves one open
@@ -51,6 +51,26 @@ def no_leaked_sumo():
     for s in leaked:
         s.close()
     assert not leaked, f"test left {len(leaked)} SUMO session(s) open ({[s.backend for s in leaked]})"
+
+
+@pytest.fixture
+def sb3_sandbox():
+    """For a test that trains with Stable-Baselines3: torch on one thread (a small MLP: more threads
+    only contend), and afterwards torch's thread count and the global generators SB3's ``seed=``
+    sets (Python's, numpy's, torch's) as they were, so that the tests after it see no change."""
+    import random
+
+    import torch
+
+    threads, py_state, np_state = torch.get_num_threads(), random.getstate(), np.random.get_state()
+    torch.set_num_threads(1)
+    try:
+        with torch.random.fork_rng():
+            yield
+    finally:
+        torch.set_num_threads(threads)
+        random.setstate(py_state)
+        np.random.set_state(np_state)
 
 
 @pytest.fixture

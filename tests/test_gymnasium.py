@@ -167,13 +167,11 @@ def test_close_leaves_no_sumo_process(small, sumo_children):
     assert sumo_children() == []
 
 
-def test_sb3_ppo_learns_and_evaluates_on_the_single_agent_view(small):
+def test_sb3_ppo_learns_and_evaluates_on_the_single_agent_view(small, sb3_sandbox):
     """The README's example on the short road: PPO trains a few thousand steps, then drives
     av_0 to a classified exit with actions of the action space and a finite return."""
-    import torch
     from stable_baselines3 import PPO
 
-    torch.set_num_threads(1)
     env = gymnasium.make("uamp/3lane-v0", **small)
     try:
         model = PPO("MlpPolicy", env, n_steps=256, batch_size=64, seed=0, device="cpu")

@@ -97,15 +97,14 @@ def test_the_actions_of_inactive_avs_are_ignored(small, random_policy):
         assert data_equivalence(a, b), f"step {t} differs"
 
 
-def test_supersuit_vectorises_it_and_sb3_ppo_trains_on_it(small):
+def test_supersuit_vectorises_it_and_sb3_ppo_trains_on_it(small, sb3_sandbox):
     """The README's example on the short road: SuperSuit makes one row per AV (it refuses an
     env whose agents change), SB3's PPO trains a shared policy on the rows."""
     import supersuit as ss
     import torch
     from stable_baselines3 import PPO
 
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
+    torch.manual_seed(0)  # SuperSuit's vector env has no seed() for PPO's seed=
     env = FixedAgentsEnv(uamp.make_env("3lane", **small))
     vec = ss.pettingzoo_env_to_vec_env_v1(env)
     vec = ss.concat_vec_envs_v1(vec, 1, num_cpus=0, base_class="stable_baselines3")
