@@ -1,4 +1,4 @@
-"""Shared fixtures: a per-session scenario cache, SUMO-leak guards, short scenarios, an episode runner and a sandbox for SB3 training.
+"""Shared fixtures: a per-session scenario cache, SUMO-leak guards, short scenarios, an episode runner, an SB3 sandbox.
 
 libsumo is one simulation per process (docs/design.md, "One simulation per process"), so every test
 closes its envs; ``no_leaked_sumo`` fails the test that leaves one open
