@@ -93,10 +93,11 @@ def test_a_report_shows_every_method_and_condition_with_intervals_and_figures(sm
     mean_r, low_r, high_r = mean_ci95([r["returns"]["metrics"]["Return"] for r in results])
     assert entry["return_seeds"] == 2 and entry["mean"]["Return"] == pytest.approx(mean_r)
     assert rows["IPPO"].split(" | ")[5].strip("* ") == f"{mean_r:.2f} ± {(high_r - low_r) / 2:.2f}"
-    # the best of each column is bold: for J_acc (lower is better) the smaller mean
-    mv = data["table"]["A|mvcm"]["mean"]["J_acc"]
-    best = "MVCM" if mv < mean else "IPPO"
-    assert "**" in rows[best].split(" | ")[3]
+    # the best of each column is bold: for J_acc (lower is better) the smaller mean of the methods whose success
+    # clears the bar
+    a = {name: data["table"][f"A|{m}"]["mean"] for m, name in (("mvcm", "MVCM"), ("ippo", "IPPO"))}
+    cleared = {name: mean["J_acc"] for name, mean in a.items() if mean["R_success"] >= data["bold"]["success_bar"]["A"]}
+    assert "**" in rows[min(cleared, key=cleared.get)].split(" | ")[3]
     assert "budget [agent steps]" in md and "curve flattened" in md
     html = (tmp_path / "out" / "report.html").read_text()
     assert html.count("<tr>") >= 3 and "<b>" in html
@@ -672,3 +673,71 @@ def test_the_run_level_statistics_give_each_learned_method_over_all_conditions_a
     # the per-condition pairs of learned methods: rMAPPO against IPPO under each of the three
     assert sorted(data["run_level"]["improvement"]["pairs"]) == [f"{c}|rmappo|ippo" for c in ("2-Lane", "3-Lane",
                                                                                               "4-Lane")]
+
+
+# -- what is bold --------------------------------------------------------------------------------------------------
+BOLD_TABLE = {  # condition A: V_avg, T_travel, J_acc, R_success, Return of each row
+    "mvcm": (14.0, 36.0, 1.60, 0.985, 1.0),
+    "keep": (15.0, 29.0, 0.00, 0.180, 9.0),  # a reference: the best J_acc and Return, never bold
+    "max-speed": (25.6, 18.3, 1.50, 0.160, 8.0),  # a reference: the best V_avg and T_travel, never bold
+    "safe-follow": (14.5, 35.7, 1.58, 0.995, 2.0),  # a reference: the best R_success, never bold
+    "rmappo": (16.0, 35.0, 1.55, 0.965, 3.0),  # exactly 0.02 below MVCM's success: on the bar
+    "uamp": (26.0, 20.0, 1.30, 0.900, 5.0),  # fast and smooth, but 0.085 below MVCM's success: below the bar
+}
+"""worked by hand: the compared rows are MVCM, rMAPPO and UAMP; the best compared success is MVCM's 0.985, so
+the bar is 0.965; speed and comfort go to the best of MVCM and rMAPPO (rMAPPO's 16.0, 35.0 and 1.55), success to
+MVCM (0.985, not Safe-follow's 0.995), the Return, which has no bar, to UAMP (5.0, not Keep's 9.0)"""
+BOLD_EXPECTED = {"V_avg": {"rmappo"}, "T_travel": {"rmappo"}, "J_acc": {"rmappo"}, "R_success": {"mvcm"},
+                 "Return": {"uamp"}}
+
+
+def _bold_study() -> Study:
+    return Study("bold", "Bold", (("A", "3lane", {}),), tuple(BOLD_TABLE))
+
+
+def _bold_metrics(c) -> dict[str, float]:
+    return dict(zip(("V_avg", "T_travel", "J_acc", "R_success"), BOLD_TABLE[c.method]))
+
+
+def test_bold_is_the_best_compared_method_and_a_speed_or_comfort_win_needs_the_success_bar():
+    from uamp.report import TABLE_METRICS, Entry, _rows, best_rows, success_bar
+
+    study = _bold_study()
+    table = {}
+    for method, values in BOLD_TABLE.items():
+        mean = dict(zip(TABLE_METRICS, values))
+        table[("A", method)] = Entry(mean, dict(mean), dict(mean), 1, 0, [], [], 0, 0,
+                                     learned=method in ("rmappo", "uamp"), return_seeds=1)
+    assert success_bar(study, table, "A") == pytest.approx(0.965)
+    assert {m: best_rows(study, table, "A", m) for m in TABLE_METRICS} == BOLD_EXPECTED
+    header, rows = _rows(study, table)
+    bold = {(row[0], header[i].split(": ")[1].split(" ")[0]) for row in rows for i, cell in enumerate(row)
+            if cell.startswith("**")}
+    assert bold == {("rMAPPO", "V_avg"), ("rMAPPO", "T_travel"), ("rMAPPO", "J_acc"), ("MVCM", "R_success"),
+                    ("UAMP", "Return")}
+
+
+def test_a_report_never_bolds_a_reference_row_nor_a_fast_unsafe_methods_speed(tmp_path):
+    study, profile = _bold_study(), Profile("one", steps=1000, seeds=(0,), eval_episodes=1, episodes_per_iteration=1)
+    store = _store(tmp_path / "store", study, profile, _bold_metrics)
+    data = write_report(study, store, tmp_path / "out", profile=profile)
+    md = (tmp_path / "out" / "report.md").read_text()
+    rows = {line.split(" | ")[0].strip("| "): line for line in md.splitlines() if line.startswith("| ")}
+    for reference in ("Keep", "Max-speed", "Safe-follow"):
+        assert "**" not in rows[reference]
+    speed_and_comfort = rows["UAMP"].split(" | ")[1:4]  # UAMP is the fastest and smoothest compared method
+    assert speed_and_comfort == ["26.000", "20.00", "1.300"]
+    bold = {m: {key.split("|")[1] for key, e in data["table"].items() if m in e["bold"]} for m in BOLD_EXPECTED}
+    assert bold == {**BOLD_EXPECTED, "Return": set()}  # these cells record no return
+    assert data["bold"]["success_bar"]["A"] == pytest.approx(0.965)
+    # the rule, in one sentence under the table
+    after = md.split(rows["UAMP"])[1].strip().split("\n\n")[0]
+    assert after.startswith("Bold: the best mean of each column among the methods compared") and \
+        "never a reference row (Keep, Max-speed, Safe-follow)" in after and after.count(". ") == 0
+
+
+def test_the_success_bar_is_the_claims_margin_of_r_success():
+    from uamp.claims.file import load_claims
+    from uamp.report import SUCCESS_MARGIN
+
+    assert load_claims().margins["R_success"].of(1.0) == SUCCESS_MARGIN

@@ -10,9 +10,11 @@ rule-based method has one cell per condition and no interval. Beside the paper's
 four metrics the tables give ``Return``, the mean undiscounted return per AV
 trip under the env's reward (the objective the methods optimise; not in the
 paper), a dash for cells stored before it was recorded
-(:mod:`uamp.experiments.returns`). The best mean of each column is marked
-(bold), higher is better for V_avg, R_success and Return, lower for T_travel
-and J_acc. Every header names its unit.
+(:mod:`uamp.experiments.returns`). The best mean of each column among the methods
+compared (:func:`compared`: the learned methods and MVCM, never a reference row) is
+marked (bold), higher is better for V_avg, R_success and Return, lower for T_travel
+and J_acc; a speed or comfort figure only of a method that clears the success bar
+(:data:`SUCCESS_MARGIN`). Every header names its unit.
 
 Where the paper prints numbers (main table, density and style tables) they
 are shown beside ours. Our absolute values are not the paper's: the road,
@@ -381,27 +383,71 @@ def figure_text(metric: str, mean: float, low: float, high: float, seeds: int, r
     return text + f" ({return_seeds} of {seeds} seeds)" if 0 < return_seeds < seeds else text
 
 
-def _best(table: Mapping[tuple[str, str], Entry], condition: str, methods: Sequence[str], metric: str) -> set[str]:
-    """The methods with the best mean of ``metric`` under ``condition`` (all of them on a tie)."""
-    vals = {m: table[(condition, m)].mean[metric] for m in methods
-            if (condition, m) in table and not math.isnan(table[(condition, m)].mean[metric])}
+COMPARED_RULE_BASED: tuple[str, ...] = ("mvcm",)
+"""the rule-based method the paper compares (its baseline in Tables 1-3); every other rule-based row (the
+references keep, max-speed and safe-follow, IDM, random, the primitive reference) shows what a fixed
+behaviour scores on the same traffic and wins no column"""
+SUCCESS_MARGIN = 0.02
+"""the success bar of a speed or comfort win: a compared method whose R_success is more than this below the
+best compared R_success of its condition is bold for no V_avg, T_travel or J_acc, since driving fast or
+smoothly by crashing is no win. It is the claims' margin of R_success (``uamp/experiments/claims.yaml``,
+``margins``): a method that much worse on success is inferior by the claims' standard"""
+SUCCESS_BARRED = ("V_avg", "T_travel", "J_acc")
+"""the columns the success bar applies to: speed and comfort"""
+
+
+def compared(study: Study, row: str) -> bool:
+    """Whether a row of ``study`` is a method compared (a learned method, a variant of one, or MVCM), not a
+    reference whose figures only say what a fixed behaviour scores."""
+    method, _ = study.spec(row)
+    return method not in RULE_BASED_METHODS or method in COMPARED_RULE_BASED
+
+
+def success_bar(study: Study, table: Mapping[tuple[str, str], Entry], condition: str) -> float:
+    """The least R_success of a speed or comfort win under ``condition``: the best compared method's mean
+    minus :data:`SUCCESS_MARGIN` (nan when no compared method has one)."""
+    values = [table[(condition, m)].mean["R_success"] for m in study.methods
+              if compared(study, m) and (condition, m) in table]
+    values = [v for v in values if not math.isnan(v)]
+    return max(values) - SUCCESS_MARGIN if values else math.nan
+
+
+def best_rows(study: Study, table: Mapping[tuple[str, str], Entry], condition: str, metric: str) -> set[str]:
+    """The rows bold in ``metric`` under ``condition``: of the compared rows with a value (and for speed and
+    comfort, with an R_success at or above :func:`success_bar`), those with the best mean (all on a tie)."""
+    bar = success_bar(study, table, condition)
+    vals = {m: table[(condition, m)].mean[metric] for m in study.methods
+            if compared(study, m) and (condition, m) in table}
+    if metric in SUCCESS_BARRED:
+        vals = {m: v for m, v in vals.items() if table[(condition, m)].mean["R_success"] >= bar - 1e-12}
+    vals = {m: v for m, v in vals.items() if not math.isnan(v)}
     if not vals:
         return set()
     best = max(vals.values()) if HIGHER_IS_BETTER[metric] else min(vals.values())
     return {m for m, v in vals.items() if v == best}
 
 
+def bold_rule(study: Study) -> str:
+    """The sentence under the main table that says which figures are bold."""
+    references = [paper_name(m, study) for m in study.methods if not compared(study, m)]
+    never = f", never a reference row ({', '.join(references)})" if references else ""
+    return (f"Bold: the best mean of each column among the methods compared (the learned methods and MVCM){never}; "
+            f"a V_avg, T_travel or J_acc only of a method whose R_success is at most {SUCCESS_MARGIN:g} below the "
+            "best compared R_success of its condition (the claims' margin of R_success), as speed or comfort won "
+            "by crashing is no win.")
+
+
 def _rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[str], list[list[str]]]:
-    """Header and rows of the main table, the best of each column in bold (``**``)."""
+    """Header and rows of the main table, the best of each column in bold (``**``, :func:`best_rows`)."""
     header = ["Method"] + [f"{label}: {HEADERS[m]}" for label, _, _ in study.conditions for m in TABLE_METRICS]
+    best = {(label, m): best_rows(study, table, label, m) for label, _, _ in study.conditions for m in TABLE_METRICS}
     rows = []
     for method in study.methods:
         row = [paper_name(method, study)]
         for label, _, _ in study.conditions:
             for m in TABLE_METRICS:
                 text = _cell_text(table.get((label, method)), m)
-                best = text != "–" and method in _best(table, label, study.methods, m)
-                row.append(f"**{text}**" if best else text)
+                row.append(f"**{text}**" if text != "–" and method in best[(label, m)] else text)
         rows.append(row)
     return header, rows
 
@@ -779,12 +825,13 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
              f"{cell_example.eval_episodes} held-out episodes of traffic seed {cell_example.eval_seed}, the same "
              "traffic for every method), ± the half-width of the Student-t 95% interval over seeds; where that "
              f"interval reaches past the metric's range ({ranges}) it is clipped and shown as [low, high]. "
-             "Rule-based methods have one cell per condition. Best mean per column in bold. T_travel counts "
+             "Rule-based methods have one cell per condition. T_travel counts "
              "decisions of 1 s. Return, not in the paper, is the objective the methods optimise: the mean "
              "undiscounted return per AV trip under the env's own reward (docs/design.md, 'Reward'), an AV "
              "without a decision counting 0; a dash where the cells were stored before the return was "
              "recorded."),
         Table(header, rows, caption=f"{study.title}: mean and 95% interval over training seeds"),
+        Para(bold_rule(study)),
     ]
     if missing:
         doc.append(Para(f"Not yet in the store: {', '.join(f'{paper_name(m, study)} / {c}' for c, m in missing)}."))
@@ -857,8 +904,12 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                                    "collision_causes": e.collision_causes, "degenerate": e.degenerate,
                                    "reference_match": e.reference_match, "action_histogram": e.action_histogram,
                                    "ucvl_gaps": e.ucvl_gaps or None, "return_seeds": e.return_seeds,
-                                   "paired_vs": {"base": PAIRED_BASE, **paired[(c, m)]} if (c, m) in paired else None}
+                                   "paired_vs": {"base": PAIRED_BASE, **paired[(c, m)]} if (c, m) in paired else None,
+                                   "bold": [x for x in TABLE_METRICS if m in best_rows(study, table, c, x)]}
                       for (c, m), e in table.items()},
+            "bold": {"compared": [m for m in study.methods if compared(study, m)], "success_margin": SUCCESS_MARGIN,
+                     "success_bar": {label: success_bar(study, table, label) for label, _, _ in study.conditions},
+                     "success_barred": list(SUCCESS_BARRED)},
             "compute_s": {"total": sum(compute.values()), "by_row": compute}, "run_level": run_data}
     write_json(out / "table.json", data)
     return data
