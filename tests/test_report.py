@@ -390,7 +390,7 @@ def test_the_html_says_what_the_markdown_says_command_method_and_cell_settings(t
     assert any(b.startswith("Each figure is the mean over training seeds") for b in html_text)
     provenance = json.loads(next(b for b in page.blocks if b.lstrip().startswith("{")))
     assert provenance == json.loads("\n".join(code))
-    assert provenance["cell_settings"]["eval_episodes"] == profile.eval_episodes == 20
+    assert provenance["settings"]["eval_episodes"] == {str(profile.eval_episodes): provenance["cells"]}
     # and every table cell
     cells = [c for header, rows in _md_tables(md) for c in header + [x for r in rows for x in r]]
     assert [c for c in cells if c not in html_text] == []
@@ -741,3 +741,40 @@ def test_the_success_bar_is_the_claims_margin_of_r_success():
     from uamp.report import SUCCESS_MARGIN
 
     assert load_claims().margins["R_success"].of(1.0) == SUCCESS_MARGIN
+
+
+# -- provenance ----------------------------------------------------------------------------------------------------
+def test_the_provenance_gives_the_range_over_the_studys_cells_and_table_json_every_cells_own(tmp_path):
+    study = Study("prov", "Provenance", (("A", "3lane", {}), ("B", "2lane", {})), ("mvcm", "ippo"),
+                  condition_steps={"B": {"p": 600_000}})
+    profile = Profile("p", steps=300_000, seeds=(0, 1), eval_episodes=2, episodes_per_iteration=4)
+
+    def revision(c) -> str:  # A's cells at one revision, B's at two others
+        return "aaa" if c.scenario == "3lane" else "ccc" if (c.method, c.seed) == ("ippo", 1) else "bbb"
+
+    for c in study.cells(profile):
+        write_json(cell_dir(tmp_path, c) / "result.json", {
+            "format": "uamp-grid-cell", "key": c.key(), "cell": c.record(),
+            "versions": {"python": "3.11.7", "torch": "2.4.0" if c.seed == 0 else "2.5.0", "git": revision(c)},
+            "train": {"curve": [], "agent_steps": c.steps + 96} if c.learned else {}, "train_wall_s": 0.0,
+            "episodes": [], "metrics": {"V_avg": 10.0, "T_travel": 30.0, "J_acc": 0.5, "R_success": 1.0,
+                                        "collisions": 0, "teleports": 0, "timeouts": 0, "av_trips": 10}})
+    data = write_report(study, tmp_path, tmp_path / "out", profile=profile)
+    expected = {"cells": 6, "git": {"aaa": 3, "bbb": 2, "ccc": 1},
+                "versions": {"python": {"3.11.7": 6}, "torch": {"2.4.0": 4, "2.5.0": 2}},
+                "budget_steps": {"300000": 2, "600000": 2}, "trained_agent_steps": [300_096, 600_096],
+                "rule_based_cells": 2}
+    got = data["provenance"]["range"]
+    assert {k: got[k] for k in expected} == expected
+    assert got["settings"]["eval_episodes"] == {"2": 6} and got["settings"]["scenario"] == {"2lane": 3, "3lane": 3}
+    # the report's block is that range, not one cell's
+    md = (tmp_path / "out" / "report.md").read_text()
+    block = md.split("## Provenance")[1].split("```json\n")[1].split("\n```")[0]
+    assert json.loads(block) == {"profile": "p", **got}
+    # table.json: every cell's own, in the study's order
+    cells = data["provenance"]["cells"]
+    assert [(p["condition"], p["row"], p["seed"], p["versions"]["git"], p["cell"]["steps"], p["agent_steps"])
+            for p in cells] == [("A", "mvcm", 0, "aaa", 0, None), ("A", "ippo", 0, "aaa", 300_000, 300_096),
+                                ("A", "ippo", 1, "aaa", 300_000, 300_096), ("B", "mvcm", 0, "bbb", 0, None),
+                                ("B", "ippo", 0, "bbb", 600_000, 600_096), ("B", "ippo", 1, "ccc", 600_000, 600_096)]
+    assert json.loads((tmp_path / "out" / "table.json").read_text())["provenance"]["cells"] == cells

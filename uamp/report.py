@@ -39,9 +39,10 @@ import html
 import json
 import math
 import re
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence, Union
+from typing import Any, Iterable, Mapping, Sequence, Union
 
 import numpy as np
 
@@ -776,6 +777,56 @@ def _flattened_verdict(e: Entry) -> str:
     return f"{head} (not: {', '.join(not_flat)})" if not_flat else head
 
 
+NOT_RECORDED = "not recorded"
+"""a version a cell's result does not hold (a test store's, or one written before it was recorded)"""
+
+
+def cell_provenance(study: Study, profile: Profile, results: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Every finished cell of ``study`` (``results``, its cells' ``result.json``), in the order of the study's
+    conditions, rows and seeds: its condition, row, training seed and key, the settings it ran with
+    (:meth:`Cell.record`), whether it learned, the agent steps it trained (None for a rule-based cell) and the
+    versions and git revision it recorded."""
+    cells = {c.key(): c for c in study.cells(profile)}
+    order = {(label, row): i for i, (label, row) in enumerate(
+        (label, row) for label, _, _ in study.conditions for row in study.methods)}
+    out = []
+    for r in results:
+        c = cells[r["key"]]
+        out.append({"condition": study.condition_of(c), "row": study.row_of(c, profile), "seed": c.seed,
+                    "key": r["key"], "cell": r["cell"], "learned": c.learned,
+                    "agent_steps": (r.get("train") or {}).get("agent_steps") if c.learned else None,
+                    "versions": dict(r.get("versions") or {})})
+    return sorted(out, key=lambda p: (order[(p["condition"], p["row"])], p["seed"]))
+
+
+def _either(values: Iterable[Any]) -> str:
+    """The distinct ``values`` in order, joined by "or": one value, or each of the cells' values."""
+    return " or ".join(str(v) for v in sorted(set(values)))
+
+
+def _counts(values: Sequence[Any]) -> dict[str, int]:
+    """How many of ``values`` are each value (as JSON text, a string as itself), the most frequent first."""
+    counts = Counter(v if isinstance(v, str) else json.dumps(v, sort_keys=True) for v in values)
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
+def provenance_range(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The range of :func:`cell_provenance` over a study's cells, each value with the number of cells that
+    have it: git revisions, package versions, the learned cells' budgets and trained agent steps, and the
+    settings the cells recorded (a rule-based cell records no training: steps, episodes per iteration 0)."""
+    learned = [p for p in cells if p["learned"]]
+    packages = dict.fromkeys(k for p in cells for k in p["versions"] if k != "git")  # in the order recorded
+    trained = [int(p["agent_steps"]) for p in learned if p["agent_steps"] is not None]
+    fields = [k for k in (cells[0]["cell"] if cells else {}) if k not in ("method", "seed", "steps")]
+    return {"cells": len(cells),
+            "git": _counts([p["versions"].get("git", NOT_RECORDED) for p in cells]),
+            "versions": {k: _counts([p["versions"].get(k, NOT_RECORDED) for p in cells]) for k in packages},
+            "budget_steps": _counts([p["cell"]["steps"] for p in learned]),
+            "trained_agent_steps": [min(trained), max(trained)] if trained else None,
+            "rule_based_cells": len(cells) - len(learned),
+            "settings": {k: _counts([p["cell"].get(k) for p in cells]) for k in fields}}
+
+
 def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str, command: str = "") -> dict[str, Any]:
     """Write report.md, report.html, report.tex, figures and table.json; returns the table as data."""
     profile_name = _profile(study, profile).name
@@ -793,7 +844,6 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     header, rows = _rows(study, table)
     figures = _figures(study, table, out) if table else []
     results = [r for r in load_results(store) if r["key"] in {c.key() for c in study.cells(_profile(study, profile))}]
-    versions = results[0]["versions"] if results else {}
     budget_rows = []
     for (label, method), e in sorted(table.items()):
         if e.budget:
@@ -812,7 +862,6 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                      "collisions / AV trips"]
     paper = _paper_rows(study)
     all_cells = study.cells(_profile(study, profile))
-    cell_example = next((c for c in all_cells if c.learned), all_cells[0])  # its budget, not a rule-based 0
     ranges = ", ".join(f"{m} in [{lo:g}, {hi:g}]" if math.isfinite(hi) else f"{m} ≥ {lo:g}"
                        for m, (lo, hi) in METRIC_RANGE.items() if math.isfinite(lo))
     doc: list[Block] = [
@@ -822,7 +871,8 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
              f"then `uamp report {study.name} --profile {profile_name} --store {store}` (finished cells are "
              "reused, so with this store the report is rebuilt without training)."),
         Para("Each figure is the mean over training seeds of the per-seed value (pooled over "
-             f"{cell_example.eval_episodes} held-out episodes of traffic seed {cell_example.eval_seed}, the same "
+             f"{_either(c.eval_episodes for c in all_cells)} held-out episodes of traffic seed "
+             f"{_either(c.eval_seed for c in all_cells)}, the same "
              "traffic for every method), ± the half-width of the Student-t 95% interval over seeds; where that "
              f"interval reaches past the metric's range ({ranges}) it is clipped and shown as [low, high]. "
              "Rule-based methods have one cell per condition. T_travel counts "
@@ -888,10 +938,15 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                  + ", ".join(f"{paper_name(m, study)} {s / 3600:.2f} h" for m, s in compute.items())
                  + "). `uamp grid plan` adds the cells not yet run.")]
     doc += [Figure(caption, path) for caption, path in figures]
+    provenance = cell_provenance(study, _profile(study, profile), results)
     doc += [Heading("Provenance"),
-            Code(json.dumps({"versions": versions, "profile": profile_name,
-                             "cell_settings": {k: v for k, v in cell_example.record().items()
-                                               if k not in ("method", "seed")}}, indent=2, default=str), "json")]
+            Para(f"Over the {len(results)} cells of the study in the store, each value with the number of cells "
+                 "that have it: the git revisions and package versions they ran with, the learned cells' budgets "
+                 "[agent steps] and the agent steps they trained, and the settings the cells recorded (a "
+                 "rule-based cell records no training: 0 episodes per iteration, no PPO settings). Every cell's "
+                 "own is in `table.json` under `provenance.cells`."),
+            Code(json.dumps({"profile": profile_name, **provenance_range(provenance)}, indent=2, default=str),
+                 "json")]
     write_atomic(out / "report.md", lambda tmp: tmp.write_text(to_markdown(doc)))
     write_atomic(out / "report.html", lambda tmp: tmp.write_text(to_html(doc, study.title)))
     tex = to_latex([b for b in doc if isinstance(b, Table) and b.caption])
@@ -910,7 +965,8 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
             "bold": {"compared": [m for m in study.methods if compared(study, m)], "success_margin": SUCCESS_MARGIN,
                      "success_bar": {label: success_bar(study, table, label) for label, _, _ in study.conditions},
                      "success_barred": list(SUCCESS_BARRED)},
-            "compute_s": {"total": sum(compute.values()), "by_row": compute}, "run_level": run_data}
+            "compute_s": {"total": sum(compute.values()), "by_row": compute}, "run_level": run_data,
+            "provenance": {"profile": profile_name, "range": provenance_range(provenance), "cells": provenance}}
     write_json(out / "table.json", data)
     return data
 
