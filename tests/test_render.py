@@ -222,3 +222,21 @@ def test_mp4s_come_from_the_pip_packages_ffmpeg_with_one_picture_per_frame(small
         {"id": "av_0", "x_m": 10.0 * t, "lane": t % 2, "speed_mps": 10.0, "av": True, "style": ""}]} for t in range(7)])
     mp4 = write_animation(trace, tmp_path / "ep.mp4", fps=4)
     assert imageio_ffmpeg.count_frames_and_secs(str(mp4))[0] == 7
+
+
+def test_the_legend_names_the_epsilon_label_only_for_a_method_that_draws_epsilon():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    av = {"id": "av_0", "x_m": 100.0, "lane": 0, "speed_mps": 20.0, "av": True, "style": ""}
+    hdv = {"id": "hdv_0", "x_m": 150.0, "lane": 1, "speed_mps": 20.0, "av": False, "style": "normal"}
+    for method, eps, expected in (("MVCM", {}, "AV"), ("UAMP", {"eps": 0.2}, "AV (label: ε)")):
+        trace = EpisodeTrace(method, 0, 300.0, 2, frames=[{"time_s": 0.0, "vehicles": [{**av, **eps}, hdv]}])
+        fig, drawer = animation_figure(trace)
+        drawer.draw(0)
+        texts = [t.get_text() for t in drawer.ax.get_legend().get_texts()]
+        assert texts[0] == expected and [t for t in texts if "ε" in t] == ([expected] if eps else [])
+        assert [t.get_text() for t in drawer.labels] == (["ε=0.20"] if eps else [])
+        plt.close(fig)

@@ -6,7 +6,8 @@ HDV and its driving style), each AV's uncertainty radius ε when the method
 runs the intent predictor, and the AV collisions of the interval that
 follows. :class:`FrameDrawer` draws one such frame (AVs as triangles labelled
 with ε, labels placed so that none overlaps another, HDVs as squares coloured
-by style, collisions as red crosses that stay), :func:`write_animation` turns
+by style, collisions as red crosses that stay; the legend names the ε label
+only for a method that has ε), :func:`write_animation` turns
 the frames into a GIF (Pillow) or MP4 (the ffmpeg that the imageio-ffmpeg
 package ships), and :func:`write_time_space` plots every vehicle's position
 over time, one panel per lane, so that a lane change shows as a track moving
@@ -57,6 +58,12 @@ class EpisodeTrace:
     collisions: list[dict[str, Any]] = field(default_factory=list)
     """AV collisions: agent, time_s, x_m, lane, frame (the first frame that shows it)"""
     exits: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def has_epsilon(self) -> bool:
+        """Whether an AV of some frame carries its ε (the method runs the intent predictor), so that the
+        frames draw ε labels."""
+        return any("eps" in v for f in self.frames for v in f["vehicles"] if v["av"])
 
     def to_json(self) -> dict[str, Any]:
         return {"method": self.method, "seed": self.seed, "length_m": self.length_m, "lanes": self.lanes,
@@ -154,7 +161,8 @@ class FrameDrawer:
         self.title = ax.set_title("")
         from matplotlib.lines import Line2D
 
-        handles = [Line2D([], [], marker=">", ls="", color=AV_COLOR, label="AV (label: ε)")]
+        av_label = "AV (label: ε)" if trace.has_epsilon else "AV"
+        handles = [Line2D([], [], marker=">", ls="", color=AV_COLOR, label=av_label)]
         handles += [Line2D([], [], marker="s", ls="", color=c, label=f"HDV {s}") for s, c in STYLE_COLORS.items()]
         handles.append(Line2D([], [], marker="X", ls="", color="red", label="collision"))
         ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=5, fontsize=8, frameon=False)
