@@ -16,7 +16,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "uamp"
 LAYERS: dict[str, int] = {
     # the edges: settings, names and pure helpers every layer may use
     "uamp.config": 0, "uamp.primitives": 0, "uamp.provenance": 0, "uamp.atomic": 0, "uamp.checks": 0,
-    "uamp.metrics": 0, "uamp.sumo_install": 0, "uamp.uncertainty": 0, "uamp.stats": 0,
+    "uamp.metrics": 0, "uamp.sumo_install": 0, "uamp.uncertainty": 0, "uamp.stats": 0, "uamp.figstyle": 0,
     # the house, bottom up
     "uamp.scenarios": 1, "uamp.sim": 2, "uamp.env": 3, "uamp.models": 4, "uamp.algos": 5, "uamp.experiments": 6,
     "uamp.render": 7, "uamp.report": 7, "uamp.claims": 7, "uamp.api": 7, "uamp.cli": 8,

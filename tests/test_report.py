@@ -169,7 +169,7 @@ def test_a_report_shows_collision_causes_and_degenerate_flags_per_method_and_con
     assert "Collision causes and degenerate policies" in html and "struck-from-behind" in html
 
 
-def test_learning_curves_draw_the_rule_based_rows_as_dashed_levels(tmp_path, monkeypatch):
+def test_learning_curves_draw_the_rule_based_rows_as_dashed_or_dotted_levels(tmp_path, monkeypatch):
     import matplotlib.figure
 
     from uamp.atomic import write_json
@@ -195,9 +195,11 @@ def test_learning_curves_draw_the_rule_based_rows_as_dashed_levels(tmp_path, mon
     write_report(study, tmp_path, tmp_path / "out", profile="demo")
     fig = next(f for f in saved if "learning curves" in f._suptitle.get_text())
     for ax, condition in zip(fig.axes, ("A", "B")):
-        dashed = {line.get_label(): line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == "--"}
+        dashed = {line.get_label(): line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() != "-"}
         assert dashed == {"MVCM (rule-based)": success[(condition, "mvcm")],
                           "Keep (rule-based)": success[(condition, "keep")]}
+        levels = {line.get_gid() for line in ax.get_lines() if line.get_linestyle() != "-"}
+        assert levels == {"level mvcm", "level keep"}
     assert "200 AV trips per point" in fig.axes[0].get_ylabel()
 
 
@@ -778,3 +780,99 @@ def test_the_provenance_gives_the_range_over_the_studys_cells_and_table_json_eve
                                 ("A", "ippo", 1, "aaa", 300_000, 300_096), ("B", "mvcm", 0, "bbb", 0, None),
                                 ("B", "ippo", 0, "bbb", 600_000, 600_096), ("B", "ippo", 1, "ccc", 600_000, 600_096)]
     assert json.loads((tmp_path / "out" / "table.json").read_text())["provenance"]["cells"] == cells
+
+
+# -- one look per method -------------------------------------------------------------------------------------------
+def _looks(figures) -> dict[str, set[tuple]]:
+    """Paper name -> the (colour, dash pattern) of every labelled line and the (colour, None) of every bar of
+    ``figures`` that draws it (a rule-based level "X (rule-based)" and a profile's "X (episodes)" count as X)."""
+    from matplotlib.colors import to_hex
+
+    looks: dict[str, set[tuple]] = {}
+    for fig in figures:
+        for ax in fig.axes:
+            for line in ax.get_lines():
+                if not line.get_label().startswith("_"):  # a seed's thin line has no label
+                    name = line.get_label().removesuffix(" (rule-based)").removesuffix(" (episodes)")
+                    # matplotlib has no public getter of a line's dash pattern
+                    looks.setdefault(name, set()).add((to_hex(line.get_color()), line._unscaled_dash_pattern))
+            for bars in ax.containers:
+                if hasattr(bars, "patches") and not bars.get_label().startswith("_"):
+                    looks.setdefault(bars.get_label(), set()).add((to_hex(bars.patches[0].get_facecolor()), None))
+    return looks
+
+
+def _looks_study(tmp_path, saved, name: str, conditions, methods) -> dict[str, set[tuple]]:
+    """The looks of the figures of a report of a study of ``methods`` (every row at R_success 1)."""
+    study, profile = Study(name, name, conditions, methods), PROFILES["paper"]
+
+    def curve(c):
+        return [{"agent_steps": s, "eval_success": 0.5 + s / 1e6, "av_trips": 200}
+                for s in range(25_000, 150_001, 25_000)]
+    store = _store(tmp_path / name, study, profile, lambda c: {"V_avg": 15.0 + c.seed, "T_travel": 30.0,
+                                                               "J_acc": 0.3, "R_success": 1.0 - 0.05 * c.seed}, curve)
+    before = len(saved)
+    write_report(study, store, tmp_path / f"{name}-out", profile=profile)
+    figures = list({id(f): f for f in saved[before:]}.values())  # each saved as PNG and PDF
+    kinds = [f._suptitle.get_text() for f in figures]
+    assert len(kinds) == 3 and any("learning curves" in k for k in kinds) and any("Performance" in k for k in kinds)
+    return _looks(figures)
+
+
+def test_a_method_looks_the_same_in_every_figure_of_every_study_whatever_its_place(tmp_path, saved_figures):
+    from matplotlib.colors import to_hex
+    from matplotlib.lines import Line2D
+
+    from uamp.figstyle import method_style
+    from uamp.report import paper_name
+
+    one = _looks_study(tmp_path, saved_figures, "one", (("A", "3lane", {}),),
+                       ("mvcm", "keep", "safe-follow", "rmappo", "uamp"))
+    two = _looks_study(tmp_path, saved_figures, "two", (("A", "3lane", {}), ("B", "2lane", {})),
+                       ("uamp", "ippo", "max-speed", "mvcm", "safe-follow"))  # other places, other neighbours
+    for method in ("mvcm", "keep", "safe-follow", "rmappo", "uamp", "ippo", "max-speed"):
+        style = method_style(method)
+        dashes = Line2D([], [], linestyle=style.linestyle)._unscaled_dash_pattern
+        for looks in (one, two):
+            if paper_name(method) in looks:
+                assert looks[paper_name(method)] == {(to_hex(style.color), dashes), (to_hex(style.color), None)}, \
+                    method
+    shared = set(one) & set(two)
+    assert shared == {"MVCM", "Safe-follow", "UAMP"} and all(one[n] == two[n] for n in shared)
+
+
+def test_mvcm_and_safe_follow_at_one_level_both_show_in_the_learning_curves(tmp_path, saved_figures):
+    study, profile = Study("lvl", "Levels", (("A", "3lane", {}),), ("mvcm", "safe-follow", "ippo")), PROFILES["demo"]
+    _store(tmp_path, study, profile, lambda c: {"V_avg": 15.0, "T_travel": 30.0, "J_acc": 0.3, "R_success": 1.0},
+           lambda c: [{"agent_steps": 1000, "eval_success": 0.5, "av_trips": 200},
+                      {"agent_steps": 2000, "eval_success": 0.9, "av_trips": 200}])
+    write_report(study, tmp_path, tmp_path / "out", profile=profile)
+    fig = next(f for f in saved_figures if "learning curves" in f._suptitle.get_text())
+    levels = {line.get_gid(): line for line in fig.axes[0].get_lines() if (line.get_gid() or "").startswith("level")}
+    mvcm, safe = levels["level mvcm"], levels["level safe-follow"]
+    assert mvcm.get_ydata()[0] == safe.get_ydata()[0] == 1.0
+    assert mvcm.get_color() != safe.get_color() and mvcm._unscaled_dash_pattern != safe._unscaled_dash_pattern
+    # the thinner above the wider: Safe-follow's dots run inside MVCM's dashes, not under them
+    assert safe.get_linewidth() < mvcm.get_linewidth() and safe.get_zorder() > mvcm.get_zorder()
+
+
+def test_the_references_styles_are_pairwise_distinct_and_every_built_in_row_has_its_own():
+    from uamp.algos.registry import METHODS, RULE_BASED_METHODS
+    from uamp.experiments.studies import STUDIES
+    from uamp.figstyle import FALLBACK_COLORS, METHOD_STYLES, SOLID, method_style
+
+    references = [method_style(m) for m in RULE_BASED_METHODS]  # MVCM, keep, max-speed, safe-follow and the rest
+    for attribute in ("color", "linestyle", "marker", "zorder"):
+        values = [getattr(s, attribute) for s in references]
+        assert len(set(values)) == len(values), attribute
+    assert all(s.linestyle != SOLID for s in references)
+    # of any two levels the thinner is drawn above the wider
+    assert sorted(references, key=lambda s: -s.linewidth) == sorted(references, key=lambda s: s.zorder)
+    listed = [s.color for s in METHOD_STYLES.values()]
+    assert len(set(listed)) == len(listed)
+    rows = {row for st in STUDIES.values() for row in st.methods}
+    assert set(METHODS) | rows <= set(METHOD_STYLES)
+    # a row nobody listed: the same look every time, in a colour no listed row has
+    assert method_style("my-variant") == method_style("my-variant")
+    assert {method_style(f"v{i}").color for i in range(40)} <= set(FALLBACK_COLORS) and \
+        not set(FALLBACK_COLORS) & set(listed)

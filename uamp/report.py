@@ -56,6 +56,7 @@ from uamp.algos.rule_based import REFERENCES
 from uamp.experiments.evaluate import DEGENERATE_SHARE
 from uamp.experiments.returns import cell_return
 from uamp.experiments.studies import Profile, Study
+from uamp.figstyle import method_style
 from uamp import stats
 from uamp.metrics import BOOTSTRAP_RESAMPLES, COLLISION_CAUSES, mean_ci95, paired_bootstrap_ci95
 from uamp.primitives import ACTIONS
@@ -489,7 +490,7 @@ def _legend_below(fig, axes) -> None:
                 labels.append(label)
     if labels:
         fig.legend([handles[label] for label in labels], labels, loc="upper center", bbox_to_anchor=(0.5, -0.02),
-                   ncol=min(len(labels), 6), fontsize=8, frameon=False)
+                   ncol=min(len(labels), 6), fontsize=8, frameon=False, handlelength=3.5)  # room for dashes
 
 
 def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) -> list[tuple[str, str]]:
@@ -502,7 +503,7 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
     figs: list[tuple[str, str]] = []
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    colors = {m: plt.get_cmap("tab10")(i) for i, m in enumerate(study.methods)}
+    styles = {m: method_style(m) for m in study.methods}  # by name: the same in every study
 
     def save(fig, name: str, caption: str) -> None:
         for ext in ("png", "pdf"):
@@ -530,16 +531,18 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
                     continue
                 for curve in curves:
                     xs = [p["agent_steps"] for p in curve]
-                    ax.plot(xs, [p["eval_success"] for p in curve], color=colors[m], alpha=0.25, lw=0.8)
+                    ax.plot(xs, [p["eval_success"] for p in curve], color=styles[m].color, alpha=0.25, lw=0.8)
                 grid_x = np.linspace(min(steps), max(steps), 30)
                 ys = np.mean([np.interp(grid_x, [p["agent_steps"] for p in c], [p["eval_success"] for p in c])
                               for c in curves], axis=0)
-                ax.plot(grid_x, ys, color=colors[m], lw=2, label=paper_name(m, study))
+                ax.plot(grid_x, ys, **styles[m].line(), marker=styles[m].marker, markevery=6, markersize=4,
+                        label=paper_name(m, study))
             for m in study.methods:  # the rule-based rows of the same condition, as levels to beat
                 e = table.get((label, m))
                 if e is not None and not e.learned and not math.isnan(e.mean["R_success"]):
-                    ax.axhline(e.mean["R_success"], color=colors[m], ls="--", lw=1.0,
-                               label=f"{paper_name(m, study)} (rule-based)")
+                    level = ax.axhline(e.mean["R_success"], **styles[m].line(),
+                                       label=f"{paper_name(m, study)} (rule-based)")
+                    level.set_gid(f"level {m}")
             ax.set_title(label)
             ax.set_xlabel("agent steps")
             ax.xaxis.set_major_formatter(_steps_label)
@@ -551,11 +554,11 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
             f"\n({trips[0]}-{trips[-1]} AV trips per point)" if len(trips) > 1 else
             f"\n({trips[0]} AV trips per point)" if trips else ""))
         _legend_below(fig, axes[0])
-        fig.suptitle(f"{study.title}: learning curves (thin: one seed, thick: mean, dashed: rule-based)",
+        fig.suptitle(f"{study.title}: learning curves (thin: one seed, thick: mean, dashed or dotted: rule-based)",
                      fontsize=10, y=1.04)
         save(fig, "learning_curves", "Learning curves: held-out success during training (thin lines: seeds; "
-                                     "dashed: the rule-based rows' R_success in the table, whose held-out episodes differ "
-                                     "from the curve points').")
+                                     "dashed or dotted: the rule-based rows' R_success in the table, whose held-out "
+                                     "episodes differ from the curve points').")
 
     # Bars: mean, the 95% interval clipped to the metric's range, and each seed's value as a dot.
     fig, axes = plt.subplots(1, len(METRICS), figsize=(4.0 * len(METRICS), 3.2), squeeze=False)
@@ -573,7 +576,8 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
                 below.append(mu - e.low[metric] if has_ci else 0.0)
                 above.append(e.high[metric] - mu if has_ci else 0.0)
                 dots += [(x, v) for v in (e.values.get(metric, []) if e else []) if not math.isnan(v)]
-            ax.bar(x_bar, means, width, yerr=[below, above], capsize=2, color=colors[m], label=paper_name(m, study))
+            ax.bar(x_bar, means, width, yerr=[below, above], capsize=2, color=styles[m].color,
+                   label=paper_name(m, study))
             if dots:
                 seeds = ax.scatter([d[0] for d in dots], [d[1] for d in dots], s=12, facecolors="white",
                                    edgecolors="k", linewidths=0.7, zorder=4)

@@ -26,8 +26,9 @@ Deterministic: rliable and arch draw from numpy's global generator, so each boot
 
 A pure helper (layer 0 of docs/design.md, "Package layout"): it reads table entries by their attributes
 ``learned``, ``values`` and ``episodes`` (those of :class:`uamp.report.Entry`) and imports nothing of the
-rest of uamp but :mod:`uamp.atomic`. rliable (with arch, statsmodels, seaborn and pandas) takes seconds to
-import, and matplotlib is heavy: both are imported inside the functions that use them.
+rest of uamp but :mod:`uamp.atomic` and :mod:`uamp.figstyle` (a method's colour and line style). rliable
+(with arch, statsmodels, seaborn and pandas) takes seconds to import, and matplotlib is heavy: both are
+imported inside the functions that use them.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from typing import Any, Iterator, Mapping, Sequence
 import numpy as np
 
 from uamp.atomic import write_atomic
+from uamp.figstyle import MethodStyle, method_style
 
 RUN_RESAMPLES = 2000
 """bootstrap resamples of every run-level interval (and of the performance profiles' bands)"""
@@ -350,7 +352,7 @@ def profile_figure(conditions: Sequence[str], methods: Sequence[str], table: Map
     95 % band. Written as ``fig_dir/NAME.png`` and ``.pdf`` (no date in the PDF); returns the PNG's name,
     or None when no entry has a unit."""
     scores: dict[str, dict[str, np.ndarray]] = {}
-    color_of: dict[str, int] = {}  # the method's place in the study, as the report's other figures colour it
+    styles: dict[str, MethodStyle] = {}  # by the method's name, as the report's other figures draw it
     for label in conditions:
         for method in methods:
             e = table.get((label, method))
@@ -361,7 +363,7 @@ def profile_figure(conditions: Sequence[str], methods: Sequence[str], table: Map
             if s.shape[0]:
                 tag = names.get(method, method) + ("" if unit == RUN else " (episodes)")
                 scores.setdefault(label, {})[tag] = s
-                color_of[tag] = list(methods).index(method)
+                styles[tag] = method_style(method)
     if not scores:
         return None
     import matplotlib  # heavy: only when a figure is drawn
@@ -370,17 +372,21 @@ def profile_figure(conditions: Sequence[str], methods: Sequence[str], table: Map
     import matplotlib.pyplot as plt
     from rliable import library, plot_utils  # seconds to import: only when used
 
-    colors = {t: plt.get_cmap("tab10")(i % 10) for t, i in color_of.items()}
     panels = [c for c in conditions if c in scores]
     fig, axes = plt.subplots(1, len(panels), figsize=(max(4.2 * len(panels), 7.0), 3.4), squeeze=False, sharey=True)
     for ax, label in zip(axes[0], panels):
         with seeded(seed):
             profiles, cis = library.create_performance_profile(scores[label], taus, reps=resamples,
                                                                confidence_interval_size=CONFIDENCE)
-        plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=cis, ax=ax, colors=colors,
+        plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=cis, ax=ax,
+                                             colors={t: st.color for t, st in styles.items()},
+                                             linestyles={t: st.linestyle for t, st in styles.items()},
                                              xticks=[0.0, 0.25, 0.5, 0.75, 1.0], xlabel=f"{metric} threshold τ",
                                              ylabel="share of runs > τ" if ax is axes[0][0] else "",
                                              labelsize="small", ticklabelsize="small")
+        for line in ax.get_lines():  # rliable draws every line 2 points wide, unmarked, in its order
+            st = styles[line.get_label()]
+            line.set(linewidth=st.linewidth, zorder=st.zorder, marker=st.marker, markevery=4, markersize=4)
         ax.set_xticks([0.0, 0.25, 0.5, 0.75, 1.0], labels=["0", "0.25", "0.5", "0.75", "1"])
         ax.set_title(label, fontsize=9)
     handles, labels = {}, []
@@ -390,7 +396,7 @@ def profile_figure(conditions: Sequence[str], methods: Sequence[str], table: Map
                 handles[text] = h
                 labels.append(text)
     fig.legend([handles[t] for t in labels], labels, loc="upper center", bbox_to_anchor=(0.5, -0.06),
-               ncol=min(len(labels), 6), fontsize=8, frameon=False)
+               ncol=min(len(labels), 6), fontsize=8, frameon=False, handlelength=3.5)  # room for dashes
     fig.suptitle(f"Performance profiles of {metric} over training runs (rule-based: episodes), "
                  f"95% stratified-bootstrap bands", fontsize=9)
     fig_dir.mkdir(parents=True, exist_ok=True)
