@@ -38,8 +38,18 @@ from uamp.experiments.workers import WorkerError
 from uamp.models.intent import PredictorError
 from uamp.render import RenderError
 
-console = Console()
-err_console = Console(stderr=True)
+def _console(stderr: bool = False) -> Console:
+    """A console whose lines (a path, a command to paste) are printed whole, never broken at its width
+    (soft wrap), and whose tables keep to the width of the moment: the terminal's, or COLUMNS as it is when
+    it prints (rich reads COLUMNS once, when the console is made, and keeps it; forgetting it lets rich
+    look again at every print)."""
+    made = Console(stderr=stderr, soft_wrap=True)
+    made._width = None  # noqa: SLF001 (rich keeps an explicit width there; None: measure at print time)
+    return made
+
+
+console = _console()
+err_console = _console(stderr=True)
 
 JsonOpt = Annotated[Optional[Path], typer.Option("--json", help="also write the figures to this JSON file")]
 
