@@ -363,6 +363,35 @@ def test_resuming_a_finished_run_changes_nothing(small, tmp_path):
     assert (tmp_path / "run" / "checkpoints" / "final.pt").is_file()
 
 
+def _tb_scalars(run_dir) -> dict[str, list[tuple[int, float]]]:
+    """Every TensorBoard scalar of a run as TensorBoard shows it (purges applied): tag -> [(step, value)]."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir / "tb"))
+    events.Reload()
+    return {tag: [(e.step, e.value) for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]}
+
+
+def test_resuming_or_extending_a_finished_run_loses_no_tensorboard_point(small, tmp_path):
+    """A finished run's last iteration and final evaluation are logged at its checkpoint's agent
+    steps: a resume keeps them (TensorBoard hides only what lies after the checkpoint), and so does
+    a resume with a larger budget, which adds its own points after them."""
+    run = tmp_path / "run"
+    Trainer(_train_config(small, total_steps=1, method="ippo"), run).run()
+    before = _tb_scalars(run)
+    steps = read_metrics(run)[-1]["agent_steps"]
+    assert before["eval/R_success"] == [(steps, pytest.approx(read_metrics(run)[-1]["eval/R_success"]))]
+    Trainer.resume_run(run).run()
+    assert _tb_scalars(run) == before
+    Trainer.resume_run(run, total_steps=steps + 1).run()  # one more iteration and its final evaluation
+    extended = _tb_scalars(run)
+    for tag, points in before.items():
+        assert extended[tag][:len(points)] == points, tag
+    rows = read_metrics(run)
+    assert [s for s, _ in extended["rollout/success"]] == [r["agent_steps"] for r in rows]
+    assert [s for s, _ in extended["eval/R_success"]] == [r["agent_steps"] for r in rows]
+
+
 def test_a_run_stopped_during_its_final_evaluation_evaluates_on_resume(small, tmp_path):
     trainer = Trainer(_train_config(small, total_steps=1, method="ippo"), tmp_path / "run")
     trainer.run()
