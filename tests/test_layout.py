@@ -31,6 +31,8 @@ LAZY_IMPORTS_ALLOWED: dict[str, set[str]] = {
     "uamp.env.features": {"uamp.env.kernels"},  # numba, compiling or loading its kernels: with the first observation
     "uamp.experiments.intent": {"matplotlib", "matplotlib.figure"},
     "uamp.experiments.ray_backend": {"ray"},
+    # the settings check a method name against the method table (torch) when they are built, not imported
+    "uamp.experiments.settings": {"uamp.algos.registry", "uamp.algos.variants", "uamp.experiments.studies"},
     "uamp.experiments.train": {"torch.utils.tensorboard", "torch.utils.tensorboard.summary"},
     "uamp.experiments.workers": {"ctypes"},
     "uamp.render": {"matplotlib", "matplotlib.lines", "matplotlib.pyplot", "matplotlib.animation"},

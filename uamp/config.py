@@ -57,6 +57,18 @@ NEIGHBOR_ORDERS: tuple[str, ...] = ("roles", "nearest")
 """How neighbours are assigned to observation slots (``EnvConfig.neighbor_order``)."""
 
 
+DEFAULT_ALPHA_PER_M: float = 0.05
+"""Default spatial decay alpha of the proximity weights (6) [1/m]: a neighbour's
+weight halves every ln 2 / 0.05 = 13.9 m, so within the default 100 m
+perception radius the nearest few HDVs dominate (e^-5 = 0.7% at 100 m relative
+to one at 0 m). Here, not in :mod:`uamp.uncertainty` (which re-exports it), so that the
+settings that default to it (``PPOConfig``, ``uamp intent eval``) import without torch."""
+
+PREDICTOR_HIDDEN: int = 32
+"""Default LSTM and attention width H of the intent predictor (``PredictorConfig.hidden``,
+``PPOConfig.predictor_hidden``, ``uamp intent train --hidden``); here so that those settings
+import without torch."""
+
 
 class ConfigError(ValueError):
     """A configuration value is invalid; the message names field, value and what is allowed."""

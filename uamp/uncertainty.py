@@ -67,6 +67,7 @@ import torch
 from torch import Tensor
 
 from uamp.checks import require_same_shape
+from uamp.config import DEFAULT_ALPHA_PER_M  # the default decay of the proximity weights (6), re-exported
 
 __all__ = [
     "DEFAULT_ALPHA_PER_M",
@@ -86,11 +87,6 @@ __all__ = [
     "ucvl_target_literal",
 ]
 
-DEFAULT_ALPHA_PER_M: float = 0.05
-"""Default spatial decay alpha of the proximity weights (6) [1/m]: a neighbour's
-weight halves every ln 2 / 0.05 = 13.9 m, so within the default 100 m
-perception radius the nearest few HDVs dominate (e^-5 = 0.7% at 100 m relative
-to one at 0 m)."""
 
 PROB_SUM_ATOL: float = 1e-6
 """How far a probability vector's sum may be from 1 (float64 inputs; float32

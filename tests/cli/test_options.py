@@ -17,6 +17,7 @@ from uamp.cli import app
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ScenarioConfig, field_docs
 from uamp.experiments.evaluate import EvalConfig
+from uamp.experiments.settings import LearnBench
 from uamp.experiments.train import TrainConfig
 
 NO_SETTING_DEFAULTS = (None, False)
@@ -92,11 +93,15 @@ def test_known_defaults_reach_the_options():
     assert default("intent eval", "--alpha-per-m") == 0.05 == PPOConfig().uncertainty_alpha_per_m
     assert default("train", "--lanes") is None and default("eval", "--density") is None  # overrides of the preset
     # bench learn: the three calibrated layouts, rMAPPO and IPPO with 3 seeds, 20 held-out episodes, 2 workers;
-    # its budget is the bench-learn study's profile, and every scenario option keeps the preset's value
-    assert default("bench learn", "--layouts") == ["2lane", "3lane", "4lane"]
-    assert default("bench learn", "--methods") == ["rmappo", "ippo"] and default("bench learn", "--seeds") == [0, 1, 2]
-    assert default("bench learn", "--eval-episodes") == 20 and default("bench learn", "--workers") == 2
-    assert default("bench learn", "--steps") == 300_000
+    # its layouts, methods, seeds, budget and held-out episodes are the bench-learn study's (filled in when the
+    # settings are built: the study is read with the method table, which --help does not import), and every
+    # scenario option keeps the preset's value
+    study_s = ("--layouts", "--methods", "--seeds", "--eval-episodes", "--steps")
+    assert [default("bench learn", flag) for flag in study_s] == [None] * 5
+    built = LearnBench()
+    assert (built.layouts, built.methods, built.seeds, built.eval_episodes, built.steps) == (
+        ("2lane", "3lane", "4lane"), ("rmappo", "ippo"), (0, 1, 2), 20, 300_000)
+    assert default("bench learn", "--workers") == 2
     assert default("bench learn", "--store") == Path("results/bench-learn-store")
     assert default("bench learn", "--num-avs") is None and default("bench learn", "--density") is None
     assert not any("--lanes" in p.opts for p in COMMANDS["bench learn"].params)  # a layout is its lanes

@@ -1,7 +1,8 @@
 """PPO's hyper-parameters, shared by every learning method (docs/design.md, "The PPO loop").
 
 One frozen dataclass: the command line's ``uamp train`` options, checkpoints,
-grid cells and rollout workers all read their defaults from here.
+grid cells and rollout workers all read their defaults from here. It imports
+nothing heavy (no torch), so that the command line builds its options quickly.
 """
 
 from __future__ import annotations
@@ -9,12 +10,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from uamp.algos.ucvl import UCVL_SUPPORTS, UCVL_TARGETS
-from uamp.config import ConfigError
-from uamp.models.intent import PredictorConfig
-from uamp.uncertainty import DEFAULT_ALPHA_PER_M
+from uamp.config import DEFAULT_ALPHA_PER_M, PREDICTOR_HIDDEN, ConfigError
 
-__all__ = ["PPOConfig"]
+__all__ = ["PPOConfig", "UCVL_SUPPORTS", "UCVL_TARGET_NAMES"]
+
+UCVL_TARGET_NAMES: tuple[str, ...] = ("anchored", "literal", "centred")
+"""the calibrated TD targets by name (the functions: :data:`uamp.algos.ucvl.UCVL_TARGETS`)"""
+UCVL_SUPPORTS: tuple[str, ...] = ("deviations", "samples")
+"""the support of the nominal distribution: the mode, its single deviations and the samples; or the samples alone"""
 
 
 @dataclass(frozen=True)
@@ -66,7 +69,7 @@ class PPOConfig:
     value (false: wave 1)"""
     uncertainty_alpha_per_m: float = DEFAULT_ALPHA_PER_M
     """spatial decay alpha of the proximity weights of epsilon [1/m]"""
-    predictor_hidden: int = PredictorConfig.hidden
+    predictor_hidden: int = PREDICTOR_HIDDEN
     """intent predictor LSTM / attention width"""
     predictor_lr: float = 3e-3
     """Adam learning rate of the online intent predictor training"""
@@ -95,7 +98,7 @@ class PPOConfig:
             ("hidden", isinstance(self.hidden, tuple) and len(self.hidden) >= 1
              and all(integer(h) and h >= 1 for h in self.hidden), "one or more layer widths, integers >= 1"),
             ("obs_norm", isinstance(self.obs_norm, bool), "true or false"),
-            ("ucvl_target", self.ucvl_target in UCVL_TARGETS, f"one of {', '.join(UCVL_TARGETS)}"),
+            ("ucvl_target", self.ucvl_target in UCVL_TARGET_NAMES, f"one of {', '.join(UCVL_TARGET_NAMES)}"),
             ("ucvl_samples", integer(self.ucvl_samples) and self.ucvl_samples >= 1, "an integer >= 1"),
             ("ucvl_support", self.ucvl_support in UCVL_SUPPORTS, f"one of {', '.join(UCVL_SUPPORTS)}"),
             ("ucvl_horizon_s", self.ucvl_horizon_s is None or (number(self.ucvl_horizon_s)

@@ -42,6 +42,7 @@ import torch
 
 from uamp import metrics
 from uamp.algos.counterfactual import counterfactual_pairs, ego_motion, transition_kwargs
+from uamp.algos.ppo_config import UCVL_SUPPORTS  # the supports of the nominal distribution, re-exported
 from uamp.algos.ppo_core import TDTarget
 from uamp.config import EnvConfig
 from uamp.env import features as F
@@ -53,11 +54,9 @@ from uamp.uncertainty import (deviation_support_batch, epsilon, robust_expectati
 
 UCVL_TARGETS: dict[str, TDTarget] = {"anchored": ucvl_target_anchored, "literal": ucvl_target_literal,
                                      "centred": ucvl_target_centred}
-"""the calibrated TD targets by name: V(o') minus the robustness gap, the paper's eq. 13 as printed, or
-(a diagnostic, not the paper's) V(o') minus the gap's departure from the batch's mean gap"""
-
-UCVL_SUPPORTS: tuple[str, ...] = ("deviations", "samples")
-"""the support of the nominal distribution: the mode, its single deviations and the samples; or the samples alone"""
+"""the calibrated TD targets by name (:data:`uamp.algos.ppo_config.UCVL_TARGET_NAMES`, the names the
+settings accept): V(o') minus the robustness gap, the paper's eq. 13 as printed, or (a diagnostic, not
+the paper's) V(o') minus the gap's departure from the batch's mean gap"""
 
 CRITIC_CHUNK = 32768
 """counterfactual observations per critic forward pass (bounds memory)"""

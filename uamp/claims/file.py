@@ -16,6 +16,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from uamp.claims.settings import TRAFFIC, ClaimsSettings  # noqa: F401  (re-exported)
 from uamp.config import ConfigError
 from uamp.experiments.grid import METRICS
 from uamp.experiments.studies import CALIBRATED_STUDIES, STUDIES, Study, StudyError, read_yaml
@@ -28,8 +29,6 @@ METHODS_OF_KIND = {"relative_change": 2, "ordering": 2, "level": 1, "gap_change"
 GAP_CHANGES = {"smaller": -1, "larger": 1}
 """a gap change's paper value -> the sign it gives A's advantage at `to` minus at `condition`"""
 INCONSISTENCY_VERDICTS = ("consistent", "rounding", "inconsistent", "unsupported", "doubtful")
-TRAFFIC: dict[str, str] = {"calibrated": "", "freeflow": "-freeflow"}
-"""traffic -> suffix of the studies measured: the paper's operating point, or wave 1's free-flow twins"""
 TRAFFIC_NOTES: dict[str, str] = {
     "calibrated": "The studies at the paper's operating point (the presets `2lane`, `3lane`, `4lane`, docs/design.md, "
                   "\"Operating point\").",
@@ -48,23 +47,6 @@ TESTS_OF_KIND = {"relative_change": ("superiority",), "ordering": ("superiority"
                  "gap_change": ("superiority",), "level": ("equivalence",)}
 """the tests each kind of claim may ask for, its default first"""
 INCONSISTENCY_FIELDS = ("id", "what", "where", "arithmetic", "finding", "verdict", "claim")
-
-
-@dataclass(frozen=True)
-class ClaimsSettings:
-    """Which store the paper's claims are measured in, at which profile, on which traffic."""
-
-    store: Path = Path("results")
-    """results store (cells/, cells.csv, episodes.csv)"""
-    profile: str = ""
-    """budget profile of the cells measured (default: the claims file's, paper)"""
-    traffic: str = "calibrated"
-    """calibrated: the studies the claims name (the paper's operating point); freeflow: their -freeflow twins
-    (wave 1's traffic, the cells of the committed store)"""
-
-    def __post_init__(self) -> None:
-        if self.traffic not in TRAFFIC:
-            raise ConfigError("traffic", self.traffic, " or ".join(TRAFFIC))
 
 
 @dataclass(frozen=True)

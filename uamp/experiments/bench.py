@@ -29,7 +29,6 @@ import signal
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -38,95 +37,22 @@ import torch
 
 from uamp import metrics
 from uamp.algos.ppo import PPOConfig, PPOLearner
-from uamp.algos.registry import LEARNED_METHODS, PAPER_NAMES, RULE_BASED_METHODS
+from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS
 from uamp.algos.rule_based import REFERENCES, MVCMPolicy
 from uamp.algos.variants import VARIANTS
-from uamp.config import ConfigError, EnvConfig, check_seed, from_dict, to_dict
+from uamp.config import ConfigError, EnvConfig, from_dict, to_dict
 from uamp.experiments.evaluate import degenerate_reference
-from uamp.experiments.grid import BackendSettings, Cell, GridReport, UnreadableResult, cell_dir, read_result, run_grid
+from uamp.experiments.grid import Cell, GridReport, UnreadableResult, cell_dir, read_result, run_grid
 from uamp.experiments.studies import Profile, Study, check_study, known_cells, study
-from uamp.experiments.train import EVAL_SEED_BASE, TrainConfig, Trainer, read_metrics
+from uamp.experiments.settings import (LEARN_PROFILE, LEARN_STUDY, EnvBench, InferBench,  # noqa: F401
+                                       LearnBench, TrainBench)  # (re-exported: the benchmarks' settings)
+from uamp.experiments.train import TrainConfig, Trainer, read_metrics
 from uamp.experiments.workers import die_with_parent, start_ignoring_sigint
-from uamp.scenarios import DEFAULT_PRESET, env_config_for
+from uamp.scenarios import env_config_for
 from uamp.env import HighwayEnv
 from uamp.scenarios.build import build_scenario, generate_demand
 from uamp.sim.highway import HighwaySim
 
-
-@dataclass(frozen=True)
-class EnvBench:
-    """``uamp bench env``: the env beside bare libsumo."""
-
-    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
-    """scenario preset: 2lane, 3lane or 4lane"""
-    episodes: int = 3
-    """episodes per repeat"""
-    repeats: int = 3
-    """alternating repeats; the best of each side is reported"""
-    seed: int = 0
-    """traffic seed of the first episode"""
-    phases: bool = False
-    """also time each phase of the env's reset and step (CPU time per decision, over the same episodes)"""
-
-    def __post_init__(self) -> None:
-        _at_least_one(self, "episodes", "repeats")
-        check_seed("seed", self.seed)
-
-
-@dataclass(frozen=True)
-class TrainBench:
-    """``uamp bench train``: training speed with 1 and 2 rollout workers."""
-
-    method: str = field(default=TrainConfig.method, metadata={"cli_short": "-m"})
-    """learning method"""
-    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
-    """scenario preset: 2lane, 3lane or 4lane"""
-    iterations: int = 8
-    """timed PPO iterations per worker count (each a whole iteration: collection, batch, update)"""
-    episodes_per_iteration: int = TrainConfig.episodes_per_iteration
-    """episodes per iteration"""
-    seed: int = 0
-    """root seed of the timed runs, and traffic seed of the first bare-libsumo episode"""
-    bare_episodes: int = EnvBench.episodes
-    """episodes of bare libsumo per repeat, the yardstick of the training efficiency (as `uamp bench env`)"""
-    bare_repeats: int = EnvBench.repeats
-    """alternating repeats of those episodes (env, then bare libsumo); the best is reported"""
-
-    def __post_init__(self) -> None:
-        _at_least_one(self, "iterations", "episodes_per_iteration", "bare_episodes", "bare_repeats")
-        check_seed("seed", self.seed)
-
-
-@dataclass(frozen=True)
-class InferBench:
-    """``uamp bench infer``: UAMP's inference per decision beside simulating it."""
-
-    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
-    """scenario preset: 2lane, 3lane or 4lane"""
-    num_avs: int = 20
-    """AVs in the scenario"""
-    length_m: float = 2000.0
-    """road length [m]; 2000 puts all 20 AVs on the road at once"""
-    episodes: int = 2
-    """episodes to record decisions from"""
-    seed: int = 0
-    """traffic seed of the recorded episodes"""
-    repeats: int = 20
-    """timed repeats of each recorded decision"""
-
-    def __post_init__(self) -> None:
-        _at_least_one(self, "episodes", "repeats", "num_avs")
-        check_seed("seed", self.seed)
-        self.env_config()  # the preset, the length and the AV count are checked here, before any episode
-
-    def env_config(self) -> EnvConfig:
-        return env_config_for(self.scenario, {"length_m": self.length_m, "num_avs": self.num_avs})
-
-
-LEARN_STUDY = "bench-learn"
-"""the study whose grid ``uamp bench learn`` runs (``uamp/experiments/studies/bench-learn.yaml``)"""
-LEARN_PROFILE = "bench"
-"""the study's own profile: the benchmark's seeds, budget and held-out episodes"""
 LEARN_EVAL_SEED = 2**31 + 1_000_000
 """first traffic seed of the learning benchmark's held-out evaluation (training seeds are < 2**31);
 the ``eval_seed`` of the study's profile"""
@@ -145,79 +71,6 @@ LEARN_REFERENCES: tuple[str, ...] = tuple(m for m in _STUDY.methods if m in RULE
 """the reference policies evaluated beside the learned methods on every layout"""
 LEARN_METHODS: tuple[str, ...] = tuple(m for m in _STUDY.methods if m not in RULE_BASED_METHODS)
 """the learned methods the benchmark trains unless told otherwise"""
-
-
-def _items(value: Any, name: str, allowed: str) -> tuple[str, ...]:
-    """The names of a repeatable option, each item possibly comma-separated."""
-    items = tuple(x.strip() for item in (value if isinstance(value, (tuple, list)) else (value,))
-                  for x in str(item).split(",") if x.strip())
-    if not items:
-        raise ConfigError(name, value, allowed)
-    for x in items:
-        if items.count(x) > 1:
-            raise ConfigError(name, x, f"given twice; {allowed}")
-    return items
-
-
-@dataclass(frozen=True)
-class LearnBench:
-    """``uamp bench learn``: learned methods beside the reference policies on the calibrated layouts."""
-
-    layouts: tuple[str, ...] = LEARN_LAYOUTS
-    """layouts (calibrated presets) to run: 2lane, 3lane, 4lane; repeat the option or comma-separate"""
-    methods: tuple[str, ...] = field(default=LEARN_METHODS, metadata={"cli_short": "-m"})
-    """learned methods to train, beside keep, max-speed, safe-follow and mvcm; repeat the option or
-    comma-separate"""
-    seeds: tuple[int, ...] = field(default=_PROFILE.seeds, metadata={"cli_type": tuple[str, ...]})
-    """training seeds of every learned method; repeat the option or comma-separate"""
-    steps: int = _PROFILE.steps
-    """training budget of every learned cell in agent decisions"""
-    workers: int = 2
-    """rollout worker processes of each training run"""
-    cells_at_once: int = 1
-    """cells run at once, each in its own process (``uamp grid run --cells-at-once``)"""
-    eval_episodes: int = _PROFILE.eval_episodes
-    """held-out episodes of every cell, the same traffic for every method of a layout"""
-    store: Path = Path("results/bench-learn-store")
-    """results store of the benchmark's cells (cells/, cells.csv, episodes.csv): a second run resumes it"""
-
-    def __post_init__(self) -> None:
-        layouts_allowed = f"one or more of {', '.join(LEARN_LAYOUTS)}"
-        layouts = _items(self.layouts, "layouts", layouts_allowed)
-        for x in layouts:
-            if x not in LEARN_LAYOUTS:
-                raise ConfigError("layouts", x, layouts_allowed)
-        object.__setattr__(self, "layouts", tuple(x for x in LEARN_LAYOUTS if x in layouts))  # the study's order
-        allowed = f"one or more learned methods: {', '.join(LEARNED_METHODS)}"
-        methods = _items(self.methods, "methods", allowed)
-        for x in methods:
-            if x not in LEARNED_METHODS:
-                more = " (the references are always run)" if x in RULE_BASED_METHODS else ""
-                raise ConfigError("methods", x, allowed + more)
-        object.__setattr__(self, "methods", methods)
-        seeds_allowed = f"one or more distinct integers from 0 to {EVAL_SEED_BASE - 1}"
-        seeds = []
-        for x in _items(self.seeds, "seeds", seeds_allowed):
-            try:
-                seed = int(x)
-            except ValueError:
-                raise ConfigError("seeds", x, seeds_allowed) from None
-            if not 0 <= seed < EVAL_SEED_BASE:
-                raise ConfigError("seeds", seed, seeds_allowed)
-            seeds.append(seed)
-        if len(set(seeds)) != len(seeds):
-            raise ConfigError("seeds", self.seeds, seeds_allowed)
-        object.__setattr__(self, "seeds", tuple(seeds))
-        _at_least_one(self, "steps", "eval_episodes")
-        BackendSettings(workers=self.workers, cells_at_once=self.cells_at_once)  # the grid's own checks
-        object.__setattr__(self, "store", Path(self.store))
-
-
-def _at_least_one(settings: Any, *names: str) -> None:
-    for name in names:
-        value = getattr(settings, name)
-        if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-            raise ConfigError(name, value, "an integer >= 1")
 
 
 def bench_env(config: EnvConfig, *, episodes: int = EnvBench.episodes, seed: int = EnvBench.seed,

@@ -16,48 +16,25 @@ seed, and the second pass checks that it saw as many AV decisions as the first):
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from uamp.algos.rule_based import MVCMPolicy
-from uamp.config import ConfigError, EnvConfig, build_env_config
+from uamp.config import EnvConfig, build_env_config
 from uamp.env import HighwayEnv
 from uamp.env import features as F
 from uamp.experiments.evaluate import run_episodes, summarize_runs
-from uamp.scenarios import PRESETS, env_config_for
+from uamp.experiments.settings import CALIBRATED_PRESETS, CalibrationConfig  # noqa: F401  (re-exported: what runs)
+from uamp.scenarios import env_config_for
 
 PAPER_MVCM: dict[int, tuple[float, float, float]] = {2: (13.236, 38.40, 0.551), 3: (14.739, 34.70, 0.368),
                                                      4: (20.529, 25.50, 0.617)}
 """The paper's Table 1, MVCM: V_avg [m/s], T_travel [decisions] and J_acc [m/s^2] by lane count
 (medium density, balanced mix, 10 AVs)."""
-CALIBRATED_PRESETS: tuple[str, ...] = ("2lane", "3lane", "4lane")
-"""the presets of the paper's main table"""
 PROXIMITY_M = 20.0
 """an HDV this close to the AV (Euclidean slot distance) counts as interacting [m]"""
-
-
-@dataclass(frozen=True)
-class CalibrationConfig:
-    """What ``uamp calibrate`` runs: MVCM on each preset, ``episodes`` episodes of traffic seed ``seed``."""
-
-    presets: tuple[str, ...] = field(default=CALIBRATED_PRESETS, metadata={"cli": "--preset"})
-    """presets to run; repeat the option (default: the paper's 2lane, 3lane, 4lane)"""
-    episodes: int = 20
-    """episodes per preset (the paper's tables: 20)"""
-    seed: int = 0
-    """traffic seed of the episode sequence, as `uamp eval --seed`"""
-
-    def __post_init__(self) -> None:
-        presets = tuple(p.strip() for item in self.presets for p in str(item).split(",") if p.strip())
-        object.__setattr__(self, "presets", presets)
-        if not presets or any(p not in PRESETS for p in presets):
-            raise ConfigError("presets", self.presets, f"one or more of {', '.join(PRESETS)}")
-        if not (isinstance(self.episodes, int) and not isinstance(self.episodes, bool) and self.episodes >= 1):
-            raise ConfigError("episodes", self.episodes, "an integer >= 1")
-        if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and self.seed >= 0):
-            raise ConfigError("seed", self.seed, "an integer >= 0")
 
 
 def hdv_lane_changes(before: Mapping[str, Any], after: Mapping[str, Any]) -> tuple[int, float]:

@@ -30,43 +30,16 @@ import numpy as np
 from uamp import metrics
 from uamp.algos.policy import Policy
 from uamp.algos.rule_based import REFERENCES, RULE_BASED
-from uamp.config import ConfigError, EnvConfig, build_env_config
+from uamp.config import EnvConfig, build_env_config
 from uamp.env import HighwayEnv
 from uamp.env.trips import TripRecorder
+from uamp.experiments.settings import EvalConfig  # noqa: F401  (re-exported: an evaluation's settings)
 from uamp.primitives import ACTIONS, N_PRIMITIVES, Primitive
-from uamp.scenarios import DEFAULT_PRESET
 
 CI_OVER_SEEDS = ("V_avg", "T_travel", "J_acc", "R_success", "Return")
 """the figures :func:`summarize_runs` gives with a 95% interval over traffic seeds"""
 DEGENERATE_SHARE = 0.9
 """a learned method matching a reference policy in this share of its decisions or more is degenerate"""
-
-
-@dataclass(frozen=True)
-class EvalConfig:
-    """An evaluation: methods on one scenario, ``episodes`` episodes per traffic seed."""
-
-    methods: tuple[str, ...] = field(default=(), metadata={"cli": "--method", "cli_short": "-m"})
-    """method names; repeat the option or comma-separate"""
-    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli": "--scenario", "cli_short": "-s"})
-    """scenario preset: 2lane, 3lane or 4lane"""
-    episodes: int = 20
-    """episodes per traffic seed"""
-    seeds: tuple[int, ...] = field(default=(0,), metadata={"cli": "--seed"})
-    """traffic seed(s) (each a sequence of episodes); repeat for several"""
-
-    def __post_init__(self) -> None:
-        methods = tuple(m.strip() for item in self.methods for m in str(item).split(",") if m.strip())
-        object.__setattr__(self, "methods", methods)
-        if not methods:
-            raise ConfigError("methods", self.methods, "at least one method name")
-        twice = sorted({m for m in methods if methods.count(m) > 1})
-        if twice:  # results are by method: the second would silently replace the first
-            raise ConfigError("methods", twice[0], "given twice; each method once")
-        if not (isinstance(self.episodes, int) and not isinstance(self.episodes, bool) and self.episodes >= 1):
-            raise ConfigError("episodes", self.episodes, "at least 1")
-        if not self.seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in self.seeds):
-            raise ConfigError("seeds", self.seeds, "one or more integer seeds >= 0")
 
 
 @dataclass

@@ -62,9 +62,10 @@ from uamp.algos.registry import RULE_BASED_METHODS, make_policy
 from uamp.algos.variants import VARIANTS
 from uamp.algos.ucvl import training_gap_summary
 from uamp.atomic import write_atomic, write_json
-from uamp.config import ConfigError, EnvConfig, from_dict, is_integer, to_dict
+from uamp.config import ConfigError, EnvConfig, from_dict, to_dict
 from uamp.experiments.evaluate import run_episodes, summarize_behaviour
 from uamp.experiments.ray_backend import check_reachable, require_ray, run_cells_on_ray
+from uamp.experiments.settings import BackendSettings  # noqa: F401  (re-exported: where a grid's cells run)
 from uamp.experiments.returns import RETURNS, cell_returns, episode_returns, has_returns, returns_record
 from uamp.experiments.convergence import curve_values
 from uamp.experiments.convergence import flattened as curve_flat
@@ -560,34 +561,6 @@ def cell_lock(store: Path, cell: Cell) -> Iterator[None]:
 
 
 # -- the grid ------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class BackendSettings:
-    """Where a grid's cells run."""
-
-    workers: int = 2
-    """rollout workers per training run"""
-    cells_at_once: int = 1
-    """cells the local backend runs at once, each in its own process (Ray fits as many as the CPUs
-    allow); on 2 cores two cells of 1 worker each do more than one cell of 2 workers"""
-    backend: str = "local"
-    """local (worker processes) or ray"""
-    address: str | None = None
-    """Ray cluster address (default: start a local Ray)"""
-
-    def __post_init__(self) -> None:
-        if self.backend not in ("local", "ray"):
-            raise ConfigError("backend", self.backend, "local or ray")
-        if not (is_integer(self.workers) and 1 <= self.workers <= 64):
-            raise ConfigError("workers", self.workers, "1 to 64")
-        if not (is_integer(self.cells_at_once) and 1 <= self.cells_at_once <= 64):
-            raise ConfigError("cells_at_once", self.cells_at_once, "1 to 64")
-        if self.cells_at_once > 1 and self.backend != "local":
-            raise ConfigError("cells_at_once", self.cells_at_once, "1 with --backend ray (Ray fits the cells to the CPUs)")
-        if self.address is not None and self.backend != "ray":
-            raise ConfigError("address", self.address, "only with --backend ray")
-
-
-
 def check_backend(backend: str, address: str | None = None) -> None:
     """Refuse a backend that cannot run here (an unknown name, a cluster address nothing answers
     at, or Ray not installed) before anything runs."""

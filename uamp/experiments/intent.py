@@ -38,25 +38,21 @@ import numpy as np
 import torch
 
 from uamp import metrics
-from uamp.algos.ppo_config import PPOConfig
 from uamp.algos.rule_based import RULE_BASED
 from uamp.atomic import atomic_path
-from uamp.config import SEED_ALLOWED, EnvConfig, build_env_config, from_dict, is_seed, to_dict
+from uamp.config import EnvConfig, build_env_config, from_dict, to_dict
 from uamp.primitives import ACTIONS, N_PRIMITIVES, Primitive
 from uamp.uncertainty import DEFAULT_ALPHA_PER_M, epsilon
 from uamp.env import HighwayEnv
 from uamp.env.features import LATERAL_SPEED_SCALE_MPS
-from uamp.models.intent import (FEATURE_DIM, HIDDEN, INTENT_FEATURES, LATERAL_INTENT_FEATURES, IntentPredictor,
+from uamp.models.intent import (FEATURE_DIM, INTENT_FEATURES, LATERAL_INTENT_FEATURES, IntentPredictor,
                                 PredictorConfig, feature_dim, intent_probs, state_runs)
 # The row layout and its container live with the recorder; they stay importable from here.
+from uamp.experiments.settings import IntentDataError, IntentTrainConfig, RECORD_POLICY  # noqa: F401  (re-exported)
 from uamp.models.intent_rows import (ARRAYS, DATA_FORMAT, DATA_VERSION, STYLE_CODE, IntentDataset,
                                      IntentRowRecorder)
 from uamp.provenance import versions
 
-
-
-class IntentDataError(ValueError):
-    """A dataset or an experiment setting that cannot be used, and why."""
 
 
 # == dataset files ====================================================================
@@ -144,10 +140,6 @@ def _geometry(meta: Mapping[str, Any]) -> tuple[float, int, int, bool]:
     env = meta.get("env_config") or {}
     return (float(env.get("perception_radius_m", -1.0)), int(env.get("scenario", {}).get("lanes", -1)),
             int(env.get("max_neighbors", -1)), bool(env.get("lateral_obs", False)))
-
-
-RECORD_POLICY = "mvcm"
-"""the rule-based policy that drives the AVs while HDV intents are recorded"""
 
 
 def record_episodes(env_config: EnvConfig, episodes: int, seed: int, *, policy: str = RECORD_POLICY,
@@ -250,39 +242,6 @@ def _time_index(seqs: Sequence[np.ndarray], pad: int) -> torch.Tensor:
 
 
 # == training ================================================================================
-@dataclass(frozen=True)
-class IntentTrainConfig:
-    """Supervised training of the intent predictor (truncated BPTT, Adam)."""
-
-    epochs: int = 30
-    """passes over the dataset's ego sequences"""
-    seed: int = 0
-    """root seed: network initialisation (seed, 1) and sequence order (seed, 2, epoch)"""
-    hidden: int = HIDDEN
-    """LSTM and attention width H"""
-    lr: float = PPOConfig.predictor_lr
-    """Adam learning rate (the one the online training of UAMP uses too)"""
-    chunk_steps: int = 20
-    """truncated BPTT: gradient through at most this many decisions; the state is carried on, detached"""
-    batch_sequences: int = 32
-    """ego sequences unrolled side by side per update"""
-    grad_clip: float = 1.0
-    """gradient norm clip"""
-
-    def __post_init__(self) -> None:
-        for name in ("epochs", "hidden", "chunk_steps", "batch_sequences"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise IntentDataError(f"invalid {name}={value!r}: an integer >= 1")
-        for name in ("lr", "grad_clip"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-                    and value > 0):
-                raise IntentDataError(f"invalid {name}={value!r}: a positive number")
-        if not is_seed(self.seed):
-            raise IntentDataError(f"invalid seed={self.seed!r}: {SEED_ALLOWED}")
-
-
 @contextlib.contextmanager
 def _one_torch_thread() -> Iterator[None]:
     """Run torch on one thread: the per-decision ops are tiny, and on a busy machine

@@ -50,7 +50,6 @@ import json
 import os
 import pickle
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable, Iterable, Iterator, Mapping, Sequence
 
@@ -62,7 +61,7 @@ from uamp.atomic import jsonable, names_path, write_atomic, write_json
 from uamp.algos.checkpoint import (CheckpointError, LearnedPolicy, learner_from_checkpoint, load_checkpoint,
                                    save_checkpoint)
 from uamp.algos.ppo import PPOConfig, PPOLearner, build_batch
-from uamp.algos.registry import MethodError, check_method
+from uamp.algos.registry import MethodError
 from uamp.algos.rollout import EpisodeRollout, run_episode
 from uamp.algos.variants import VARIANTS
 from uamp.config import ConfigError, EnvConfig, RewardConfig, from_dict, to_dict
@@ -72,88 +71,19 @@ from uamp.experiments.convergence import flattened
 from uamp.experiments.evaluate import EpisodeResult, run_episodes, summarize_behaviour
 from uamp.experiments.intent import (IntentTrainConfig, accuracy, concat_datasets, fit_epochs,
                                      negative_log_likelihood)
-from uamp.experiments.workers import HANG_TIMEOUT_S, Task, WorkerPool, refuse_while_bootstrapping
+from uamp.experiments.settings import EVAL_SEED_BASE, TrainConfig  # noqa: F401  (re-exported: the run's settings)
+from uamp.experiments.workers import Task, WorkerPool, refuse_while_bootstrapping
 from uamp.models.intent import PredictorConfig, feature_dim, load_predictor
 from uamp.models.intent_rows import rows_dataset
 from uamp.primitives import N_PRIMITIVES
 from uamp.provenance import versions
-from uamp.scenarios import DEFAULT_PRESET, env_config_for
+from uamp.scenarios import env_config_for
 
-EVAL_SEED_BASE = 2**31
-"""evaluation traffic seeds are EVAL_SEED_BASE + k; training seeds are below it"""
 EVAL_FN = "uamp.experiments.train:eval_job"
 """the worker task that plays one held-out episode of a check during training ('module:function')"""
 HPARAM_METRICS = ("eval/R_success", "eval/V_avg", "eval/T_travel", "eval/J_acc", "eval/Return", "rollout/success",
                   "rollout/return_per_av")
 """the scalars TensorBoard's HParams dashboard shows beside each run's settings"""
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """One training run."""
-
-    method: str = field(default="rmappo", metadata={"cli_short": "-m"})
-    """learning method: ippo, rmappo, pdrl, mappo-pis, uamp, uamp-no-intent, uamp-no-ucvl"""
-    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
-    """scenario preset: 2lane, 3lane or 4lane"""
-    overrides: dict[str, Any] = field(default_factory=dict)
-    """scenario / env overrides on top of the preset"""
-    total_steps: int = field(default=200_000, metadata={"cli": "--steps"})
-    """training budget in agent decisions (one AV, one decision); with --resume, the run's own unless given"""
-    episodes_per_iteration: int = 8
-    """episodes collected per PPO iteration, split over the workers"""
-    workers: int = 1
-    """rollout worker processes, one SUMO each"""
-    seed: int = 0
-    """root seed of the run"""
-    eval_every: int = 10
-    """evaluate on held-out traffic every this many iterations (0: only at the end)"""
-    eval_episodes: int = 4
-    """held-out episodes per evaluation"""
-    until_flat: bool = False
-    """stop once the held-out curve has flattened (docs/design.md, "Budgets that converge"), the
-    steps being a cap"""
-    hang_timeout_s: float = HANG_TIMEOUT_S
-    """a worker silent this long is considered hung and restarted [s]"""
-    predictor: str | None = None
-    """start the intent predictor from this file (`uamp intent train`), else from scratch;
-    either way it is trained online unless ppo.predictor_epochs is 0"""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    """PPO hyper-parameters"""
-
-    def __post_init__(self) -> None:
-        check_method(self.method)
-        def integer(x: object) -> bool:
-            return isinstance(x, int) and not isinstance(x, bool)
-
-        checks = (("total_steps", integer(self.total_steps) and self.total_steps >= 1, "an integer >= 1"),
-                  ("episodes_per_iteration", integer(self.episodes_per_iteration) and self.episodes_per_iteration >= 1,
-                   "an integer >= 1"),
-                  ("workers", integer(self.workers) and 1 <= self.workers <= 64, "an integer from 1 to 64"),
-                  ("seed", integer(self.seed) and 0 <= self.seed < EVAL_SEED_BASE,
-                   f"an integer from 0 to {EVAL_SEED_BASE - 1}"),
-                  ("eval_every", integer(self.eval_every) and self.eval_every >= 0, "an integer >= 0 (0: only at the end)"),
-                  ("eval_episodes", integer(self.eval_episodes) and self.eval_episodes >= 1, "an integer >= 1"),
-                  ("until_flat", isinstance(self.until_flat, bool) and (not self.until_flat or self.eval_every >= 1),
-                   "True or False; True needs held-out checks during training (eval_every >= 1)"),
-                  ("hang_timeout_s", isinstance(self.hang_timeout_s, (int, float)) and not isinstance(
-                      self.hang_timeout_s, bool) and self.hang_timeout_s > 0,
-                   "a positive duration in s"))
-        for name, ok, allowed in checks:
-            if not ok:
-                raise ConfigError(name, getattr(self, name), allowed)
-        if self.predictor is not None and not (self.learned and VARIANTS[self.method].uses_predictor):
-            raise ConfigError("predictor", self.predictor,
-                              f"only for methods with an intent predictor "
-                              f"({', '.join(m for m, v in VARIANTS.items() if v.uses_predictor)})")
-
-    @property
-    def learned(self) -> bool:
-        """the method learns (a rule-based one only names the scenario of a grid cell)"""
-        return self.method in VARIANTS
-
-    def env_config(self) -> EnvConfig:
-        return env_config_for(self.scenario, self.overrides)
 
 
 def standard_reward(config: TrainConfig) -> RewardConfig:

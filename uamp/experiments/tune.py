@@ -44,7 +44,7 @@ import json
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Callable, Iterable, Mapping, Sequence
 
@@ -54,12 +54,11 @@ import yaml
 from optuna.trial import FrozenTrial, TrialState
 
 from uamp.algos.ppo import PPOConfig
-from uamp.algos.variants import VARIANTS
 from uamp.atomic import jsonable, write_atomic, write_json
-from uamp.config import ConfigError, from_dict, is_integer, to_dict
+from uamp.config import ConfigError, from_dict, to_dict
+from uamp.experiments.settings import TUNE_SEED_BASE, TuneConfig  # noqa: F401  (re-exported: a search's settings)
 from uamp.experiments.train import TrainConfig, Trainer, read_metrics, standard_reward
 from uamp.experiments.workers import refuse_while_bootstrapping
-from uamp.scenarios import DEFAULT_PRESET
 
 
 # -- the search space -----------------------------------------------------------------------
@@ -152,12 +151,6 @@ TRAIN_SETTINGS = ("episodes_per_iteration",)
 """TrainConfig fields a search may set; the others are the search's budget and checks (the same
 for every trial, :class:`TuneConfig`) or name the run"""
 
-TUNE_SEED_BASE = 10_000
-"""the training seeds of a trial are TUNE_SEED_BASE + i: none of the studies' (0-4), so a recipe is
-never chosen on a training run that a benchmark cell repeats; the held-out checks are played on
-traffic EVAL_SEED_BASE + k, apart from the grids' evaluation traffic (2**31 + 10**6 and up)"""
-
-
 def describe_space(space: Mapping[str, Dimension]) -> dict[str, Any]:
     """The space as plain data (a study records it, and refuses to resume with another)."""
     return {name: dim.describe() for name, dim in space.items()}
@@ -194,99 +187,18 @@ def check_space(base: TrainConfig, space: Mapping[str, Dimension]) -> None:
             apply_params(base, {name: value})
 
 
-# -- settings -------------------------------------------------------------------------------
+# -- settings (TuneConfig: uamp.experiments.settings) ---------------------------------------
 
-@dataclass(frozen=True)
-class TuneConfig:
-    """One hyper-parameter search (``uamp tune``)."""
-
-    out: Path = field(metadata={"cli_short": "-o"})
-    """folder of the search: its study (tune.db), the trials' runs and tables; its parent must exist"""
-    method: str = field(default="rmappo", metadata={"cli_short": "-m"})
-    """learning method to tune: ippo, rmappo, pdrl, mappo-pis, uamp, uamp-no-intent, uamp-no-ucvl"""
-    scenario: str = field(default=DEFAULT_PRESET, metadata={"cli_short": "-s"})
-    """scenario preset: 2lane, 3lane or 4lane"""
-    overrides: dict[str, Any] = field(default_factory=dict)
-    """scenario / env overrides on top of the preset, for every trial (no reward weights: the
-    objective's reward is the preset's)"""
-    trials: int = 40
-    """trials of the search, finished or pruned, over all its sessions (a resumed search runs the rest)"""
-    timeout_s: float | None = field(default=None, metadata={"cli": "--timeout"})
-    """wall time of this session [s]: no trial starts after it (the running one finishes); none: no limit"""
-    total_steps: int = field(default=100_000, metadata={"cli": "--steps"})
-    """training budget of every trial and training seed, in agent decisions"""
-    train_seeds: int = 1
-    """training runs per trial, seeds 10000, 10001, ...; the trial's value is their mean"""
-    seed: int = 0
-    """seed of the TPE sampler: the same seed proposes the same first trials"""
-    workers: int = 1
-    """rollout worker processes of each training, one SUMO each"""
-    eval_every: int = 5
-    """a held-out check every this many PPO iterations (and at the end of the budget)"""
-    eval_episodes: int = 8
-    """held-out episodes per check (traffic seeds 2**31 + k, apart from the grids' evaluation)"""
-    last_checks: int = 3
-    """a seed's score is its mean held-out return over this many last checks (the final one included)"""
-    startup_trials: int = 10
-    """trials TPE draws at random before it models the space; none is pruned before this many completed"""
-    warmup_share: float = 0.25
-    """no pruning before a training seed has run this share of its budget"""
-    report_points: int = 20
-    """points of the common grid of agent steps at which a trial reports its score for pruning"""
-
-    def __post_init__(self) -> None:
-        if self.method not in VARIANTS:  # an unknown name, or a rule-based method (nothing to tune)
-            raise ConfigError("method", self.method, f"a learning method to tune: one of {', '.join(VARIANTS)}")
-        positive = (("trials", self.trials), ("total_steps", self.total_steps), ("train_seeds", self.train_seeds),
-                    ("eval_every", self.eval_every), ("eval_episodes", self.eval_episodes),
-                    ("last_checks", self.last_checks), ("report_points", self.report_points))
-        for name, value in positive:
-            if not (is_integer(value) and value >= 1):
-                raise ConfigError(name, value, "an integer >= 1")
-        if not (is_integer(self.startup_trials) and self.startup_trials >= 0):
-            raise ConfigError("startup_trials", self.startup_trials, "an integer >= 0")
-        if not (is_integer(self.seed) and 0 <= self.seed < 2**32):
-            raise ConfigError("seed", self.seed, f"an integer from 0 to {2**32 - 1}")
-        if self.timeout_s is not None and not (isinstance(self.timeout_s, (int, float)) and not isinstance(
-                self.timeout_s, bool) and math.isfinite(self.timeout_s) and self.timeout_s > 0):
-            raise ConfigError("timeout_s", self.timeout_s, "a positive duration in s, or none")
-        if not (isinstance(self.warmup_share, (int, float)) and not isinstance(self.warmup_share, bool)
-                and 0 <= self.warmup_share < 1):
-            raise ConfigError("warmup_share", self.warmup_share, "a share of the budget, from 0 to below 1")
-        rewards = [k for k in self.overrides if k == "reward" or str(k).startswith("reward.")]
-        if rewards:
-            raise ConfigError(rewards[0], self.overrides[rewards[0]],
-                              "no reward weight: a search is scored on the preset's reward (the collision "
-                              "weight a trial trains with is a dimension of the search space)")
-        out = Path(self.out)
-        if out.exists() and not out.is_dir():
-            raise ConfigError("out", str(out), "a folder (this is a file)")
-        if not out.parent.is_dir():
-            raise ConfigError("out", str(out), f"a folder whose parent exists ({out.parent} does not): create "
-                                               f"it first")
-        self.base_train()  # the scenario and the trial settings are checked now, before anything is written
-
-    def base_train(self) -> TrainConfig:
-        """A trial's training settings before its sampled ones (seed: the first training seed)."""
-        config = TrainConfig(method=self.method, scenario=self.scenario, overrides=dict(self.overrides),
-                             total_steps=self.total_steps, workers=self.workers, seed=TUNE_SEED_BASE,
-                             eval_every=self.eval_every, eval_episodes=self.eval_episodes)
-        config.env_config()
-        return config
-
-    def train_seeds_list(self) -> list[int]:
-        return [TUNE_SEED_BASE + i for i in range(self.train_seeds)]
-
-    def fairness(self, space: Mapping[str, Dimension]) -> dict[str, Any]:
-        """What makes two searches the same search: every setting but where it runs (out, workers)
-        and for how long this session (timeout). A study records it; resuming with another is refused."""
-        data = {k: v for k, v in to_dict(self).items() if k not in ("out", "workers", "timeout_s")}
-        data["train_seeds"] = self.train_seeds_list()
-        data["space"] = describe_space(space)
-        data["standard_reward"] = to_dict(standard_reward(self.base_train()))
-        data["sampler"] = "TPESampler"
-        data["pruner"] = "MedianPruner"
-        return jsonable(data)
+def fairness(cfg: TuneConfig, space: Mapping[str, Dimension]) -> dict[str, Any]:
+    """What makes two searches the same search: every setting but where it runs (out, workers)
+    and for how long this session (timeout). A study records it; resuming with another is refused."""
+    data = {k: v for k, v in to_dict(cfg).items() if k not in ("out", "workers", "timeout_s")}
+    data["train_seeds"] = cfg.train_seeds_list()
+    data["space"] = describe_space(space)
+    data["standard_reward"] = to_dict(standard_reward(cfg.base_train()))
+    data["sampler"] = "TPESampler"
+    data["pruner"] = "MedianPruner"
+    return jsonable(data)
 
 
 class TuneError(RuntimeError):
@@ -432,7 +344,7 @@ def open_study(cfg: TuneConfig, space: Mapping[str, Dimension]) -> tuple[optuna.
     """The search's study in ``cfg.out/tune.db``, created, or loaded when its settings are
     ``cfg``'s (:class:`TuneError` naming what differs otherwise). Trials killed or interrupted in
     an earlier session are marked failed and queued again with their settings."""
-    settings = cfg.fairness(space)
+    settings = fairness(cfg, space)
     db = Path(cfg.out) / DB_NAME
     try:
         storage = optuna.storages.RDBStorage(f"sqlite:///{db.resolve()}")
@@ -688,7 +600,7 @@ def write_outputs(cfg: TuneConfig, study: optuna.Study, space: Mapping[str, Dime
     best = best_trial(trials)
     finished = [t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
     trial_s = sum(d for d in (_duration_s(t) for t in trials) if d is not None)
-    settings = study.user_attrs.get(SETTINGS_ATTR, cfg.fairness(space))
+    settings = study.user_attrs.get(SETTINGS_ATTR, fairness(cfg, space))
     summary = {"method": cfg.method, "scenario": cfg.scenario, "trials": cfg.trials, "finished": len(finished),
                "complete": sum(t.state == TrialState.COMPLETE for t in trials),
                "pruned": sum(t.state == TrialState.PRUNED for t in trials), "trials_wall_s": trial_s,

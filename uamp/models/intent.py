@@ -39,7 +39,7 @@ from torch import Tensor, nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 from uamp.atomic import plain, read_torch_payload, write_torch_payload
-from uamp.config import EnvConfig, from_dict
+from uamp.config import PREDICTOR_HIDDEN, EnvConfig, from_dict
 from uamp.env.features import (EGO_COLUMN, LATERAL_FEATURES, NEIGHBOR_COLUMN, DecodedObs, ObservationLayout,
                                neighbor_blocks, without_role_gaps)
 from uamp.primitives import N_PRIMITIVES
@@ -54,9 +54,9 @@ LATERAL_INTENT_FEATURES: tuple[str, ...] = LATERAL_FEATURES
 """lateral offset in the lane, lateral speed and blinker, as the observation holds them"""
 FEATURE_DIM = len(INTENT_FEATURES)
 N_INTENTS = N_PRIMITIVES
-HIDDEN = 32
-"""width of the LSTM state and the attention, unless a config says otherwise (the one place it is set)"""
 """the decoder's outputs: one logit per primitive"""
+HIDDEN = PREDICTOR_HIDDEN
+"""width of the LSTM state and the attention, unless a config says otherwise (set in :mod:`uamp.config`)"""
 PROXIMITY_M = 40.0
 """longitudinal distance within which two HDVs are linked in the interaction graph [m]"""
 LANE_REACH = 1
