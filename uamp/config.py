@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import difflib
 import functools
 import inspect
 import math
@@ -18,7 +19,7 @@ import textwrap
 import types
 import typing
 from dataclasses import dataclass, field, fields
-from typing import Any, Mapping, TypeVar
+from typing import Any, Iterable, Mapping, TypeVar
 
 from uamp.primitives import ACTIONS  # noqa: F401  (re-exported: the primitives' names)
 
@@ -56,7 +57,6 @@ its left (lane index + 1) and to its right (index - 1), within the perception ra
 NEIGHBOR_ORDERS: tuple[str, ...] = ("roles", "nearest")
 """How neighbours are assigned to observation slots (``EnvConfig.neighbor_order``)."""
 
-
 DEFAULT_ALPHA_PER_M: float = 0.05
 """Default spatial decay alpha of the proximity weights (6) [1/m]: a neighbour's
 weight halves every ln 2 / 0.05 = 13.9 m, so within the default 100 m
@@ -70,6 +70,7 @@ PREDICTOR_HIDDEN: int = 32
 import without torch."""
 
 
+
 class ConfigError(ValueError):
     """A configuration value is invalid; the message names field, value and what is allowed."""
 
@@ -78,6 +79,14 @@ class ConfigError(ValueError):
         self.value = value
         self.allowed = allowed
         super().__init__(f"invalid {field_name}={value!r}: {allowed}")
+
+
+def did_you_mean(value: Any, names: Iterable[str]) -> str:
+    """``"did you mean 'NAME'? "`` for the one of ``names`` closest to a mistyped ``value``
+    (:func:`difflib.get_close_matches`), or ``""`` when none is close: the start of an error's
+    "allowed" part, before the list of the names."""
+    close = difflib.get_close_matches(str(value), list(names), n=1)
+    return f"did you mean {close[0]!r}? " if close else ""
 
 
 def _require(ok: bool, field_name: str, value: Any, allowed: str) -> None:

@@ -178,7 +178,7 @@ MALFORMED = [
                                                             "overrides": {"num_avs": 0}}]),
      "my-study.yaml: conditions[1].overrides.num_avs: invalid num_avs=0: an integer >= 1"),
     (_study(methods=["mvcm", "uamp", "ppo"]),
-     f"my-study.yaml: methods[2]: unknown method 'ppo': one of {', '.join(METHODS)}"),
+     f"my-study.yaml: methods[2]: unknown method 'ppo': did you mean 'ippo'? one of {', '.join(METHODS)}"),
     (_study(methods=None), "my-study.yaml: missing field 'methods'"),
     (_study(conditions=None, condition=[{"label": "A", "preset": "3lane"}]),
      "my-study.yaml: unknown key 'condition' (allowed: name, title, conditions, methods, steps, eval_seed, variants, profiles, "

@@ -13,7 +13,7 @@ from uamp.algos.checkpoint import LearnedPolicy, learner_from_checkpoint, load_c
 from uamp.algos.policy import Policy
 from uamp.algos.rule_based import RULE_BASED
 from uamp.algos.variants import VARIANTS
-from uamp.config import EnvConfig
+from uamp.config import EnvConfig, did_you_mean
 from uamp.env import features as F
 
 RULE_BASED_METHODS: tuple[str, ...] = tuple(RULE_BASED)
@@ -39,7 +39,7 @@ def env_overrides_for(method: str) -> dict:
 
 def check_method(method: str) -> None:
     if method not in METHODS:
-        raise MethodError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
+        raise MethodError(f"unknown method {method!r}: {did_you_mean(method, METHODS)}one of {', '.join(METHODS)}")
 
 
 def make_policy(method: str, env_config: EnvConfig, checkpoint: Path | None = None) -> Policy:
