@@ -28,6 +28,18 @@ LAZY_IMPORTS_ALLOWED: dict[str, set[str]] = {
     "uamp": {"uamp.env", "uamp.scenarios", "uamp.api"},  # `import uamp` stays light until an env is made or
     # the API (uamp.api: train, evaluate) is used
     "uamp.atomic": {"torch"},
+    # The command line imports the modules that do the work (torch, SUMO, the store's readers, the
+    # statistics, matplotlib, Optuna) in the commands, so that `uamp --help`, `uamp CMD --help` and a
+    # refused option start in well under a second (tests/cli/test_fast_start.py).
+    "uamp.cli.bench": {"uamp.experiments.bench", "uamp.experiments.env_phases", "uamp.experiments.grid"},
+    "uamp.cli.calibrate": {"uamp.experiments.calibration"},
+    "uamp.cli.grid": {"uamp.algos.registry", "uamp.claims", "uamp.experiments.compute", "uamp.experiments.grid",
+                      "uamp.experiments.studies", "uamp.render", "uamp.report"},
+    "uamp.cli.intent": {"numpy", "uamp.algos.registry", "uamp.experiments.intent", "uamp.models.intent"},
+    "uamp.cli.run": {"uamp.algos.registry", "uamp.algos.rule_based", "uamp.algos.ucvl", "uamp.experiments.crashes",
+                     "uamp.experiments.evaluate", "uamp.experiments.trace", "uamp.experiments.train", "uamp.metrics",
+                     "uamp.scenarios.build"},
+    "uamp.cli.tune": {"uamp.experiments.tune"},
     "uamp.env.features": {"uamp.env.kernels"},  # numba, compiling or loading its kernels: with the first observation
     "uamp.experiments.intent": {"matplotlib", "matplotlib.figure"},
     "uamp.experiments.ray_backend": {"ray"},

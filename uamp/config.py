@@ -456,6 +456,26 @@ def _type_hints(cls: type) -> dict[str, Any]:
 
 
 @functools.cache
+def _top_level_classes(source_file: str) -> dict[str, ast.ClassDef]:
+    """The classes defined at the top of a module's source, by name: one parse per module, where
+    ``inspect.getsource`` parses the whole module again for every class (Python 3.11), which made
+    building the command line's options take most of its start-up."""
+    with open(source_file, encoding="utf-8") as fh:
+        tree = ast.parse(fh.read())
+    return {node.name: node for node in tree.body if isinstance(node, ast.ClassDef)}
+
+
+def _class_node(klass: type) -> ast.ClassDef:
+    """The definition of ``klass`` in its module's source."""
+    source_file = inspect.getsourcefile(klass)
+    if source_file is not None and "." not in klass.__qualname__:
+        node = _top_level_classes(source_file).get(klass.__name__)
+        if node is not None:
+            return node
+    return ast.parse(textwrap.dedent(inspect.getsource(klass))).body[0]  # type: ignore[return-value]  # a nested class
+
+
+@functools.cache
 def field_docs(cls: type) -> dict[str, str]:
     """Each field's docstring (the string literal under it in the class body), by field name.
 
@@ -465,8 +485,7 @@ def field_docs(cls: type) -> dict[str, str]:
     for klass in reversed(cls.__mro__):
         if not dataclasses.is_dataclass(klass):
             continue
-        tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
-        body = tree.body[0].body  # type: ignore[attr-defined]
+        body = _class_node(klass).body
         for node, nxt in zip(body, body[1:]):
             if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
                     and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import uamp.cli.grid as grid_cli
+import uamp.experiments.grid as grid  # the command imports run_grid from here when it runs
 from uamp.cli import app
 from uamp.experiments.grid import GridReport
 
@@ -46,7 +46,7 @@ def test_the_grid_takes_each_study_seed_major_and_the_studies_in_the_order_given
         seen["seed_major"] = kwargs.get("seed_major", True)
         return GridReport([], [], [])
 
-    monkeypatch.setattr(grid_cli, "run_grid", fake_run_grid)
+    monkeypatch.setattr(grid, "run_grid", fake_run_grid)
     result = CliRunner().invoke(app, ["grid", "run", "a.yaml", "b.yaml", "--store", "st", "--workers", "1"])
     assert result.exit_code == 0, result.output
     road = "3lane[num_avs=3]"

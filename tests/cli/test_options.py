@@ -109,7 +109,7 @@ def test_known_defaults_reach_the_options():
 
 def test_no_options_build_the_default_configs(monkeypatch):
     """`uamp train` with nothing typed trains exactly TrainConfig(); the options typed change only themselves."""
-    import uamp.cli.run as run
+    import uamp.experiments.train as train  # the command imports its Trainer from here when it runs
 
     seen: list[TrainConfig] = []
 
@@ -120,7 +120,7 @@ def test_no_options_build_the_default_configs(monkeypatch):
         seen.append(cfg)
         raise Stop
 
-    monkeypatch.setattr(run, "Trainer", fake_trainer)
+    monkeypatch.setattr(train, "Trainer", fake_trainer)
     result = CliRunner().invoke(app, ["train"])
     assert isinstance(result.exception, Stop), result.output
     assert seen[-1] == TrainConfig()

@@ -25,6 +25,7 @@ from uamp.algos.variants import VARIANTS
 from uamp.config import build_env_config
 from uamp.env import HighwayEnv
 from uamp.experiments import intent as I
+from uamp.models import intent as intent_model
 from uamp.models import intent_rows as rows_module
 from uamp.models.intent import IntentTracker, PredictorConfig
 from uamp.scenarios import load_preset
@@ -232,7 +233,9 @@ def test_eval_reports_lane_changes_by_lead(tmp_path, monkeypatch):
     ``lane_change_by_lead_s`` overall and per style, and the text a row per group and lead."""
     ds, probs = scripted(MANOEUVRES)
     path = I.save_dataset(ds, tmp_path / "scripted.npz")
-    monkeypatch.setattr(C, "load_predictor", lambda p: (types.SimpleNamespace(feature_dim=LATERAL_DIM), None, {}))
+    # the command imports load_predictor from uamp.models.intent when it runs
+    monkeypatch.setattr(intent_model, "load_predictor", lambda p: (types.SimpleNamespace(feature_dim=LATERAL_DIM),
+                                                                   None, {}))
     monkeypatch.setattr(I, "predict_dataset", lambda model, d: probs)
     result = CliRunner().invoke(C.intent_app, ["eval", "p.pt", "--data", str(path), "--json", str(tmp_path / "e.json")],
                                 env={"COLUMNS": "120"})

@@ -1,8 +1,9 @@
 """``uamp bench env | train | infer | learn``: speed benchmarks, as ratios measured in one run, and the
 learning benchmark (a resumable grid of cells in a results store).
 
-Each command's settings are a dataclass of :mod:`uamp.experiments.bench`; the
-options are derived from it (:mod:`uamp.cli.options`).
+Each command's settings are a dataclass of :mod:`uamp.experiments.settings`; the
+options are derived from it (:mod:`uamp.cli.options`). The benchmarks themselves
+(:mod:`uamp.experiments.bench`: torch, SUMO) are imported when a command runs.
 """
 
 from __future__ import annotations
@@ -18,11 +19,7 @@ from rich.table import Table
 from uamp.cli.common import JsonOpt, cell_progress, console, exit_if_failed, one_line_errors, progress_bar, save_json
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ScenarioConfig
-from uamp.experiments.bench import (LEARN_REFERENCES, EnvBench, InferBench, LearnBench, TrainBench, bench_env,
-                                    bench_inference, bench_learn, bench_train, learn_cells)
-from uamp.experiments.env_phases import PHASE_TITLES, env_phases
-from uamp.experiments.grid import is_done
-from uamp.experiments.train import TrainConfig
+from uamp.experiments.settings import EnvBench, InferBench, LearnBench, TrainBench, TrainConfig
 from uamp.scenarios import env_config_for
 
 bench_app = typer.Typer(no_args_is_help=True, help="Speed benchmarks (ratios measured in one run) and the learning benchmark.")
@@ -40,6 +37,9 @@ def _figures(title: str, header: tuple[str, str], rows: list[tuple[str, str]]) -
 
 def bench_env_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = None) -> None:
     """Env decisions per second beside bare libsumo stepping the same scenario with no queries."""
+    from uamp.experiments.bench import bench_env  # heavy (torch, SUMO): imported when the command runs
+    from uamp.experiments.env_phases import PHASE_TITLES, env_phases
+
     b = settings.build(EnvBench)
     scenario, episodes, repeats = b.scenario, b.episodes, b.repeats
     cfg = env_config_for(scenario, overrides.overrides())
@@ -72,6 +72,8 @@ def bench_env_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = 
 def bench_train_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = None) -> None:
     """Agent-steps/s of training with 1 and 2 rollout workers, where the time goes, and the training
     efficiency: those over bare libsumo's agent decisions/s on the same scenario."""
+    from uamp.experiments.bench import bench_train  # heavy (torch, SUMO): imported when the command runs
+
     b = settings.build(TrainBench)
     method, scenario, iterations, episodes_per_iteration = b.method, b.scenario, b.iterations, b.episodes_per_iteration
     scenario_overrides = overrides.overrides()
@@ -110,6 +112,8 @@ def bench_train_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt 
 
 def bench_infer_cmd(settings: Settings, json_path: JsonOpt = None) -> None:
     """UAMP's inference per decision (intent predictor + policy) beside simulating one decision."""
+    from uamp.experiments.bench import bench_inference  # heavy (torch, SUMO): imported when the command runs
+
     b = settings.build(InferBench)
     cfg = b.env_config()
     with progress_bar() as progress:
@@ -171,6 +175,10 @@ def bench_learn_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt 
     """Learning benchmark: rMAPPO and IPPO (several training seeds) beside keep, max-speed, safe-follow and
     MVCM on each calibrated layout, all on the same held-out episodes; R_success over seeds and the paired
     difference from the best fixed reference and from MVCM. The cells go to --store: a stopped run resumes."""
+    # heavy (torch, SUMO): imported when the command runs, not for --help or a refused option
+    from uamp.experiments.bench import LEARN_REFERENCES, bench_learn, learn_cells
+    from uamp.experiments.grid import is_done
+
     b = settings.build(LearnBench)
     scenario = overrides.overrides()
     _, _, cells = learn_cells(b, scenario)  # bad input is refused before anything runs

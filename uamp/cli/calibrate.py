@@ -1,6 +1,6 @@
 """``uamp calibrate``: MVCM on each preset beside the paper's Table 1, with the traffic it meets.
 
-Settings are :class:`uamp.experiments.calibration.CalibrationConfig`; scenario
+Settings are :class:`uamp.experiments.settings.CalibrationConfig`; scenario
 fields (except ``lanes``) and the primitives' magnitudes (``--accel-mps2``,
 ``--decel-mps2``) override every preset, to try a candidate operating point.
 """
@@ -16,7 +16,7 @@ from rich.table import Table
 from uamp.cli.common import JsonOpt, console, one_line_errors, progress_bar, save_json
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import EnvConfig, ScenarioConfig
-from uamp.experiments.calibration import PROXIMITY_M, CalibrationConfig, calibrate
+from uamp.experiments.settings import CalibrationConfig
 
 
 def _num(value: float, fmt: str) -> str:
@@ -27,6 +27,8 @@ def calibrate_cmd(settings: Settings, overrides: Settings, primitives: Settings,
     """MVCM's V_avg and T_travel on each preset beside the paper's (Table 1), the relative
     deviation, the HDVs' lane changes per vehicle-km and the share of AV decisions with an HDV
     within 20 m (docs/design.md, "Operating point")."""
+    from uamp.experiments.calibration import PROXIMITY_M, calibrate  # heavy (SUMO, scipy): when the command runs
+
     cal = settings.build(CalibrationConfig)
     given = {**overrides.overrides(), **primitives.overrides()}
     with progress_bar() as progress:

@@ -15,6 +15,7 @@ import contextlib
 import errno
 import functools
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Annotated, Any, Callable, Iterator, Optional, Sequence
@@ -26,17 +27,7 @@ from rich.progress import BarColumn, Progress, ProgressColumn, Task, TextColumn
 from rich.table import Column
 from rich.text import Text
 
-from uamp.algos.checkpoint import CheckpointError
-from uamp.algos.registry import MethodError
-from uamp.atomic import OutputPathError, write_json
-from uamp.config import ConfigError
-from uamp.experiments.intent import IntentDataError
-from uamp.experiments.ray_backend import RayNotInstalled
-from uamp.experiments.train import RunFolderBusy
-from uamp.experiments.tune import TuneError
-from uamp.experiments.workers import WorkerError
-from uamp.models.intent import PredictorError
-from uamp.render import RenderError
+from uamp.atomic import write_json
 
 console = Console()
 err_console = Console(stderr=True)
@@ -48,9 +39,21 @@ class UsageError(Exception):
     """Bad input from the command line."""
 
 
-USER_ERRORS = (ConfigError, MethodError, CheckpointError, IntentDataError, PredictorError, UsageError, WorkerError,
-               RenderError, RayNotInstalled, OutputPathError, RunFolderBusy, TuneError)
-"""errors that are the user's input, not a bug: printed as one line"""
+USER_ERRORS: tuple[tuple[str, str], ...] = (
+    ("uamp.config", "ConfigError"), ("uamp.algos.registry", "MethodError"), ("uamp.algos.checkpoint", "CheckpointError"),
+    ("uamp.experiments.settings", "IntentDataError"), ("uamp.models.intent", "PredictorError"),
+    ("uamp.cli.common", "UsageError"), ("uamp.experiments.workers", "WorkerError"), ("uamp.render", "RenderError"),
+    ("uamp.experiments.ray_backend", "RayNotInstalled"), ("uamp.atomic", "OutputPathError"),
+    ("uamp.experiments.train", "RunFolderBusy"), ("uamp.experiments.tune", "TuneError"))
+"""errors that are the user's input, not a bug (printed as one line), by module and class name. They
+are looked up among the modules already imported, never imported here: an error of a module not
+imported cannot have been raised, and the command line starts without torch (:func:`is_user_error`)."""
+
+
+def is_user_error(exc: BaseException) -> bool:
+    """``exc`` is one of :data:`USER_ERRORS`."""
+    return any(isinstance(exc, getattr(sys.modules[module], name)) for module, name in USER_ERRORS
+               if module in sys.modules)
 
 
 WRONG_KIND_ERRNOS = frozenset({errno.EEXIST, errno.ENOTDIR, errno.EISDIR})
@@ -82,12 +85,14 @@ def one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
-        except USER_ERRORS as exc:
-            err_console.print(f"[bold red]error:[/] {escape(str(exc))}", soft_wrap=True)
-            raise typer.Exit(2) from None
-        except OSError as exc:
-            err_console.print(f"[bold red]error:[/] {escape(os_error_line(exc))}", soft_wrap=True)
-            raise typer.Exit(2 if exc.errno in WRONG_KIND_ERRNOS else 1) from None
+        except Exception as exc:
+            if is_user_error(exc):
+                err_console.print(f"[bold red]error:[/] {escape(str(exc))}", soft_wrap=True)
+                raise typer.Exit(2) from None
+            if isinstance(exc, OSError):
+                err_console.print(f"[bold red]error:[/] {escape(os_error_line(exc))}", soft_wrap=True)
+                raise typer.Exit(2 if exc.errno in WRONG_KIND_ERRNOS else 1) from None
+            raise
         except KeyboardInterrupt:
             err_console.print("[yellow]interrupted[/]")
             raise typer.Exit(130) from None

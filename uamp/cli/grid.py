@@ -4,7 +4,9 @@ their reports, the paper's claims measured on a store, and episodes drawn.
 A study is a built-in name or a user's YAML file (:mod:`uamp.experiments.studies`);
 its cells run as resumable grids (:mod:`uamp.experiments.grid`). Options are
 derived from :class:`GridSettings`, :class:`RunSettings`, :class:`BackendSettings`,
-:class:`RenderSettings` and the scenario's fields (:mod:`uamp.cli.options`).
+:class:`RenderSettings` and the scenario's fields (:mod:`uamp.cli.options`). The
+modules that do the work (the store, the report, SUMO, torch) are imported by the
+commands when they run, so that ``--help`` and a refused option need none of them.
 """
 
 from __future__ import annotations
@@ -14,25 +16,22 @@ import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Optional
 
 import typer
 from rich.markup import escape
 from rich.progress import Progress, TextColumn
 from rich.table import Table
 
-from uamp.algos.registry import PAPER_NAMES, check_method, make_policy
-from uamp.claims import ClaimsSettings, write_claims
+from uamp.claims.settings import ClaimsSettings
 from uamp.cli.common import JsonOpt, cell_progress, console, err_console, exit_if_failed, one_line_errors, save_json
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import ConfigError, ScenarioConfig, build_env_config, check_seed, is_integer
-from uamp.experiments.compute import plan, rates_from as rates_from_stores
-from uamp.experiments.grid import (UNVERIFIED, BackendSettings, Cell, check_backend, compare_stores, copy_done_cells,
-                                   is_done, read_csv, result_problem, run_grid, write_tables)
-from uamp.experiments.studies import check_study, known_cells, study
-from uamp.render import FPS, record_episode, write_animation, write_time_space, write_trace
-from uamp.report import HEADERS, figure_text, paper_name, write_report
+from uamp.experiments.settings import BackendSettings
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
+
+if TYPE_CHECKING:
+    from uamp.experiments.grid import Cell
 
 grid_app = typer.Typer(no_args_is_help=True, help="Run the paper's studies as grids of cells (resumable).")
 
@@ -91,12 +90,15 @@ class RenderSettings:
     """output folder"""
     format: str = "gif"
     """animation format: gif or mp4 (H.264, through the imageio-ffmpeg package)"""
-    fps: int = FPS
-    """animation frames (decisions) per second"""
+    fps: int = 4
+    """animation frames (decisions) per second (uamp.render's FPS, which needs matplotlib to import;
+    tests/cli/test_fast_start.py holds the two equal)"""
     gui: bool = False
     """also watch the episode in sumo-gui (needs a display)"""
 
     def __post_init__(self) -> None:
+        from uamp.algos.registry import check_method  # heavy (torch): only once the settings are checked
+
         check_method(self.method)
         if self.format not in ("gif", "mp4"):
             raise ConfigError("format", self.format, "gif or mp4")
@@ -114,6 +116,10 @@ def grid_run(where: Settings, backend: Settings, reuse: Settings) -> None:
 
 def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: BackendSettings,
               reuse: tuple[Path, ...] = ()) -> None:
+    # heavy (torch, SUMO): imported when the command runs, not for --help or a refused option
+    from uamp.experiments.grid import check_backend, copy_done_cells, is_done, run_grid
+    from uamp.experiments.studies import check_study, known_cells, study
+
     studies = []
     for name in names:  # every study and every scenario valid before anything runs
         st = study(name)
@@ -154,6 +160,9 @@ def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: Backend
 
 def grid_status(where: Settings) -> None:
     """Which cells of STUDY are done."""
+    from uamp.experiments.grid import is_done, result_problem  # heavy (torch): when the command runs
+    from uamp.experiments.studies import check_study, study
+
     g = where.build(GridSettings)
     st = study(g.study)
     pr = st.profile(g.profile)
@@ -193,6 +202,9 @@ class TablesSettings:
 
 def grid_tables(where: Settings) -> None:
     """Rewrite the store's cells.csv and episodes.csv from its result.json files (atomically); nothing runs."""
+    from uamp.experiments.grid import UNVERIFIED, read_csv, write_tables  # heavy (torch): when the command runs
+    from uamp.experiments.studies import known_cells, study
+
     t = where.build(TablesSettings)
     if not (t.store / "cells").is_dir():
         raise ConfigError("store", str(t.store), "a results store (a folder with cells/)")
@@ -213,6 +225,8 @@ def grid_compare(
 ) -> None:
     """Are two stores' results the same? Every cell both hold, metrics and episodes compared exactly
     (for example a grid before and after a change of code, or on Ray and locally); exit code 1 if not."""
+    from uamp.experiments.grid import compare_stores  # heavy (torch): when the command runs
+
     for store in (store_a, store_b):
         if not (store / "cells").is_dir():
             raise ConfigError("store", str(store), "a results store (a folder with cells/)")
@@ -271,6 +285,9 @@ class PlanSettings:
 
 def grid_plan(where: Settings, json_path: JsonOpt = None) -> None:
     """What the studies cost: cells, measured hours of those done, estimated hours of the rest."""
+    from uamp.experiments.compute import plan, rates_from as rates_from_stores  # heavy (torch): when it runs
+    from uamp.experiments.studies import check_study, study
+
     p = where.build(PlanSettings)
     names, profile, store = list(p.studies), p.profile, p.store
     plans = []
@@ -324,6 +341,11 @@ def report_cmd(
     out: Annotated[Optional[Path], typer.Option(help="output folder (default docs/results/STUDY-PROFILE)")] = None,
 ) -> None:
     """Write the study's report (Markdown, HTML, figures) from the results store."""
+    # heavy (the store's readers, the statistics, matplotlib): imported when the command runs
+    from uamp.experiments.grid import result_problem
+    from uamp.experiments.studies import check_study, study
+    from uamp.report import write_report
+
     g = where.build(GridSettings)
     name, profile_name, store = g.study, g.profile, g.store
     st = study(name)
@@ -364,6 +386,8 @@ def claims_cmd(
     """Measure the paper's claims on the results store: one row per claim (the paper's number, ours with
     a 95% interval over training runs, the test's raw and Holm-adjusted verdicts) and what the paper's own
     tables contradict."""
+    from uamp.claims import write_claims  # heavy (the store's readers, the statistics): when the command runs
+
     c = where.build(ClaimsSettings)
     target = out or Path("docs") / "results" / ("claims.md" if c.traffic == "calibrated" else f"{c.traffic}/claims.md")
     data = write_claims(c.store, target, claims_path=claims, traffic=c.traffic, profile=c.profile, previous=previous)
@@ -378,6 +402,10 @@ def render_cmd(
     checkpoint: Annotated[Optional[Path], typer.Option(help="trained policy of a learning method")] = None,
 ) -> None:
     """Render one episode: an animation (top view, ε per AV, collisions) and a time-space diagram."""
+    # heavy (torch, SUMO, matplotlib): imported when the command runs, not for --help or a refused option
+    from uamp.algos.registry import PAPER_NAMES, make_policy
+    from uamp.render import record_episode, write_animation, write_time_space, write_trace
+
     r = settings.build(RenderSettings)
     if r.gui and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         raise ConfigError("gui", True, "a display (DISPLAY is not set); render to files without --gui")
@@ -400,6 +428,8 @@ def render_cmd(
 def _print_table(st: Any, data: dict[str, Any]) -> None:
     """The report's table on the terminal, one block per condition: mean and 95% interval over seeds
     of the paper's four metrics and the return per AV trip."""
+    from uamp.report import HEADERS, figure_text, paper_name  # heavy (the statistics): when the command runs
+
     for label, _, _ in st.conditions:
         table = Table(title=f"{st.title}: {label}" if len(st.conditions) > 1 else st.title)
         table.add_column("Method")

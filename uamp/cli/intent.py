@@ -1,9 +1,10 @@
 """``uamp intent record | train | eval``: the command line of the intent predictor.
 
-The work is done by :mod:`uamp.experiments.intent`; this module only parses,
-reports progress and prints tables. Options come from the config dataclasses
-(:class:`RecordSettings`, :class:`uamp.experiments.intent.IntentTrainConfig`,
-:class:`EvalSettings`, the scenario's fields).
+The work is done by :mod:`uamp.experiments.intent` (torch, SUMO), imported when a
+command runs; this module only parses, reports progress and prints tables. Options come
+from the config dataclasses (:class:`RecordSettings`,
+:class:`uamp.experiments.settings.IntentTrainConfig`, :class:`EvalSettings`, the
+scenario's fields).
 """
 
 from __future__ import annotations
@@ -14,21 +15,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Callable, Optional
 
-import numpy as np
 import typer
 from rich.table import Table
 
 from uamp.cli.common import JsonOpt, console, one_line_errors, progress_bar, save_json
 from uamp.cli.options import Group, Settings, with_settings
-from uamp.config import ConfigError, ScenarioConfig, check_seed, is_integer
-from uamp.algos.registry import RULE_BASED_METHODS
-from uamp.experiments.intent import (RECORD_POLICY, TARGET_PRECISION, IntentDataError, IntentDataset,
-                                     IntentTrainConfig, concat_datasets, evaluate_predictor, load_dataset,
-                                     plot_reliability, record_dataset, train_predictor)
-from uamp.models.intent import load_predictor, save_predictor
+from uamp.config import DEFAULT_ALPHA_PER_M, ConfigError, ScenarioConfig, check_seed, is_integer
+from uamp.experiments.settings import RECORD_POLICY, IntentDataError, IntentTrainConfig
 from uamp.primitives import ACTIONS, N_PRIMITIVES
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
-from uamp.uncertainty import DEFAULT_ALPHA_PER_M
 
 intent_app = typer.Typer(no_args_is_help=True,
                          help="Intent predictor (paper eqs. 2-4): record labelled data, train, evaluate calibration.")
@@ -51,6 +46,8 @@ class RecordSettings:
         if not (is_integer(self.episodes) and self.episodes >= 1):
             raise ConfigError("episodes", self.episodes, "at least 1")
         check_seed("seed", self.seed)
+        from uamp.algos.registry import RULE_BASED_METHODS  # heavy (torch): only once the settings are checked
+
         if self.policy not in RULE_BASED_METHODS:
             raise ConfigError("policy", self.policy, f"a rule-based method: {', '.join(RULE_BASED_METHODS)}")
 
@@ -77,6 +74,10 @@ def record_cmd(
     out: Annotated[Path, typer.Option("--out", "-o", help="dataset file to write (.npz)")],
 ) -> None:
     """Record HDV intent labels from env episodes (one row per ego AV and decision)."""
+    import numpy as np  # heavy, with the recorder (torch, SUMO): imported when the command runs
+
+    from uamp.experiments.intent import load_dataset, record_dataset
+
     rec = settings.build(RecordSettings)
     cfg = env_config_for(rec.scenario, overrides.overrides())
     started = time.perf_counter()
@@ -99,6 +100,10 @@ def train_cmd(
     json_path: JsonOpt = None,
 ) -> None:
     """Train the intent predictor by truncated BPTT over the recorded ego sequences."""
+    # heavy (torch): imported when the command runs, not for --help or a refused option
+    from uamp.experiments.intent import concat_datasets, load_dataset, train_predictor
+    from uamp.models.intent import save_predictor
+
     cfg = _train_config(training)
     ds = concat_datasets([load_dataset(path) for path in data]) if len(data) > 1 else load_dataset(data[0])
     with progress_bar() as progress:
@@ -130,9 +135,13 @@ def eval_cmd(
     plot: Annotated[Optional[Path], typer.Option(help="reliability diagram (PNG, plus a PDF beside it)")] = None,
 ) -> None:
     """Accuracy, NLL, Brier and ECE of a predictor on held-out data, overall and per driving style."""
+    # heavy (torch, matplotlib): imported when the command runs, not for --help or a refused option
+    from uamp.experiments.intent import TARGET_PRECISION, evaluate_predictor, load_dataset, plot_reliability
+    from uamp.models.intent import load_predictor
+
     alpha_per_m = settings.build(EvalSettings).alpha_per_m
     model, _, extra = load_predictor(predictor)
-    datasets: dict[str, IntentDataset] = {}
+    datasets: dict[str, Any] = {}  # name -> IntentDataset
     for path in data:
         datasets[str(path) if str(path) not in datasets else f"{path}#{len(datasets)}"] = load_dataset(path)
     evaluation = evaluate_predictor(model, datasets, label_prior=extra.get("label_prior"), alpha_per_m=alpha_per_m)

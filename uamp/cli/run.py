@@ -2,8 +2,10 @@
 
 Every setting's option is derived from its config dataclass (:mod:`uamp.cli.options`):
 the scenario's fields (:class:`uamp.config.ScenarioConfig`) override the preset,
-``eval`` takes :class:`uamp.experiments.evaluate.EvalConfig`, ``train`` takes
-:class:`uamp.experiments.train.TrainConfig` and :class:`uamp.algos.ppo.PPOConfig`.
+``eval`` takes :class:`uamp.experiments.settings.EvalConfig`, ``train`` takes
+:class:`uamp.experiments.settings.TrainConfig` and :class:`uamp.algos.ppo_config.PPOConfig`.
+The modules that do the work (SUMO, torch) are imported by the commands when they run, so
+that ``--help`` and a refused option need none of them.
 """
 
 from __future__ import annotations
@@ -13,28 +15,23 @@ import sys
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Optional
 
 import typer
 from rich import box
 from rich.table import Table
 
-from uamp.algos.ppo import PPOConfig
-from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS, check_method, make_policy
-from uamp.algos.rule_based import REFERENCES
-from uamp.algos.ucvl import training_gap_summary
+from uamp.algos.ppo_config import PPOConfig
 from uamp.cli.common import (METRIC_COLUMNS, JsonOpt, TrainProgress, UsageError, console, err_console,
                              format_metric, one_line_errors, progress_bar, save_json)
 from uamp.cli.options import Group, Settings, with_settings
 from uamp.config import STYLES, EnvConfig, ScenarioConfig, build_env_config, check_seed, to_dict
-from uamp.experiments.evaluate import DEGENERATE_SHARE, EvalConfig, evaluate_policies
-from uamp.experiments.crashes import CrashWatch, verdict_counts
-from uamp.experiments.trace import Tracer
-from uamp.experiments.train import TrainConfig, Trainer, default_run_dir, read_metrics
-from uamp.metrics import COLLISION_CAUSES, REWARD_TERMS
+from uamp.experiments.settings import EvalConfig, TrainConfig
 from uamp.primitives import ACTIONS
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
-from uamp.scenarios.build import build_scenario, generate_demand, write_routes as write_route_file
+
+if TYPE_CHECKING:
+    from uamp.experiments.crashes import CrashWatch
 
 SCENARIO_OVERRIDES = Group(ScenarioConfig, override=True)
 """every scenario field as an option that overrides the preset"""
@@ -66,6 +63,9 @@ def scenario(
     json_path: JsonOpt = None,
 ) -> None:
     """Build a scenario (network cached by content) and describe it and one seed's demand."""
+    # heavy (numpy, SUMO's netconvert): imported when the command runs, not for --help
+    from uamp.scenarios.build import build_scenario, generate_demand, write_routes as write_route_file
+
     preset, seed = view.values["preset"], view.values["seed"]
     cfg = env_config_for(preset, overrides.overrides())
     sc = cfg.scenario
@@ -97,6 +97,8 @@ def scenario(
 def _print_crashes(watches: dict[str, CrashWatch], results: dict[str, dict]) -> None:
     """``uamp eval --crashes``: each rear-end crash from the first sighting of the vehicle hit
     (uamp.experiments.crashes), into the table and the JSON results."""
+    from uamp.experiments.crashes import verdict_counts  # heavy (numpy, the env): when the command runs
+
     table = Table(title="rear-end crashes: the vehicle hit, first seen and first seen in the AV's lane "
                         "(decisions before the crash interval); at the latter, the net gap [m], the speeds [m/s] "
                         "and the gap needed to shed the closing speed at the decelerate primitive's rate and at "
@@ -135,9 +137,17 @@ def eval_cmd(
     """Evaluate methods on a scenario: the paper's metric table and the return per AV trip (mean ± 95% interval
     over seeds), the return by reward term, exits, collision causes and actions."""
     ev = evaluation.build(EvalConfig)
+    cfg = env_config_for(ev.scenario, overrides.overrides())  # refused before the imports below
+    # heavy (torch, SUMO): imported when the command runs, not for --help or a refused option
+    from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS, check_method, make_policy
+    from uamp.algos.rule_based import REFERENCES
+    from uamp.experiments.crashes import CrashWatch
+    from uamp.experiments.evaluate import DEGENERATE_SHARE, evaluate_policies
+    from uamp.experiments.trace import Tracer
+    from uamp.metrics import COLLISION_CAUSES
+
     for m in ev.methods:
         check_method(m)
-    cfg = env_config_for(ev.scenario, overrides.overrides())
     learned = [m for m in ev.methods if m not in RULE_BASED_METHODS]
     checkpoints = checkpoints_by_method(learned, checkpoint or [])
     if trace is not None and len(learned) != 1:
@@ -239,6 +249,9 @@ def eval_cmd(
 def _returns_table(results: dict[str, dict[str, Any]]) -> Table:
     """Where each method's Return comes from: each reward term's mean sum per AV trip (pooled over
     every trip), which add up to the pooled Return."""
+    from uamp.algos.registry import PAPER_NAMES  # heavy (torch): when the command runs
+    from uamp.metrics import REWARD_TERMS  # heavy (scipy): when the command runs
+
     table = Table(title="return per AV trip by reward term (mean over all trips)")
     table.add_column("Method")
     for term in REWARD_TERMS:
@@ -280,6 +293,8 @@ def format_share(share: float | None) -> str:
 
 def degenerate_text(method: str, flag: str | None) -> str:
     """The degenerate column: the matched reference, 'no', or 'rule-based' (never flagged)."""
+    from uamp.algos.registry import RULE_BASED_METHODS  # heavy (torch): when the command runs
+
     if method in RULE_BASED_METHODS:
         return "– (rule-based)"
     return f"yes: {flag}" if flag else "no"
@@ -291,6 +306,12 @@ def train(
     resume: Annotated[Optional[Path], typer.Option(help="continue the stopped run in this folder")] = None,
 ) -> None:
     """Train a learning method with PPO; writes config, metrics.jsonl, TensorBoard and checkpoints."""
+    # heavy (torch, SUMO): imported when the command runs, not for --help or a refused option
+    from uamp.algos.rule_based import REFERENCES
+    from uamp.algos.ucvl import training_gap_summary
+    from uamp.experiments.evaluate import DEGENERATE_SHARE
+    from uamp.experiments.train import Trainer, default_run_dir, read_metrics
+
     os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
     if resume is not None:
         allowed = {"workers", "total_steps", "method", "seed", "scenario"}

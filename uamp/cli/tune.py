@@ -20,7 +20,7 @@ from rich.table import Table
 from uamp.cli.common import JsonOpt, console, err_console, human_count, one_line_errors, save_json
 from uamp.cli.options import Group, Settings, derive_options, with_settings
 from uamp.cli.run import PPO_FIELDS, SCENARIO_OVERRIDES, TRAIN_FIELDS
-from uamp.experiments.tune import SEARCH_SPACE, TuneConfig, best_settings, run_search, trial_rows
+from uamp.experiments.settings import TuneConfig
 
 
 def _number(value: Any) -> str:
@@ -70,6 +70,9 @@ def tune_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = None)
     epochs, minibatches, episodes per iteration, widths, the collision weight) for one method with Optuna's
     TPE, pruning on the held-out curve; every trial is scored by its held-out return per AV trip under the
     scenario's standard reward. Resumable: run the same command again."""
+    # heavy (Optuna, torch, SUMO): imported when the command runs, not for --help or a refused option
+    from uamp.experiments.tune import SEARCH_SPACE, best_settings, run_search, trial_rows
+
     cfg = settings.build(TuneConfig, overrides=overrides.overrides())
     os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])  # each trial's config.json records it
 
