@@ -44,7 +44,8 @@ USER_ERRORS: tuple[tuple[str, str], ...] = (
     ("uamp.experiments.settings", "IntentDataError"), ("uamp.models.intent", "PredictorError"),
     ("uamp.cli.common", "UsageError"), ("uamp.experiments.workers", "WorkerError"), ("uamp.render", "RenderError"),
     ("uamp.experiments.ray_backend", "RayNotInstalled"), ("uamp.atomic", "OutputPathError"),
-    ("uamp.experiments.train", "RunFolderBusy"), ("uamp.experiments.tune", "TuneError"))
+    ("uamp.experiments.train", "RunFolderBusy"), ("uamp.experiments.tune", "TuneError"),
+    ("uamp.cli.options", "SettingsFileError"))
 """errors that are the user's input, not a bug (printed as one line), by module and class name. They
 are looked up among the modules already imported, never imported here: an error of a module not
 imported cannot have been raised, and the command line starts without torch (:func:`is_user_error`)."""

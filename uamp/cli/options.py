@@ -13,6 +13,14 @@ overrides the preset.
 The command receives one :class:`Settings` per group: the values, and which of
 them the user gave (``given``), so that ``--resume`` can tell "keep the run's
 budget" from "--steps 200000".
+
+A command may also read its settings from a YAML file (``with_settings(...,
+config_file=True)``: ``--config FILE``): one key per option, the option's long
+name without its dashes (``steps``, ``lr``, ``episodes_per_iteration``; ``-`` or
+``_``), its value as the option takes it (a list for a repeated option, ``null``
+for "the preset's" or none). An option typed on the command line overrides the
+file; a key that names no option is refused in one line with the closest key.
+:func:`settings_yaml` writes the same format (``--print-config``).
 """
 
 from __future__ import annotations
@@ -20,20 +28,29 @@ from __future__ import annotations
 import dataclasses
 import functools
 import inspect
+import math
 import types
 import typing
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Annotated, Any, Callable
+from typing import Annotated, Any, Callable, Iterable, Optional
 
 import typer
+import yaml
 from rich.markup import escape
 
-from uamp.config import ConfigError, field_default, field_docs
+from uamp.config import ConfigError, did_you_mean, field_default, field_docs, is_integer
 
 SIMPLE_TYPES = (int, float, str, bool, Path)
 CONTEXT_PARAM = "_cli_context"
 """the parameter typer fills with the command's context (which options the user typed)"""
+CONFIG_PARAM = "_cli_config"
+"""the parameter of ``--config FILE`` (commands with ``config_file=True``)"""
+
+
+class SettingsFileError(ValueError):
+    """A settings file (``--config``) that cannot be used, and why, in one line."""
+
 
 
 @dataclass(frozen=True)
@@ -61,6 +78,15 @@ class Derived:
     flags: tuple[str, ...]
     default: Any
     override: bool
+    base: Any = str
+    """the type of one value on the command line (int, float, str, bool, Path)"""
+    repeats: bool = False
+    """the option repeats (a list of values)"""
+
+    @property
+    def key(self) -> str:
+        """Its key in a settings file: the long name without dashes, ``_`` for ``-`` (``--steps``: ``steps``)."""
+        return self.flags[0].split("/")[0].lstrip("-").replace("-", "_")
 
 
 @dataclass
@@ -141,14 +167,17 @@ def derive_options(group_name: str, group: Group) -> list[tuple[inspect.Paramete
         param = f"{group_name}__{f.name}"
         parameter = inspect.Parameter(param, inspect.Parameter.KEYWORD_ONLY, annotation=Annotated[annotation, info],
                                       default=default)
-        out.append((parameter, Derived(param, group_name, group.cls, f.name, flags, default, group.override)))
+        out.append((parameter, Derived(param, group_name, group.cls, f.name, flags, default, group.override, base,
+                                       repeats)))
     return out
 
 
-def with_settings(**groups: Group) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+def with_settings(*, config_file: bool = False, **groups: Group) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Decorate a command whose parameters ``NAME: Settings`` are filled from the ``groups``.
 
-    The command's own parameters (paths, flags that are no setting) stay as declared."""
+    The command's own parameters (paths, flags that are no setting) stay as declared. With
+    ``config_file``, ``--config FILE`` gives the settings the command line does not
+    (:func:`read_settings_file`); a value from the file counts as given."""
     def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
         sig = inspect.signature(fn, eval_str=True)  # annotations resolved in fn's module, not here
         own = [p for name, p in sig.parameters.items() if name not in groups]
@@ -174,26 +203,119 @@ def with_settings(**groups: Group) -> Callable[[Callable[..., Any]], Callable[..
 
         def _call(kwargs: dict[str, Any]) -> Any:
             ctx = kwargs.pop(CONTEXT_PARAM, None)
+            path = kwargs.pop(CONFIG_PARAM, None)
+            from_file = read_settings_file(path, derived) if path is not None else {}
             settings = {name: Settings({}, set(), {d.field: d.flags[0].split("/")[0] for d in derived
                                                    if d.group == name}) for name in groups}
             for d in derived:
                 value = kwargs.pop(d.param)
+                source = ctx.get_parameter_source(d.param) if ctx is not None else None
+                typed = source is not None and source.name not in ("DEFAULT", "DEFAULT_MAP")
+                if not typed and d.param in from_file:  # the command line overrides the file
+                    value = from_file[d.param]
                 if isinstance(value, list):
                     value = tuple(value)
                 settings[d.group].values[d.field] = value
-                source = ctx.get_parameter_source(d.param) if ctx is not None else None
-                if source is not None and source.name not in ("DEFAULT", "DEFAULT_MAP"):
+                if typed or d.param in from_file:
                     settings[d.group].given.add(d.field)
             return fn(**kwargs, **settings)
 
         context = inspect.Parameter(CONTEXT_PARAM, inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context)
-        params = [*positional, *[p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own], *keyword, context]
+        config = inspect.Parameter(CONFIG_PARAM, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=Annotated[
+            Optional[Path], typer.Option("--config", metavar="FILE", help=(
+                "read the settings from this YAML file: one key per option, its name without the dashes "
+                "(steps: 100000); an option typed beside it overrides the file"))])
+        params = [*positional, *[p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own], *keyword,
+                  *([config] if config_file else []), context]
         wrapper.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
         wrapper.__annotations__ = {p.name: p.annotation for p in params}
         del wrapper.__wrapped__  # typer must read the signature above, not fn's
         wrapper.derived_options = derived  # type: ignore[attr-defined]  # copied by every wrapper around it
         return wrapper
     return decorate
+
+
+FILE_KINDS: dict[Any, str] = {bool: "true or false", int: "an integer", float: "a number", str: "a text",
+                              Path: "a path"}
+"""what a settings file's value of each option type must be"""
+
+
+def read_settings_file(path: Path, derived: Iterable[Derived]) -> dict[str, Any]:
+    """The values a settings file (YAML, ``key: value``) gives, by the parameter of their option, as
+    the command line would give them; :class:`SettingsFileError` in one line for a file that does
+    not read, a key that names no option (with the closest one) or a value of the wrong kind.
+    A key is :attr:`Derived.key` (``-`` and ``_`` alike); ``null`` is "the preset's" for an
+    override, or none for a setting that may be none."""
+    by_key = {d.key: d for d in derived}
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SettingsFileError(f"cannot read settings file {path}: {getattr(exc, 'strerror', None) or exc}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        raise SettingsFileError(f"{path}: {where}not valid YAML: {getattr(exc, 'problem', None) or exc}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise SettingsFileError(f"{path}: key: value lines are needed (the options without their dashes), "
+                                f"not a {type(data).__name__}")
+    values = {}
+    for key, value in data.items():
+        d = by_key.get(str(key).lstrip("-").replace("-", "_"))
+        if d is None:
+            raise SettingsFileError(f"{path}: unknown key {key!r}: {did_you_mean(key, by_key)}the keys are the "
+                                    f"command's options without their dashes: {', '.join(by_key)}")
+        values[d.param] = _file_value(path, str(key), value, d)
+    return values
+
+
+def _file_value(path: Path, key: str, value: Any, d: Derived) -> Any:
+    """A settings file's ``value`` of option ``d`` as the command line would give it."""
+    if value is None:
+        if d.default is None:
+            return None
+        raise SettingsFileError(f"{path}: invalid {key}=null: {_file_kind(d)}")
+    if d.repeats:
+        return [_file_item(path, key, v, d) for v in (value if isinstance(value, list) else [value])]
+    if isinstance(value, list):
+        raise SettingsFileError(f"{path}: invalid {key}={value!r}: {_file_kind(d)}, one value")
+    return _file_item(path, key, value, d)
+
+
+def _file_item(path: Path, key: str, value: Any, d: Derived) -> Any:
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    converted = {bool: value if isinstance(value, bool) else None,
+                 int: value if is_integer(value) else None,
+                 float: float(value) if number and math.isfinite(value) else None,
+                 str: str(value) if isinstance(value, str) or number else None,
+                 Path: Path(value) if isinstance(value, str) else None}.get(d.base)
+    if converted is None:
+        raise SettingsFileError(f"{path}: invalid {key}={value!r}: {_file_kind(d)}")
+    return converted
+
+
+def _file_kind(d: Derived) -> str:
+    """What a settings file's value of ``d`` must be, as an error says it."""
+    kind = FILE_KINDS.get(d.base, "a value")
+    if d.repeats:
+        kind = f"{kind}, or a list of them"
+    return kind + (", or null" if d.default is None else "")
+
+
+def settings_yaml(groups: Iterable[Settings], header: str = "") -> str:
+    """``groups``' values as a settings file (:func:`read_settings_file` reads it back to the same
+    values): every option by its key in their order, ``null`` for "the preset's" or none, a list
+    for a repeated option; ``header`` as comment lines above."""
+    data: dict[str, Any] = {}
+    for settings in groups:
+        for field_name, value in settings.values.items():
+            key = settings.flag(field_name).lstrip("-").replace("-", "_")
+            data[key] = list(value) if isinstance(value, tuple) else str(value) if isinstance(value, Path) else value
+    comments = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
+    return comments + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, allow_unicode=True)
 
 
 def _is_argument(p: inspect.Parameter) -> bool:

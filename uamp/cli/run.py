@@ -24,7 +24,7 @@ from rich.table import Table
 from uamp.algos.ppo_config import PPOConfig
 from uamp.cli.common import (METRIC_COLUMNS, JsonOpt, TrainProgress, UsageError, console, err_console,
                              format_metric, one_line_errors, progress_bar, save_json)
-from uamp.cli.options import Group, Settings, with_settings
+from uamp.cli.options import Group, Settings, settings_yaml, with_settings
 from uamp.config import STYLES, EnvConfig, ScenarioConfig, build_env_config, check_seed, to_dict
 from uamp.experiments.settings import EvalConfig, TrainConfig
 from uamp.primitives import ACTIONS
@@ -304,31 +304,29 @@ def train(
     run: Settings, ppo: Settings, overrides: Settings, env: Settings,
     run_dir: Annotated[Optional[Path], typer.Option(help="run folder (default runs/METHOD-SCENARIO-sSEED)")] = None,
     resume: Annotated[Optional[Path], typer.Option(help="continue the stopped run in this folder")] = None,
+    print_config: Annotated[bool, typer.Option(
+        "--print-config", help="print the settings (the file --config reads: these options without their "
+                               "dashes) and exit without training")] = False,
 ) -> None:
     """Train a learning method with PPO; writes config, metrics.jsonl, TensorBoard and checkpoints."""
+    if resume is not None:
+        _check_resume(run, ppo, overrides, env, run_dir, print_config)
+    else:
+        cfg = _train_config(run, ppo, overrides, env)
+        if print_config:
+            console.out(settings_yaml((run, ppo, env, overrides), header=SETTINGS_HEADER), end="", highlight=False)
+            return
     # heavy (torch, SUMO): imported when the command runs, not for --help or a refused option
-    from uamp.algos.rule_based import REFERENCES
-    from uamp.algos.ucvl import training_gap_summary
-    from uamp.experiments.evaluate import DEGENERATE_SHARE
-    from uamp.experiments.train import Trainer, default_run_dir, read_metrics
+    from uamp.experiments.train import Trainer, default_run_dir
 
     os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
     if resume is not None:
-        allowed = {"workers", "total_steps", "method", "seed", "scenario"}
-        extra = [run.flag(f) for f in sorted(run.given - allowed)] + [ppo.flag(f) for f in sorted(ppo.given)] + \
-            [overrides.flag(f) for f in sorted(overrides.given)] + [env.flag(f) for f in sorted(env.given)] + \
-            (["--run-dir"] if run_dir is not None else [])
-        if extra:
-            raise UsageError(f"--resume continues a run in its own folder with its own settings; drop "
-                             f"{', '.join(extra)} (only --workers and --steps may change)")
         folder = resume
         trainer = Trainer.resume_run(
             resume, workers=run.values["workers"] if "workers" in run.given else None,
             total_steps=run.values["total_steps"] if "total_steps" in run.given else None,
             expect={k: run.values[k] for k in ("method", "seed", "scenario") if k in run.given})
     else:
-        cfg = run.build(TrainConfig, overrides={**overrides.overrides(), **env.overrides()}, ppo=ppo.build(PPOConfig))
-        cfg.env_config()  # validate the scenario before anything starts
         folder = run_dir or default_run_dir(cfg)
         trainer = Trainer(cfg, folder)
     method, scenario = trainer.config.method, trainer.config.scenario
@@ -345,6 +343,46 @@ def train(
                 err_console.print(f"[yellow]interrupted[/]: checkpoint of iteration {trainer.saved_iteration} "
                                   f"saved; continue with: uamp train --resume {folder}")
             raise typer.Exit(130) from None
+    _print_summary(trainer, folder, last)
+
+
+SETTINGS_HEADER = ("uamp train settings: uamp train --config FILE reads them, an option typed beside it overrides "
+                   "the file.\nA key is an option of uamp train --help without its dashes; null: the preset's "
+                   "(a scenario field), or none.")
+"""the comment lines above the settings ``--print-config`` writes"""
+
+
+def _check_resume(run: Settings, ppo: Settings, overrides: Settings, env: Settings, run_dir: Path | None,
+                  print_config: bool) -> None:
+    """``--resume`` continues a run with its own settings: only --workers and --steps may change."""
+    allowed = {"workers", "total_steps", "method", "seed", "scenario"}
+    extra = [run.flag(f) for f in sorted(run.given - allowed)] + [ppo.flag(f) for f in sorted(ppo.given)] + \
+        [overrides.flag(f) for f in sorted(overrides.given)] + [env.flag(f) for f in sorted(env.given)] + \
+        (["--run-dir"] if run_dir is not None else []) + (["--print-config"] if print_config else [])
+    if extra:
+        raise UsageError(f"--resume continues a run in its own folder with its own settings (they are in its "
+                         f"config.json); drop {', '.join(extra)} (only --workers and --steps may change)")
+
+
+def _train_config(run: Settings, ppo: Settings, overrides: Settings, env: Settings) -> TrainConfig:
+    """The run's settings, checked: the scenario first (no torch needed to refuse it), then the
+    training and PPO settings, the method last (its table imports torch)."""
+    scenario_overrides = {**overrides.overrides(), **env.overrides()}
+    env_config_for(run.values["scenario"], scenario_overrides)
+    cfg = run.build(TrainConfig, overrides=scenario_overrides, ppo=ppo.build(PPOConfig))
+    cfg.env_config()  # validate the scenario before anything starts
+    return cfg
+
+
+def _print_summary(trainer: Any, folder: Path, last: dict[str, Any]) -> None:
+    """The end of a run: its held-out evaluation, actions and reference matches, UCVL's gap, the checkpoint."""
+    # heavy (torch): imported when the command runs
+    from uamp.algos.rule_based import REFERENCES
+    from uamp.algos.ucvl import training_gap_summary
+    from uamp.experiments.evaluate import DEGENERATE_SHARE
+    from uamp.experiments.train import read_metrics
+
+    method, scenario = trainer.config.method, trainer.config.scenario
     behaviour_keys = ("eval/degenerate", "eval/actions/", "eval/match/")
     summary = {k: v for k, v in last.items() if k.startswith("eval/") and not k.startswith(behaviour_keys)}
     table = Table(title=f"{method} on {scenario}: {trainer.agent_steps} agent steps, held-out evaluation")
@@ -379,6 +417,6 @@ def register(app: typer.Typer) -> None:
         scenario)))
     app.command("eval")(one_line_errors(with_settings(evaluation=Group(EvalConfig), overrides=SCENARIO_OVERRIDES)(
         eval_cmd)))
-    app.command("train")(one_line_errors(with_settings(run=TRAIN_FIELDS, ppo=PPO_FIELDS,
-                                                       overrides=SCENARIO_OVERRIDES, env=ENV_OVERRIDES)(train)))
+    app.command("train")(one_line_errors(with_settings(run=TRAIN_FIELDS, ppo=PPO_FIELDS, overrides=SCENARIO_OVERRIDES,
+                                                       env=ENV_OVERRIDES, config_file=True)(train)))
 
