@@ -129,9 +129,9 @@ def test_json_output_onto_a_fifo_a_symlink_a_device_or_a_directory(kind, tmp_pat
     assert "Traceback" not in result.output
     if kind == "directory":
         assert result.exit_code == 2
-        assert f"error: cannot write {target}: it is a directory" in result.output
+        assert f"error: cannot write {target} (--json): it is a directory" in result.output  # refused before
         assert [line for line in result.output.splitlines() if "error" in line] == \
-            [f"error: cannot write {target}: it is a directory; give a file name inside it, e.g. "
+            [f"error: cannot write {target} (--json): it is a directory; give a file name inside it, e.g. "
              f"{target / 'out.json'}"]
         assert list(target.iterdir()) == []
         return

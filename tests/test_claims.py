@@ -490,7 +490,7 @@ def test_bad_input_is_one_line_naming_it_and_writes_nothing(tmp_path, case):
     expected = {"no store": "invalid --store=", "unknown study": "invalid claims[0].study='mian': one of main,",
                 "unknown condition": "invalid claims[0].condition='5-Lane': a condition of study main: 2-Lane, 3-Lane",
                 "unknown traffic": "invalid --traffic='jam': calibrated or freeflow",
-                "json is a folder": "claims.json: it is a directory",
+                "json is a folder": "claims.json (--out): it is a directory",  # refused before the work
                 "gap to itself": "invalid claims[0].to='2-Lane': another condition of study main: 3-Lane, 4-Lane",
                 "gap without a direction": "invalid claims[0].paper='shrinks': smaller or larger",
                 "gap with a list": "invalid claims[0].paper=[1, 2]: smaller or larger",

@@ -53,6 +53,71 @@ def _destination(path: Path) -> tuple[Path, os.stat_result | None, bool]:
     raise OutputPathError(f"cannot write {path}: it is {what}{hint}")
 
 
+def writable_problem(path: Path, *, folder: bool = False) -> str | None:
+    """Why a file (or with ``folder`` a folder that files go into) cannot be written at ``path``,
+    or None: asked before the work that produces it, so that a path that would fail at the end is
+    refused at the start. By the rules above: a regular file (or a link to one) is replaced by
+    one written beside it, so its folder must take a new file; a FIFO or character device must
+    be writable; a missing path's nearest existing ancestor must be a folder that takes the
+    folders still missing. Tried, not guessed from permission bits (root passes those): the file
+    or the first missing folder is made there and removed at once, so nothing stays."""
+    try:
+        st = os.stat(path)  # follows symlinks, as the writers do
+    except FileNotFoundError:
+        st = None
+    except NotADirectoryError:  # a file on the way
+        ancestor = Path(path).parent
+        while ancestor != ancestor.parent and not os.path.isfile(ancestor):
+            ancestor = ancestor.parent
+        return f"{ancestor} is a file, not a folder"
+    except OSError as exc:  # a loop of links, no permission to look
+        return exc.strerror or str(exc)
+    if st is None:
+        target = Path(os.path.realpath(path))  # a link to nothing: its target is created
+        first_missing = target if folder else target.parent
+        while not os.path.lexists(first_missing.parent) and first_missing.parent != first_missing:
+            first_missing = first_missing.parent
+        if not os.path.isdir(first_missing.parent):
+            return f"{first_missing.parent} is a file, not a folder"
+        if os.path.lexists(first_missing):  # the file's folder is there: it must take a new file
+            return _takes_file(first_missing)
+        return _makes(first_missing)
+    kind = stat.S_IFMT(st.st_mode)
+    if folder:
+        return _takes_file(Path(path)) if kind == stat.S_IFDIR else "it is a file; a folder is needed there"
+    if kind == stat.S_IFDIR:
+        return f"it is a directory; give a file name inside it, e.g. {Path(path) / 'out.json'}"
+    if kind in (stat.S_IFIFO, stat.S_IFCHR):
+        return None if os.access(path, os.W_OK) else "permission denied"
+    if kind != stat.S_IFREG:
+        return "it is " + ("a block device" if kind == stat.S_IFBLK else "a socket" if kind == stat.S_IFSOCK
+                           else "not a regular file")
+    return _takes_file(Path(os.path.realpath(path)).parent)
+
+
+def _takes_file(where: Path) -> str | None:
+    """Why the folder ``where`` takes no new file, or None: one is made there and removed at once."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".uamp-check-", dir=where)
+    except OSError as exc:
+        return f"{where} takes no new file ({exc.strerror or exc})"
+    os.close(fd)
+    os.unlink(name)
+    return None
+
+
+def _makes(folder: Path) -> str | None:
+    """Why the missing ``folder`` cannot be made (the first of those a write would make), or None:
+    it is made and removed at once."""
+    try:
+        os.mkdir(folder)
+    except OSError as exc:
+        return f"{folder} cannot be made ({exc.strerror or exc})"
+    with contextlib.suppress(OSError):  # someone else's file in it since: theirs now
+        os.rmdir(folder)
+    return None
+
+
 @contextlib.contextmanager
 def names_path(path: Path, hint: str = "") -> Iterator[None]:
     """An OSError in the block is raised again naming ``path`` (and ``hint`` after the system's

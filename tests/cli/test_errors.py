@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import re
 import shutil
 import socket
@@ -70,8 +69,7 @@ def test_a_file_given_as_run_dir_is_one_line_and_left_untouched(tmp_path):
     out = subprocess.run([sys.executable, "-m", "uamp.cli", "train", "--run-dir", str(victim), *TINY_TRAIN,
                           *SMALL_ARGS], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2, out.stderr
-    assert out.stderr.strip() == (f"error: cannot write {victim}: File exists and is not a folder; a folder is "
-                                  f"needed there")
+    assert out.stderr.strip() == f"error: cannot write {victim} (--run-dir): it is a file; a folder is needed there"
     assert victim.read_text() == "root:x:0:0:root:/root:/bin/bash\n"
     assert victim.stat().st_mtime_ns == before.st_mtime_ns
     assert sorted(p.name for p in tmp_path.iterdir()) == ["passwd"]
@@ -97,16 +95,18 @@ def _read_only_cases(tmp_path: Path, trained_run: Path) -> dict[str, tuple[list[
 @pytest.mark.parametrize("case", ["scenario --json", "scenario --write-routes", "train --run-dir",
                                   "grid run --store", "report --out", "intent record --out", "train --resume"])
 def test_an_output_on_a_read_only_file_system_is_one_line(case, tmp_path, trained_run, fs_faults):
+    """Refused before the work (the path is tried: a file or folder made there and removed), as bad
+    input: exit code 2, the path and the option named."""
     args, named = _read_only_cases(tmp_path, trained_run)[case]
     read_only = trained_run if case == "train --resume" else tmp_path / "ro"
     before = _snapshot(read_only)
     fs_faults.read_only(read_only)
     result = CliRunner().invoke(app, args)
-    if case == "train --resume":  # the first file of the run written (its lock, or the metrics it cuts)
-        _one_line_error(result, 1, f"cannot write {named}{os.sep}")
-        assert re.search(rf"cannot write {re.escape(str(named))}/[\w.]+: Read-only file system", result.output)
-    else:
-        _one_line_error(result, 1, f"cannot write {named}: Read-only file system")
+    option = case.split()[-1]
+    _one_line_error(result, 2, f"cannot write {named} ({option}): ")
+    assert re.search(rf"cannot write {re.escape(str(named))} \({option}\): {re.escape(str(read_only))} "
+                     rf"(takes no new file|cannot be made) \(Read-only file system\)$", result.output.strip()), \
+        result.output
     assert _snapshot(read_only) == before  # nothing written, nothing removed
 
 

@@ -55,7 +55,8 @@ def test_an_out_folder_that_cannot_be_one_is_refused(tmp_path):
     assert not (tmp_path / "no").exists()
     file = tmp_path / "file"
     file.write_text("x")
-    _one_line_error(CliRunner().invoke(app, ["tune", "-o", str(file)]), "a folder (this is a file)")
+    _one_line_error(CliRunner().invoke(app, ["tune", "-o", str(file)]),
+                    f"cannot write {file} (--out): it is a file; a folder is needed there")  # before the work
     junk = tmp_path / "junk"
     junk.mkdir()
     (junk / "tune.db").write_text("not a database")

@@ -188,7 +188,7 @@ def bench_learn_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt 
     os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
     console.print(f"bench learn: {len(unique)} cells ({', '.join(b.layouts)} x {', '.join(LEARN_REFERENCES)}, "
                   f"{', '.join(b.methods)} x seeds {', '.join(map(str, b.seeds))}), {done_before} already done, "
-                  f"store {b.store}")
+                  f"store {b.store}", soft_wrap=True)
     with cell_progress(todo, done_before) as hooks:
         summary, report = bench_learn(b, scenario, **hooks)
     for table in _learn_tables(summary):

@@ -15,8 +15,11 @@ import contextlib
 import errno
 import functools
 import math
+import signal
 import sys
+import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Callable, Iterator, Optional, Sequence
 
@@ -28,11 +31,13 @@ from rich.table import Column
 from rich.text import Text
 
 from uamp.atomic import write_json
+from uamp.cli.options import OUTPUT_FILE
 
 console = Console()
 err_console = Console(stderr=True)
 
-JsonOpt = Annotated[Optional[Path], typer.Option("--json", help="also write the figures to this JSON file")]
+JsonOpt = Annotated[Optional[Path], typer.Option("--json", help="also write the figures to this JSON file"),
+                    OUTPUT_FILE]
 
 
 class UsageError(Exception):
@@ -102,6 +107,40 @@ def one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def save_json(path: Path, data: Any) -> None:
     write_json(path, data)
+
+
+@dataclass
+class Interruption:
+    """Which signal ended a block run under :func:`sigterm_as_interrupt` (SIGINT unless SIGTERM did)."""
+
+    signum: int = signal.SIGINT
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal's number, as a shell reports it: 130 for Ctrl-C, 143 for SIGTERM."""
+        return 128 + int(self.signum)
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[Interruption]:
+    """SIGTERM (``kill``, a scheduler or a container stopping the job) ends the block as Ctrl-C
+    does: a KeyboardInterrupt in the main thread, so that the same code saves what is done and
+    prints the same line. The previous handler is back once the block ends. Yields which signal
+    came (for the exit code); off the main thread, where no handler can be set, SIGTERM keeps its own."""
+    stop = Interruption()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum: int, _frame: Any) -> None:
+        stop.signum = signum
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 # -- progress ------------------------------------------------------------------------------

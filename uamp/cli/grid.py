@@ -25,7 +25,7 @@ from rich.table import Table
 
 from uamp.claims.settings import ClaimsSettings
 from uamp.cli.common import JsonOpt, cell_progress, console, err_console, exit_if_failed, one_line_errors, save_json
-from uamp.cli.options import Group, Settings, with_settings
+from uamp.cli.options import OUTPUT_FILE, OUTPUT_FOLDER, Group, Settings, check_output, with_settings
 from uamp.config import ConfigError, ScenarioConfig, build_env_config, check_seed, is_integer
 from uamp.experiments.settings import BackendSettings
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
@@ -58,7 +58,7 @@ class RunSettings:
     paths of study YAML files, run one after another as one grid (a cell two of them share runs once)"""
     profile: str = "smoke"
     """budget profile: smoke, demo, paper, or one the study files define"""
-    store: Path = Path("results")
+    store: Path = field(default=Path("results"), metadata={"output": "folder"})
     """results store (cells/, cells.csv, episodes.csv)"""
 
 
@@ -86,7 +86,7 @@ class RenderSettings:
     """scenario preset: 2lane, 3lane or 4lane"""
     seed: int = 0
     """traffic seed of the episode"""
-    out: Path = Path("render")
+    out: Path = field(default=Path("render"), metadata={"output": "folder"})
     """output folder"""
     format: str = "gif"
     """animation format: gif or mp4 (H.264, through the imageio-ffmpeg package)"""
@@ -135,7 +135,8 @@ def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: Backend
     for st, pr in studies:
         cells = st.cells(pr)
         for source in reuse:
-            console.print(f"{len(copy_done_cells(cells, store, [source]))} finished cells copied from {source}")
+            console.print(f"{len(copy_done_cells(cells, store, [source]))} finished cells copied from {source}",
+                          soft_wrap=True)
         unique = {c.key(): c for c in cells}
         for k, c in unique.items():
             if k not in done:
@@ -143,7 +144,8 @@ def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: Backend
         done_before = sum(done[k] for k in unique)
         shared = sum(k in order for k in unique)
         console.print(f"study {st.name} ({st.title}), profile {pr.name}: {len(unique)} cells, {done_before} already "
-                      f"done{f', {shared} shared with a study before it' if shared else ''}, store {store}")
+                      f"done{f', {shared} shared with a study before it' if shared else ''}, store {store}",
+                      soft_wrap=True)
         for c in sorted(unique.values(), key=lambda c: c.train.seed):
             order.setdefault(c.key(), c)
     cells = list(order.values())
@@ -154,7 +156,8 @@ def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: Backend
                           address=b.address, seed_major=False, known=known, **hooks)
     busy = f", {len(report.busy)} left to another grid running them" if report.busy else ""
     console.print(f"{len(report.done)} cells run, {len(report.skipped)} skipped (done before){busy}, "
-                  f"{len(report.failed)} failed; tables: {store / 'cells.csv'}, {store / 'episodes.csv'}")
+                  f"{len(report.failed)} failed; tables: {store / 'cells.csv'}, {store / 'episodes.csv'}",
+                  soft_wrap=True)
     exit_if_failed(report)
 
 
@@ -196,7 +199,7 @@ class TablesSettings:
     studies: tuple[str, ...] = field(default=(), metadata={"cli_argument": True})
     """study files (or built-in names) whose cells the store may hold from before results recorded their key
     data, so that the tables tell those cells' settings (the built-in studies' are always known)"""
-    store: Path = Path("results")
+    store: Path = field(default=Path("results"), metadata={"output": "folder"})
     """results store (cells/, cells.csv, episodes.csv)"""
 
 
@@ -213,7 +216,7 @@ def grid_tables(where: Settings) -> None:
     unverified = sum(r["settings"].startswith(UNVERIFIED) for r in rows)
     console.print(f"{len(rows)} cells: {cells_csv}, {episodes_csv}"
                   + (f"; {unverified} cells' settings {UNVERIFIED} (stored before results recorded their key data, "
-                     "and of no study given: name their study files)" if unverified else ""))
+                     "and of no study given: name their study files)" if unverified else ""), soft_wrap=True)
 
 
 def grid_compare(
@@ -244,7 +247,7 @@ def grid_compare(
         table.add_row(escape(label), f"only in {escape(str(store_b))}")
     console.print(table)
     console.print(f"{len(cmp.same)} identical, {len(cmp.different)} different, {len(cmp.only_a)} only in "
-                  f"{store_a}, {len(cmp.only_b)} only in {store_b}")
+                  f"{store_a}, {len(cmp.only_b)} only in {store_b}", soft_wrap=True)
     if json_path:
         save_json(json_path, {"identical": cmp.identical, "same": cmp.same,
                               "different": [{"cell": c, "parts": p} for c, p in cmp.different],
@@ -338,7 +341,8 @@ def grid_plan(where: Settings, json_path: JsonOpt = None) -> None:
 
 def report_cmd(
     where: Settings,
-    out: Annotated[Optional[Path], typer.Option(help="output folder (default docs/results/STUDY-PROFILE)")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="output folder (default docs/results/STUDY-PROFILE)"),
+                   OUTPUT_FOLDER] = None,
 ) -> None:
     """Write the study's report (Markdown, HTML, figures) from the results store."""
     # heavy (the store's readers, the statistics, matplotlib): imported when the command runs
@@ -355,6 +359,7 @@ def report_cmd(
         raise ConfigError("store", str(store), f"a results store with finished cells (run `uamp grid run {name} "
                                                f"--profile {profile_name} --store {store}` first)")
     folder = out or Path("docs") / "results" / f"{st.name}-{profile_name}"
+    check_output(folder, "--out", folder=True)
     cells = {c.key(): c for c in st.cells(pr)}
     _print_unreadable(cells.values(), {key: result_problem(store, c) for key, c in cells.items()},
                       f"left out of the report; `uamp grid run {name} --profile {profile_name} --store {store}` "
@@ -362,8 +367,9 @@ def report_cmd(
     data = write_report(st, store, folder, profile=pr,
                         command=f"uamp grid run {name} --profile {profile_name} --store {store}")
     _print_table(st, data)
-    console.print(f"report: {folder / 'report.md'} and {folder / 'report.html'}"
-                  + _not_yet(len(data["missing"]), sum(len(s) for _, _, s in data["missing_seeds"])))
+    console.print(escape(f"report: {folder / 'report.md'} and {folder / 'report.html'}"
+                         + _not_yet(len(data["missing"]), sum(len(s) for _, _, s in data["missing_seeds"]))),
+                  soft_wrap=True, highlight=False)
 
 
 def _not_yet(entries: int, seeds: int) -> str:
@@ -377,7 +383,7 @@ def claims_cmd(
     where: Settings,
     out: Annotated[Optional[Path], typer.Option(
         help="the Markdown file, claims.json beside it (default docs/results/claims.md, with --traffic freeflow "
-             "docs/results/freeflow/claims.md)")] = None,
+             "docs/results/freeflow/claims.md)"), OUTPUT_FILE] = None,
     claims: Annotated[Optional[Path], typer.Option(
         help="a claims file of the form of uamp/experiments/claims.yaml (default that file)")] = None,
     previous: Annotated[Optional[Path], typer.Option(
@@ -390,11 +396,14 @@ def claims_cmd(
 
     c = where.build(ClaimsSettings)
     target = out or Path("docs") / "results" / ("claims.md" if c.traffic == "calibrated" else f"{c.traffic}/claims.md")
+    check_output(target, "--out")
+    check_output(target.with_suffix(".json"), "--out")
     data = write_claims(c.store, target, claims_path=claims, traffic=c.traffic, profile=c.profile, previous=previous)
     for kind, title in (("raw", "raw"), ("holm", "Holm")):
         console.print(f"{title}: " + ", ".join(f"{n} {v}" for v, n in data["counts"][kind].items() if n))
-    console.print(f"({len(data['claims'])} claims, {len(data['inconsistencies'])} checks of the paper against "
-                  f"itself): {target} and {target.with_suffix('.json')}")
+    console.print(escape(f"({len(data['claims'])} claims, {len(data['inconsistencies'])} checks of the paper "
+                         f"against itself): {target} and {target.with_suffix('.json')}"),
+                  soft_wrap=True, highlight=False)
 
 
 def render_cmd(
@@ -422,7 +431,7 @@ def render_cmd(
     write_time_space(trace, out / "time_space.pdf")
     write_trace(trace, out / "trace.json")
     console.print(f"{len(trace.frames)} frames, {len(trace.collisions)} collision(s): {anim}, {ts}, "
-                  f"{out / 'trace.json'}")
+                  f"{out / 'trace.json'}", soft_wrap=True)
 
 
 def _print_table(st: Any, data: dict[str, Any]) -> None:
@@ -449,7 +458,7 @@ GRID = Group(GridSettings)
 grid_app.command("run")(one_line_errors(with_settings(where=Group(RunSettings), backend=Group(BackendSettings),
                                                       reuse=Group(ReuseSettings))(grid_run)))
 grid_app.command("status")(one_line_errors(with_settings(where=GRID)(grid_status)))
-grid_app.command("compare")(one_line_errors(grid_compare))
+grid_app.command("compare")(one_line_errors(with_settings()(grid_compare)))
 grid_app.command("tables")(one_line_errors(with_settings(where=Group(TablesSettings))(grid_tables)))
 grid_app.command("plan")(one_line_errors(with_settings(where=Group(PlanSettings))(grid_plan)))
 

@@ -19,7 +19,7 @@ import typer
 from rich.table import Table
 
 from uamp.cli.common import JsonOpt, console, one_line_errors, progress_bar, save_json
-from uamp.cli.options import Group, Settings, with_settings
+from uamp.cli.options import OUTPUT_FILE, Group, Settings, with_settings
 from uamp.config import DEFAULT_ALPHA_PER_M, ConfigError, ScenarioConfig, check_seed, is_integer
 from uamp.experiments.settings import RECORD_POLICY, IntentDataError, IntentTrainConfig
 from uamp.primitives import ACTIONS, N_PRIMITIVES
@@ -71,7 +71,7 @@ SCENARIO_OVERRIDES = Group(ScenarioConfig, override=True)
 
 def record_cmd(
     settings: Settings, overrides: Settings,
-    out: Annotated[Path, typer.Option("--out", "-o", help="dataset file to write (.npz)")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="dataset file to write (.npz)"), OUTPUT_FILE],
 ) -> None:
     """Record HDV intent labels from env episodes (one row per ego AV and decision)."""
     import numpy as np  # heavy, with the recorder (torch, SUMO): imported when the command runs
@@ -90,13 +90,13 @@ def record_cmd(
     shares = np.bincount(lab, minlength=N_PRIMITIVES) / max(len(lab), 1)
     console.print(f"{path}: {ds.rows} rows, {int(ds.hdv_mask.sum())} HDV slots, {len(lab)} labelled "
                       f"({', '.join(f'{a} {s:.3f}' for a, s in zip(ACTIONS, shares))}) "
-                      f"in {time.perf_counter() - started:.1f} s")
+                      f"in {time.perf_counter() - started:.1f} s", soft_wrap=True)
 
 
 def train_cmd(
     training: Settings,
     data: Annotated[list[Path], typer.Argument(help="dataset(s) from 'uamp intent record', pooled")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="predictor file to write (.pt)")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="predictor file to write (.pt)"), OUTPUT_FILE],
     json_path: JsonOpt = None,
 ) -> None:
     """Train the intent predictor by truncated BPTT over the recorded ego sequences."""
@@ -114,7 +114,7 @@ def train_cmd(
     losses = summary["loss_per_epoch"]
     console.print(f"{out}: {summary['train_labels']} labelled slots in {summary['train_sequences']} ego "
                       f"sequences, cross-entropy {losses[0]:.4f} -> {losses[-1]:.4f} nats after {cfg.epochs} "
-                      f"epoch(s), {summary['train_wall_s']:.1f} s")
+                      f"epoch(s), {summary['train_wall_s']:.1f} s", soft_wrap=True)
     if json_path:
         save_json(json_path, {"predictor": str(out), **summary})
 
@@ -132,7 +132,8 @@ def eval_cmd(
     predictor: Annotated[Path, typer.Argument(help="predictor from 'uamp intent train'")],
     data: Annotated[list[Path], typer.Option("--data", "-d", help="held-out dataset; repeat for several style mixes")],
     json_path: JsonOpt = None,
-    plot: Annotated[Optional[Path], typer.Option(help="reliability diagram (PNG, plus a PDF beside it)")] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="reliability diagram (PNG, plus a PDF beside it)"),
+                    OUTPUT_FILE] = None,
 ) -> None:
     """Accuracy, NLL, Brier and ECE of a predictor on held-out data, overall and per driving style."""
     # heavy (torch, matplotlib): imported when the command runs, not for --help or a refused option
@@ -186,7 +187,7 @@ def eval_cmd(
         written = plot_reliability(evaluation.probs, evaluation.labels, evaluation.styles, plot,
                                    title=f"reliability: {predictor.name}")
         result["plots"] = [str(w) for w in written]
-        console.print(f"reliability diagram: {', '.join(map(str, written))}")
+        console.print(f"reliability diagram: {', '.join(map(str, written))}", soft_wrap=True)
     if json_path:
         save_json(json_path, {"predictor": str(predictor), **result})
 

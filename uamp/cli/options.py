@@ -14,6 +14,12 @@ The command receives one :class:`Settings` per group: the values, and which of
 them the user gave (``given``), so that ``--resume`` can tell "keep the run's
 budget" from "--steps 200000".
 
+Every path the command writes is checked before it runs (:func:`check_output`): an
+option whose annotation carries :data:`OUTPUT_FILE` or :data:`OUTPUT_FOLDER`, or a
+settings field whose metadata says ``output`` ("file" or "folder"), so that a path
+that cannot be written is refused in one line before any SUMO starts, not after
+the work.
+
 A command may also read its settings from a YAML file (``with_settings(...,
 config_file=True)``: ``--config FILE``): one key per option, the option's long
 name without its dashes (``steps``, ``lr``, ``episodes_per_iteration``; ``-`` or
@@ -39,6 +45,7 @@ import typer
 import yaml
 from rich.markup import escape
 
+from uamp.atomic import OutputPathError, writable_problem
 from uamp.config import ConfigError, did_you_mean, field_default, field_docs, is_integer
 
 SIMPLE_TYPES = (int, float, str, bool, Path)
@@ -51,6 +58,26 @@ CONFIG_PARAM = "_cli_config"
 class SettingsFileError(ValueError):
     """A settings file (``--config``) that cannot be used, and why, in one line."""
 
+
+@dataclass(frozen=True)
+class Output:
+    """Marks a path option as one the command writes (in its ``Annotated`` type): checked by
+    :func:`with_settings` before the command runs."""
+
+    folder: bool = False
+    """a folder that files go into (a run folder, a store), else a file"""
+
+
+OUTPUT_FILE, OUTPUT_FOLDER = Output(), Output(folder=True)
+
+
+def check_output(path: Path, option: str, *, folder: bool = False) -> None:
+    """Refuse, in one line (:class:`~uamp.atomic.OutputPathError`, exit code 2), a path the command
+    could not write (:func:`uamp.atomic.writable_problem`): called before the work, so that the
+    work is not lost to a path that fails at its end."""
+    problem = writable_problem(Path(path), folder=folder)
+    if problem is not None:
+        raise OutputPathError(f"cannot write {path} ({option}): {problem}")
 
 
 @dataclass(frozen=True)
@@ -82,6 +109,8 @@ class Derived:
     """the type of one value on the command line (int, float, str, bool, Path)"""
     repeats: bool = False
     """the option repeats (a list of values)"""
+    output: Output | None = None
+    """the path is one the command writes (the field's metadata ``output``: "file" or "folder")"""
 
     @property
     def key(self) -> str:
@@ -167,8 +196,9 @@ def derive_options(group_name: str, group: Group) -> list[tuple[inspect.Paramete
         param = f"{group_name}__{f.name}"
         parameter = inspect.Parameter(param, inspect.Parameter.KEYWORD_ONLY, annotation=Annotated[annotation, info],
                                       default=default)
+        output = {"file": OUTPUT_FILE, "folder": OUTPUT_FOLDER}.get(f.metadata.get("output", ""))
         out.append((parameter, Derived(param, group_name, group.cls, f.name, flags, default, group.override, base,
-                                       repeats)))
+                                       repeats, output)))
     return out
 
 
@@ -218,6 +248,11 @@ def with_settings(*, config_file: bool = False, **groups: Group) -> Callable[[Ca
                 settings[d.group].values[d.field] = value
                 if typed or d.param in from_file:
                     settings[d.group].given.add(d.field)
+            outputs = [(kwargs[p.name], p.name, mark) for p in own for mark in _outputs(p)]
+            outputs += [(settings[d.group].values[d.field], d.flags[0], d.output) for d in derived if d.output]
+            for path, option, mark in outputs:
+                if path is not None:
+                    check_output(path, _option_name(option, own), folder=mark.folder)
             return fn(**kwargs, **settings)
 
         context = inspect.Parameter(CONTEXT_PARAM, inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context)
@@ -316,6 +351,27 @@ def settings_yaml(groups: Iterable[Settings], header: str = "") -> str:
             data[key] = list(value) if isinstance(value, tuple) else str(value) if isinstance(value, Path) else value
     comments = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     return comments + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, allow_unicode=True)
+
+
+def _outputs(p: inspect.Parameter) -> list[Output]:
+    """The :class:`Output` marks in a parameter's ``Annotated`` type."""
+    meta = typing.get_args(p.annotation)[1:] if typing.get_origin(p.annotation) is Annotated else ()
+    return [m for m in meta if isinstance(m, Output)]
+
+
+def _option_name(name: str, own: list[inspect.Parameter]) -> str:
+    """How the user typed the option of a parameter of the command (``json_path``: ``--json``)."""
+    for p in own:
+        if p.name == name:
+            meta = typing.get_args(p.annotation)[1:] if typing.get_origin(p.annotation) is Annotated else ()
+            for m in meta:
+                # in an Annotated type typer reads a first name given as the default as a declaration
+                decls = [d for d in (getattr(m, "default", None), *(getattr(m, "param_decls", None) or ()))
+                         if isinstance(d, str) and d.startswith("--")]
+                if decls:
+                    return decls[0].split("/")[0]
+            return "--" + name.replace("_", "-")
+    return name.split("/")[0]
 
 
 def _is_argument(p: inspect.Parameter) -> bool:

@@ -11,6 +11,7 @@ that ``--help`` and a refused option need none of them.
 from __future__ import annotations
 
 import os
+import shlex
 import sys
 from collections import Counter
 from dataclasses import dataclass, field
@@ -19,12 +20,13 @@ from typing import TYPE_CHECKING, Annotated, Any, Optional
 
 import typer
 from rich import box
+from rich.markup import escape
 from rich.table import Table
 
 from uamp.algos.ppo_config import PPOConfig
 from uamp.cli.common import (METRIC_COLUMNS, JsonOpt, TrainProgress, UsageError, console, err_console,
-                             format_metric, one_line_errors, progress_bar, save_json)
-from uamp.cli.options import Group, Settings, settings_yaml, with_settings
+                             format_metric, one_line_errors, progress_bar, save_json, sigterm_as_interrupt)
+from uamp.cli.options import OUTPUT_FILE, OUTPUT_FOLDER, Group, Settings, check_output, settings_yaml, with_settings
 from uamp.config import STYLES, EnvConfig, ScenarioConfig, build_env_config, check_seed, to_dict
 from uamp.experiments.settings import EvalConfig, TrainConfig
 from uamp.primitives import ACTIONS
@@ -59,7 +61,7 @@ def scenario(
     view: Settings, overrides: Settings,
     write_routes: Annotated[Optional[Path], typer.Option(
         help="write the demand as a SUMO .rou.xml here, vehicle types included: sumo -n NET_FILE -r FILE "
-             "runs it")] = None,
+             "runs it"), OUTPUT_FILE] = None,
     json_path: JsonOpt = None,
 ) -> None:
     """Build a scenario (network cached by content) and describe it and one seed's demand."""
@@ -128,7 +130,7 @@ def eval_cmd(
              "the methods are given")] = None,
     trace: Annotated[Optional[Path], typer.Option(
         help="write every decision of the learned method here (JSON lines: intents, ε, nominal and robust "
-             "values)")] = None,
+             "values)"), OUTPUT_FILE] = None,
     crashes: Annotated[bool, typer.Option(
         "--crashes", help="for every rear-end crash, the first sighting of the vehicle hit and whether the "
                           "decelerate primitive could still have stopped in time")] = False,
@@ -237,7 +239,7 @@ def eval_cmd(
             line += "; mean gap by the ego's speed (share of the limit): " + ", ".join(
                 f"{_speed_band(b)} {b['gap_mean']:.3f} (ε {b['eps_mean']:.3f}, {b['decisions']} decisions)"
                 for b in info["gap_by_speed"])
-        console.print(line)
+        console.print(line, soft_wrap=True)
     if json_path:
         payload = {"scenario": ev.scenario, "config": to_dict(cfg), "episodes_per_seed": ev.episodes,
                    "seeds": list(ev.seeds), "methods": results}
@@ -302,7 +304,8 @@ def degenerate_text(method: str, flag: str | None) -> str:
 
 def train(
     run: Settings, ppo: Settings, overrides: Settings, env: Settings,
-    run_dir: Annotated[Optional[Path], typer.Option(help="run folder (default runs/METHOD-SCENARIO-sSEED)")] = None,
+    run_dir: Annotated[Optional[Path], typer.Option(help="run folder (default runs/METHOD-SCENARIO-sSEED)"),
+                       OUTPUT_FOLDER] = None,
     resume: Annotated[Optional[Path], typer.Option(help="continue the stopped run in this folder")] = None,
     print_config: Annotated[bool, typer.Option(
         "--print-config", help="print the settings (the file --config reads: these options without their "
@@ -311,6 +314,7 @@ def train(
     """Train a learning method with PPO; writes config, metrics.jsonl, TensorBoard and checkpoints."""
     if resume is not None:
         _check_resume(run, ppo, overrides, env, run_dir, print_config)
+        check_output(resume, "--resume", folder=True)
     else:
         cfg = _train_config(run, ppo, overrides, env)
         if print_config:
@@ -328,21 +332,20 @@ def train(
             expect={k: run.values[k] for k in ("method", "seed", "scenario") if k in run.given})
     else:
         folder = run_dir or default_run_dir(cfg)
+        check_output(folder, "--run-dir", folder=True)  # the default one too, before any SUMO starts
         trainer = Trainer(cfg, folder)
     method, scenario = trainer.config.method, trainer.config.scenario
-    console.print(f"run folder: {folder}  (tensorboard --logdir {folder / 'tb'})")
-    with TrainProgress(method, scenario, trainer.config.total_steps, trainer.agent_steps) as progress:
+    console.print(escape(f"run folder: {folder}  (tensorboard --logdir {shlex.quote(str(folder / 'tb'))})"),
+                  soft_wrap=True, highlight=False)
+    with TrainProgress(method, scenario, trainer.config.total_steps, trainer.agent_steps) as progress, \
+            sigterm_as_interrupt() as stop:
         trainer.on_episode = lambda _pool, episode: progress.episode(episode.agent_steps)
         try:
             last = trainer.run(progress=progress.iteration)
         except KeyboardInterrupt:
             progress.stop()
-            if trainer.saved_iteration is None:
-                err_console.print("[yellow]interrupted[/] before the first iteration finished: nothing saved")
-            else:
-                err_console.print(f"[yellow]interrupted[/]: checkpoint of iteration {trainer.saved_iteration} "
-                                  f"saved; continue with: uamp train --resume {folder}")
-            raise typer.Exit(130) from None
+            err_console.print(interrupted_line(trainer.saved_iteration, folder), soft_wrap=True, highlight=False)
+            raise typer.Exit(stop.exit_code) from None
     _print_summary(trainer, folder, last)
 
 
@@ -372,6 +375,15 @@ def _train_config(run: Settings, ppo: Settings, overrides: Settings, env: Settin
     cfg = run.build(TrainConfig, overrides=scenario_overrides, ppo=ppo.build(PPOConfig))
     cfg.env_config()  # validate the scenario before anything starts
     return cfg
+
+
+def interrupted_line(saved_iteration: int | None, folder: Path) -> str:
+    """What an interrupted run prints (Ctrl-C or SIGTERM): what was saved and, if something was, the
+    command that continues it, one line to paste (the folder quoted for a shell)."""
+    if saved_iteration is None:
+        return "[yellow]interrupted[/] before the first iteration finished: nothing saved"
+    return (f"[yellow]interrupted[/]: checkpoint of iteration {saved_iteration} saved; continue with: "
+            f"{escape(f'uamp train --resume {shlex.quote(str(folder))}')}")
 
 
 def _print_summary(trainer: Any, folder: Path, last: dict[str, Any]) -> None:
@@ -409,7 +421,7 @@ def _print_summary(trainer: Any, folder: Path, last: dict[str, Any]) -> None:
             f"({gaps['steps_near']:.0f} steps), {text['gap_rel_far']} otherwise ({gaps['steps_far']:.0f}); "
             f"crash-within-3-decisions AUC of the gap {text['gap_crash_auc']} (mean over iterations, "
             f"weighted by their {gaps['steps_before_crash']:.0f} steps before a crash)")
-    console.print(f"checkpoint: {folder / 'checkpoints' / 'final.pt'}")
+    console.print(escape(f"checkpoint: {folder / 'checkpoints' / 'final.pt'}"), soft_wrap=True, highlight=False)
 
 
 def register(app: typer.Typer) -> None:

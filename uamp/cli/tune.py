@@ -103,7 +103,7 @@ def tune_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = None)
         result = run_search(cfg, on_event=on_event)
     except KeyboardInterrupt:
         err_console.print(f"[yellow]interrupted[/]: the finished trials are kept in {escape(str(cfg.out))}; run the "
-                          f"same command again to continue (the interrupted trial runs again)")
+                          f"same command again to continue (the interrupted trial runs again)", soft_wrap=True)
         raise
     rows = trial_rows(result.trials, SEARCH_SPACE)
     finished = [r for r in rows if r["state"] in ("complete", "pruned")]
@@ -120,14 +120,14 @@ def tune_cmd(settings: Settings, overrides: Settings, json_path: JsonOpt = None)
     console.print(table)
     total = sum(r["wall_s"] or 0.0 for r in rows)
     console.print(f"{len(result.trials)} trials in the study ({result.ran} this session, {result.wall_s:.0f} s); "
-                  f"{total / 3600:.2f} h of trials in all")
+                  f"{total / 3600:.2f} h of trials in all", soft_wrap=True)
     if result.best is None:
         console.print("no trial has finished unpruned yet: no best settings")
     else:
         best = best_settings(cfg, result.best, SEARCH_SPACE)
         command, left = train_command(best)
         console.print(f"best: trial {result.best.number}, value {_number(result.best.value)}; settings in "
-                      f"{cfg.out / 'best.yaml'}")
+                      f"{cfg.out / 'best.yaml'}", soft_wrap=True)
         console.print(escape(command), soft_wrap=True, highlight=False)
         if left:
             console.print(escape(f"  uamp train has no option for {', '.join(left)}: train with uamp.train(..., "

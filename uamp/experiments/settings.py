@@ -292,7 +292,7 @@ class LearnBench:
     eval_episodes: int | None = None
     """held-out episodes of every cell, the same traffic for every method of a layout (default: the
     bench-learn study's bench profile's)"""
-    store: Path = Path("results/bench-learn-store")
+    store: Path = field(default=Path("results/bench-learn-store"), metadata={"output": "folder"})
     """results store of the benchmark's cells (cells/, cells.csv, episodes.csv): a second run resumes it"""
 
     def __post_init__(self) -> None:
@@ -422,7 +422,7 @@ traffic EVAL_SEED_BASE + k, apart from the grids' evaluation traffic (2**31 + 10
 class TuneConfig:
     """One hyper-parameter search (``uamp tune``)."""
 
-    out: Path = field(metadata={"cli_short": "-o"})
+    out: Path = field(metadata={"cli_short": "-o", "output": "folder"})
     """folder of the search: its study (tune.db), the trials' runs and tables; its parent must exist"""
     method: str = field(default="rmappo", metadata={"cli_short": "-m"})
     """learning method to tune: ippo, rmappo, pdrl, mappo-pis, uamp, uamp-no-intent, uamp-no-ucvl"""
