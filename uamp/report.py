@@ -730,7 +730,8 @@ def _flattened_verdict(e: Entry) -> str:
     return f"{head} (not: {', '.join(not_flat)})" if not_flat else head
 
 
-def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str, command: str = "") -> dict[str, Any]:
+def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str, command: str = "",
+                 report_command: str = "") -> dict[str, Any]:
     """Write report.md, report.html, report.tex, figures and table.json; returns the table as data."""
     profile_name = _profile(study, profile).name
     out = Path(out)
@@ -773,7 +774,8 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
         Heading(study.title, 1),
         Para(f"Study `{study.name}`, profile `{profile_name}`: {len(results)} cells from the store `{store}`."),
         Para(f"Regenerate: `{command or f'uamp grid run {study.name} --profile {profile_name} --store {store}'}` "
-             f"then `uamp report {study.name} --profile {profile_name} --store {store}` (finished cells are "
+             f"then `{report_command or f'uamp report {study.name} --profile {profile_name} --store {store}'}` "
+             "(finished cells are "
              "reused, so with this store the report is rebuilt without training)."),
         Para("Each figure is the mean over training seeds of the per-seed value (pooled over "
              f"{cell_example.eval_episodes} held-out episodes of traffic seed {cell_example.eval_seed}, the same "

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import shlex
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -341,13 +342,15 @@ def grid_plan(where: Settings, json_path: JsonOpt = None) -> None:
 
 def report_cmd(
     where: Settings,
-    out: Annotated[Optional[Path], typer.Option(help="output folder (default docs/results/STUDY-PROFILE)"),
-                   OUTPUT_FOLDER] = None,
+    out: Annotated[Optional[Path], typer.Option(
+        help="output folder (default: a built-in study's docs/results/STUDY-PROFILE, a study file's "
+             "STORE/reports/STUDY-PROFILE)"), OUTPUT_FOLDER] = None,
 ) -> None:
-    """Write the study's report (Markdown, HTML, figures) from the results store."""
+    """Write the study's report (Markdown, HTML, figures) from the results store: a built-in study's under
+    docs/results/, a study file's in the store (STORE/reports/STUDY-PROFILE) unless --out says where."""
     # heavy (the store's readers, the statistics, matplotlib): imported when the command runs
     from uamp.experiments.grid import result_problem
-    from uamp.experiments.studies import check_study, study
+    from uamp.experiments.studies import STUDIES, check_study, study
     from uamp.report import write_report
 
     g = where.build(GridSettings)
@@ -355,21 +358,28 @@ def report_cmd(
     st = study(name)
     pr = st.profile(profile_name)
     check_study(st, pr)
+    grid_command = f"uamp grid run {shlex.quote(name)} --profile {profile_name} --store {shlex.quote(str(store))}"
     if not (store / "cells").is_dir():
-        raise ConfigError("store", str(store), f"a results store with finished cells (run `uamp grid run {name} "
-                                               f"--profile {profile_name} --store {store}` first)")
-    folder = out or Path("docs") / "results" / f"{st.name}-{profile_name}"
+        raise ConfigError("store", str(store), f"a results store with finished cells (run `{grid_command}` first)")
+    folder = out or report_folder(st.name, profile_name, store, builtin=name in STUDIES)
     check_output(folder, "--out", folder=True)
     cells = {c.key(): c for c in st.cells(pr)}
     _print_unreadable(cells.values(), {key: result_problem(store, c) for key, c in cells.items()},
-                      f"left out of the report; `uamp grid run {name} --profile {profile_name} --store {store}` "
-                      f"runs it again")
-    data = write_report(st, store, folder, profile=pr,
-                        command=f"uamp grid run {name} --profile {profile_name} --store {store}")
+                      f"left out of the report; `{grid_command}` runs it again")
+    again = f"uamp report {shlex.quote(name)} --profile {profile_name} --store {shlex.quote(str(store))}" + (
+        f" --out {shlex.quote(str(out))}" if out is not None else "")
+    data = write_report(st, store, folder, profile=pr, command=grid_command, report_command=again)
     _print_table(st, data)
     console.print(escape(f"report: {folder / 'report.md'} and {folder / 'report.html'}"
                          + _not_yet(len(data["missing"]), sum(len(s) for _, _, s in data["missing_seeds"]))),
                   soft_wrap=True, highlight=False)
+
+
+def report_folder(name: str, profile: str, store: Path, *, builtin: bool) -> Path:
+    """Where ``uamp report`` writes unless told: a built-in study's report beside the committed ones
+    (``docs/results/STUDY-PROFILE``), a study file's in its store (``STORE/reports/STUDY-PROFILE``),
+    never into the working folder's docs/."""
+    return (Path("docs") / "results" if builtin else store / "reports") / f"{name}-{profile}"
 
 
 def _not_yet(entries: int, seeds: int) -> str:
