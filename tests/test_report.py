@@ -93,10 +93,11 @@ def test_a_report_shows_every_method_and_condition_with_intervals_and_figures(sm
     mean_r, low_r, high_r = mean_ci95([r["returns"]["metrics"]["Return"] for r in results])
     assert entry["return_seeds"] == 2 and entry["mean"]["Return"] == pytest.approx(mean_r)
     assert rows["IPPO"].split(" | ")[5].strip("* ") == f"{mean_r:.2f} ± {(high_r - low_r) / 2:.2f}"
-    # the best of each column is bold: for J_acc (lower is better) the smaller mean
-    mv = data["table"]["A|mvcm"]["mean"]["J_acc"]
-    best = "MVCM" if mv < mean else "IPPO"
-    assert "**" in rows[best].split(" | ")[3]
+    # the best of each column is bold: for J_acc (lower is better) the smaller mean of the methods whose success
+    # clears the bar
+    a = {name: data["table"][f"A|{m}"]["mean"] for m, name in (("mvcm", "MVCM"), ("ippo", "IPPO"))}
+    cleared = {name: mean["J_acc"] for name, mean in a.items() if mean["R_success"] >= data["bold"]["success_bar"]["A"]}
+    assert "**" in rows[min(cleared, key=cleared.get)].split(" | ")[3]
     assert "budget [agent steps]" in md and "curve flattened" in md
     html = (tmp_path / "out" / "report.html").read_text()
     assert html.count("<tr>") >= 3 and "<b>" in html
@@ -168,7 +169,7 @@ def test_a_report_shows_collision_causes_and_degenerate_flags_per_method_and_con
     assert "Collision causes and degenerate policies" in html and "struck-from-behind" in html
 
 
-def test_learning_curves_draw_the_rule_based_rows_as_dashed_levels(tmp_path, monkeypatch):
+def test_learning_curves_draw_the_rule_based_rows_as_dashed_or_dotted_levels(tmp_path, monkeypatch):
     import matplotlib.figure
 
     from uamp.atomic import write_json
@@ -194,9 +195,11 @@ def test_learning_curves_draw_the_rule_based_rows_as_dashed_levels(tmp_path, mon
     write_report(study, tmp_path, tmp_path / "out", profile="demo")
     fig = next(f for f in saved if "learning curves" in f._suptitle.get_text())
     for ax, condition in zip(fig.axes, ("A", "B")):
-        dashed = {line.get_label(): line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == "--"}
+        dashed = {line.get_label(): line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() != "-"}
         assert dashed == {"MVCM (rule-based)": success[(condition, "mvcm")],
                           "Keep (rule-based)": success[(condition, "keep")]}
+        levels = {line.get_gid() for line in ax.get_lines() if line.get_linestyle() != "-"}
+        assert levels == {"level mvcm", "level keep"}
     assert "200 AV trips per point" in fig.axes[0].get_ylabel()
 
 
@@ -389,7 +392,7 @@ def test_the_html_says_what_the_markdown_says_command_method_and_cell_settings(t
     assert any(b.startswith("Each figure is the mean over training seeds") for b in html_text)
     provenance = json.loads(next(b for b in page.blocks if b.lstrip().startswith("{")))
     assert provenance == json.loads("\n".join(code))
-    assert provenance["cell_settings"]["eval_episodes"] == profile.eval_episodes == 20
+    assert provenance["settings"]["eval_episodes"] == {str(profile.eval_episodes): provenance["cells"]}
     # and every table cell
     cells = [c for header, rows in _md_tables(md) for c in header + [x for r in rows for x in r]]
     assert [c for c in cells if c not in html_text] == []
@@ -672,3 +675,204 @@ def test_the_run_level_statistics_give_each_learned_method_over_all_conditions_a
     # the per-condition pairs of learned methods: rMAPPO against IPPO under each of the three
     assert sorted(data["run_level"]["improvement"]["pairs"]) == [f"{c}|rmappo|ippo" for c in ("2-Lane", "3-Lane",
                                                                                               "4-Lane")]
+
+
+# -- what is bold --------------------------------------------------------------------------------------------------
+BOLD_TABLE = {  # condition A: V_avg, T_travel, J_acc, R_success, Return of each row
+    "mvcm": (14.0, 36.0, 1.60, 0.985, 1.0),
+    "keep": (15.0, 29.0, 0.00, 0.180, 9.0),  # a reference: the best J_acc and Return, never bold
+    "max-speed": (25.6, 18.3, 1.50, 0.160, 8.0),  # a reference: the best V_avg and T_travel, never bold
+    "safe-follow": (14.5, 35.7, 1.58, 0.995, 2.0),  # a reference: the best R_success, never bold
+    "rmappo": (16.0, 35.0, 1.55, 0.965, 3.0),  # exactly 0.02 below MVCM's success: on the bar
+    "uamp": (26.0, 20.0, 1.30, 0.900, 5.0),  # fast and smooth, but 0.085 below MVCM's success: below the bar
+}
+"""worked by hand: the compared rows are MVCM, rMAPPO and UAMP; the best compared success is MVCM's 0.985, so
+the bar is 0.965; speed and comfort go to the best of MVCM and rMAPPO (rMAPPO's 16.0, 35.0 and 1.55), success to
+MVCM (0.985, not Safe-follow's 0.995), the Return, which has no bar, to UAMP (5.0, not Keep's 9.0)"""
+BOLD_EXPECTED = {"V_avg": {"rmappo"}, "T_travel": {"rmappo"}, "J_acc": {"rmappo"}, "R_success": {"mvcm"},
+                 "Return": {"uamp"}}
+
+
+def _bold_study() -> Study:
+    return Study("bold", "Bold", (("A", "3lane", {}),), tuple(BOLD_TABLE))
+
+
+def _bold_metrics(c) -> dict[str, float]:
+    return dict(zip(("V_avg", "T_travel", "J_acc", "R_success"), BOLD_TABLE[c.method]))
+
+
+def test_bold_is_the_best_compared_method_and_a_speed_or_comfort_win_needs_the_success_bar():
+    from uamp.report import TABLE_METRICS, Entry, _rows, best_rows, success_bar
+
+    study = _bold_study()
+    table = {}
+    for method, values in BOLD_TABLE.items():
+        mean = dict(zip(TABLE_METRICS, values))
+        table[("A", method)] = Entry(mean, dict(mean), dict(mean), 1, 0, [], [], 0, 0,
+                                     learned=method in ("rmappo", "uamp"), return_seeds=1)
+    assert success_bar(study, table, "A") == pytest.approx(0.965)
+    assert {m: best_rows(study, table, "A", m) for m in TABLE_METRICS} == BOLD_EXPECTED
+    header, rows = _rows(study, table)
+    bold = {(row[0], header[i].split(": ")[1].split(" ")[0]) for row in rows for i, cell in enumerate(row)
+            if cell.startswith("**")}
+    assert bold == {("rMAPPO", "V_avg"), ("rMAPPO", "T_travel"), ("rMAPPO", "J_acc"), ("MVCM", "R_success"),
+                    ("UAMP", "Return")}
+
+
+def test_a_report_never_bolds_a_reference_row_nor_a_fast_unsafe_methods_speed(tmp_path):
+    study, profile = _bold_study(), Profile("one", steps=1000, seeds=(0,), eval_episodes=1, episodes_per_iteration=1)
+    store = _store(tmp_path / "store", study, profile, _bold_metrics)
+    data = write_report(study, store, tmp_path / "out", profile=profile)
+    md = (tmp_path / "out" / "report.md").read_text()
+    rows = {line.split(" | ")[0].strip("| "): line for line in md.splitlines() if line.startswith("| ")}
+    for reference in ("Keep", "Max-speed", "Safe-follow"):
+        assert "**" not in rows[reference]
+    speed_and_comfort = rows["UAMP"].split(" | ")[1:4]  # UAMP is the fastest and smoothest compared method
+    assert speed_and_comfort == ["26.000", "20.00", "1.300"]
+    bold = {m: {key.split("|")[1] for key, e in data["table"].items() if m in e["bold"]} for m in BOLD_EXPECTED}
+    assert bold == {**BOLD_EXPECTED, "Return": set()}  # these cells record no return
+    assert data["bold"]["success_bar"]["A"] == pytest.approx(0.965)
+    # the rule, in one sentence under the table
+    after = md.split(rows["UAMP"])[1].strip().split("\n\n")[0]
+    assert after.startswith("Bold: the best mean of each column among the methods compared") and \
+        "never a reference row (Keep, Max-speed, Safe-follow)" in after and after.count(". ") == 0
+
+
+def test_the_success_bar_is_the_claims_margin_of_r_success():
+    from uamp.claims.file import load_claims
+    from uamp.report import SUCCESS_MARGIN
+
+    assert load_claims().margins["R_success"].of(1.0) == SUCCESS_MARGIN
+
+
+# -- provenance ----------------------------------------------------------------------------------------------------
+def test_the_provenance_gives_the_range_over_the_studys_cells_and_table_json_every_cells_own(tmp_path):
+    study = Study("prov", "Provenance", (("A", "3lane", {}), ("B", "2lane", {})), ("mvcm", "ippo"),
+                  condition_steps={"B": {"p": 600_000}})
+    profile = Profile("p", steps=300_000, seeds=(0, 1), eval_episodes=2, episodes_per_iteration=4)
+
+    def revision(c) -> str:  # A's cells at one revision, B's at two others
+        return "aaa" if c.scenario == "3lane" else "ccc" if (c.method, c.seed) == ("ippo", 1) else "bbb"
+
+    for c in study.cells(profile):
+        write_json(cell_dir(tmp_path, c) / "result.json", {
+            "format": "uamp-grid-cell", "key": c.key(), "cell": c.record(),
+            "versions": {"python": "3.11.7", "torch": "2.4.0" if c.seed == 0 else "2.5.0", "git": revision(c)},
+            "train": {"curve": [], "agent_steps": c.steps + 96} if c.learned else {}, "train_wall_s": 0.0,
+            "episodes": [], "metrics": {"V_avg": 10.0, "T_travel": 30.0, "J_acc": 0.5, "R_success": 1.0,
+                                        "collisions": 0, "teleports": 0, "timeouts": 0, "av_trips": 10}})
+    data = write_report(study, tmp_path, tmp_path / "out", profile=profile)
+    expected = {"cells": 6, "git": {"aaa": 3, "bbb": 2, "ccc": 1},
+                "versions": {"python": {"3.11.7": 6}, "torch": {"2.4.0": 4, "2.5.0": 2}},
+                "budget_steps": {"300000": 2, "600000": 2}, "trained_agent_steps": [300_096, 600_096],
+                "rule_based_cells": 2}
+    got = data["provenance"]["range"]
+    assert {k: got[k] for k in expected} == expected
+    assert got["settings"]["eval_episodes"] == {"2": 6} and got["settings"]["scenario"] == {"2lane": 3, "3lane": 3}
+    # the report's block is that range, not one cell's
+    md = (tmp_path / "out" / "report.md").read_text()
+    block = md.split("## Provenance")[1].split("```json\n")[1].split("\n```")[0]
+    assert json.loads(block) == {"profile": "p", **got}
+    # table.json: every cell's own, in the study's order
+    cells = data["provenance"]["cells"]
+    assert [(p["condition"], p["row"], p["seed"], p["versions"]["git"], p["cell"]["steps"], p["agent_steps"])
+            for p in cells] == [("A", "mvcm", 0, "aaa", 0, None), ("A", "ippo", 0, "aaa", 300_000, 300_096),
+                                ("A", "ippo", 1, "aaa", 300_000, 300_096), ("B", "mvcm", 0, "bbb", 0, None),
+                                ("B", "ippo", 0, "bbb", 600_000, 600_096), ("B", "ippo", 1, "ccc", 600_000, 600_096)]
+    assert json.loads((tmp_path / "out" / "table.json").read_text())["provenance"]["cells"] == cells
+
+
+# -- one look per method -------------------------------------------------------------------------------------------
+def _looks(figures) -> dict[str, set[tuple]]:
+    """Paper name -> the (colour, dash pattern) of every labelled line and the (colour, None) of every bar of
+    ``figures`` that draws it (a rule-based level "X (rule-based)" and a profile's "X (episodes)" count as X)."""
+    from matplotlib.colors import to_hex
+
+    looks: dict[str, set[tuple]] = {}
+    for fig in figures:
+        for ax in fig.axes:
+            for line in ax.get_lines():
+                if not line.get_label().startswith("_"):  # a seed's thin line has no label
+                    name = line.get_label().removesuffix(" (rule-based)").removesuffix(" (episodes)")
+                    # matplotlib has no public getter of a line's dash pattern
+                    looks.setdefault(name, set()).add((to_hex(line.get_color()), line._unscaled_dash_pattern))
+            for bars in ax.containers:
+                if hasattr(bars, "patches") and not bars.get_label().startswith("_"):
+                    looks.setdefault(bars.get_label(), set()).add((to_hex(bars.patches[0].get_facecolor()), None))
+    return looks
+
+
+def _looks_study(tmp_path, saved, name: str, conditions, methods) -> dict[str, set[tuple]]:
+    """The looks of the figures of a report of a study of ``methods`` (every row at R_success 1)."""
+    study, profile = Study(name, name, conditions, methods), PROFILES["paper"]
+
+    def curve(c):
+        return [{"agent_steps": s, "eval_success": 0.5 + s / 1e6, "av_trips": 200}
+                for s in range(25_000, 150_001, 25_000)]
+    store = _store(tmp_path / name, study, profile, lambda c: {"V_avg": 15.0 + c.seed, "T_travel": 30.0,
+                                                               "J_acc": 0.3, "R_success": 1.0 - 0.05 * c.seed}, curve)
+    before = len(saved)
+    write_report(study, store, tmp_path / f"{name}-out", profile=profile)
+    figures = list({id(f): f for f in saved[before:]}.values())  # each saved as PNG and PDF
+    kinds = [f._suptitle.get_text() for f in figures]
+    assert len(kinds) == 3 and any("learning curves" in k for k in kinds) and any("Performance" in k for k in kinds)
+    return _looks(figures)
+
+
+def test_a_method_looks_the_same_in_every_figure_of_every_study_whatever_its_place(tmp_path, saved_figures):
+    from matplotlib.colors import to_hex
+    from matplotlib.lines import Line2D
+
+    from uamp.figstyle import method_style
+    from uamp.report import paper_name
+
+    one = _looks_study(tmp_path, saved_figures, "one", (("A", "3lane", {}),),
+                       ("mvcm", "keep", "safe-follow", "rmappo", "uamp"))
+    two = _looks_study(tmp_path, saved_figures, "two", (("A", "3lane", {}), ("B", "2lane", {})),
+                       ("uamp", "ippo", "max-speed", "mvcm", "safe-follow"))  # other places, other neighbours
+    for method in ("mvcm", "keep", "safe-follow", "rmappo", "uamp", "ippo", "max-speed"):
+        style = method_style(method)
+        dashes = Line2D([], [], linestyle=style.linestyle)._unscaled_dash_pattern
+        for looks in (one, two):
+            if paper_name(method) in looks:
+                assert looks[paper_name(method)] == {(to_hex(style.color), dashes), (to_hex(style.color), None)}, \
+                    method
+    shared = set(one) & set(two)
+    assert shared == {"MVCM", "Safe-follow", "UAMP"} and all(one[n] == two[n] for n in shared)
+
+
+def test_mvcm_and_safe_follow_at_one_level_both_show_in_the_learning_curves(tmp_path, saved_figures):
+    study, profile = Study("lvl", "Levels", (("A", "3lane", {}),), ("mvcm", "safe-follow", "ippo")), PROFILES["demo"]
+    _store(tmp_path, study, profile, lambda c: {"V_avg": 15.0, "T_travel": 30.0, "J_acc": 0.3, "R_success": 1.0},
+           lambda c: [{"agent_steps": 1000, "eval_success": 0.5, "av_trips": 200},
+                      {"agent_steps": 2000, "eval_success": 0.9, "av_trips": 200}])
+    write_report(study, tmp_path, tmp_path / "out", profile=profile)
+    fig = next(f for f in saved_figures if "learning curves" in f._suptitle.get_text())
+    levels = {line.get_gid(): line for line in fig.axes[0].get_lines() if (line.get_gid() or "").startswith("level")}
+    mvcm, safe = levels["level mvcm"], levels["level safe-follow"]
+    assert mvcm.get_ydata()[0] == safe.get_ydata()[0] == 1.0
+    assert mvcm.get_color() != safe.get_color() and mvcm._unscaled_dash_pattern != safe._unscaled_dash_pattern
+    # the thinner above the wider: Safe-follow's dots run inside MVCM's dashes, not under them
+    assert safe.get_linewidth() < mvcm.get_linewidth() and safe.get_zorder() > mvcm.get_zorder()
+
+
+def test_the_references_styles_are_pairwise_distinct_and_every_built_in_row_has_its_own():
+    from uamp.algos.registry import METHODS, RULE_BASED_METHODS
+    from uamp.experiments.studies import STUDIES
+    from uamp.figstyle import FALLBACK_COLORS, METHOD_STYLES, SOLID, method_style
+
+    references = [method_style(m) for m in RULE_BASED_METHODS]  # MVCM, keep, max-speed, safe-follow and the rest
+    for attribute in ("color", "linestyle", "marker", "zorder"):
+        values = [getattr(s, attribute) for s in references]
+        assert len(set(values)) == len(values), attribute
+    assert all(s.linestyle != SOLID for s in references)
+    # of any two levels the thinner is drawn above the wider
+    assert sorted(references, key=lambda s: -s.linewidth) == sorted(references, key=lambda s: s.zorder)
+    listed = [s.color for s in METHOD_STYLES.values()]
+    assert len(set(listed)) == len(listed)
+    rows = {row for st in STUDIES.values() for row in st.methods}
+    assert set(METHODS) | rows <= set(METHOD_STYLES)
+    # a row nobody listed: the same look every time, in a colour no listed row has
+    assert method_style("my-variant") == method_style("my-variant")
+    assert {method_style(f"v{i}").color for i in range(40)} <= set(FALLBACK_COLORS) and \
+        not set(FALLBACK_COLORS) & set(listed)

@@ -10,9 +10,11 @@ rule-based method has one cell per condition and no interval. Beside the paper's
 four metrics the tables give ``Return``, the mean undiscounted return per AV
 trip under the env's reward (the objective the methods optimise; not in the
 paper), a dash for cells stored before it was recorded
-(:mod:`uamp.experiments.returns`). The best mean of each column is marked
-(bold), higher is better for V_avg, R_success and Return, lower for T_travel
-and J_acc. Every header names its unit.
+(:mod:`uamp.experiments.returns`). The best mean of each column among the methods
+compared (:func:`compared`: the learned methods and MVCM, never a reference row) is
+marked (bold), higher is better for V_avg, R_success and Return, lower for T_travel
+and J_acc; a speed or comfort figure only of a method that clears the success bar
+(:data:`SUCCESS_MARGIN`). Every header names its unit.
 
 Where the paper prints numbers (main table, density and style tables) they
 are shown beside ours. Our absolute values are not the paper's: the road,
@@ -37,9 +39,10 @@ import html
 import json
 import math
 import re
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence, Union
+from typing import Any, Iterable, Mapping, Sequence, Union
 
 import numpy as np
 
@@ -53,6 +56,7 @@ from uamp.algos.rule_based import REFERENCES
 from uamp.experiments.evaluate import DEGENERATE_SHARE
 from uamp.experiments.returns import cell_return
 from uamp.experiments.studies import Profile, Study
+from uamp.figstyle import method_style
 from uamp import stats
 from uamp.metrics import BOOTSTRAP_RESAMPLES, COLLISION_CAUSES, mean_ci95, paired_bootstrap_ci95
 from uamp.primitives import ACTIONS
@@ -381,27 +385,71 @@ def figure_text(metric: str, mean: float, low: float, high: float, seeds: int, r
     return text + f" ({return_seeds} of {seeds} seeds)" if 0 < return_seeds < seeds else text
 
 
-def _best(table: Mapping[tuple[str, str], Entry], condition: str, methods: Sequence[str], metric: str) -> set[str]:
-    """The methods with the best mean of ``metric`` under ``condition`` (all of them on a tie)."""
-    vals = {m: table[(condition, m)].mean[metric] for m in methods
-            if (condition, m) in table and not math.isnan(table[(condition, m)].mean[metric])}
+COMPARED_RULE_BASED: tuple[str, ...] = ("mvcm",)
+"""the rule-based method the paper compares (its baseline in Tables 1-3); every other rule-based row (the
+references keep, max-speed and safe-follow, IDM, random, the primitive reference) shows what a fixed
+behaviour scores on the same traffic and wins no column"""
+SUCCESS_MARGIN = 0.02
+"""the success bar of a speed or comfort win: a compared method whose R_success is more than this below the
+best compared R_success of its condition is bold for no V_avg, T_travel or J_acc, since driving fast or
+smoothly by crashing is no win. It is the claims' margin of R_success (``uamp/experiments/claims.yaml``,
+``margins``): a method that much worse on success is inferior by the claims' standard"""
+SUCCESS_BARRED = ("V_avg", "T_travel", "J_acc")
+"""the columns the success bar applies to: speed and comfort"""
+
+
+def compared(study: Study, row: str) -> bool:
+    """Whether a row of ``study`` is a method compared (a learned method, a variant of one, or MVCM), not a
+    reference whose figures only say what a fixed behaviour scores."""
+    method, _ = study.spec(row)
+    return method not in RULE_BASED_METHODS or method in COMPARED_RULE_BASED
+
+
+def success_bar(study: Study, table: Mapping[tuple[str, str], Entry], condition: str) -> float:
+    """The least R_success of a speed or comfort win under ``condition``: the best compared method's mean
+    minus :data:`SUCCESS_MARGIN` (nan when no compared method has one)."""
+    values = [table[(condition, m)].mean["R_success"] for m in study.methods
+              if compared(study, m) and (condition, m) in table]
+    values = [v for v in values if not math.isnan(v)]
+    return max(values) - SUCCESS_MARGIN if values else math.nan
+
+
+def best_rows(study: Study, table: Mapping[tuple[str, str], Entry], condition: str, metric: str) -> set[str]:
+    """The rows bold in ``metric`` under ``condition``: of the compared rows with a value (and for speed and
+    comfort, with an R_success at or above :func:`success_bar`), those with the best mean (all on a tie)."""
+    bar = success_bar(study, table, condition)
+    vals = {m: table[(condition, m)].mean[metric] for m in study.methods
+            if compared(study, m) and (condition, m) in table}
+    if metric in SUCCESS_BARRED:
+        vals = {m: v for m, v in vals.items() if table[(condition, m)].mean["R_success"] >= bar - 1e-12}
+    vals = {m: v for m, v in vals.items() if not math.isnan(v)}
     if not vals:
         return set()
     best = max(vals.values()) if HIGHER_IS_BETTER[metric] else min(vals.values())
     return {m for m, v in vals.items() if v == best}
 
 
+def bold_rule(study: Study) -> str:
+    """The sentence under the main table that says which figures are bold."""
+    references = [paper_name(m, study) for m in study.methods if not compared(study, m)]
+    never = f", never a reference row ({', '.join(references)})" if references else ""
+    return (f"Bold: the best mean of each column among the methods compared (the learned methods and MVCM){never}; "
+            f"a V_avg, T_travel or J_acc only of a method whose R_success is at most {SUCCESS_MARGIN:g} below the "
+            "best compared R_success of its condition (the claims' margin of R_success), as speed or comfort won "
+            "by crashing is no win.")
+
+
 def _rows(study: Study, table: Mapping[tuple[str, str], Entry]) -> tuple[list[str], list[list[str]]]:
-    """Header and rows of the main table, the best of each column in bold (``**``)."""
+    """Header and rows of the main table, the best of each column in bold (``**``, :func:`best_rows`)."""
     header = ["Method"] + [f"{label}: {HEADERS[m]}" for label, _, _ in study.conditions for m in TABLE_METRICS]
+    best = {(label, m): best_rows(study, table, label, m) for label, _, _ in study.conditions for m in TABLE_METRICS}
     rows = []
     for method in study.methods:
         row = [paper_name(method, study)]
         for label, _, _ in study.conditions:
             for m in TABLE_METRICS:
                 text = _cell_text(table.get((label, method)), m)
-                best = text != "–" and method in _best(table, label, study.methods, m)
-                row.append(f"**{text}**" if best else text)
+                row.append(f"**{text}**" if text != "–" and method in best[(label, m)] else text)
         rows.append(row)
     return header, rows
 
@@ -442,7 +490,7 @@ def _legend_below(fig, axes) -> None:
                 labels.append(label)
     if labels:
         fig.legend([handles[label] for label in labels], labels, loc="upper center", bbox_to_anchor=(0.5, -0.02),
-                   ncol=min(len(labels), 6), fontsize=8, frameon=False)
+                   ncol=min(len(labels), 6), fontsize=8, frameon=False, handlelength=3.5)  # room for dashes
 
 
 def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) -> list[tuple[str, str]]:
@@ -455,7 +503,7 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
     figs: list[tuple[str, str]] = []
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    colors = {m: plt.get_cmap("tab10")(i) for i, m in enumerate(study.methods)}
+    styles = {m: method_style(m) for m in study.methods}  # by name: the same in every study
 
     def save(fig, name: str, caption: str) -> None:
         for ext in ("png", "pdf"):
@@ -483,16 +531,18 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
                     continue
                 for curve in curves:
                     xs = [p["agent_steps"] for p in curve]
-                    ax.plot(xs, [p["eval_success"] for p in curve], color=colors[m], alpha=0.25, lw=0.8)
+                    ax.plot(xs, [p["eval_success"] for p in curve], color=styles[m].color, alpha=0.25, lw=0.8)
                 grid_x = np.linspace(min(steps), max(steps), 30)
                 ys = np.mean([np.interp(grid_x, [p["agent_steps"] for p in c], [p["eval_success"] for p in c])
                               for c in curves], axis=0)
-                ax.plot(grid_x, ys, color=colors[m], lw=2, label=paper_name(m, study))
+                ax.plot(grid_x, ys, **styles[m].line(), marker=styles[m].marker, markevery=6, markersize=4,
+                        label=paper_name(m, study))
             for m in study.methods:  # the rule-based rows of the same condition, as levels to beat
                 e = table.get((label, m))
                 if e is not None and not e.learned and not math.isnan(e.mean["R_success"]):
-                    ax.axhline(e.mean["R_success"], color=colors[m], ls="--", lw=1.0,
-                               label=f"{paper_name(m, study)} (rule-based)")
+                    level = ax.axhline(e.mean["R_success"], **styles[m].line(),
+                                       label=f"{paper_name(m, study)} (rule-based)")
+                    level.set_gid(f"level {m}")
             ax.set_title(label)
             ax.set_xlabel("agent steps")
             ax.xaxis.set_major_formatter(_steps_label)
@@ -504,11 +554,11 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
             f"\n({trips[0]}-{trips[-1]} AV trips per point)" if len(trips) > 1 else
             f"\n({trips[0]} AV trips per point)" if trips else ""))
         _legend_below(fig, axes[0])
-        fig.suptitle(f"{study.title}: learning curves (thin: one seed, thick: mean, dashed: rule-based)",
+        fig.suptitle(f"{study.title}: learning curves (thin: one seed, thick: mean, dashed or dotted: rule-based)",
                      fontsize=10, y=1.04)
         save(fig, "learning_curves", "Learning curves: held-out success during training (thin lines: seeds; "
-                                     "dashed: the rule-based rows' R_success in the table, whose held-out episodes differ "
-                                     "from the curve points').")
+                                     "dashed or dotted: the rule-based rows' R_success in the table, whose held-out "
+                                     "episodes differ from the curve points').")
 
     # Bars: mean, the 95% interval clipped to the metric's range, and each seed's value as a dot.
     fig, axes = plt.subplots(1, len(METRICS), figsize=(4.0 * len(METRICS), 3.2), squeeze=False)
@@ -526,7 +576,8 @@ def _figures(study: Study, table: Mapping[tuple[str, str], Entry], out: Path) ->
                 below.append(mu - e.low[metric] if has_ci else 0.0)
                 above.append(e.high[metric] - mu if has_ci else 0.0)
                 dots += [(x, v) for v in (e.values.get(metric, []) if e else []) if not math.isnan(v)]
-            ax.bar(x_bar, means, width, yerr=[below, above], capsize=2, color=colors[m], label=paper_name(m, study))
+            ax.bar(x_bar, means, width, yerr=[below, above], capsize=2, color=styles[m].color,
+                   label=paper_name(m, study))
             if dots:
                 seeds = ax.scatter([d[0] for d in dots], [d[1] for d in dots], s=12, facecolors="white",
                                    edgecolors="k", linewidths=0.7, zorder=4)
@@ -730,6 +781,56 @@ def _flattened_verdict(e: Entry) -> str:
     return f"{head} (not: {', '.join(not_flat)})" if not_flat else head
 
 
+NOT_RECORDED = "not recorded"
+"""a version a cell's result does not hold (a test store's, or one written before it was recorded)"""
+
+
+def cell_provenance(study: Study, profile: Profile, results: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Every finished cell of ``study`` (``results``, its cells' ``result.json``), in the order of the study's
+    conditions, rows and seeds: its condition, row, training seed and key, the settings it ran with
+    (:meth:`Cell.record`), whether it learned, the agent steps it trained (None for a rule-based cell) and the
+    versions and git revision it recorded."""
+    cells = {c.key(): c for c in study.cells(profile)}
+    order = {(label, row): i for i, (label, row) in enumerate(
+        (label, row) for label, _, _ in study.conditions for row in study.methods)}
+    out = []
+    for r in results:
+        c = cells[r["key"]]
+        out.append({"condition": study.condition_of(c), "row": study.row_of(c, profile), "seed": c.seed,
+                    "key": r["key"], "cell": r["cell"], "learned": c.learned,
+                    "agent_steps": (r.get("train") or {}).get("agent_steps") if c.learned else None,
+                    "versions": dict(r.get("versions") or {})})
+    return sorted(out, key=lambda p: (order[(p["condition"], p["row"])], p["seed"]))
+
+
+def _either(values: Iterable[Any]) -> str:
+    """The distinct ``values`` in order, joined by "or": one value, or each of the cells' values."""
+    return " or ".join(str(v) for v in sorted(set(values)))
+
+
+def _counts(values: Sequence[Any]) -> dict[str, int]:
+    """How many of ``values`` are each value (as JSON text, a string as itself), the most frequent first."""
+    counts = Counter(v if isinstance(v, str) else json.dumps(v, sort_keys=True) for v in values)
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
+def provenance_range(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The range of :func:`cell_provenance` over a study's cells, each value with the number of cells that
+    have it: git revisions, package versions, the learned cells' budgets and trained agent steps, and the
+    settings the cells recorded (a rule-based cell records no training: steps, episodes per iteration 0)."""
+    learned = [p for p in cells if p["learned"]]
+    packages = dict.fromkeys(k for p in cells for k in p["versions"] if k != "git")  # in the order recorded
+    trained = [int(p["agent_steps"]) for p in learned if p["agent_steps"] is not None]
+    fields = [k for k in (cells[0]["cell"] if cells else {}) if k not in ("method", "seed", "steps")]
+    return {"cells": len(cells),
+            "git": _counts([p["versions"].get("git", NOT_RECORDED) for p in cells]),
+            "versions": {k: _counts([p["versions"].get(k, NOT_RECORDED) for p in cells]) for k in packages},
+            "budget_steps": _counts([p["cell"]["steps"] for p in learned]),
+            "trained_agent_steps": [min(trained), max(trained)] if trained else None,
+            "rule_based_cells": len(cells) - len(learned),
+            "settings": {k: _counts([p["cell"].get(k) for p in cells]) for k in fields}}
+
+
 def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str, command: str = "",
                  report_command: str = "") -> dict[str, Any]:
     """Write report.md, report.html, report.tex, figures and table.json; returns the table as data."""
@@ -748,7 +849,6 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
     header, rows = _rows(study, table)
     figures = _figures(study, table, out) if table else []
     results = [r for r in load_results(store) if r["key"] in {c.key() for c in study.cells(_profile(study, profile))}]
-    versions = results[0]["versions"] if results else {}
     budget_rows = []
     for (label, method), e in sorted(table.items()):
         if e.budget:
@@ -767,7 +867,6 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                      "collisions / AV trips"]
     paper = _paper_rows(study)
     all_cells = study.cells(_profile(study, profile))
-    cell_example = next((c for c in all_cells if c.learned), all_cells[0])  # its budget, not a rule-based 0
     ranges = ", ".join(f"{m} in [{lo:g}, {hi:g}]" if math.isfinite(hi) else f"{m} ≥ {lo:g}"
                        for m, (lo, hi) in METRIC_RANGE.items() if math.isfinite(lo))
     doc: list[Block] = [
@@ -778,15 +877,17 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
              "(finished cells are "
              "reused, so with this store the report is rebuilt without training)."),
         Para("Each figure is the mean over training seeds of the per-seed value (pooled over "
-             f"{cell_example.eval_episodes} held-out episodes of traffic seed {cell_example.eval_seed}, the same "
+             f"{_either(c.eval_episodes for c in all_cells)} held-out episodes of traffic seed "
+             f"{_either(c.eval_seed for c in all_cells)}, the same "
              "traffic for every method), ± the half-width of the Student-t 95% interval over seeds; where that "
              f"interval reaches past the metric's range ({ranges}) it is clipped and shown as [low, high]. "
-             "Rule-based methods have one cell per condition. Best mean per column in bold. T_travel counts "
+             "Rule-based methods have one cell per condition. T_travel counts "
              "decisions of 1 s. Return, not in the paper, is the objective the methods optimise: the mean "
              "undiscounted return per AV trip under the env's own reward (docs/design.md, 'Reward'), an AV "
              "without a decision counting 0; a dash where the cells were stored before the return was "
              "recorded."),
         Table(header, rows, caption=f"{study.title}: mean and 95% interval over training seeds"),
+        Para(bold_rule(study)),
     ]
     if missing:
         doc.append(Para(f"Not yet in the store: {', '.join(f'{paper_name(m, study)} / {c}' for c, m in missing)}."))
@@ -843,10 +944,15 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                  + ", ".join(f"{paper_name(m, study)} {s / 3600:.2f} h" for m, s in compute.items())
                  + "). `uamp grid plan` adds the cells not yet run.")]
     doc += [Figure(caption, path) for caption, path in figures]
+    provenance = cell_provenance(study, _profile(study, profile), results)
     doc += [Heading("Provenance"),
-            Code(json.dumps({"versions": versions, "profile": profile_name,
-                             "cell_settings": {k: v for k, v in cell_example.record().items()
-                                               if k not in ("method", "seed")}}, indent=2, default=str), "json")]
+            Para(f"Over the {len(results)} cells of the study in the store, each value with the number of cells "
+                 "that have it: the git revisions and package versions they ran with, the learned cells' budgets "
+                 "[agent steps] and the agent steps they trained, and the settings the cells recorded (a "
+                 "rule-based cell records no training: 0 episodes per iteration, no PPO settings). Every cell's "
+                 "own is in `table.json` under `provenance.cells`."),
+            Code(json.dumps({"profile": profile_name, **provenance_range(provenance)}, indent=2, default=str),
+                 "json")]
     write_atomic(out / "report.md", lambda tmp: tmp.write_text(to_markdown(doc)))
     write_atomic(out / "report.html", lambda tmp: tmp.write_text(to_html(doc, study.title)))
     tex = to_latex([b for b in doc if isinstance(b, Table) and b.caption])
@@ -859,9 +965,14 @@ def write_report(study: Study, store: Path, out: Path, *, profile: Profile | str
                                    "collision_causes": e.collision_causes, "degenerate": e.degenerate,
                                    "reference_match": e.reference_match, "action_histogram": e.action_histogram,
                                    "ucvl_gaps": e.ucvl_gaps or None, "return_seeds": e.return_seeds,
-                                   "paired_vs": {"base": PAIRED_BASE, **paired[(c, m)]} if (c, m) in paired else None}
+                                   "paired_vs": {"base": PAIRED_BASE, **paired[(c, m)]} if (c, m) in paired else None,
+                                   "bold": [x for x in TABLE_METRICS if m in best_rows(study, table, c, x)]}
                       for (c, m), e in table.items()},
-            "compute_s": {"total": sum(compute.values()), "by_row": compute}, "run_level": run_data}
+            "bold": {"compared": [m for m in study.methods if compared(study, m)], "success_margin": SUCCESS_MARGIN,
+                     "success_bar": {label: success_bar(study, table, label) for label, _, _ in study.conditions},
+                     "success_barred": list(SUCCESS_BARRED)},
+            "compute_s": {"total": sum(compute.values()), "by_row": compute}, "run_level": run_data,
+            "provenance": {"profile": profile_name, "range": provenance_range(provenance), "cells": provenance}}
     write_json(out / "table.json", data)
     return data
 
