@@ -1,6 +1,7 @@
 """A fast start: `uamp --help`, `uamp CMD --help` and a refused option import none of the heavy
-libraries (torch, numpy, SUMO, matplotlib, Optuna, Ray, rliable); the commands import them when
-they run. Checked in fresh processes, as a user starts them; the property, not a time."""
+libraries (torch, scipy, SUMO, matplotlib, Optuna, Ray, rliable, numba, pandas); the commands import
+them when they run. Checked in fresh processes, as a user starts them; the property, not a time.
+(numpy comes with Gymnasium, whose ids `import uamp` registers: about a quarter of a second.)"""
 
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ from typer.testing import CliRunner
 
 from uamp.cli import app
 
-HEAVY = ("torch", "numpy", "scipy", "matplotlib", "optuna", "ray", "libsumo", "traci", "sumolib", "rliable", "numba",
-         "pandas", "tensorboard")
+HEAVY = ("torch", "scipy", "matplotlib", "optuna", "ray", "libsumo", "traci", "sumolib", "rliable", "numba", "pandas",
+         "tensorboard")
 """top-level packages none of which the command line may import to start"""
 
 PROBE = r"""
