@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import difflib
 import functools
 import inspect
 import math
@@ -18,7 +19,7 @@ import textwrap
 import types
 import typing
 from dataclasses import dataclass, field, fields
-from typing import Any, Mapping, TypeVar
+from typing import Any, Iterable, Mapping, TypeVar
 
 from uamp.primitives import ACTIONS  # noqa: F401  (re-exported: the primitives' names)
 
@@ -56,6 +57,18 @@ its left (lane index + 1) and to its right (index - 1), within the perception ra
 NEIGHBOR_ORDERS: tuple[str, ...] = ("roles", "nearest")
 """How neighbours are assigned to observation slots (``EnvConfig.neighbor_order``)."""
 
+DEFAULT_ALPHA_PER_M: float = 0.05
+"""Default spatial decay alpha of the proximity weights (6) [1/m]: a neighbour's
+weight halves every ln 2 / 0.05 = 13.9 m, so within the default 100 m
+perception radius the nearest few HDVs dominate (e^-5 = 0.7% at 100 m relative
+to one at 0 m). Here, not in :mod:`uamp.uncertainty` (which re-exports it), so that the
+settings that default to it (``PPOConfig``, ``uamp intent eval``) import without torch."""
+
+PREDICTOR_HIDDEN: int = 32
+"""Default LSTM and attention width H of the intent predictor (``PredictorConfig.hidden``,
+``PPOConfig.predictor_hidden``, ``uamp intent train --hidden``); here so that those settings
+import without torch."""
+
 
 
 class ConfigError(ValueError):
@@ -66,6 +79,14 @@ class ConfigError(ValueError):
         self.value = value
         self.allowed = allowed
         super().__init__(f"invalid {field_name}={value!r}: {allowed}")
+
+
+def did_you_mean(value: Any, names: Iterable[str]) -> str:
+    """``"did you mean 'NAME'? "`` for the one of ``names`` closest to a mistyped ``value``
+    (:func:`difflib.get_close_matches`), or ``""`` when none is close: the start of an error's
+    "allowed" part, before the list of the names."""
+    close = difflib.get_close_matches(str(value), list(names), n=1)
+    return f"did you mean {close[0]!r}? " if close else ""
 
 
 def _require(ok: bool, field_name: str, value: Any, allowed: str) -> None:
@@ -435,6 +456,26 @@ def _type_hints(cls: type) -> dict[str, Any]:
 
 
 @functools.cache
+def _top_level_classes(source_file: str) -> dict[str, ast.ClassDef]:
+    """The classes defined at the top of a module's source, by name: one parse per module, where
+    ``inspect.getsource`` parses the whole module again for every class (Python 3.11), which made
+    building the command line's options take most of its start-up."""
+    with open(source_file, encoding="utf-8") as fh:
+        tree = ast.parse(fh.read())
+    return {node.name: node for node in tree.body if isinstance(node, ast.ClassDef)}
+
+
+def _class_node(klass: type) -> ast.ClassDef:
+    """The definition of ``klass`` in its module's source."""
+    source_file = inspect.getsourcefile(klass)
+    if source_file is not None and "." not in klass.__qualname__:
+        node = _top_level_classes(source_file).get(klass.__name__)
+        if node is not None:
+            return node
+    return ast.parse(textwrap.dedent(inspect.getsource(klass))).body[0]  # type: ignore[return-value]  # a nested class
+
+
+@functools.cache
 def field_docs(cls: type) -> dict[str, str]:
     """Each field's docstring (the string literal under it in the class body), by field name.
 
@@ -444,8 +485,7 @@ def field_docs(cls: type) -> dict[str, str]:
     for klass in reversed(cls.__mro__):
         if not dataclasses.is_dataclass(klass):
             continue
-        tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
-        body = tree.body[0].body  # type: ignore[attr-defined]
+        body = _class_node(klass).body
         for node, nxt in zip(body, body[1:]):
             if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
                     and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)

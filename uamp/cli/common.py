@@ -15,7 +15,11 @@ import contextlib
 import errno
 import functools
 import math
+import signal
+import sys
+import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Callable, Iterator, Optional, Sequence
 
@@ -26,17 +30,8 @@ from rich.progress import BarColumn, Progress, ProgressColumn, Task, TextColumn
 from rich.table import Column
 from rich.text import Text
 
-from uamp.algos.checkpoint import CheckpointError
-from uamp.algos.registry import MethodError
-from uamp.atomic import OutputPathError, write_json
-from uamp.config import ConfigError
-from uamp.experiments.intent import IntentDataError
-from uamp.experiments.ray_backend import RayNotInstalled
-from uamp.experiments.train import RunFolderBusy
-from uamp.experiments.tune import TuneError
-from uamp.experiments.workers import WorkerError
-from uamp.models.intent import PredictorError
-from uamp.render import RenderError
+from uamp.atomic import write_json
+from uamp.cli.options import OUTPUT_FILE
 
 def _console(stderr: bool = False) -> Console:
     """A console whose lines (a path, a command to paste) are printed whole, never broken at its width
@@ -51,16 +46,30 @@ def _console(stderr: bool = False) -> Console:
 console = _console()
 err_console = _console(stderr=True)
 
-JsonOpt = Annotated[Optional[Path], typer.Option("--json", help="also write the figures to this JSON file")]
+JsonOpt = Annotated[Optional[Path], typer.Option("--json", help="also write the figures to this JSON file"),
+                    OUTPUT_FILE]
 
 
 class UsageError(Exception):
     """Bad input from the command line."""
 
 
-USER_ERRORS = (ConfigError, MethodError, CheckpointError, IntentDataError, PredictorError, UsageError, WorkerError,
-               RenderError, RayNotInstalled, OutputPathError, RunFolderBusy, TuneError)
-"""errors that are the user's input, not a bug: printed as one line"""
+USER_ERRORS: tuple[tuple[str, str], ...] = (
+    ("uamp.config", "ConfigError"), ("uamp.algos.registry", "MethodError"), ("uamp.algos.checkpoint", "CheckpointError"),
+    ("uamp.experiments.settings", "IntentDataError"), ("uamp.models.intent", "PredictorError"),
+    ("uamp.cli.common", "UsageError"), ("uamp.experiments.workers", "WorkerError"), ("uamp.render", "RenderError"),
+    ("uamp.experiments.ray_backend", "RayNotInstalled"), ("uamp.atomic", "OutputPathError"),
+    ("uamp.experiments.train", "RunFolderBusy"), ("uamp.experiments.tune", "TuneError"),
+    ("uamp.cli.options", "SettingsFileError"))
+"""errors that are the user's input, not a bug (printed as one line), by module and class name. They
+are looked up among the modules already imported, never imported here: an error of a module not
+imported cannot have been raised, and the command line starts without torch (:func:`is_user_error`)."""
+
+
+def is_user_error(exc: BaseException) -> bool:
+    """``exc`` is one of :data:`USER_ERRORS`."""
+    return any(isinstance(exc, getattr(sys.modules[module], name)) for module, name in USER_ERRORS
+               if module in sys.modules)
 
 
 WRONG_KIND_ERRNOS = frozenset({errno.EEXIST, errno.ENOTDIR, errno.EISDIR})
@@ -92,12 +101,14 @@ def one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
-        except USER_ERRORS as exc:
-            err_console.print(f"[bold red]error:[/] {escape(str(exc))}", soft_wrap=True)
-            raise typer.Exit(2) from None
-        except OSError as exc:
-            err_console.print(f"[bold red]error:[/] {escape(os_error_line(exc))}", soft_wrap=True)
-            raise typer.Exit(2 if exc.errno in WRONG_KIND_ERRNOS else 1) from None
+        except Exception as exc:
+            if is_user_error(exc):
+                err_console.print(f"[bold red]error:[/] {escape(str(exc))}", soft_wrap=True)
+                raise typer.Exit(2) from None
+            if isinstance(exc, OSError):
+                err_console.print(f"[bold red]error:[/] {escape(os_error_line(exc))}", soft_wrap=True)
+                raise typer.Exit(2 if exc.errno in WRONG_KIND_ERRNOS else 1) from None
+            raise
         except KeyboardInterrupt:
             err_console.print("[yellow]interrupted[/]")
             raise typer.Exit(130) from None
@@ -106,6 +117,40 @@ def one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def save_json(path: Path, data: Any) -> None:
     write_json(path, data)
+
+
+@dataclass
+class Interruption:
+    """Which signal ended a block run under :func:`sigterm_as_interrupt` (SIGINT unless SIGTERM did)."""
+
+    signum: int = signal.SIGINT
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal's number, as a shell reports it: 130 for Ctrl-C, 143 for SIGTERM."""
+        return 128 + int(self.signum)
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[Interruption]:
+    """SIGTERM (``kill``, a scheduler or a container stopping the job) ends the block as Ctrl-C
+    does: a KeyboardInterrupt in the main thread, so that the same code saves what is done and
+    prints the same line. The previous handler is back once the block ends. Yields which signal
+    came (for the exit code); off the main thread, where no handler can be set, SIGTERM keeps its own."""
+    stop = Interruption()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum: int, _frame: Any) -> None:
+        stop.signum = signum
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 # -- progress ------------------------------------------------------------------------------

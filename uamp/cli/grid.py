@@ -4,35 +4,35 @@ their reports, the paper's claims measured on a store, and episodes drawn.
 A study is a built-in name or a user's YAML file (:mod:`uamp.experiments.studies`);
 its cells run as resumable grids (:mod:`uamp.experiments.grid`). Options are
 derived from :class:`GridSettings`, :class:`RunSettings`, :class:`BackendSettings`,
-:class:`RenderSettings` and the scenario's fields (:mod:`uamp.cli.options`).
+:class:`RenderSettings` and the scenario's fields (:mod:`uamp.cli.options`). The
+modules that do the work (the store, the report, SUMO, torch) are imported by the
+commands when they run, so that ``--help`` and a refused option need none of them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import shlex
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Optional
 
 import typer
 from rich.markup import escape
 from rich.progress import Progress, TextColumn
 from rich.table import Table
 
-from uamp.algos.registry import PAPER_NAMES, check_method, make_policy
-from uamp.claims import ClaimsSettings, write_claims
+from uamp.claims.settings import ClaimsSettings
 from uamp.cli.common import JsonOpt, cell_progress, console, err_console, exit_if_failed, one_line_errors, save_json
-from uamp.cli.options import Group, Settings, with_settings
+from uamp.cli.options import OUTPUT_FILE, OUTPUT_FOLDER, Group, Settings, check_output, with_settings
 from uamp.config import ConfigError, ScenarioConfig, build_env_config, check_seed, is_integer
-from uamp.experiments.compute import plan, rates_from as rates_from_stores
-from uamp.experiments.grid import (UNVERIFIED, BackendSettings, Cell, check_backend, compare_stores, copy_done_cells,
-                                   is_done, read_csv, result_problem, run_grid, write_tables)
-from uamp.experiments.studies import check_study, known_cells, study
-from uamp.render import FPS, record_episode, write_animation, write_time_space, write_trace
-from uamp.report import HEADERS, figure_text, paper_name, write_report
+from uamp.experiments.settings import BackendSettings
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
+
+if TYPE_CHECKING:
+    from uamp.experiments.grid import Cell
 
 grid_app = typer.Typer(no_args_is_help=True, help="Run the paper's studies as grids of cells (resumable).")
 
@@ -59,7 +59,7 @@ class RunSettings:
     paths of study YAML files, run one after another as one grid (a cell two of them share runs once)"""
     profile: str = "smoke"
     """budget profile: smoke, demo, paper, or one the study files define"""
-    store: Path = Path("results")
+    store: Path = field(default=Path("results"), metadata={"output": "folder"})
     """results store (cells/, cells.csv, episodes.csv)"""
 
 
@@ -87,16 +87,19 @@ class RenderSettings:
     """scenario preset: 2lane, 3lane or 4lane"""
     seed: int = 0
     """traffic seed of the episode"""
-    out: Path = Path("render")
+    out: Path = field(default=Path("render"), metadata={"output": "folder"})
     """output folder"""
     format: str = "gif"
     """animation format: gif or mp4 (H.264, through the imageio-ffmpeg package)"""
-    fps: int = FPS
-    """animation frames (decisions) per second"""
+    fps: int = 4
+    """animation frames (decisions) per second (uamp.render's FPS, which needs matplotlib to import;
+    tests/cli/test_fast_start.py holds the two equal)"""
     gui: bool = False
     """also watch the episode in sumo-gui (needs a display)"""
 
     def __post_init__(self) -> None:
+        from uamp.algos.registry import check_method  # heavy (torch): only once the settings are checked
+
         check_method(self.method)
         if self.format not in ("gif", "mp4"):
             raise ConfigError("format", self.format, "gif or mp4")
@@ -114,6 +117,10 @@ def grid_run(where: Settings, backend: Settings, reuse: Settings) -> None:
 
 def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: BackendSettings,
               reuse: tuple[Path, ...] = ()) -> None:
+    # heavy (torch, SUMO): imported when the command runs, not for --help or a refused option
+    from uamp.experiments.grid import check_backend, copy_done_cells, is_done, run_grid
+    from uamp.experiments.studies import check_study, known_cells, study
+
     studies = []
     for name in names:  # every study and every scenario valid before anything runs
         st = study(name)
@@ -129,7 +136,8 @@ def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: Backend
     for st, pr in studies:
         cells = st.cells(pr)
         for source in reuse:
-            console.print(f"{len(copy_done_cells(cells, store, [source]))} finished cells copied from {source}")
+            console.print(f"{len(copy_done_cells(cells, store, [source]))} finished cells copied from {source}",
+                          soft_wrap=True)
         unique = {c.key(): c for c in cells}
         for k, c in unique.items():
             if k not in done:
@@ -137,7 +145,8 @@ def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: Backend
         done_before = sum(done[k] for k in unique)
         shared = sum(k in order for k in unique)
         console.print(f"study {st.name} ({st.title}), profile {pr.name}: {len(unique)} cells, {done_before} already "
-                      f"done{f', {shared} shared with a study before it' if shared else ''}, store {store}")
+                      f"done{f', {shared} shared with a study before it' if shared else ''}, store {store}",
+                      soft_wrap=True)
         for c in sorted(unique.values(), key=lambda c: c.train.seed):
             order.setdefault(c.key(), c)
     cells = list(order.values())
@@ -148,12 +157,16 @@ def _grid_run(names: tuple[str, ...], profile_name: str, store: Path, b: Backend
                           address=b.address, seed_major=False, known=known, **hooks)
     busy = f", {len(report.busy)} left to another grid running them" if report.busy else ""
     console.print(f"{len(report.done)} cells run, {len(report.skipped)} skipped (done before){busy}, "
-                  f"{len(report.failed)} failed; tables: {store / 'cells.csv'}, {store / 'episodes.csv'}")
+                  f"{len(report.failed)} failed; tables: {store / 'cells.csv'}, {store / 'episodes.csv'}",
+                  soft_wrap=True)
     exit_if_failed(report)
 
 
 def grid_status(where: Settings) -> None:
     """Which cells of STUDY are done."""
+    from uamp.experiments.grid import is_done, result_problem  # heavy (torch): when the command runs
+    from uamp.experiments.studies import check_study, study
+
     g = where.build(GridSettings)
     st = study(g.study)
     pr = st.profile(g.profile)
@@ -187,12 +200,15 @@ class TablesSettings:
     studies: tuple[str, ...] = field(default=(), metadata={"cli_argument": True})
     """study files (or built-in names) whose cells the store may hold from before results recorded their key
     data, so that the tables tell those cells' settings (the built-in studies' are always known)"""
-    store: Path = Path("results")
+    store: Path = field(default=Path("results"), metadata={"output": "folder"})
     """results store (cells/, cells.csv, episodes.csv)"""
 
 
 def grid_tables(where: Settings) -> None:
     """Rewrite the store's cells.csv and episodes.csv from its result.json files (atomically); nothing runs."""
+    from uamp.experiments.grid import UNVERIFIED, read_csv, write_tables  # heavy (torch): when the command runs
+    from uamp.experiments.studies import known_cells, study
+
     t = where.build(TablesSettings)
     if not (t.store / "cells").is_dir():
         raise ConfigError("store", str(t.store), "a results store (a folder with cells/)")
@@ -201,7 +217,7 @@ def grid_tables(where: Settings) -> None:
     unverified = sum(r["settings"].startswith(UNVERIFIED) for r in rows)
     console.print(f"{len(rows)} cells: {cells_csv}, {episodes_csv}"
                   + (f"; {unverified} cells' settings {UNVERIFIED} (stored before results recorded their key data, "
-                     "and of no study given: name their study files)" if unverified else ""))
+                     "and of no study given: name their study files)" if unverified else ""), soft_wrap=True)
 
 
 def grid_compare(
@@ -213,6 +229,8 @@ def grid_compare(
 ) -> None:
     """Are two stores' results the same? Every cell both hold, metrics and episodes compared exactly
     (for example a grid before and after a change of code, or on Ray and locally); exit code 1 if not."""
+    from uamp.experiments.grid import compare_stores  # heavy (torch): when the command runs
+
     for store in (store_a, store_b):
         if not (store / "cells").is_dir():
             raise ConfigError("store", str(store), "a results store (a folder with cells/)")
@@ -230,7 +248,7 @@ def grid_compare(
         table.add_row(escape(label), f"only in {escape(str(store_b))}")
     console.print(table)
     console.print(f"{len(cmp.same)} identical, {len(cmp.different)} different, {len(cmp.only_a)} only in "
-                  f"{store_a}, {len(cmp.only_b)} only in {store_b}")
+                  f"{store_a}, {len(cmp.only_b)} only in {store_b}", soft_wrap=True)
     if json_path:
         save_json(json_path, {"identical": cmp.identical, "same": cmp.same,
                               "different": [{"cell": c, "parts": p} for c, p in cmp.different],
@@ -271,6 +289,9 @@ class PlanSettings:
 
 def grid_plan(where: Settings, json_path: JsonOpt = None) -> None:
     """What the studies cost: cells, measured hours of those done, estimated hours of the rest."""
+    from uamp.experiments.compute import plan, rates_from as rates_from_stores  # heavy (torch): when it runs
+    from uamp.experiments.studies import check_study, study
+
     p = where.build(PlanSettings)
     names, profile, store = list(p.studies), p.profile, p.store
     plans = []
@@ -321,27 +342,44 @@ def grid_plan(where: Settings, json_path: JsonOpt = None) -> None:
 
 def report_cmd(
     where: Settings,
-    out: Annotated[Optional[Path], typer.Option(help="output folder (default docs/results/STUDY-PROFILE)")] = None,
+    out: Annotated[Optional[Path], typer.Option(
+        help="output folder (default: a built-in study's docs/results/STUDY-PROFILE, a study file's "
+             "STORE/reports/STUDY-PROFILE)"), OUTPUT_FOLDER] = None,
 ) -> None:
-    """Write the study's report (Markdown, HTML, figures) from the results store."""
+    """Write the study's report (Markdown, HTML, figures) from the results store: a built-in study's under
+    docs/results/, a study file's in the store (STORE/reports/STUDY-PROFILE) unless --out says where."""
+    # heavy (the store's readers, the statistics, matplotlib): imported when the command runs
+    from uamp.experiments.grid import result_problem
+    from uamp.experiments.studies import STUDIES, check_study, study
+    from uamp.report import write_report
+
     g = where.build(GridSettings)
     name, profile_name, store = g.study, g.profile, g.store
     st = study(name)
     pr = st.profile(profile_name)
     check_study(st, pr)
+    grid_command = f"uamp grid run {shlex.quote(name)} --profile {profile_name} --store {shlex.quote(str(store))}"
     if not (store / "cells").is_dir():
-        raise ConfigError("store", str(store), f"a results store with finished cells (run `uamp grid run {name} "
-                                               f"--profile {profile_name} --store {store}` first)")
-    folder = out or Path("docs") / "results" / f"{st.name}-{profile_name}"
+        raise ConfigError("store", str(store), f"a results store with finished cells (run `{grid_command}` first)")
+    folder = out or report_folder(st.name, profile_name, store, builtin=name in STUDIES)
+    check_output(folder, "--out", folder=True)
     cells = {c.key(): c for c in st.cells(pr)}
     _print_unreadable(cells.values(), {key: result_problem(store, c) for key, c in cells.items()},
-                      f"left out of the report; `uamp grid run {name} --profile {profile_name} --store {store}` "
-                      f"runs it again")
-    data = write_report(st, store, folder, profile=pr,
-                        command=f"uamp grid run {name} --profile {profile_name} --store {store}")
+                      f"left out of the report; `{grid_command}` runs it again")
+    again = f"uamp report {shlex.quote(name)} --profile {profile_name} --store {shlex.quote(str(store))}" + (
+        f" --out {shlex.quote(str(out))}" if out is not None else "")
+    data = write_report(st, store, folder, profile=pr, command=grid_command, report_command=again)
     _print_table(st, data)
-    console.print(f"report: {folder / 'report.md'} and {folder / 'report.html'}"
-                  + _not_yet(len(data["missing"]), sum(len(s) for _, _, s in data["missing_seeds"])))
+    console.print(escape(f"report: {folder / 'report.md'} and {folder / 'report.html'}"
+                         + _not_yet(len(data["missing"]), sum(len(s) for _, _, s in data["missing_seeds"]))),
+                  soft_wrap=True, highlight=False)
+
+
+def report_folder(name: str, profile: str, store: Path, *, builtin: bool) -> Path:
+    """Where ``uamp report`` writes unless told: a built-in study's report beside the committed ones
+    (``docs/results/STUDY-PROFILE``), a study file's in its store (``STORE/reports/STUDY-PROFILE``),
+    never into the working folder's docs/."""
+    return (Path("docs") / "results" if builtin else store / "reports") / f"{name}-{profile}"
 
 
 def _not_yet(entries: int, seeds: int) -> str:
@@ -355,7 +393,7 @@ def claims_cmd(
     where: Settings,
     out: Annotated[Optional[Path], typer.Option(
         help="the Markdown file, claims.json beside it (default docs/results/claims.md, with --traffic freeflow "
-             "docs/results/freeflow/claims.md)")] = None,
+             "docs/results/freeflow/claims.md)"), OUTPUT_FILE] = None,
     claims: Annotated[Optional[Path], typer.Option(
         help="a claims file of the form of uamp/experiments/claims.yaml (default that file)")] = None,
     previous: Annotated[Optional[Path], typer.Option(
@@ -364,13 +402,18 @@ def claims_cmd(
     """Measure the paper's claims on the results store: one row per claim (the paper's number, ours with
     a 95% interval over training runs, the test's raw and Holm-adjusted verdicts) and what the paper's own
     tables contradict."""
+    from uamp.claims import write_claims  # heavy (the store's readers, the statistics): when the command runs
+
     c = where.build(ClaimsSettings)
     target = out or Path("docs") / "results" / ("claims.md" if c.traffic == "calibrated" else f"{c.traffic}/claims.md")
+    check_output(target, "--out")
+    check_output(target.with_suffix(".json"), "--out")
     data = write_claims(c.store, target, claims_path=claims, traffic=c.traffic, profile=c.profile, previous=previous)
     for kind, title in (("raw", "raw"), ("holm", "Holm")):
         console.print(f"{title}: " + ", ".join(f"{n} {v}" for v, n in data["counts"][kind].items() if n))
-    console.print(f"({len(data['claims'])} claims, {len(data['inconsistencies'])} checks of the paper against "
-                  f"itself): {target} and {target.with_suffix('.json')}")
+    console.print(escape(f"({len(data['claims'])} claims, {len(data['inconsistencies'])} checks of the paper "
+                         f"against itself): {target} and {target.with_suffix('.json')}"),
+                  soft_wrap=True, highlight=False)
 
 
 def render_cmd(
@@ -378,6 +421,10 @@ def render_cmd(
     checkpoint: Annotated[Optional[Path], typer.Option(help="trained policy of a learning method")] = None,
 ) -> None:
     """Render one episode: an animation (top view, ε per AV, collisions) and a time-space diagram."""
+    # heavy (torch, SUMO, matplotlib): imported when the command runs, not for --help or a refused option
+    from uamp.algos.registry import PAPER_NAMES, make_policy
+    from uamp.render import record_episode, write_animation, write_time_space, write_trace
+
     r = settings.build(RenderSettings)
     if r.gui and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         raise ConfigError("gui", True, "a display (DISPLAY is not set); render to files without --gui")
@@ -394,12 +441,14 @@ def render_cmd(
     write_time_space(trace, out / "time_space.pdf")
     write_trace(trace, out / "trace.json")
     console.print(f"{len(trace.frames)} frames, {len(trace.collisions)} collision(s): {anim}, {ts}, "
-                  f"{out / 'trace.json'}")
+                  f"{out / 'trace.json'}", soft_wrap=True)
 
 
 def _print_table(st: Any, data: dict[str, Any]) -> None:
     """The report's table on the terminal, one block per condition: mean and 95% interval over seeds
     of the paper's four metrics and the return per AV trip."""
+    from uamp.report import HEADERS, figure_text, paper_name  # heavy (the statistics): when the command runs
+
     for label, _, _ in st.conditions:
         table = Table(title=f"{st.title}: {label}" if len(st.conditions) > 1 else st.title)
         table.add_column("Method")
@@ -419,7 +468,7 @@ GRID = Group(GridSettings)
 grid_app.command("run")(one_line_errors(with_settings(where=Group(RunSettings), backend=Group(BackendSettings),
                                                       reuse=Group(ReuseSettings))(grid_run)))
 grid_app.command("status")(one_line_errors(with_settings(where=GRID)(grid_status)))
-grid_app.command("compare")(one_line_errors(grid_compare))
+grid_app.command("compare")(one_line_errors(with_settings()(grid_compare)))
 grid_app.command("tables")(one_line_errors(with_settings(where=Group(TablesSettings))(grid_tables)))
 grid_app.command("plan")(one_line_errors(with_settings(where=Group(PlanSettings))(grid_plan)))
 

@@ -2,39 +2,38 @@
 
 Every setting's option is derived from its config dataclass (:mod:`uamp.cli.options`):
 the scenario's fields (:class:`uamp.config.ScenarioConfig`) override the preset,
-``eval`` takes :class:`uamp.experiments.evaluate.EvalConfig`, ``train`` takes
-:class:`uamp.experiments.train.TrainConfig` and :class:`uamp.algos.ppo.PPOConfig`.
+``eval`` takes :class:`uamp.experiments.settings.EvalConfig`, ``train`` takes
+:class:`uamp.experiments.settings.TrainConfig` and :class:`uamp.algos.ppo_config.PPOConfig`.
+The modules that do the work (SUMO, torch) are imported by the commands when they run, so
+that ``--help`` and a refused option need none of them.
 """
 
 from __future__ import annotations
 
 import os
+import shlex
 import sys
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Optional
 
 import typer
 from rich import box
+from rich.markup import escape
 from rich.table import Table
 
-from uamp.algos.ppo import PPOConfig
-from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS, check_method, make_policy
-from uamp.algos.rule_based import REFERENCES
-from uamp.algos.ucvl import training_gap_summary
+from uamp.algos.ppo_config import PPOConfig
 from uamp.cli.common import (METRIC_COLUMNS, JsonOpt, TrainProgress, UsageError, console, err_console,
-                             format_metric, one_line_errors, progress_bar, save_json)
-from uamp.cli.options import Group, Settings, with_settings
+                             format_metric, one_line_errors, progress_bar, save_json, sigterm_as_interrupt)
+from uamp.cli.options import OUTPUT_FILE, OUTPUT_FOLDER, Group, Settings, check_output, settings_yaml, with_settings
 from uamp.config import STYLES, EnvConfig, ScenarioConfig, build_env_config, check_seed, to_dict
-from uamp.experiments.evaluate import DEGENERATE_SHARE, EvalConfig, evaluate_policies
-from uamp.experiments.crashes import CrashWatch, verdict_counts
-from uamp.experiments.trace import Tracer
-from uamp.experiments.train import TrainConfig, Trainer, default_run_dir, read_metrics
-from uamp.metrics import COLLISION_CAUSES, REWARD_TERMS
+from uamp.experiments.settings import EvalConfig, TrainConfig
 from uamp.primitives import ACTIONS
 from uamp.scenarios import DEFAULT_PRESET, env_config_for
-from uamp.scenarios.build import build_scenario, generate_demand, write_routes as write_route_file
+
+if TYPE_CHECKING:
+    from uamp.experiments.crashes import CrashWatch
 
 SCENARIO_OVERRIDES = Group(ScenarioConfig, override=True)
 """every scenario field as an option that overrides the preset"""
@@ -62,10 +61,13 @@ def scenario(
     view: Settings, overrides: Settings,
     write_routes: Annotated[Optional[Path], typer.Option(
         help="write the demand as a SUMO .rou.xml here, vehicle types included: sumo -n NET_FILE -r FILE "
-             "runs it")] = None,
+             "runs it"), OUTPUT_FILE] = None,
     json_path: JsonOpt = None,
 ) -> None:
     """Build a scenario (network cached by content) and describe it and one seed's demand."""
+    # heavy (numpy, SUMO's netconvert): imported when the command runs, not for --help
+    from uamp.scenarios.build import build_scenario, generate_demand, write_routes as write_route_file
+
     preset, seed = view.values["preset"], view.values["seed"]
     cfg = env_config_for(preset, overrides.overrides())
     sc = cfg.scenario
@@ -97,6 +99,8 @@ def scenario(
 def _print_crashes(watches: dict[str, CrashWatch], results: dict[str, dict]) -> None:
     """``uamp eval --crashes``: each rear-end crash from the first sighting of the vehicle hit
     (uamp.experiments.crashes), into the table and the JSON results."""
+    from uamp.experiments.crashes import verdict_counts  # heavy (numpy, the env): when the command runs
+
     table = Table(title="rear-end crashes: the vehicle hit, first seen and first seen in the AV's lane "
                         "(decisions before the crash interval); at the latter, the net gap [m], the speeds [m/s] "
                         "and the gap needed to shed the closing speed at the decelerate primitive's rate and at "
@@ -126,7 +130,7 @@ def eval_cmd(
              "the methods are given")] = None,
     trace: Annotated[Optional[Path], typer.Option(
         help="write every decision of the learned method here (JSON lines: intents, ε, nominal and robust "
-             "values)")] = None,
+             "values)"), OUTPUT_FILE] = None,
     crashes: Annotated[bool, typer.Option(
         "--crashes", help="for every rear-end crash, the first sighting of the vehicle hit and whether the "
                           "decelerate primitive could still have stopped in time")] = False,
@@ -135,9 +139,17 @@ def eval_cmd(
     """Evaluate methods on a scenario: the paper's metric table and the return per AV trip (mean ± 95% interval
     over seeds), the return by reward term, exits, collision causes and actions."""
     ev = evaluation.build(EvalConfig)
+    cfg = env_config_for(ev.scenario, overrides.overrides())  # refused before the imports below
+    # heavy (torch, SUMO): imported when the command runs, not for --help or a refused option
+    from uamp.algos.registry import PAPER_NAMES, RULE_BASED_METHODS, check_method, make_policy
+    from uamp.algos.rule_based import REFERENCES
+    from uamp.experiments.crashes import CrashWatch
+    from uamp.experiments.evaluate import DEGENERATE_SHARE, evaluate_policies
+    from uamp.experiments.trace import Tracer
+    from uamp.metrics import COLLISION_CAUSES
+
     for m in ev.methods:
         check_method(m)
-    cfg = env_config_for(ev.scenario, overrides.overrides())
     learned = [m for m in ev.methods if m not in RULE_BASED_METHODS]
     checkpoints = checkpoints_by_method(learned, checkpoint or [])
     if trace is not None and len(learned) != 1:
@@ -227,7 +239,7 @@ def eval_cmd(
             line += "; mean gap by the ego's speed (share of the limit): " + ", ".join(
                 f"{_speed_band(b)} {b['gap_mean']:.3f} (ε {b['eps_mean']:.3f}, {b['decisions']} decisions)"
                 for b in info["gap_by_speed"])
-        console.print(line)
+        console.print(line, soft_wrap=True)
     if json_path:
         payload = {"scenario": ev.scenario, "config": to_dict(cfg), "episodes_per_seed": ev.episodes,
                    "seeds": list(ev.seeds), "methods": results}
@@ -239,6 +251,9 @@ def eval_cmd(
 def _returns_table(results: dict[str, dict[str, Any]]) -> Table:
     """Where each method's Return comes from: each reward term's mean sum per AV trip (pooled over
     every trip), which add up to the pooled Return."""
+    from uamp.algos.registry import PAPER_NAMES  # heavy (torch): when the command runs
+    from uamp.metrics import REWARD_TERMS  # heavy (scipy): when the command runs
+
     table = Table(title="return per AV trip by reward term (mean over all trips)")
     table.add_column("Method")
     for term in REWARD_TERMS:
@@ -280,6 +295,8 @@ def format_share(share: float | None) -> str:
 
 def degenerate_text(method: str, flag: str | None) -> str:
     """The degenerate column: the matched reference, 'no', or 'rule-based' (never flagged)."""
+    from uamp.algos.registry import RULE_BASED_METHODS  # heavy (torch): when the command runs
+
     if method in RULE_BASED_METHODS:
         return "– (rule-based)"
     return f"yes: {flag}" if flag else "no"
@@ -287,43 +304,97 @@ def degenerate_text(method: str, flag: str | None) -> str:
 
 def train(
     run: Settings, ppo: Settings, overrides: Settings, env: Settings,
-    run_dir: Annotated[Optional[Path], typer.Option(help="run folder (default runs/METHOD-SCENARIO-sSEED)")] = None,
+    run_dir: Annotated[Optional[Path], typer.Option(help="run folder (default runs/METHOD-SCENARIO-sSEED)"),
+                       OUTPUT_FOLDER] = None,
     resume: Annotated[Optional[Path], typer.Option(help="continue the stopped run in this folder")] = None,
+    print_config: Annotated[bool, typer.Option(
+        "--print-config", help="print the settings (the file --config reads: these options without their "
+                               "dashes) and exit without training")] = False,
 ) -> None:
     """Train a learning method with PPO; writes config, metrics.jsonl, TensorBoard and checkpoints."""
+    if resume is not None:
+        _check_resume(run, ppo, overrides, env, run_dir, print_config)
+        check_output(resume, "--resume", folder=True)
+    else:
+        cfg = _train_config(run, ppo, overrides, env)
+        if print_config:
+            console.out(settings_yaml((run, ppo, env, overrides), header=SETTINGS_HEADER), end="", highlight=False)
+            return
+    # heavy (torch, SUMO): imported when the command runs, not for --help or a refused option
+    from uamp.experiments.train import Trainer, default_run_dir
+
     os.environ["UAMP_COMMAND"] = " ".join(["uamp", *sys.argv[1:]])
     if resume is not None:
-        allowed = {"workers", "total_steps", "method", "seed", "scenario"}
-        extra = [run.flag(f) for f in sorted(run.given - allowed)] + [ppo.flag(f) for f in sorted(ppo.given)] + \
-            [overrides.flag(f) for f in sorted(overrides.given)] + [env.flag(f) for f in sorted(env.given)] + \
-            (["--run-dir"] if run_dir is not None else [])
-        if extra:
-            raise UsageError(f"--resume continues a run in its own folder with its own settings; drop "
-                             f"{', '.join(extra)} (only --workers and --steps may change)")
         folder = resume
         trainer = Trainer.resume_run(
             resume, workers=run.values["workers"] if "workers" in run.given else None,
             total_steps=run.values["total_steps"] if "total_steps" in run.given else None,
             expect={k: run.values[k] for k in ("method", "seed", "scenario") if k in run.given})
     else:
-        cfg = run.build(TrainConfig, overrides={**overrides.overrides(), **env.overrides()}, ppo=ppo.build(PPOConfig))
-        cfg.env_config()  # validate the scenario before anything starts
         folder = run_dir or default_run_dir(cfg)
+        check_output(folder, "--run-dir", folder=True)  # the default one too, before any SUMO starts
         trainer = Trainer(cfg, folder)
     method, scenario = trainer.config.method, trainer.config.scenario
-    console.print(f"run folder: {folder}  (tensorboard --logdir {folder / 'tb'})")
-    with TrainProgress(method, scenario, trainer.config.total_steps, trainer.agent_steps) as progress:
+    console.print(escape(f"run folder: {folder}  (tensorboard --logdir {shlex.quote(str(folder / 'tb'))})"),
+                  soft_wrap=True, highlight=False)
+    with TrainProgress(method, scenario, trainer.config.total_steps, trainer.agent_steps) as progress, \
+            sigterm_as_interrupt() as stop:
         trainer.on_episode = lambda _pool, episode: progress.episode(episode.agent_steps)
         try:
             last = trainer.run(progress=progress.iteration)
         except KeyboardInterrupt:
             progress.stop()
-            if trainer.saved_iteration is None:
-                err_console.print("[yellow]interrupted[/] before the first iteration finished: nothing saved")
-            else:
-                err_console.print(f"[yellow]interrupted[/]: checkpoint of iteration {trainer.saved_iteration} "
-                                  f"saved; continue with: uamp train --resume {folder}")
-            raise typer.Exit(130) from None
+            err_console.print(interrupted_line(trainer.saved_iteration, folder), soft_wrap=True, highlight=False)
+            raise typer.Exit(stop.exit_code) from None
+    _print_summary(trainer, folder, last)
+
+
+SETTINGS_HEADER = ("uamp train settings: uamp train --config FILE reads them, an option typed beside it overrides "
+                   "the file.\nA key is an option of uamp train --help without its dashes; null: the preset's "
+                   "(a scenario field), or none.")
+"""the comment lines above the settings ``--print-config`` writes"""
+
+
+def _check_resume(run: Settings, ppo: Settings, overrides: Settings, env: Settings, run_dir: Path | None,
+                  print_config: bool) -> None:
+    """``--resume`` continues a run with its own settings: only --workers and --steps may change."""
+    allowed = {"workers", "total_steps", "method", "seed", "scenario"}
+    extra = [run.flag(f) for f in sorted(run.given - allowed)] + [ppo.flag(f) for f in sorted(ppo.given)] + \
+        [overrides.flag(f) for f in sorted(overrides.given)] + [env.flag(f) for f in sorted(env.given)] + \
+        (["--run-dir"] if run_dir is not None else []) + (["--print-config"] if print_config else [])
+    if extra:
+        raise UsageError(f"--resume continues a run in its own folder with its own settings (they are in its "
+                         f"config.json); drop {', '.join(extra)} (only --workers and --steps may change)")
+
+
+def _train_config(run: Settings, ppo: Settings, overrides: Settings, env: Settings) -> TrainConfig:
+    """The run's settings, checked: the scenario first (no torch needed to refuse it), then the
+    training and PPO settings, the method last (its table imports torch)."""
+    scenario_overrides = {**overrides.overrides(), **env.overrides()}
+    env_config_for(run.values["scenario"], scenario_overrides)
+    cfg = run.build(TrainConfig, overrides=scenario_overrides, ppo=ppo.build(PPOConfig))
+    cfg.env_config()  # validate the scenario before anything starts
+    return cfg
+
+
+def interrupted_line(saved_iteration: int | None, folder: Path) -> str:
+    """What an interrupted run prints (Ctrl-C or SIGTERM): what was saved and, if something was, the
+    command that continues it, one line to paste (the folder quoted for a shell)."""
+    if saved_iteration is None:
+        return "[yellow]interrupted[/] before the first iteration finished: nothing saved"
+    return (f"[yellow]interrupted[/]: checkpoint of iteration {saved_iteration} saved; continue with: "
+            f"{escape(f'uamp train --resume {shlex.quote(str(folder))}')}")
+
+
+def _print_summary(trainer: Any, folder: Path, last: dict[str, Any]) -> None:
+    """The end of a run: its held-out evaluation, actions and reference matches, UCVL's gap, the checkpoint."""
+    # heavy (torch): imported when the command runs
+    from uamp.algos.rule_based import REFERENCES
+    from uamp.algos.ucvl import training_gap_summary
+    from uamp.experiments.evaluate import DEGENERATE_SHARE
+    from uamp.experiments.train import read_metrics
+
+    method, scenario = trainer.config.method, trainer.config.scenario
     behaviour_keys = ("eval/degenerate", "eval/actions/", "eval/match/")
     summary = {k: v for k, v in last.items() if k.startswith("eval/") and not k.startswith(behaviour_keys)}
     table = Table(title=f"{method} on {scenario}: {trainer.agent_steps} agent steps, held-out evaluation")
@@ -350,7 +421,7 @@ def train(
             f"({gaps['steps_near']:.0f} steps), {text['gap_rel_far']} otherwise ({gaps['steps_far']:.0f}); "
             f"crash-within-3-decisions AUC of the gap {text['gap_crash_auc']} (mean over iterations, "
             f"weighted by their {gaps['steps_before_crash']:.0f} steps before a crash)")
-    console.print(f"checkpoint: {folder / 'checkpoints' / 'final.pt'}")
+    console.print(escape(f"checkpoint: {folder / 'checkpoints' / 'final.pt'}"), soft_wrap=True, highlight=False)
 
 
 def register(app: typer.Typer) -> None:
@@ -358,6 +429,6 @@ def register(app: typer.Typer) -> None:
         scenario)))
     app.command("eval")(one_line_errors(with_settings(evaluation=Group(EvalConfig), overrides=SCENARIO_OVERRIDES)(
         eval_cmd)))
-    app.command("train")(one_line_errors(with_settings(run=TRAIN_FIELDS, ppo=PPO_FIELDS,
-                                                       overrides=SCENARIO_OVERRIDES, env=ENV_OVERRIDES)(train)))
+    app.command("train")(one_line_errors(with_settings(run=TRAIN_FIELDS, ppo=PPO_FIELDS, overrides=SCENARIO_OVERRIDES,
+                                                       env=ENV_OVERRIDES, config_file=True)(train)))
 
