@@ -171,6 +171,8 @@ def measure(claim: Claim, table: Mapping[tuple[str, str], Entry], margin: Margin
     entries = [[table.get((c, x)) for x in claim.methods] for c in conditions]
     if any(e is None for pair in entries for e in pair):
         return None
+    if margin is None and claim.test in ("non_inferiority", "equivalence"):
+        raise ValueError(f"claim {claim.id}: its {claim.test} test needs the margin of {m}")
     pooled_ = pooled(claim, table, resamples=resamples, seed=seed)
     if claim.kind == "level":
         unit, a = level_units(entries[0][0], m)
@@ -209,7 +211,7 @@ def _tested(claim: Claim, margin: Margin | None, value: float, low: float, high:
     paper = claim.paper_value
     inside = paper is not None and low <= paper <= high
     if claim.test == "equivalence":
-        delta = margin.of(float(paper)) if margin else 0.0  # type: ignore[arg-type]
+        delta = margin.of(float(paper))  # type: ignore[arg-type, union-attr]
         p, holds = band_test(dist, float(paper) - delta, float(paper) + delta)  # type: ignore[arg-type]
         fmt = "{:.3g}"
         return Measure(value, low, high, unit, n, p, REPRODUCED if holds else REFUTED,
@@ -217,7 +219,7 @@ def _tested(claim: Claim, margin: Margin | None, value: float, low: float, high:
                        spread, abs(delta - abs(value - float(paper))), pooled_)  # type: ignore[arg-type]
     boundary = 0.0
     if claim.test == "non_inferiority":
-        boundary = -claim.side * (margin.of(float(np.mean(units[1]))) if margin else 0.0)
+        boundary = -claim.side * margin.of(float(np.mean(units[1])))  # type: ignore[union-attr]
     p, side = boundary_test(dist, boundary)
     outcome = (REPRODUCED if paper is None or inside else DIRECTION) if side == claim.side else REFUTED
     return Measure(value, low, high, unit, n, p, outcome, f"{boundary:+.3g}" if boundary else "0", spread,
