@@ -33,6 +33,7 @@ from rich.text import Text
 from uamp.atomic import write_json
 from uamp.cli.options import OUTPUT_FILE
 
+
 def _console(stderr: bool = False) -> Console:
     """A console whose lines (a path, a command to paste) are printed whole, never broken at its width
     (soft wrap), and whose tables keep to the width of the moment: the terminal's, or COLUMNS as it is when
