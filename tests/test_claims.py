@@ -271,10 +271,11 @@ def test_the_run_level_interval_is_rliables_stratified_bootstrap_of_the_paired_r
     import numpy as np
     from rliable import library, metrics
 
-    from uamp.stats import paired_distribution, percentile_interval, seeded
+    from uamp.stats import bootstrap_distribution, percentile_interval, seeded
 
     a, b = np.array([1.0, 2.0, 3.0, 5.0]), np.array([0.0, 2.5, 1.0, 1.0])
-    mine = percentile_interval(paired_distribution(lambda x, y: float(np.mean(x - y)), a, b, resamples=2000, seed=3))
+    mine = percentile_interval(bootstrap_distribution(lambda x, y: float(np.mean(x - y)), a, b, resamples=2000,
+                                                      seed=3))
     with seeded(3):  # rliable on the per-run differences, with the same draws
         _, ci = library.get_interval_estimates({"s": (a - b)[:, None]},
                                                lambda s: np.array([metrics.aggregate_mean(s)]), reps=2000)
@@ -344,12 +345,12 @@ def test_the_two_sample_interval_resamples_each_side_on_its_own():
     # weight 1/16 each), so the interval is [-2, 2]; drawn with the same indices every difference would be 0
     assert two_sample_bootstrap_ci95([1.0, 3.0], [1.0, 3.0], resamples=4000) == (0.0, -2.0, 2.0)
     assert all(v != v for v in two_sample_bootstrap_ci95([], [1.0, 2.0]))
-    from uamp.stats import independent_distribution, percentile_interval
+    from uamp.stats import bootstrap_distribution, percentile_interval
     import numpy as np
 
     # rliable's independent bootstrap, the same: [1, 3] against itself spans [-2, 2]
-    dist = independent_distribution(lambda x, y: float(np.mean(x) - np.mean(y)), np.array([1.0, 3.0]),
-                                    np.array([1.0, 3.0]), resamples=4000)
+    dist = bootstrap_distribution(lambda x, y: float(np.mean(x) - np.mean(y)), np.array([1.0, 3.0]),
+                                  np.array([1.0, 3.0]), independent=True, resamples=4000)
     assert percentile_interval(dist) == (-2.0, 2.0)
 
 

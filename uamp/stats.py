@@ -231,30 +231,19 @@ def study_improvements(conditions: Sequence[str], methods: Sequence[str], table:
 
 
 # -- tests of claims: bootstrap distributions over runs, p-values, Holm's step-down -------------------------------
-def paired_distribution(statistic: Any, *units: np.ndarray, resamples: int = RUN_RESAMPLES, seed: int = RUN_SEED
-                        ) -> np.ndarray:
-    """``statistic(*units)`` over ``resamples`` of rliable's stratified bootstrap of the units (one task): every
-    resample draws one set of unit indices for all of ``units`` (equal lengths), so unit i of each stays together,
-    as a training run's seed pairs A's run with B's."""
+def bootstrap_distribution(statistic: Any, *units: np.ndarray, independent: bool = False,
+                           resamples: int = RUN_RESAMPLES, seed: int = RUN_SEED) -> np.ndarray:
+    """``statistic(*units)`` over ``resamples`` of rliable's stratified bootstrap of the units (one task).
+    Paired (the default): every resample draws one set of unit indices for all of ``units`` (equal lengths),
+    so unit i of each stays together, as a training run's seed pairs A's run with B's. ``independent``: each
+    of ``units`` (of any lengths) is resampled apart (rliable's independent bootstrap), as two conditions'
+    runs are different traffic."""
     from rliable import library  # seconds to import: only when used
 
     cols = [np.asarray(u, dtype=float).reshape(-1, 1) for u in units]
+    kind = library.StratifiedIndependentBootstrap if independent else library.StratifiedBootstrap
     with seeded(seed):
-        dist = library.StratifiedBootstrap(*cols).apply(
-            lambda *xs: np.array([statistic(*(x[:, 0] for x in xs))]), reps=resamples)
-    return np.asarray(dist, dtype=float).ravel()
-
-
-def independent_distribution(statistic: Any, x: np.ndarray, y: np.ndarray, *, resamples: int = RUN_RESAMPLES,
-                             seed: int = RUN_SEED) -> np.ndarray:
-    """``statistic(x, y)`` over ``resamples`` of rliable's independent stratified bootstrap: x's and y's units
-    (of any lengths) resampled apart, as two conditions' runs are different traffic."""
-    from rliable import library  # seconds to import: only when used
-
-    cols = [np.asarray(u, dtype=float).reshape(-1, 1) for u in (x, y)]
-    with seeded(seed):
-        dist = library.StratifiedIndependentBootstrap(*cols).apply(
-            lambda a, b: np.array([statistic(a[:, 0], b[:, 0])]), reps=resamples)
+        dist = kind(*cols).apply(lambda *xs: np.array([statistic(*(x[:, 0] for x in xs))]), reps=resamples)
     return np.asarray(dist, dtype=float).ravel()
 
 

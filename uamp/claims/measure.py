@@ -6,8 +6,8 @@ alone, its held-out episodes (its seed is traffic, not training). Two methods ar
 on the episodes both played (:func:`uamp.report.paired_runs`): a learned method's seed s against the
 other's seed s, a rule-based method's one cell against every seed of a learned one, two rule-based
 methods episode by episode. The interval is rliable's stratified bootstrap over those units, paired
-(:func:`uamp.stats.paired_distribution`); a gap change's two conditions are different traffic and are
-resampled apart (:func:`uamp.stats.independent_distribution`).
+(:func:`uamp.stats.bootstrap_distribution`); a gap change's two conditions are different traffic and are
+resampled apart (its ``independent``).
 
 Each claim is a test with one p-value (:mod:`uamp.stats`):
 
@@ -40,8 +40,8 @@ from uamp.experiments.studies import Study
 from uamp.metrics import (BOOTSTRAP_RESAMPLES, bootstrap_ci95, paired_bootstrap_ci95, paired_relative_bootstrap_ci95,
                           two_sample_bootstrap_ci95)
 from uamp.report import HIGHER_IS_BETTER, PAIRED_SEED, Entry, collect, paired_episodes, paired_runs, paper_name
-from uamp.stats import (CONFIDENCE, EPISODE, RUN, band_test, boundary_test, holm, independent_distribution,
-                        paired_distribution, percentile_interval)
+from uamp.stats import (CONFIDENCE, EPISODE, RUN, band_test, boundary_test, bootstrap_distribution, holm,
+                        percentile_interval)
 
 REPRODUCED, DIRECTION, INCONCLUSIVE, REFUTED = "reproduced", "direction confirmed", "inconclusive", "refuted"
 NOT_MEASURED, NOT_TESTED = "not measured yet", "not tested"
@@ -198,8 +198,8 @@ def measure(claim: Claim, table: Mapping[tuple[str, str], Entry], margin: Margin
     spread = float(per_unit[0]) if claim.kind == "gap_change" else _sd(per_unit)
     if min(n) < 2:
         return Measure(value, math.nan, math.nan, unit, n, math.nan, INCONCLUSIVE, "–", spread, math.nan, pooled_)
-    dist = (independent_distribution(stat, *units, resamples=resamples, seed=seed) if claim.kind == "gap_change"
-            else paired_distribution(stat, *units, resamples=resamples, seed=seed))
+    dist = bootstrap_distribution(stat, *units, independent=claim.kind == "gap_change", resamples=resamples,
+                                  seed=seed)
     dist = dist[np.isfinite(dist)]
     low, high = percentile_interval(dist)
     return _tested(claim, margin, value, low, high, dist, unit, n, spread, pooled_, units)
