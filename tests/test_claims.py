@@ -162,6 +162,8 @@ def test_each_verdict_level_as_the_hand_computed_interval_over_training_runs_say
     assert ("V_avg 1 inconclusive (1 claim); 1 inconclusive (1 claim); T_travel 1 direction confirmed, 1 refuted, 1 not "
             "measured yet (3 claims);") in md
     assert "\nRaw: 2 reproduced, 2 direction confirmed, 1 inconclusive, 2 refuted, 1 not measured yet (8 claims)." in md
+    # seven measured claims: six over UAMP's 3 runs, MVCM's level over its 2 episodes
+    assert "What the verdicts rest on: 6 claims on 3 runs, 1 claim on 2 episodes." in md
 
 
 def test_a_level_is_reproduced_inside_the_margin_refuted_outside_and_inconclusive_across_its_end(tmp_path):

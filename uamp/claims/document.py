@@ -85,6 +85,16 @@ def _counts_text(rows: Sequence[Row], holm: bool = False) -> str:
     return ", ".join(f"{n} {v}" for v, n in counts.items() if n) + f" ({len(rows)} claim{'s' * (len(rows) != 1)})"
 
 
+def _units_text(rows: Sequence[Row]) -> str:
+    """``83 claims on 3 runs, 3 on 20 episodes``: how many measured claims rest on each count of units."""
+    counts: dict[str, int] = {}
+    for r in rows:
+        if r.measure is not None:
+            counts[r.measure.units_text] = counts.get(r.measure.units_text, 0) + 1
+    texts = [f"{n} claim{'s' * (n != 1)} on {units}" for units, n in sorted(counts.items(), key=lambda x: -x[1])]
+    return ", ".join(texts) or "no measured claim"
+
+
 def _method_paragraphs(margins: Mapping[str, Margin], resamples: int) -> list[Block]:
     margin_text = ", ".join(f"{m} {margins[m].text()}" for m in METRICS if m in margins) or "none"
     return [
@@ -140,6 +150,7 @@ def claims_document(rows: Sequence[Row], found: Sequence[Inconsistency], *, stor
         Para(f"Summary, raw: {_counts_text(rows)}. With Holm: {_counts_text(rows, holm=True)}. By metric (raw; "
              "Holm): " + "; ".join(f"{m} {_counts_text(mine)}; {_counts_text(mine, holm=True)}" for m in METRICS
                                    if (mine := [r for r in rows if r.claim.metric == m])) + "."),
+        Para("What the verdicts rest on: " + _units_text(rows) + "."),
     ]
     header = ["id", "claim", "where", "ours is", "test", "paper", "ours [95%] over runs", "units", "verdict", "Holm",
               "paper's value in ours", "pooled [95%] (seed, episode)", "more runs", "note"]
